@@ -1,0 +1,92 @@
+"""The one interface every estimator answers, and what it is given each epoch.
+
+Every estimator is an *online* processor: the pipeline hands it one
+:class:`EpochInput` per distinct measurement time, in time order, and it answers
+the estimates it has at that time (``{track name: Estimate}``). Batch runs
+(``evaluate``, ``track``) and the streaming :class:`~sdftrack.estimate.tracker.Tracker`
+drive the same objects, so a method behaves identically in all three.
+Estimators that see the whole record (the batch smoother) answer in
+:meth:`Estimator.finish`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.scenario.schema import EstimationSpec
+from sdftrack.types import Estimate, MeasurementSet, Track
+
+
+@dataclass(frozen=True)
+class TrackingContext:
+    """What every estimator knows of the problem, fixed for a whole run.
+
+    Attributes
+    ----------
+    carrier_hz : float
+        Nominal carrier f0 [Hz].
+    emitter_altitude_m : float
+        Known emitter height (the plane the state lives on) [m].
+    interval_s : float
+        Nominal DFS interval [s] (1 s in the paper).
+    spec : EstimationSpec
+        All estimator settings (motion model, noise, gates, robust loss, ...).
+    """
+
+    carrier_hz: float
+    emitter_altitude_m: float
+    interval_s: float
+    spec: EstimationSpec
+
+    @property
+    def estimates_offset(self) -> bool:
+        """True when the carrier is not known exactly and trackers carry an offset state."""
+        return self.spec.carrier_offset_sigma_hz > 0
+
+    @property
+    def stationary(self) -> bool:
+        return self.spec.motion == "stationary"
+
+
+@dataclass(frozen=True)
+class EpochInput:
+    """One epoch of measurements, with the sensing stage's verdict on each row.
+
+    Attributes
+    ----------
+    time_s : float
+        Epoch time [s].
+    measurements : MeasurementSet
+        The DFS rows of this epoch (one per UAV that reported).
+    sensed_state : ndarray (n,) of int
+        Propagation state per row as sensing judged it (:class:`~sdftrack.types.Propagation`
+        value, ``-1`` when no cue was available).
+    sigma_hz : ndarray (n,)
+        DFS standard deviation to assume per row [Hz]: the receiver's own
+        ``doppler_sigma_hz`` when reported, else the value for the sensed state.
+    upstream : dict[str, Estimate]
+        Estimates already produced at this epoch by the stages that run before
+        (``windowed:<uav>``, ``ekf:<uav>``, the mean fusions), used to initialise.
+    """
+
+    time_s: float
+    measurements: MeasurementSet
+    sensed_state: NDArray[np.int64]
+    sigma_hz: NDArray[np.float64]
+    upstream: dict[str, Estimate]
+
+
+class Estimator(Protocol):
+    """One verb per stage: ``step`` an epoch in, estimates out."""
+
+    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        """Process one epoch; return the estimates available at ``epoch.time_s``."""
+        ...
+
+    def finish(self) -> dict[str, Track]:
+        """After the last epoch: tracks that need the whole record (may be empty)."""
+        ...

@@ -1,0 +1,46 @@
+"""Fusion baselines of the founding paper: the arithmetic and the LOS-weighted mean of per-UAV positions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.types import Estimate, Propagation, Track
+
+
+def mean_estimate(time_s: float, estimates: list[Estimate]) -> Estimate:
+    """Mean position of several UAVs' estimates, covariance ``sum(P_i) / M^2`` (errors taken as independent)."""
+    positions = np.array([e.position_m for e in estimates])
+    covariance = np.full((4, 4), np.nan)
+    covariance[:2, :2] = sum(e.covariance[:2, :2] for e in estimates) / len(estimates) ** 2
+    return Estimate(time_s, np.array([*positions.mean(axis=0), np.nan, np.nan]), covariance)
+
+
+class MeanFusion:
+    """Arithmetic mean of the current per-UAV positions of one source (``windowed`` or ``ekf``).
+
+    With ``los_only`` it is the paper's weighted mean: only the UAVs that sensing
+    judges LOS/OLOS at this epoch (or that report no power) take part; when every
+    UAV is judged NLOS it falls back to the arithmetic mean of all.
+    """
+
+    def __init__(self, context: TrackingContext, source: str, name: str, los_only: bool) -> None:
+        self._source, self._name, self._los_only = source, name, los_only
+        self._last_state: dict[str, int] = {}
+
+    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        prefix = f"{self._source}:"
+        current = {name[len(prefix) :]: e for name, e in epoch.upstream.items() if name.startswith(prefix)}
+        if not current:
+            return {}
+        chosen = list(current.values())
+        if self._los_only:
+            sensed = dict(zip(map(str, epoch.measurements.uav), epoch.sensed_state, strict=True))
+            # A UAV not heard this epoch keeps the state it was last sensed in.
+            self._last_state.update(sensed)
+            los = [e for uav, e in current.items() if self._last_state.get(uav, Propagation.LOS) != Propagation.NLOS]
+            chosen = los or chosen
+        return {self._name: mean_estimate(epoch.time_s, chosen)}
+
+    def finish(self) -> dict[str, Track]:
+        return {}

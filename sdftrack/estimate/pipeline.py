@@ -1,0 +1,175 @@
+"""The estimation stage: methods chosen by validated name, run epoch by epoch in dependency order."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext
+from sdftrack.estimate.fusion import MeanFusion
+from sdftrack.estimate.windowed import WindowedSolverBank
+from sdftrack.measure.sensing import PowerSensor
+from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
+
+
+class UnknownMethodError(ValueError):
+    """A method name that sdftrack does not offer."""
+
+
+def _ekf(context: TrackingContext) -> Estimator:
+    from sdftrack.estimate.ekf import EkfBank
+
+    return EkfBank(context)
+
+
+def _graph(context: TrackingContext) -> Estimator:
+    from sdftrack.estimate.graph import GraphFusion
+
+    return GraphFusion(context)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One estimator in the pipeline: the method names it answers and what it needs before it."""
+
+    name: str
+    build: Callable[[TrackingContext], Estimator]
+    needs: tuple[str, ...]
+    produces: tuple[str, ...]
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("windowed", WindowedSolverBank, (), ("windowed",)),
+    Stage("ekf", _ekf, ("windowed",), ("ekf",)),
+    Stage("arithmetic", lambda c: MeanFusion(c, "windowed", "arithmetic", False), ("windowed",), ("arithmetic",)),
+    Stage("weighted", lambda c: MeanFusion(c, "windowed", "weighted", True), ("windowed",), ("weighted",)),
+    Stage("arithmetic_ekf", lambda c: MeanFusion(c, "ekf", "arithmetic_ekf", False), ("ekf",), ("arithmetic_ekf",)),
+    Stage("weighted_ekf", lambda c: MeanFusion(c, "ekf", "weighted_ekf", True), ("ekf",), ("weighted_ekf",)),
+    Stage("graph", _graph, ("windowed", "ekf", "arithmetic", "weighted"), ("graph", "smoother")),
+)
+
+#: Every method name a user may ask for, in report order.
+METHODS: tuple[str, ...] = (
+    "windowed", "ekf", "arithmetic", "weighted", "arithmetic_ekf", "weighted_ekf", "graph", "smoother",
+)  # fmt: skip
+
+
+def validate_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
+    """Expand ``all`` and check every name; raise :class:`UnknownMethodError` naming the bad one."""
+    names = [methods] if isinstance(methods, str) else list(methods)
+    if "all" in names:
+        return METHODS
+    for name in names:
+        if name not in METHODS:
+            raise UnknownMethodError(f"unknown method {name!r}: expected one of all, {', '.join(METHODS)}")
+    return tuple(dict.fromkeys(names))
+
+
+def _stages_for(methods: Sequence[str]) -> list[Stage]:
+    wanted = {m if m != "smoother" else "graph" for m in methods}
+    changed = True
+    while changed:
+        changed = False
+        for stage in STAGES:
+            if stage.name in wanted:
+                for need in stage.needs:
+                    if need not in wanted:
+                        wanted.add(need)
+                        changed = True
+    return [stage for stage in STAGES if stage.name in wanted]
+
+
+def _method_of(track_name: str) -> str:
+    return track_name.split(":", 1)[0]
+
+
+class Pipeline:
+    """Sensing, then every requested estimator (and what it needs), one epoch at a time.
+
+    Parameters
+    ----------
+    context : TrackingContext
+        Carrier, emitter altitude and estimator settings.
+    methods : sequence of str
+        Validated method names (see :func:`validate_methods`).
+    """
+
+    def __init__(self, context: TrackingContext, methods: Sequence[str]) -> None:
+        self.context = context
+        self.methods = validate_methods(methods)
+        self._stages = [(stage, stage.build(context)) for stage in _stages_for(self.methods)]
+        self._sensor = PowerSensor(context.spec.sensing)
+        self._reference_xy: NDArray[np.float64] | None = None
+        self._noise = context.spec.noise
+
+    def step(self, time_s: float, rows: MeasurementSet) -> tuple[dict[str, Estimate], NDArray[np.int64]]:
+        """Run one epoch; return the estimates of the requested methods and the sensed state per row."""
+        sensed = self._sense(rows)
+        sigma = np.where(
+            np.isfinite(rows.doppler_sigma_hz),
+            rows.doppler_sigma_hz,
+            np.where(sensed == Propagation.NLOS, self._noise.nlos_sigma_hz, self._noise.los_sigma_hz),
+        )
+        upstream: dict[str, Estimate] = {}
+        for _, estimator in self._stages:
+            upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream))))
+        windowed = [e.position_m for name, e in upstream.items() if name.startswith("windowed:")]
+        if windowed:
+            self._reference_xy = np.mean(windowed, axis=0)
+        return {name: e for name, e in upstream.items() if _method_of(name) in self.methods}, sensed
+
+    def _sense(self, rows: MeasurementSet) -> NDArray[np.int64]:
+        ranges = None
+        if self._reference_xy is not None:
+            emitter = np.array([*self._reference_xy, self.context.emitter_altitude_m])
+            ranges = np.linalg.norm(rows.position_m - emitter, axis=1)
+        sensed = self._sensor.update(rows.uav, rows.power_dbm, ranges)
+        # A receiver's own signal-based cue, where it reports one, takes precedence over power.
+        return np.where(rows.propagation_cue != PROPAGATION_UNKNOWN, rows.propagation_cue, sensed)
+
+    def finish(self) -> dict[str, Track]:
+        """Tracks that need the whole record (the batch smoother)."""
+        out: dict[str, Track] = {}
+        for _, estimator in self._stages:
+            out.update({k: v for k, v in estimator.finish().items() if _method_of(k) in self.methods})
+        return out
+
+
+@dataclass(frozen=True)
+class TrackingResult:
+    """Output of :func:`run_methods`.
+
+    Attributes
+    ----------
+    tracks : dict[str, Track]
+        One track per method name (``windowed:<uav>``, ``arithmetic``, ``graph``, ...).
+    measurements : MeasurementSet
+        The measurements in the order they were processed (time order).
+    sensed_state : ndarray (N,)
+        Sensed propagation state per processed measurement row.
+    """
+
+    tracks: dict[str, Track]
+    measurements: MeasurementSet
+    sensed_state: NDArray[np.int64]
+
+
+def run_methods(measurements: MeasurementSet, context: TrackingContext, methods: str | Sequence[str]) -> TrackingResult:
+    """Run the requested methods over a whole measurement batch, in time order."""
+    pipeline = Pipeline(context, validate_methods(methods))
+    collected: dict[str, list[Estimate]] = {}
+    sensed_parts, row_parts = [], []
+    for time_s, rows in measurements.epochs():
+        estimates, sensed = pipeline.step(time_s, rows)
+        for name, estimate in estimates.items():
+            collected.setdefault(name, []).append(estimate)
+        sensed_parts.append(sensed)
+        row_parts.append(rows)
+    tracks = {name: Track.from_estimates(name, items) for name, items in collected.items()}
+    tracks.update(pipeline.finish())
+    processed = MeasurementSet.concatenate(row_parts) if row_parts else measurements
+    sensed = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
+    return TrackingResult(tracks, processed, sensed)

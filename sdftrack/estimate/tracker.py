@@ -1,0 +1,150 @@
+"""The streaming tracker: feed measurements one at a time or in batches, ask for estimates at any time."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.pipeline import Pipeline, validate_methods
+from sdftrack.scenario.schema import EstimationSpec
+from sdftrack.types import Estimate, Measurement, MeasurementSet, Track
+
+
+def predict_constant_velocity(estimate: Estimate, time_s: float, accel_sigma: float) -> Estimate:
+    """An estimate moved to ``time_s`` under the nearly-constant-velocity model.
+
+    Estimates without a velocity (the windowed solver, the mean fusions) are
+    returned unchanged apart from their time.
+    """
+    dt = time_s - estimate.time_s
+    if dt == 0:
+        return estimate
+    state, covariance = estimate.state.copy(), estimate.covariance.copy()
+    if np.all(np.isfinite(state[2:])) and np.all(np.isfinite(covariance)):
+        transition = np.eye(4)
+        transition[0, 2] = transition[1, 3] = dt
+        q = accel_sigma**2
+        block = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        process = np.zeros((4, 4))
+        process[np.ix_([0, 2], [0, 2])] = block
+        process[np.ix_([1, 3], [1, 3])] = block
+        state = transition @ state
+        covariance = transition @ covariance @ transition.T + process
+    return Estimate(time_s, state, covariance, estimate.carrier_offset_hz, estimate.carrier_offset_std_hz)
+
+
+class Tracker:
+    """Online tracking of one emitter from a stream of DFS measurements.
+
+    Measurements may arrive slightly out of order across UAVs: an epoch is
+    processed once a measurement ``reorder_window_s`` later has arrived (or on
+    :meth:`flush`). A measurement for an epoch already processed is dropped and
+    counted in :attr:`late_measurements`.
+
+    Parameters
+    ----------
+    carrier_hz : float
+        Nominal carrier f0 [Hz].
+    methods : str or sequence of str
+        Methods to run (``"all"`` or names from :data:`~sdftrack.estimate.pipeline.METHODS`).
+    emitter_altitude_m : float
+        Height of the plane the emitter moves on [m].
+    settings : EstimationSpec, optional
+        Estimator settings (defaults as documented in docs/scenario.md).
+    interval_s : float
+        Nominal DFS interval [s].
+    reorder_window_s : float
+        How long to wait for the other UAVs' measurements of an epoch [s].
+    """
+
+    def __init__(
+        self,
+        carrier_hz: float,
+        *,
+        methods: str | Sequence[str] = "all",
+        emitter_altitude_m: float = 0.0,
+        settings: EstimationSpec | None = None,
+        interval_s: float = 1.0,
+        reorder_window_s: float = 2.0,
+    ) -> None:
+        if not carrier_hz > 0:
+            raise ValueError("carrier_hz must be > 0")
+        self.context = TrackingContext(carrier_hz, emitter_altitude_m, interval_s, settings or EstimationSpec())
+        self.methods = validate_methods(methods)
+        self._pipeline = Pipeline(self.context, self.methods)
+        self._reorder_window_s = reorder_window_s
+        self._pending: list[Measurement] = []
+        self._processed_until_s = -np.inf
+        self._latest_seen_s = -np.inf
+        self._estimates: dict[str, list[Estimate]] = {}
+        self._finished: dict[str, Track] | None = None
+        self.late_measurements = 0
+
+    def add(self, measurements: Measurement | MeasurementSet | Iterable[Measurement]) -> None:
+        """Feed one measurement, a batch, or any iterable of measurements."""
+        if self._finished is not None:
+            raise RuntimeError("the tracker has finished; make a new one for new measurements")
+        if isinstance(measurements, Measurement):
+            records = [measurements]
+        elif isinstance(measurements, MeasurementSet):
+            records = measurements.records()
+        else:
+            records = list(measurements)
+        for record in records:
+            if record.time_s <= self._processed_until_s:
+                self.late_measurements += 1
+                continue
+            self._pending.append(record)
+            self._latest_seen_s = max(self._latest_seen_s, record.time_s)
+        self._process_until(self._latest_seen_s - self._reorder_window_s)
+
+    def _process_until(self, time_s: float) -> None:
+        ready = [m for m in self._pending if m.time_s <= time_s]
+        if not ready:
+            return
+        self._pending = [m for m in self._pending if m.time_s > time_s]
+        for epoch_time, rows in MeasurementSet.from_records(ready).epochs():
+            estimates, _ = self._pipeline.step(epoch_time, rows)
+            for name, estimate in estimates.items():
+                self._estimates.setdefault(name, []).append(estimate)
+            self._processed_until_s = max(self._processed_until_s, epoch_time)
+
+    def flush(self) -> None:
+        """Process every buffered measurement now (no more are expected for those epochs)."""
+        self._process_until(np.inf)
+
+    def estimate(self, method: str = "graph", time_s: float | None = None) -> Estimate | None:
+        """The method's estimate at ``time_s`` (default: the latest processed epoch).
+
+        Measurements up to ``time_s`` are processed first. A request between
+        epochs is answered by moving the last earlier estimate forward with the
+        constant-velocity model (covariance grown accordingly).
+        """
+        if time_s is not None:
+            self._process_until(time_s)
+        history = self._estimates.get(method)
+        if not history:
+            return None
+        if time_s is None:
+            return history[-1]
+        times = np.array([e.time_s for e in history])
+        index = int(np.searchsorted(times, time_s, side="right")) - 1
+        if index < 0:
+            return None
+        return predict_constant_velocity(history[index], time_s, self.context.spec.accel_sigma)
+
+    @property
+    def method_names(self) -> list[str]:
+        """Track names that have produced estimates so far (``windowed:U1``, ``graph``, ...)."""
+        return list(self._estimates)
+
+    def finish(self) -> dict[str, Track]:
+        """Process everything, run the whole-record methods (the smoother), return every track."""
+        if self._finished is None:
+            self.flush()
+            tracks = {name: Track.from_estimates(name, items) for name, items in self._estimates.items()}
+            tracks.update(self._pipeline.finish())
+            self._finished = tracks
+        return self._finished

@@ -1,0 +1,316 @@
+"""The classic windowed SDF solver: the closed form of the SDF literature on the last DFSs, refined.
+
+For a receiver flying a straight line along x at speed v past a stationary
+emitter at cross-track distance rho (rho^2 = y^2 + z^2, z the known relative
+height), the normalised DFS F = f_D / f_Dmax is the cosine of the angle to the
+emitter, so ``B = F / sqrt(1 - F^2) = (x0 - x_uav) / rho``. Two instants give
+the paper's Eq. (1); written with B the relation ``x_uav = x0 - rho * B`` is a
+line, and every pair of instants in the window gives one closed-form solution
+(x0, rho). The solver takes the median over all well-conditioned pairs (a
+Theil-Sen fit of that line), places the two mirror candidates ``y = +-sqrt(rho^2
+- z^2)`` in the world, refines each by weighted nonlinear least squares on the
+UAV's reported positions and velocities (so turns inside the window work), and
+resolves the mirror ambiguity by misfit, then by continuity.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.doppler import SPEED_OF_LIGHT_MPS, doppler_gradients, doppler_shift_hz
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.types import Estimate, Track
+
+#: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
+MAX_NORMALISED_DOPPLER = 0.995
+#: Headings within this of the window's latest heading count as one straight leg [rad].
+STRAIGHT_TOLERANCE_RAD = np.radians(4.0)
+#: A mirror candidate is ruled out when its robust cost exceeds the other's by this much.
+AMBIGUITY_COST_MARGIN = 9.0
+#: Huber threshold of the refinement's reweighting [sigmas].
+HUBER_K = 2.0
+
+
+@dataclass(frozen=True)
+class Window:
+    """The DFSs of one UAV that one solve uses (arrays of length n)."""
+
+    time_s: NDArray[np.float64]
+    position_m: NDArray[np.float64]
+    velocity_mps: NDArray[np.float64]
+    doppler_hz: NDArray[np.float64]
+    sigma_hz: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A refined stationary-emitter fix: (x, y) [m], its 2x2 covariance, the robust cost, and the offset [Hz]."""
+
+    position_m: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    cost: float
+    carrier_offset_hz: float
+    carrier_offset_std_hz: float
+
+
+def closed_form_candidates(
+    window: Window, carrier_hz: float, emitter_altitude_m: float, min_pair_separation: int
+) -> list[NDArray[np.float64]]:
+    """The two mirror solutions of the closed form on the window's latest straight leg.
+
+    Returns an empty list when the window has no well-conditioned pair (no
+    curvature in the Doppler curve, or too short a straight leg).
+    """
+    velocity_xy = window.velocity_mps[:, :2]
+    heading = np.arctan2(velocity_xy[:, 0], velocity_xy[:, 1])
+    straight = np.abs((heading - heading[-1] + np.pi) % (2 * np.pi) - np.pi) < STRAIGHT_TOLERANCE_RAD
+    # Only the contiguous straight stretch that ends at the latest DFS.
+    first = len(straight) - np.argmin(straight[::-1]) if not straight.all() else 0
+    index = np.arange(first, len(straight))
+    if len(index) <= min_pair_separation:
+        return []
+    direction = np.array([np.sin(heading[-1]), np.cos(heading[-1])])
+    normal = np.array([direction[1], -direction[0]])  # to the right of the track
+    speed = float(np.mean(np.linalg.norm(velocity_xy[index], axis=1)))
+    origin = window.position_m[index[-1], :2]
+    along_m = (window.position_m[index, :2] - origin) @ direction
+    max_doppler = carrier_hz * speed / SPEED_OF_LIGHT_MPS
+    normalised = window.doppler_hz[index] / max_doppler
+    usable = np.abs(normalised) < MAX_NORMALISED_DOPPLER
+    cotangent = normalised / np.sqrt(np.clip(1 - normalised**2, 1e-12, None))
+    # Noise of B from the DFS noise: dB/dF = (1 - F^2)^(-3/2).
+    cotangent_sigma = window.sigma_hz[index] / max_doppler * np.clip(1 - normalised**2, 1e-6, None) ** -1.5
+    i, j = np.triu_indices(len(index), k=min_pair_separation)
+    keep = usable[i] & usable[j]
+    separation = np.abs(cotangent[i] - cotangent[j])
+    keep &= separation > 3 * np.hypot(cotangent_sigma[i], cotangent_sigma[j])
+    if keep.sum() < 3:
+        return []
+    i, j = i[keep], j[keep]
+    # Eq. (1) in terms of B = 1/A: x0 = x_i + rho B_i for both instants of the pair.
+    rho = (along_m[j] - along_m[i]) / (cotangent[i] - cotangent[j])
+    x0 = along_m[i] + rho * cotangent[i]
+    rho_m, x0_m = float(np.median(rho)), float(np.median(x0))
+    relative_height = emitter_altitude_m - float(np.mean(window.position_m[index, 2]))
+    if rho_m <= 0:
+        return []
+    cross_m = np.sqrt(max(rho_m**2 - relative_height**2, 0.0))
+    return [origin + x0_m * direction + side * cross_m * normal for side in (1.0, -1.0)]
+
+
+def refine(
+    position_m: NDArray[np.float64],
+    velocity_mps: NDArray[np.float64],
+    doppler_hz: NDArray[np.float64],
+    sigma_hz: NDArray[np.float64],
+    starts_xy: NDArray[np.float64],
+    carrier_hz: float,
+    emitter_altitude_m: float,
+    offset_prior_sigma_hz: float,
+    iterations: int = 10,
+) -> list[Solution | None]:
+    """Robust (Huber-reweighted) Gauss-Newton fits of a stationary emitter, a batch at once.
+
+    Parameters
+    ----------
+    position_m, velocity_mps : ndarray (B, n, 3)
+        Reported UAV positions [m] and velocities [m/s] of each window.
+    doppler_hz, sigma_hz : ndarray (B, n)
+        Measured DFSs and their assumed standard deviations [Hz].
+    starts_xy : ndarray (B, 2)
+        Start point of each fit [m].
+    offset_prior_sigma_hz : float
+        Prior std of a carrier offset fitted as a nuisance parameter [Hz]; 0: none.
+    """
+    with_offset = offset_prior_sigma_hz > 0
+    n_param = 3 if with_offset else 2
+    batch, n = doppler_hz.shape
+    estimate = np.zeros((batch, n_param))
+    estimate[:, :2] = starts_xy
+    prior_information = 1.0 / offset_prior_sigma_hz**2 if with_offset else 0.0
+    zero_velocity = np.zeros(3)
+    emitter = np.full((batch, n, 3), emitter_altitude_m)
+
+    def residual_of(params):
+        emitter[..., :2] = params[:, None, :2]
+        offset = params[:, 2:3] if with_offset else 0.0
+        predicted = doppler_shift_hz(emitter, zero_velocity, position_m, velocity_mps, carrier_hz, offset)
+        return (doppler_hz - predicted) / sigma_hz
+
+    def huber_weights(residual):
+        magnitude = np.abs(residual)
+        return np.where(magnitude <= HUBER_K, 1.0, HUBER_K / np.maximum(magnitude, 1e-12))
+
+    normal = np.tile(np.eye(n_param), (batch, 1, 1))
+    for _ in range(iterations):
+        residual = residual_of(estimate)
+        weights = huber_weights(residual)
+        d_position, _ = doppler_gradients(emitter, zero_velocity, position_m, velocity_mps, carrier_hz)
+        jacobian = np.empty((batch, n, n_param))
+        jacobian[..., :2] = d_position[..., :2]
+        if with_offset:
+            jacobian[..., 2] = 1.0
+        jacobian /= sigma_hz[..., None]
+        weighted = jacobian * weights[..., None]
+        normal = np.matmul(weighted.transpose(0, 2, 1), jacobian)
+        gradient = np.matmul(weighted.transpose(0, 2, 1), residual[..., None])[..., 0]
+        if with_offset:
+            normal[:, 2, 2] += prior_information
+            gradient[:, 2] -= prior_information * estimate[:, 2]
+        step = np.linalg.solve(normal + 1e-9 * np.eye(n_param), gradient[..., None])[..., 0]
+        # Limit a step to half the range so a fit cannot jump across the UAV's track.
+        range_m = np.linalg.norm(estimate[:, :2] - position_m[:, -1, :2], axis=1) + 1.0
+        step_m = np.linalg.norm(step[:, :2], axis=1)
+        estimate += np.minimum(1.0, 0.5 * range_m / np.maximum(step_m, 1e-12))[:, None] * step
+        if np.all(step_m < 0.05):
+            break
+    residual = residual_of(estimate)
+    magnitude = np.abs(residual)
+    weights = huber_weights(residual)
+    cost = 2 * np.sum(np.where(magnitude <= HUBER_K, 0.5 * residual**2, HUBER_K * magnitude - 0.5 * HUBER_K**2), 1)
+    # The emitter moves during the window: inflate by the misfit so the covariance is not optimistic.
+    inflation = np.maximum(1.0, np.sum(weights * residual**2, 1) / max(n - n_param, 1))
+    determinant = np.linalg.det(normal)
+    solutions: list[Solution | None] = []
+    for c in range(batch):
+        if not np.isfinite(determinant[c]) or determinant[c] <= 0:
+            solutions.append(None)
+            continue
+        covariance = np.linalg.inv(normal[c]) * inflation[c]
+        offset = (float(estimate[c, 2]), float(np.sqrt(covariance[2, 2]))) if with_offset else (np.nan, np.nan)
+        solutions.append(Solution(estimate[c, :2].copy(), covariance[:2, :2], float(cost[c]), *offset))
+    return solutions
+
+
+class WindowedSolver:
+    """Classic SDF for one UAV: a solve on its last ``window`` DFSs at every epoch.
+
+    The bank batches the refinements of all UAVs of an epoch: :meth:`add` buffers
+    a DFS and proposes start points, :meth:`conclude` picks among the refined fits.
+    """
+
+    def __init__(self, context: TrackingContext) -> None:
+        self._context = context
+        self._spec = context.spec.windowed
+        self._buffer: deque[tuple[float, NDArray, NDArray, float, float]] = deque(maxlen=self._spec.window)
+        self._previous: NDArray[np.float64] | None = None
+        self.last: Estimate | None = None
+        self.last_heard_s = -np.inf
+
+    def add(self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float) -> list[NDArray]:
+        """Buffer one DFS; return the start points of this epoch's solve (empty: no solve)."""
+        self.last_heard_s = time_s
+        self._buffer.append(
+            (time_s, np.asarray(position_m, float), np.asarray(velocity_mps, float), doppler_hz, sigma_hz)
+        )
+        if len(self._buffer) < self._spec.window:
+            return []
+        window = self.window()
+        starts = closed_form_candidates(
+            window, self._context.carrier_hz, self._context.emitter_altitude_m, self._spec.min_pair_separation
+        )
+        if not starts and self._previous is not None:
+            # A turn inside the window leaves no straight pair: start from the last fix and its
+            # mirrors about the tracks at both ends of the window.
+            starts = [self._previous, _mirror(self._previous, window, 0), _mirror(self._previous, window, -1)]
+        return starts
+
+    def conclude(self, time_s: float, solutions: list[Solution | None]) -> Estimate | None:
+        """Choose among the refined fits; return the UAV's current estimate (the last fix if none is valid)."""
+        window = self.window()
+        valid = sorted((s for s in solutions if s is not None and self._plausible(s, window)), key=lambda s: s.cost)
+        if valid:
+            best = valid[0]
+            ambiguous = len(valid) > 1 and valid[1].cost - best.cost < AMBIGUITY_COST_MARGIN
+            if ambiguous and self._previous is not None:
+                # The window cannot tell the mirrors apart: keep to the side of the previous fix.
+                best = min(valid, key=lambda s: float(np.linalg.norm(s.position_m - self._previous)))
+            self._previous = best.position_m
+            covariance = np.full((4, 4), np.nan)
+            covariance[:2, :2] = best.covariance
+            state = np.array([*best.position_m, np.nan, np.nan])
+            self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, best.carrier_offset_std_hz)
+        elif self.last is not None:
+            # Hold the last fix: the UAV's current position estimate until the next valid solve.
+            last = self.last
+            self.last = Estimate(
+                time_s, last.state, last.covariance, last.carrier_offset_hz, last.carrier_offset_std_hz
+            )
+        return self.last
+
+    def window(self) -> Window:
+        time_s, position, velocity, doppler, sigma = zip(*self._buffer, strict=True)
+        return Window(np.array(time_s), np.array(position), np.array(velocity), np.array(doppler), np.array(sigma))
+
+    def _plausible(self, solution: Solution, window: Window) -> bool:
+        range_m = float(np.linalg.norm(solution.position_m - window.position_m[-1, :2]))
+        std_m = float(np.sqrt(max(np.trace(solution.covariance), 0.0)))
+        return np.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
+
+
+def _mirror(point_xy: NDArray[np.float64], window: Window, sample: int) -> NDArray[np.float64]:
+    """Reflection of a point about the UAV's track line at one sample of the window."""
+    origin = window.position_m[sample, :2]
+    velocity = window.velocity_mps[sample, :2]
+    direction = velocity / max(float(np.linalg.norm(velocity)), 1e-12)
+    relative = point_xy - origin
+    return origin + 2 * (relative @ direction) * direction - relative
+
+
+class WindowedSolverBank:
+    """The windowed SDF solver for every UAV: estimates ``windowed:<uav>``.
+
+    The refinements of all UAVs of one epoch run as one numpy batch.
+    """
+
+    def __init__(self, context: TrackingContext) -> None:
+        self._context = context
+        self._solvers: dict[str, WindowedSolver] = {}
+
+    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        rows = epoch.measurements
+        proposals: list[tuple[str, WindowedSolver, list[NDArray]]] = []
+        for i in range(len(rows)):
+            uav = str(rows.uav[i])
+            solver = self._solvers.setdefault(uav, WindowedSolver(self._context))
+            starts = solver.add(
+                epoch.time_s,
+                rows.position_m[i],
+                rows.velocity_mps[i],
+                float(rows.doppler_hz[i]),
+                float(epoch.sigma_hz[i]),
+            )
+            proposals.append((uav, solver, starts))
+        batch = [(solver.window(), start) for _, solver, starts in proposals for start in starts]
+        solutions = iter(self._refine(batch) if batch else [])
+        for _, solver, starts in proposals:
+            solver.conclude(epoch.time_s, [next(solutions) for _ in starts])
+        # Every UAV heard within the last window keeps its current fix, so an epoch that
+        # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
+        horizon_s = self._context.spec.windowed.window * self._context.interval_s
+        out: dict[str, Estimate] = {}
+        for uav, solver in self._solvers.items():
+            last = solver.last
+            if last is not None and epoch.time_s - solver.last_heard_s <= horizon_s:
+                out[f"windowed:{uav}"] = last if last.time_s == epoch.time_s else replace(last, time_s=epoch.time_s)
+        return out
+
+    def _refine(self, batch: list[tuple[Window, NDArray]]) -> list[Solution | None]:
+        context = self._context
+        return refine(
+            np.array([w.position_m for w, _ in batch]),
+            np.array([w.velocity_mps for w, _ in batch]),
+            np.array([w.doppler_hz for w, _ in batch]),
+            np.array([w.sigma_hz for w, _ in batch]),
+            np.array([start for _, start in batch]),
+            context.carrier_hz,
+            context.emitter_altitude_m,
+            context.spec.carrier_offset_sigma_hz,
+        )
+
+    def finish(self) -> dict[str, Track]:
+        return {}

@@ -1,0 +1,78 @@
+"""Spectrum sensing shared by the UAVs: which paths are LOS/OLOS and which NLOS, from received power.
+
+The cue needs no known transmit power. In free space the received power falls
+as 20 log10(range), so the range-normalised power ``q = P + 20 log10(r)``
+(r predicted from the current position estimate) sits in one upper cluster for
+every UAV in LOS/OLOS, whatever its distance; an NLOS path loses tens of dB
+more. The LOS level is a high quantile of all the normalised powers the UAVs
+have shared so far; a UAV whose (median-smoothed) ``q`` falls more than
+``margin_db`` below it is judged NLOS, with ``hysteresis_db`` around the
+threshold. Until the history has spread over more than the margin, no LOS
+cluster has been seen and every UAV is judged LOS/OLOS: the LOS-weighted mean
+is then the arithmetic mean, which is the founding paper's rule for the
+all-NLOS case.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict, deque
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.scenario.schema import SensingSpec
+from sdftrack.types import PROPAGATION_UNKNOWN, Propagation
+
+#: Range assumed before any position estimate exists [m]; only shifts q by a constant.
+DEFAULT_RANGE_M = 2000.0
+
+
+def normalised_power_db(power_dbm: NDArray[np.float64], range_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Range-normalised received power ``P + 20 log10(r)`` [dB(mW m^2)]."""
+    return power_dbm + 20 * np.log10(np.maximum(range_m, 1.0))
+
+
+class PowerSensor:
+    """Causal LOS/NLOS judgement per UAV from the received powers all UAVs share."""
+
+    def __init__(self, spec: SensingSpec) -> None:
+        self._spec = spec
+        self._recent: dict[str, deque[float]] = defaultdict(lambda: deque(maxlen=spec.smoothing))
+        self._history: list[float] = []
+        self._state: dict[str, int] = {}
+
+    def update(
+        self, uav: NDArray[np.str_], power_dbm: NDArray[np.float64], range_m: NDArray[np.float64] | None
+    ) -> NDArray[np.int64]:
+        """Judge one epoch's rows; ``range_m`` predicted per row (None: no estimate yet).
+
+        Returns the sensed :class:`~sdftrack.types.Propagation` per row
+        (``OLOS`` is reported as ``LOS``: power cannot tell them apart), or
+        ``-1`` where the row has no power.
+        """
+        spec = self._spec
+        ranges = np.full(len(uav), DEFAULT_RANGE_M) if range_m is None else np.asarray(range_m, float)
+        level = normalised_power_db(np.asarray(power_dbm, float), ranges)
+        smoothed = np.full(len(uav), np.nan)
+        for i, (name, value) in enumerate(zip(uav, level, strict=True)):
+            if np.isfinite(value):
+                self._recent[str(name)].append(float(value))
+                smoothed[i] = float(np.median(self._recent[str(name)]))
+        self._history.extend(smoothed[np.isfinite(smoothed)].tolist())
+        states = np.full(len(uav), PROPAGATION_UNKNOWN, dtype=np.int64)
+        if not self._history:
+            return states
+        history = np.asarray(self._history)
+        los_level = float(np.quantile(history, spec.reference_quantile))
+        calibrated = los_level - float(history.min()) > spec.margin_db
+        for i, name in enumerate(map(str, uav)):
+            if not np.isfinite(smoothed[i]):
+                continue
+            if not calibrated:
+                states[i] = Propagation.LOS
+                continue
+            previous = self._state.get(name, Propagation.LOS)
+            shift = spec.hysteresis_db / 2 if previous == Propagation.LOS else -spec.hysteresis_db / 2
+            states[i] = Propagation.NLOS if smoothed[i] < los_level - spec.margin_db - shift else Propagation.LOS
+            self._state[name] = int(states[i])
+        return states

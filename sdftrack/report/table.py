@@ -1,0 +1,39 @@
+"""The error table of an evaluation, as rich renders it in the terminal."""
+
+from __future__ import annotations
+
+from rich.table import Table
+
+
+def _metres(value: float | None) -> str:
+    return "-" if value is None or value != value else f"{value:,.1f}"
+
+
+def error_table(summary: dict, title: str | None = None) -> Table:
+    """Every method's mean and RMS error, its ratio to the PCRLB and its 2-sigma coverage.
+
+    Parameters
+    ----------
+    summary : dict
+        :meth:`~sdftrack.evaluate.runner.EvaluationResult.summary` output.
+    """
+    table = Table(title=title or f"{summary['scenario']['name']}: {summary['runs']} run(s)")
+    table.add_column("method")
+    table.add_column("mean error [m]", justify="right")
+    table.add_column("RMSE [m]", justify="right")
+    table.add_column("RMSE / bound", justify="right")
+    table.add_column("in 2σ", justify="right")
+    table.add_column("coverage", justify="right")
+    for name, entry in summary["methods"].items():
+        ratio = entry.get("rmse_over_bound")
+        inside = entry.get("inside_two_sigma")
+        table.add_row(
+            name,
+            _metres(entry["mean_error_m"]),
+            _metres(entry["rmse_m"]),
+            "-" if ratio is None or ratio != ratio else f"{ratio:.2f}",
+            "-" if inside is None else f"{100 * inside:.0f}%",
+            f"{100 * entry['coverage']:.0f}%",
+        )
+    table.add_row("bound (PCRLB)", _metres(summary["pcrlb_mean_m"]), _metres(summary["pcrlb_rms_m"]), "1.00", "", "")
+    return table

@@ -1,0 +1,112 @@
+"""Loading scenario files: YAML through ``yaml.safe_load``, validated by the schema."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from sdftrack.scenario.schema import Scenario
+
+
+class ScenarioError(Exception):
+    """A scenario file that cannot be used; ``str()`` is one message per problem, with the field's path."""
+
+    def __init__(self, source: str, problems: list[str]) -> None:
+        self.source = source
+        self.problems = problems
+        super().__init__(f"{source}: " + "; ".join(problems) if len(problems) == 1 else source)
+
+    def __str__(self) -> str:
+        if len(self.problems) == 1:
+            return f"{self.source}: {self.problems[0]}"
+        return f"{self.source}:\n" + "\n".join(f"  {p}" for p in self.problems)
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    path = ""
+    for part in loc:
+        if isinstance(part, int):
+            path += f"[{part}]"
+        elif re.fullmatch(r"[a-z_][a-z0-9_]*", str(part)):
+            path += ("." if path else "") + str(part)
+        # Anything else is pydantic's name of a union member: not part of the YAML path.
+    return path
+
+
+_MESSAGES = {
+    "greater_than": "must be > {gt}",
+    "greater_than_equal": "must be >= {ge}",
+    "less_than": "must be < {lt}",
+    "less_than_equal": "must be <= {le}",
+    "missing": "required field is missing",
+    "extra_forbidden": "unknown field",
+    "literal_error": "must be one of {expected}",
+    "too_short": "needs at least {min_length} items",
+    "float_parsing": "expected a number",
+    "float_type": "expected a number",
+    "int_parsing": "expected a whole number",
+    "int_type": "expected a whole number",
+    "int_from_float": "expected a whole number",
+    "string_type": "expected text",
+    "bool_parsing": "expected true or false",
+    "list_type": "expected a list",
+    "tuple_type": "expected a list",
+    "model_type": "expected a mapping of fields",
+    "dict_type": "expected a mapping of fields",
+}
+
+
+def format_validation_error(error: ValidationError) -> list[str]:
+    """One ``path: what was expected`` line per problem (union alternatives folded)."""
+    problems: dict[str, str] = {}
+    for item in error.errors(include_url=False):
+        path = _field_path(tuple(item["loc"]))
+        template = _MESSAGES.get(item["type"])
+        message = template.format(**item.get("ctx", {})) if template else item["msg"]
+        if item["type"] == "value_error":
+            message = str(item.get("ctx", {}).get("error", item["msg"]))
+        if (
+            item["type"] not in ("missing", "extra_forbidden")
+            and "input" in item
+            and not isinstance(item["input"], dict | list)
+        ):
+            message += f", got {item['input']!r}"
+        # A union reports every alternative; the first problem at a path is the useful one.
+        problems.setdefault(path or "(top level)", message)
+    return [f"{path}: {message}" for path, message in problems.items()]
+
+
+def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
+    """Validate a parsed scenario mapping; raise :class:`ScenarioError` naming each bad field."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, ["expected a mapping of scenario fields at the top level"])
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as error:
+        raise ScenarioError(source, format_validation_error(error)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file.
+
+    Raises
+    ------
+    ScenarioError
+        When the file is missing, not YAML, or a field is wrong or missing.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ScenarioError(str(path), [f"cannot read the file ({error.strerror})"]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise ScenarioError(str(path), [f"{where}not valid YAML ({getattr(error, 'problem', error)})"]) from None
+    return scenario_from_dict(data, str(path))
