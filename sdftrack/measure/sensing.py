@@ -4,8 +4,9 @@ The cue needs no known transmit power. In free space the received power falls
 as 20 log10(range), so the range-normalised power ``q = P + 20 log10(r)``
 (r predicted from the current position estimate) sits in one upper cluster for
 every UAV in LOS/OLOS, whatever its distance; an NLOS path loses tens of dB
-more. The LOS level is a high quantile of all the normalised powers the UAVs
-have shared so far; a UAV whose (median-smoothed) ``q`` falls more than
+more. The LOS level is the median of the upper cluster (the values within the
+margin of the k-th largest) of all the normalised powers the UAVs have
+shared so far; a UAV whose (median-smoothed) ``q`` falls more than
 ``margin_db`` below it is judged NLOS, with ``hysteresis_db`` around the
 threshold. Until the history has spread over more than the margin, no LOS
 cluster has been seen and every UAV is judged LOS/OLOS: the LOS-weighted mean
@@ -63,7 +64,12 @@ class PowerSensor:
         if not self._history:
             return states
         history = np.asarray(self._history)
-        los_level = float(np.quantile(history, spec.reference_quantile))
+        # The k-th largest value: the LOS cluster is found as soon as k LOS powers were shared,
+        # however many NLOS ones came before, and a single lucky fade-free value does not set it.
+        rank = min(spec.reference_rank, len(history))
+        top = float(np.partition(history, len(history) - rank)[len(history) - rank])
+        # The LOS level is the median of the upper cluster, robust to the tail of lucky values.
+        los_level = float(np.median(history[history >= top - spec.margin_db]))
         calibrated = los_level - float(history.min()) > spec.margin_db
         for i, name in enumerate(map(str, uav)):
             if not np.isfinite(smoothed[i]):

@@ -187,8 +187,8 @@ class SensingSpec(Strict):
     )
     hysteresis_db: float = Field(3.0, ge=0, description="Hysteresis around the threshold [dB].")
     smoothing: int = Field(3, ge=1, description="Median over this many past epochs of the normalised power [-].")
-    reference_quantile: float = Field(
-        0.9, gt=0, le=1, description="Quantile of the normalised powers seen so far that sets the LOS level [-]."
+    reference_rank: int = Field(
+        5, ge=1, description="The k-th largest normalised power seen so far sets the LOS level [-]."
     )
 
 
@@ -203,7 +203,7 @@ class WindowedSpec(Strict):
     window: int = Field(20, ge=4, description="Number of most recent DFSs per solve [-].")
     min_pair_separation: int = Field(5, ge=1, description="Smallest index gap of a closed-form pair [-].")
     max_position_std_m: float = Field(
-        3000.0, gt=0, description="A solve whose position std exceeds this is reported as no estimate [m]."
+        1000.0, gt=0, description="A solve whose position std exceeds this is reported as no estimate [m]."
     )
     max_range_m: float = Field(20000.0, gt=0, description="Solutions farther than this from the UAV are rejected [m].")
 
@@ -292,6 +292,14 @@ class GraphSpec(Strict):
     )
     init_min_epochs: int = Field(
         10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
+    )
+    init_max_position_std_m: float = Field(
+        300.0,
+        gt=0,
+        description="The graph initialises once the multi-start fit's worst-direction position std is below this [m].",
+    )
+    init_grid_points: int = Field(
+        144, ge=0, description="Grid starts added to the upstream estimates in the multi-start fit [-]."
     )
     init_position_std_floor_m: float = Field(
         200.0, gt=0, description="Smallest position std of the initial prior from the upstream estimates [m]."
