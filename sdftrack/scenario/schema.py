@@ -48,14 +48,18 @@ class CarrierOffset(Strict):
 
 class Emitter(Strict):
     altitude_m: float = Field(1.5, description="Antenna height of the emitter above the ground plane z = 0 [m].")
-    position_m: XY | None = Field(None, description="Position of a stationary emitter [m]; give this or `route`.")
-    route: Route | None = Field(None, description="Street route of a moving emitter; give this or `position_m`.")
+    position_m: XY | None = Field(
+        None, description="Position of a stationary emitter [m]; give this, `route`, or a `city.route`."
+    )
+    route: Route | None = Field(
+        None, description="Street route of a moving emitter as waypoints; give this, `position_m`, or a `city.route`."
+    )
     carrier_offset: CarrierOffset = Field(default_factory=CarrierOffset, description="Transmitter carrier error.")
 
     @model_validator(mode="after")
     def _one_motion(self) -> Emitter:
-        if (self.position_m is None) == (self.route is None):
-            raise ValueError("give exactly one of `position_m` (stationary) or `route` (moving)")
+        if self.position_m is not None and self.route is not None:
+            raise ValueError("give only one of `position_m` (stationary) or `route` (moving)")
         return self
 
 
@@ -358,4 +362,9 @@ class Scenario(Strict):
             raise ValueError("a UAV fleet has no schedules: use propagation.model 'markov' or 'city'")
         if self.propagation.model == "city" and self.city is None:
             raise ValueError("propagation.model 'city' needs a `city` section")
+        city_route = self.city is not None and self.city.route is not None
+        if self.emitter.position_m is None and self.emitter.route is None and not city_route:
+            raise ValueError("emitter: give one of `position_m` (stationary), `route` (moving), or a `city.route`")
+        if city_route and (self.emitter.position_m is not None or self.emitter.route is not None):
+            raise ValueError("emitter: `city.route` drives the emitter; remove `emitter.position_m`/`emitter.route`")
         return self
