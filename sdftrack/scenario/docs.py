@@ -1,0 +1,93 @@
+"""Generate docs/scenario.md from the schema: every field with its type, default and meaning.
+
+Run ``python -m sdftrack.scenario.docs > docs/scenario.md``; a test checks the file is current.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+
+from pydantic import BaseModel
+from pydantic_core import PydanticUndefined
+
+from sdftrack.scenario.schema import Scenario
+
+
+def _models_in(annotation) -> list[type[BaseModel]]:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    found = []
+    for arg in typing.get_args(annotation):
+        found.extend(_models_in(arg))
+    return found
+
+
+def _type_name(annotation) -> str:
+    origin = typing.get_origin(annotation)
+    if origin is typing.Literal:
+        return " \\| ".join(f"`{a}`" for a in typing.get_args(annotation))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(annotation) if a is not type(None)) + " (optional)" * (
+            type(None) in typing.get_args(annotation)
+        )
+    if origin is typing.Annotated:
+        return _type_name(typing.get_args(annotation)[0])
+    if origin in (list, tuple):
+        args = [a for a in typing.get_args(annotation) if a is not Ellipsis]
+        inner = ", ".join(_type_name(a) for a in args)
+        return f"list of {inner}" if origin is list else f"({inner})"
+    if isinstance(annotation, type):
+        return annotation.__name__
+    return str(annotation)
+
+
+def _default(field) -> str:
+    if field.default is PydanticUndefined and field.default_factory is None:
+        return "**required**"
+    if field.default_factory is not None:
+        value = field.default_factory()
+        return "see below" if isinstance(value, BaseModel) else f"`{value!r}`"
+    return f"`{field.default!r}`"
+
+
+def field_rows(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str, str, str]]:
+    """``(path, type, default, meaning)`` for every field, nested models expanded after their parent."""
+    rows = []
+    for name, field in model.model_fields.items():
+        path = f"{prefix}{name}"
+        rows.append((path, _type_name(field.annotation), _default(field), (field.description or "").replace("|", "\\|")))
+        for sub in _models_in(field.annotation):
+            is_list = typing.get_origin(field.annotation) is list or any(
+                typing.get_origin(a) is list for a in typing.get_args(field.annotation)
+            )
+            rows.extend(field_rows(sub, f"{path}[i]." if is_list and sub.__name__ != "UAVFleet" else f"{path}."))
+    return rows
+
+
+def render() -> str:
+    lines = [
+        "# Scenario files",
+        "",
+        "A scenario is a YAML file read with `yaml.safe_load` and validated by the schema in",
+        "`sdftrack/scenario/schema.py`. Coordinates are local ENU (x east, y north, z up) in metres;",
+        "headings are degrees clockwise from north. A wrong or missing field stops `sdftrack` with exit",
+        "status 2 and one line per problem naming the field's path, e.g. `uavs[2].speed_mps: must be > 0`.",
+        "",
+        "`uavs` is either a list of UAVs (paths `uavs[i].…`) or a fleet launched from one point",
+        "(paths `uavs.…`, e.g. `uavs.count`). This page is generated: `python -m sdftrack.scenario.docs`.",
+        "",
+        "| field | type | default | meaning [unit] |",
+        "| --- | --- | --- | --- |",
+    ]
+    seen = set()
+    for path, type_name, default, meaning in field_rows(Scenario):
+        if path in seen:
+            continue
+        seen.add(path)
+        lines.append(f"| `{path}` | {type_name} | {default} | {meaning} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(render(), end="")
