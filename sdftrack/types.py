@@ -47,6 +47,8 @@ class Measurement:
         Received power in the emitter's channel [dBm]; NaN when not measured.
     doppler_sigma_hz : float
         Standard deviation the receiver reports for this DFS [Hz]; NaN when none.
+    propagation_cue : int
+        Propagation state from the receiver's own signal analysis, -1 when none.
     """
 
     time_s: float
@@ -56,6 +58,7 @@ class Measurement:
     doppler_hz: float
     power_dbm: float = float("nan")
     doppler_sigma_hz: float = float("nan")
+    propagation_cue: int = PROPAGATION_UNKNOWN
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,7 @@ class MeasurementSet:
             doppler_hz=np.array([r.doppler_hz for r in records], float),
             power_dbm=np.array([r.power_dbm for r in records], float),
             doppler_sigma_hz=np.array([r.doppler_sigma_hz for r in records], float),
+            propagation_cue=np.array([r.propagation_cue for r in records], dtype=np.int64),
         )
 
     @classmethod
@@ -135,6 +139,7 @@ class MeasurementSet:
                 float(self.doppler_hz[i]),
                 float(self.power_dbm[i]),
                 float(self.doppler_sigma_hz[i]),
+                int(self.propagation_cue[i]),
             )
             for i in range(len(self))
         ]

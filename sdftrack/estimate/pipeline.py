@@ -60,6 +60,8 @@ METHODS: tuple[str, ...] = (
 def validate_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
     """Expand ``all`` and check every name; raise :class:`UnknownMethodError` naming the bad one."""
     names = [methods] if isinstance(methods, str) else list(methods)
+    if not names or not all(names):
+        raise UnknownMethodError(f"no method given: expected all or one of {', '.join(METHODS)}")
     if "all" in names:
         return METHODS
     for name in names:

@@ -33,8 +33,9 @@ def propagation_timeline(result: EvaluationResult, path: Path) -> None:
         for state, colour in _STATE_COLOURS.items():
             mask = states == state
             ax.scatter(truth.time_s[mask], np.full(mask.sum(), row), c=colour, marker="|", s=120, label=state.name)
-    handles = {h.get_label(): h for h in ax.collections}
-    ax.legend(handles.values(), handles.keys(), loc="upper right", ncol=3, fontsize=8)
+    handles = {h.get_label(): h for h in ax.collections if h.get_offsets().size}
+    if handles:
+        ax.legend(handles.values(), handles.keys(), loc="upper right", ncol=3, fontsize=8)
     ax.set_yticks(range(len(uavs)), uavs)
     ax.set_xlabel("time [s]")
     ax.set_title("Propagation state per UAV")
@@ -92,10 +93,12 @@ def fusion_errors(result: EvaluationResult, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(9, 4.5))
     if windowed:
         per_uav = np.array([result.rms_error_m(n) for n in windowed])
-        with np.errstate(all="ignore"):
-            ax.fill_between(
-                result.time_s, np.nanmin(per_uav, 0), np.nanmax(per_uav, 0), color="0.85", label="single UAVs (min-max)"
-            )
+        finite = np.isfinite(per_uav)
+        covered = finite.any(axis=0)
+        # Epochs where no UAV has a fix yet stay blank rather than warn.
+        low = np.where(covered, np.where(finite, per_uav, np.inf).min(axis=0), np.nan)
+        high = np.where(covered, np.where(finite, per_uav, -np.inf).max(axis=0), np.nan)
+        ax.fill_between(result.time_s, low, high, where=covered, color="0.85", label="single UAVs (min-max)")
     for name in (n for n in result.track_names if ":" not in n):
         ax.plot(result.time_s, result.rms_error_m(name), lw=1.2, label=name)
     bound = result.bound_m

@@ -23,14 +23,25 @@ def _models_in(annotation) -> list[type[BaseModel]]:
     return found
 
 
+def _listed_models(annotation, inside_list: bool = False) -> set[type[BaseModel]]:
+    """The models that appear as list items in an annotation."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return {annotation} if inside_list else set()
+    is_list = typing.get_origin(annotation) is list
+    found: set[type[BaseModel]] = set()
+    for arg in typing.get_args(annotation):
+        found |= _listed_models(arg, inside_list or is_list)
+    return found
+
+
 def _type_name(annotation) -> str:
     origin = typing.get_origin(annotation)
     if origin is typing.Literal:
         return " \\| ".join(f"`{a}`" for a in typing.get_args(annotation))
     if origin in (typing.Union, types.UnionType):
-        return " or ".join(_type_name(a) for a in typing.get_args(annotation) if a is not type(None)) + " (optional)" * (
-            type(None) in typing.get_args(annotation)
-        )
+        return " or ".join(
+            _type_name(a) for a in typing.get_args(annotation) if a is not type(None)
+        ) + " (optional)" * (type(None) in typing.get_args(annotation))
     if origin is typing.Annotated:
         return _type_name(typing.get_args(annotation)[0])
     if origin in (list, tuple):
@@ -56,12 +67,12 @@ def field_rows(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str,
     rows = []
     for name, field in model.model_fields.items():
         path = f"{prefix}{name}"
-        rows.append((path, _type_name(field.annotation), _default(field), (field.description or "").replace("|", "\\|")))
+        rows.append(
+            (path, _type_name(field.annotation), _default(field), (field.description or "").replace("|", "\\|"))
+        )
         for sub in _models_in(field.annotation):
-            is_list = typing.get_origin(field.annotation) is list or any(
-                typing.get_origin(a) is list for a in typing.get_args(field.annotation)
-            )
-            rows.extend(field_rows(sub, f"{path}[i]." if is_list and sub.__name__ != "UAVFleet" else f"{path}."))
+            listed = sub in _listed_models(field.annotation)
+            rows.extend(field_rows(sub, f"{path}[i]." if listed else f"{path}."))
     return rows
 
 

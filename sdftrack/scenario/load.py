@@ -46,6 +46,8 @@ _MESSAGES = {
     "extra_forbidden": "unknown field",
     "literal_error": "must be one of {expected}",
     "too_short": "needs at least {min_length} items",
+    "too_long": "takes at most {max_length} items",
+    "finite_number": "must be a finite number",
     "float_parsing": "expected a number",
     "float_type": "expected a number",
     "int_parsing": "expected a whole number",

@@ -1,0 +1,224 @@
+"""Power-based LOS/NLOS sensing and the paper's two mean fusions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.fusion import MeanFusion, mean_estimate
+from sdftrack.measure.sensing import PowerSensor, normalised_power_db
+from sdftrack.scenario.schema import EstimationSpec, SensingSpec
+from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation
+
+LOS, NLOS = int(Propagation.LOS), int(Propagation.NLOS)
+#: Range-normalised LOS level of the test emitter, P + 20 log10(r) [dB].
+LEVEL_DB = 10.0
+
+
+def power_at(range_m, excess_db=0.0, noise_db=0.0):
+    """Free-space power at a range, minus an excess loss, plus shadowing [dBm]."""
+    return LEVEL_DB - 20 * np.log10(np.asarray(range_m, float)) - excess_db + noise_db
+
+
+# --- PowerSensor --------------------------------------------------------------------------
+
+
+def test_normalised_power():
+    np.testing.assert_allclose(normalised_power_db(np.array([-50.0, -70.0]), np.array([100.0, 1000.0])), [-10, -10])
+    # Ranges below 1 m are clipped.
+    assert normalised_power_db(np.array([-50.0]), np.array([0.01]))[0] == -50.0
+
+
+def test_los_and_nlos_25_db_apart_are_classified_once_both_seen():
+    rng = np.random.default_rng(0)
+    sensor = PowerSensor(SensingSpec())
+    uavs = np.array(["A", "B", "C"])
+    ranges = np.array([1000.0, 5000.0, 1500.0])  # B is 14 dB weaker than A in raw power, but LOS too
+    expected = np.array([LOS, LOS, NLOS])
+    for epoch in range(60):
+        power = power_at(ranges, excess_db=np.array([0.0, 0.0, 25.0]), noise_db=rng.normal(0, 2.0, 3))
+        states = sensor.update(uavs, power, ranges)
+        if epoch >= 3:  # five LOS values shared: the LOS level is known
+            np.testing.assert_array_equal(states, expected, err_msg=f"epoch {epoch}")
+
+
+def test_nlos_seen_alone_first_is_judged_los_until_a_los_uav_appears():
+    """With no LOS cluster in view, every UAV is LOS (the founding paper's all-NLOS rule)."""
+    rng = np.random.default_rng(1)
+    sensor = PowerSensor(SensingSpec())
+    for _ in range(40):
+        states = sensor.update(np.array(["C"]), power_at([1500.0], 25.0, rng.normal(0, 2.0, 1)), np.array([1500.0]))
+        assert states.tolist() == [LOS]
+    # A LOS UAV joins: as soon as it has shared `reference_rank` values, C is judged NLOS.
+    history = []
+    for _ in range(15):
+        power = power_at([1500.0, 800.0], [25.0, 0.0], rng.normal(0, 2.0, 2))
+        history.append(sensor.update(np.array(["C", "A"]), power, np.array([1500.0, 800.0])).tolist())
+    assert all(h == [NLOS, LOS] for h in history[5:])
+
+
+def test_hysteresis():
+    spec = SensingSpec(margin_db=12.0, hysteresis_db=3.0, smoothing=1)
+    sensor = PowerSensor(spec)
+    reference = np.array(["R"])
+
+    def judge(offset_db):
+        # The reference UAV keeps the LOS level at LEVEL_DB; X is `offset_db` below it.
+        sensor.update(reference, np.array([LEVEL_DB]), np.array([1.0]))
+        return int(sensor.update(np.array(["X"]), np.array([LEVEL_DB - offset_db]), np.array([1.0]))[0])
+
+    for _ in range(10):
+        assert judge(0.0) == LOS
+    # Going down: NLOS only below level - margin - hysteresis/2 = level - 13.5 dB.
+    assert judge(12.5) == LOS
+    assert judge(13.0) == LOS
+    assert judge(14.0) == NLOS
+    # Coming back: LOS only above level - margin + hysteresis/2 = level - 10.5 dB.
+    assert judge(12.5) == NLOS
+    assert judge(11.0) == NLOS
+    assert judge(10.0) == LOS
+    assert judge(12.5) == LOS
+
+    # Without hysteresis, the threshold is level - margin in both directions.
+    plain = PowerSensor(SensingSpec(margin_db=12.0, hysteresis_db=0.0, smoothing=1))
+    for _ in range(10):
+        plain.update(reference, np.array([LEVEL_DB]), np.array([1.0]))
+    assert plain.update(np.array(["X"]), np.array([LEVEL_DB - 12.5]), np.array([1.0]))[0] == NLOS
+    assert plain.update(np.array(["X"]), np.array([LEVEL_DB - 11.5]), np.array([1.0]))[0] == LOS
+
+
+def test_a_single_fade_is_smoothed_out():
+    sensor = PowerSensor(SensingSpec(smoothing=3))
+    uavs = np.array(["R", "X"])
+    for _ in range(10):
+        assert sensor.update(uavs, np.array([LEVEL_DB, LEVEL_DB]), np.ones(2)).tolist() == [LOS, LOS]
+    # One deep fade of X: the median of its last three values is still at the LOS level.
+    assert sensor.update(uavs, np.array([LEVEL_DB, LEVEL_DB - 30]), np.ones(2)).tolist() == [LOS, LOS]
+    assert sensor.update(uavs, np.array([LEVEL_DB, LEVEL_DB]), np.ones(2)).tolist() == [LOS, LOS]
+    # Two in a row tip the median.
+    sensor.update(uavs, np.array([LEVEL_DB, LEVEL_DB - 30]), np.ones(2))
+    assert sensor.update(uavs, np.array([LEVEL_DB, LEVEL_DB - 30]), np.ones(2)).tolist() == [LOS, NLOS]
+
+
+def test_unknown_power_gives_minus_one():
+    sensor = PowerSensor(SensingSpec())
+    # Nothing known yet: every row is unknown.
+    states = sensor.update(np.array(["A", "B"]), np.array([np.nan, np.nan]), None)
+    np.testing.assert_array_equal(states, [PROPAGATION_UNKNOWN, PROPAGATION_UNKNOWN])
+    for _ in range(10):
+        sensor.update(np.array(["A", "B"]), power_at([1000.0, 1000.0], [0.0, 25.0]), np.array([1000.0, 1000.0]))
+    states = sensor.update(
+        np.array(["A", "B", "C"]), np.array([power_at(1000.0), np.nan, np.nan]), np.array([1000.0, 1000.0, 1000.0])
+    )
+    np.testing.assert_array_equal(states, [LOS, PROPAGATION_UNKNOWN, PROPAGATION_UNKNOWN])
+
+
+def test_without_a_range_estimate_the_default_range_is_used():
+    sensor = PowerSensor(SensingSpec())
+    for _ in range(10):
+        states = sensor.update(np.array(["A", "B"]), np.array([-60.0, -85.0]), None)
+    np.testing.assert_array_equal(states, [LOS, NLOS])
+
+
+def test_all_within_the_margin_is_all_los():
+    rng = np.random.default_rng(3)
+    sensor = PowerSensor(SensingSpec())
+    for _ in range(30):
+        states = sensor.update(np.array(["A", "B", "C"]), power_at(np.full(3, 2000.0), 0, rng.normal(0, 2, 3)), None)
+        assert states.tolist() == [LOS] * 3
+
+
+# --- mean fusions -------------------------------------------------------------------------
+
+
+CONTEXT = TrackingContext(900e6, 1.5, 1.0, EstimationSpec())
+
+
+def estimate(x, y, std=10.0, time_s=5.0) -> Estimate:
+    covariance = np.full((4, 4), np.nan)
+    covariance[:2, :2] = np.diag([std**2, (2 * std) ** 2])
+    return Estimate(time_s, np.array([x, y, np.nan, np.nan]), covariance)
+
+
+def epoch(uavs, sensed, upstream, time_s=5.0) -> EpochInput:
+    n = len(uavs)
+    rows = MeasurementSet(
+        time_s=np.full(n, time_s),
+        uav=np.array(uavs, dtype=str),
+        position_m=np.zeros((n, 3)),
+        velocity_mps=np.zeros((n, 3)),
+        doppler_hz=np.zeros(n),
+        power_dbm=np.full(n, np.nan),
+        doppler_sigma_hz=np.full(n, np.nan),
+    )
+    return EpochInput(time_s, rows, np.array(sensed, dtype=np.int64), np.full(n, 0.4), upstream)
+
+
+UPSTREAM = {
+    "windowed:U1": estimate(100.0, 200.0, std=10.0),
+    "windowed:U2": estimate(400.0, -100.0, std=20.0),
+    "windowed:U3": estimate(1000.0, 1000.0, std=30.0),
+    "ekf:U1": estimate(-5000.0, -5000.0),  # another source: never mixed in
+}
+
+
+def test_mean_estimate():
+    fused = mean_estimate(7.0, [UPSTREAM["windowed:U1"], UPSTREAM["windowed:U2"]])
+    assert fused.time_s == 7.0
+    np.testing.assert_allclose(fused.position_m, [250.0, 50.0])
+    assert np.all(np.isnan(fused.state[2:]))
+    np.testing.assert_allclose(fused.covariance[:2, :2], np.diag([100 + 400, 400 + 1600]) / 4)
+    assert np.all(np.isnan(fused.covariance[2:, :])) and np.all(np.isnan(fused.covariance[:, 2:]))
+
+
+def test_arithmetic_mean_of_all():
+    fusion = MeanFusion(CONTEXT, "windowed", "arithmetic", los_only=False)
+    out = fusion.step(epoch(["U1", "U2", "U3"], [LOS, NLOS, NLOS], UPSTREAM))
+    assert list(out) == ["arithmetic"]
+    np.testing.assert_allclose(out["arithmetic"].position_m, [500.0, 1100.0 / 3])
+    np.testing.assert_allclose(np.diag(out["arithmetic"].covariance)[:2], [(100 + 400 + 900) / 9, 5600 / 9])
+    assert fusion.finish() == {}
+
+
+def test_weighted_mean_excludes_nlos():
+    fusion = MeanFusion(CONTEXT, "windowed", "weighted", los_only=True)
+    out = fusion.step(epoch(["U1", "U2", "U3"], [LOS, NLOS, LOS], UPSTREAM))
+    np.testing.assert_allclose(out["weighted"].position_m, [550.0, 600.0])
+    # Unknown (-1) counts as LOS/OLOS.
+    out = fusion.step(epoch(["U1", "U2", "U3"], [PROPAGATION_UNKNOWN, NLOS, NLOS], UPSTREAM))
+    np.testing.assert_allclose(out["weighted"].position_m, [100.0, 200.0])
+
+
+def test_weighted_mean_with_all_nlos_is_the_arithmetic_mean_of_all():
+    fusion = MeanFusion(CONTEXT, "windowed", "weighted", los_only=True)
+    out = fusion.step(epoch(["U1", "U2", "U3"], [NLOS, NLOS, NLOS], UPSTREAM))
+    np.testing.assert_allclose(out["weighted"].position_m, [500.0, 1100.0 / 3])
+
+
+def test_weighted_mean_remembers_the_state_of_a_uav_not_heard():
+    fusion = MeanFusion(CONTEXT, "windowed", "weighted", los_only=True)
+    fusion.step(epoch(["U1", "U2", "U3"], [LOS, NLOS, LOS], UPSTREAM))
+    # Only U1 reports now; U2 (still carrying a fix) was last sensed NLOS and stays out.
+    out = fusion.step(epoch(["U1"], [LOS], UPSTREAM, time_s=6.0))
+    np.testing.assert_allclose(out["weighted"].position_m, [550.0, 600.0])
+    assert out["weighted"].time_s == 6.0
+
+
+def test_fusion_only_over_the_uavs_with_an_estimate():
+    fusion = MeanFusion(CONTEXT, "windowed", "arithmetic", los_only=False)
+    upstream = {"windowed:U2": UPSTREAM["windowed:U2"]}
+    out = fusion.step(epoch(["U1", "U2"], [LOS, LOS], upstream))
+    np.testing.assert_allclose(out["arithmetic"].position_m, [400.0, -100.0])
+    assert fusion.step(epoch(["U1"], [LOS], {"ekf:U1": UPSTREAM["ekf:U1"]})) == {}
+
+
+@pytest.mark.parametrize(("los_only", "name"), [(False, "arithmetic_ekf"), (True, "weighted_ekf")])
+def test_fusion_of_another_source(los_only, name):
+    upstream = {
+        "ekf:U1": estimate(0.0, 0.0),
+        "ekf:U2": estimate(10.0, 20.0),
+        "windowed:U1": estimate(1e4, 1e4),
+    }
+    out = MeanFusion(CONTEXT, "ekf", name, los_only).step(epoch(["U1", "U2"], [LOS, LOS], upstream))
+    np.testing.assert_allclose(out[name].position_m, [5.0, 10.0])

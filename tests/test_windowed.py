@@ -1,0 +1,395 @@
+"""The classic windowed SDF solver: closed form, refinement, mirror ambiguity, degenerate windows, noise."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from sdftrack.doppler import SPEED_OF_LIGHT_MPS, doppler_shift_hz
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.windowed import Window, WindowedSolver, WindowedSolverBank, closed_form_candidates, refine
+from sdftrack.scenario.schema import UAV, EstimationSpec
+from sdftrack.simulate.trajectory import uav_trajectory
+from sdftrack.types import MeasurementSet
+
+CARRIER_HZ = 900.0e6
+EMITTER_ALTITUDE_M = 1.5
+SPEED_MPS = 25.0
+MAX_DOPPLER_HZ = CARRIER_HZ * SPEED_MPS / SPEED_OF_LIGHT_MPS
+
+
+def context(**windowed) -> TrackingContext:
+    spec = EstimationSpec(windowed=windowed) if windowed else EstimationSpec()
+    return TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, spec)
+
+
+def straight_flight(heading_deg: float, n: int = 20, start=(100.0, -200.0), altitude_m: float = 300.0):
+    """Exact straight flight at constant speed, one sample a second; returns t, p, v and the unit direction."""
+    heading = np.radians(heading_deg)
+    direction = np.array([np.sin(heading), np.cos(heading), 0.0])
+    time_s = np.arange(n) + 0.5
+    position = np.array([*start, altitude_m]) + SPEED_MPS * time_s[:, None] * direction
+    velocity = np.tile(SPEED_MPS * direction, (n, 1))
+    return time_s, position, velocity, direction
+
+
+def flight(legs, duration_s: int, start=(0.0, 0.0)):
+    """A flight with turns (the simulator's trajectories), sampled at the epoch centres."""
+    uav = UAV(
+        id="A",
+        start_m=start,
+        altitude_m=300,
+        speed_mps=SPEED_MPS,
+        legs=[{"heading_deg": h, "duration_s": d} for h, d in legs],
+    )
+    time_s = np.arange(duration_s) + 0.5
+    position, velocity = uav_trajectory(uav, duration_s).state_at(time_s)
+    return time_s, position, velocity
+
+
+def true_doppler(emitter_xy, position, velocity) -> np.ndarray:
+    emitter = np.array([*emitter_xy, EMITTER_ALTITUDE_M])
+    return doppler_shift_hz(emitter, np.zeros(3), position, velocity, CARRIER_HZ)
+
+
+def feed(solver: WindowedSolver, time_s, position, velocity, doppler_hz, sigma_hz, offset_sigma_hz=0.0):
+    """One epoch of one UAV, as the bank does it: add, refine every proposed start, conclude."""
+    starts = solver.add(time_s, position, velocity, doppler_hz, sigma_hz)
+    solutions = []
+    if starts:
+        window = solver.window()
+        n = len(starts)
+        solutions = refine(
+            np.repeat(window.position_m[None], n, 0),
+            np.repeat(window.velocity_mps[None], n, 0),
+            np.repeat(window.doppler_hz[None], n, 0),
+            np.repeat(window.sigma_hz[None], n, 0),
+            np.array(starts),
+            CARRIER_HZ,
+            EMITTER_ALTITUDE_M,
+            offset_sigma_hz,
+        )
+    return solver.conclude(time_s, solutions)
+
+
+def run_solver(time_s, position, velocity, doppler_hz, sigma_hz, solver=None):
+    solver = solver or WindowedSolver(context())
+    history = [feed(solver, time_s[k], position[k], velocity[k], doppler_hz[k], sigma_hz) for k in range(len(time_s))]
+    return solver, history
+
+
+def mirror_about_track(point, origin, direction):
+    relative = np.asarray(point, float) - origin
+    return origin + 2 * (relative @ direction) * direction - relative
+
+
+# --- the closed form ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 37.0, 200.0, 290.0])
+@pytest.mark.parametrize("along_m", [-1500.0, 0.0, 250.0, 1500.0])  # behind, abeam, ahead of the window's middle
+@pytest.mark.parametrize("cross_m", [-1200.0, -400.0, 400.0, 1200.0])  # left (-) and right (+) of the track
+def test_closed_form_recovers_a_stationary_emitter_on_either_side(heading_deg, along_m, cross_m):
+    time_s, position, velocity, direction = straight_flight(heading_deg)
+    right = np.array([direction[1], -direction[0]])
+    emitter_xy = position[10, :2] + along_m * direction[:2] + cross_m * right
+    doppler = true_doppler(emitter_xy, position, velocity)
+    window = Window(time_s, position, velocity, doppler, np.full(len(time_s), 0.05))
+    candidates = closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, min_pair_separation=5)
+    assert len(candidates) == 2
+    errors = [float(np.linalg.norm(c - emitter_xy)) for c in candidates]
+    assert min(errors) < 1e-6
+    # The other candidate is the mirror image about the track.
+    other = candidates[int(np.argmax(errors))]
+    mirror = mirror_about_track(emitter_xy, position[-1, :2], direction[:2])
+    np.testing.assert_allclose(other, mirror, atol=1e-6)
+    # Candidates are returned right of the track first.
+    assert (candidates[0] - position[-1, :2]) @ right > 0 > (candidates[1] - position[-1, :2]) @ right
+
+
+def test_closed_form_uses_only_the_straight_stretch_at_the_end():
+    # A turn, then 12 straight epochs: the earlier samples are ignored and the fix is still exact.
+    time_s, position, velocity = flight([(0, 10), (60, 40)], 40)
+    window_rows = slice(8, 28)  # the turn (6 deg/s) ends at t = 20 s
+    emitter_xy = np.array([1800.0, 900.0])
+    doppler = true_doppler(emitter_xy, position, velocity)
+    window = Window(
+        time_s[window_rows],
+        position[window_rows],
+        velocity[window_rows],
+        doppler[window_rows],
+        np.full(20, 0.05),
+    )
+    candidates = closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, 5)
+    assert len(candidates) == 2
+    assert min(np.linalg.norm(c - emitter_xy) for c in candidates) < 1e-3
+
+
+def test_closed_form_ignores_normalised_doppler_beyond_one():
+    """|F| > 1 (noise near the track axis) must neither crash nor warn; such samples are left out."""
+    time_s, position, velocity, direction = straight_flight(30.0, n=30)
+    right = np.array([direction[1], -direction[0]])
+    emitter_xy = position[15, :2] + 600 * direction[:2] + 500 * right
+    doppler = true_doppler(emitter_xy, position, velocity)
+    doppler[[2, 9, 17]] = [1.3 * MAX_DOPPLER_HZ, -1.05 * MAX_DOPPLER_HZ, 1.0001 * MAX_DOPPLER_HZ]
+    window = Window(time_s, position, velocity, doppler, np.full(30, 0.05))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        candidates = closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, 5)
+    assert len(candidates) == 2
+    # The median over pairs shrugs off the pairs that still contain a corrupted sample's neighbours.
+    assert min(np.linalg.norm(c - emitter_xy) for c in candidates) < 1.0
+
+
+def test_noise_pushing_f_beyond_one_does_not_crash_the_solver():
+    rng = np.random.default_rng(0)
+    time_s, position, velocity, direction = straight_flight(30.0, n=40)
+    right = np.array([direction[1], -direction[0]])
+    emitter_xy = position[-1, :2] + 3000 * direction[:2] + 60 * right  # almost dead ahead
+    doppler = true_doppler(emitter_xy, position, velocity) + 3.0 * rng.standard_normal(40)
+    assert np.max(np.abs(doppler)) > MAX_DOPPLER_HZ
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        solver, _ = run_solver(time_s, position, velocity, doppler, 3.0)
+    if solver.last is not None:
+        assert np.all(np.isfinite(solver.last.position_m))
+
+
+# --- refinement ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("emitter_xy", [(1500.0, 2500.0), (1500.0, -500.0), (-1000.0, 1000.0)])
+def test_refine_recovers_the_emitter_with_a_turn_inside_the_window(emitter_xy):
+    _, position, velocity = flight([(0, 10), (60, 30)], 40)
+    rows = slice(10, 30)  # the 60-degree turn runs from 10 s to 20 s, inside the window
+    position, velocity = position[rows], velocity[rows]
+    doppler = true_doppler(emitter_xy, position, velocity)
+    starts = np.array(emitter_xy) + np.array([[300.0, 0.0], [-200.0, 250.0], [500.0, 500.0]])
+    solutions = refine(
+        np.repeat(position[None], 3, 0),
+        np.repeat(velocity[None], 3, 0),
+        np.repeat(doppler[None], 3, 0),
+        np.full((3, 20), 0.3),
+        starts,
+        CARRIER_HZ,
+        EMITTER_ALTITUDE_M,
+        0.0,
+    )
+    for solution in solutions:
+        assert solution is not None
+        np.testing.assert_allclose(solution.position_m, emitter_xy, atol=1e-3)
+        assert solution.cost < 1e-6
+        assert solution.covariance.shape == (2, 2)
+        assert np.all(np.linalg.eigvalsh(solution.covariance) > 0)
+        assert np.isnan(solution.carrier_offset_hz)
+
+
+def test_refine_fits_a_carrier_offset_when_asked():
+    _, position, velocity = flight([(0, 10), (60, 30)], 40)
+    emitter_xy = (1500.0, 2500.0)
+    doppler = true_doppler(emitter_xy, position, velocity) + 7.5
+    (solution,) = refine(
+        position[None], velocity[None], doppler[None], np.full((1, 40), 0.3),
+        np.array([[1700.0, 2300.0]]), CARRIER_HZ, EMITTER_ALTITUDE_M, 20.0, iterations=20,
+    )  # fmt: skip
+    np.testing.assert_allclose(solution.position_m, emitter_xy, atol=0.5)
+    assert solution.carrier_offset_hz == pytest.approx(7.5, abs=0.01)
+    assert 0 < solution.carrier_offset_std_hz < 20.0
+
+
+def test_refine_covariance_is_consistent_with_the_noise():
+    """NEES over many noisy windows (one batched call): about 2 on average, 95 % inside the 95 % ellipse."""
+    _, position, velocity = flight([(0, 10), (60, 30)], 40)
+    position, velocity = position[10:30], velocity[10:30]
+    rng = np.random.default_rng(1)
+    batch, sigma = 200, 0.3
+    nees_all = []
+    for emitter_xy in ((1500.0, 2500.0), (1500.0, -500.0), (-1000.0, 1000.0)):
+        doppler = true_doppler(emitter_xy, position, velocity) + sigma * rng.standard_normal((batch, 20))
+        solutions = refine(
+            np.repeat(position[None], batch, 0),
+            np.repeat(velocity[None], batch, 0),
+            doppler,
+            np.full((batch, 20), sigma),
+            np.tile(emitter_xy, (batch, 1)),
+            CARRIER_HZ,
+            EMITTER_ALTITUDE_M,
+            0.0,
+        )
+        for solution in solutions:
+            error = solution.position_m - emitter_xy
+            nees_all.append(float(error @ np.linalg.solve(solution.covariance, error)))
+    nees = np.array(nees_all)
+    assert 1.0 < nees.mean() < 3.0  # chi-square(2): mean 2 (covariance never optimistic by much)
+    assert np.mean(nees < 5.991) > 0.9
+
+
+# --- the solver: ambiguity, degenerate windows --------------------------------------------
+
+# A flight north for 30 s, then (after a 15 s turn) east; the last straight leg runs along y ~ 990 m.
+TURN_LEGS = [(0, 30), (90, 70)]
+
+
+@pytest.mark.parametrize(
+    "emitter_xy",
+    [
+        (1500.0, 2500.0),  # left of the final leg, abeam
+        (3000.0, 2200.0),  # left, ahead
+        (-500.0, 2200.0),  # left, behind
+        (1500.0, -500.0),  # right, abeam
+        (3000.0, -300.0),  # right, ahead
+        (-500.0, -300.0),  # right, behind
+    ],
+)
+def test_ambiguity_on_a_straight_window_is_resolved_by_the_turn_before(emitter_xy):
+    time_s, position, velocity = flight(TURN_LEGS, 100)
+    doppler = true_doppler(emitter_xy, position, velocity)
+    solver, history = run_solver(time_s, position, velocity, doppler, 0.05)
+    # The last window (t = 80..100 s) is straight: its two mirror candidates fit equally well ...
+    window = solver.window()
+    heading = np.degrees(np.arctan2(window.velocity_mps[:, 0], window.velocity_mps[:, 1]))
+    np.testing.assert_allclose(heading, 90.0, atol=1e-9)
+    candidates = closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, 5)
+    assert len(candidates) == 2
+    mirror = candidates[int(np.argmax([np.linalg.norm(c - emitter_xy) for c in candidates]))]
+    assert np.linalg.norm(mirror - emitter_xy) > 500
+    # ... and the solver keeps to the true side, known since the turn.
+    assert solver.last is not None
+    np.testing.assert_allclose(solver.last.position_m, emitter_xy, atol=1e-3)
+    assert solver.last.time_s == time_s[-1]
+    assert np.all(np.isnan(solver.last.state[2:]))
+    for estimate in history[50:]:
+        np.testing.assert_allclose(estimate.position_m, emitter_xy, atol=1e-3)
+
+
+def test_no_estimate_before_the_window_is_full():
+    time_s, position, velocity = flight(TURN_LEGS, 30)
+    doppler = true_doppler((1500.0, 2500.0), position, velocity)
+    solver, history = run_solver(time_s[:19], position[:19], velocity[:19], doppler[:19], 0.05)
+    assert all(estimate is None for estimate in history)
+    assert solver.last is None
+    assert feed(solver, time_s[19], position[19], velocity[19], doppler[19], 0.05) is not None
+
+
+def test_emitter_dead_ahead_on_the_track_gives_no_estimate():
+    time_s, position, velocity, direction = straight_flight(30.0, n=40)
+    emitter_xy = position[-1, :2] + 10_000 * direction[:2]  # F is about 0.9996: no curvature
+    doppler = true_doppler(emitter_xy, position, velocity)
+    window = Window(time_s[-20:], position[-20:], velocity[-20:], doppler[-20:], np.full(20, 0.4))
+    assert closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, 5) == []
+    solver, history = run_solver(time_s, position, velocity, doppler, 0.4)
+    assert solver.last is None
+    assert all(estimate is None for estimate in history)
+
+
+def test_window_without_a_long_enough_straight_part_and_no_previous_fix_gives_no_estimate():
+    # 180-degree turns at 6 deg/s take 30 s but each leg lasts 20 s: the UAV never stops turning.
+    time_s, position, velocity = flight([(0, 5), (180, 20), (0, 20), (180, 20)], 60)
+    doppler = true_doppler((1000.0, 1000.0), position, velocity)
+    window = Window(time_s[20:40], position[20:40], velocity[20:40], doppler[20:40], np.full(20, 0.4))
+    assert closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, 5) == []
+    solver, _ = run_solver(time_s, position, velocity, doppler, 0.4)
+    assert solver.last is None
+
+
+def test_a_turn_after_a_fix_is_bridged_from_the_previous_fix():
+    # North for 40 s (a fix), then a long turn: the window's straight part is too short, so the
+    # solver refines from the previous fix and its mirrors, and stays on the emitter.
+    time_s, position, velocity = flight([(0, 40), (180, 40)], 70)
+    emitter_xy = (1200.0, 600.0)
+    doppler = true_doppler(emitter_xy, position, velocity)
+    _, history = run_solver(time_s, position, velocity, doppler, 0.05)
+    at_turn = [h for h, t in zip(history, time_s, strict=True) if 45 < t < 65]
+    assert all(h is not None for h in at_turn)
+    for estimate in at_turn:
+        np.testing.assert_allclose(estimate.position_m, emitter_xy, atol=1e-2)
+
+
+def test_an_implausible_fix_is_not_reported():
+    time_s, position, velocity = flight(TURN_LEGS, 60)
+    emitter_xy = np.array([1500.0, 2500.0])
+    doppler = true_doppler(emitter_xy, position, velocity)
+    # No fix is ever precise enough.
+    solver, history = run_solver(
+        time_s, position, velocity, doppler, 0.05, WindowedSolver(context(max_position_std_m=1e-6))
+    )
+    assert solver.last is None
+    # The true fix is always farther than 1200 m from the UAV: with a 1200 m limit it is never reported,
+    # and whatever is reported was within the limit when it was made.
+    assert np.min(np.linalg.norm(position[:, :2] - emitter_xy, axis=1)) > 1200
+    solver, history = run_solver(time_s, position, velocity, doppler, 0.05, WindowedSolver(context(max_range_m=1200)))
+    for k, estimate in enumerate(history):
+        if estimate is not None and (k == 0 or history[k - 1] is None or history[k - 1].state is not estimate.state):
+            assert np.linalg.norm(estimate.position_m - position[k, :2]) < 1200
+            assert np.linalg.norm(estimate.position_m - emitter_xy) > 1.0
+
+
+# --- noisy data ---------------------------------------------------------------------------
+
+
+@pytest.mark.accuracy
+def test_solver_error_is_within_a_few_sigma_of_its_covariance():
+    """Loose NEES check of the whole solver over 30 noisy flights with a turn (LOS noise)."""
+    time_s, position, velocity = flight(TURN_LEGS, 70)
+    sigma = 0.3
+    nees = []
+    for emitter_xy in ((1500.0, 2500.0), (1500.0, -500.0)):
+        clean = true_doppler(emitter_xy, position, velocity)
+        for seed in range(15):
+            rng = np.random.default_rng(seed)
+            solver, _ = run_solver(time_s, position, velocity, clean + sigma * rng.standard_normal(len(clean)), sigma)
+            assert solver.last is not None
+            error = solver.last.position_m - emitter_xy
+            nees.append(float(error @ np.linalg.solve(solver.last.covariance[:2, :2], error)))
+    nees = np.array(nees)
+    assert nees.mean() < 4.0
+    assert np.mean(nees < 5.991) > 0.8
+    assert nees.max() < 25.0
+
+
+# --- the bank -----------------------------------------------------------------------------
+
+
+def epoch_input(time_s, uavs, positions, velocities, dopplers, sigma=0.05) -> EpochInput:
+    n = len(uavs)
+    rows = MeasurementSet(
+        time_s=np.full(n, time_s),
+        uav=np.array(uavs),
+        position_m=np.array(positions),
+        velocity_mps=np.array(velocities),
+        doppler_hz=np.array(dopplers),
+        power_dbm=np.full(n, np.nan),
+        doppler_sigma_hz=np.full(n, np.nan),
+    )
+    return EpochInput(time_s, rows, np.full(n, -1), np.full(n, sigma), {})
+
+
+def test_bank_matches_single_solvers_and_holds_a_silent_uavs_fix():
+    emitter_xy = (1500.0, 2500.0)
+    t, p1, v1 = flight(TURN_LEGS, 60)
+    _, p2, v2 = flight([(45, 20), (-45, 40)], 60, start=(500.0, 0.0))
+    f1, f2 = true_doppler(emitter_xy, p1, v1), true_doppler(emitter_xy, p2, v2)
+    bank = WindowedSolverBank(context())
+    single1, single2 = WindowedSolver(context()), WindowedSolver(context())
+    for k in range(50):
+        out = bank.step(epoch_input(t[k], ["A", "B"], [p1[k], p2[k]], [v1[k], v2[k]], [f1[k], f2[k]]))
+        e1 = feed(single1, t[k], p1[k], v1[k], f1[k], 0.05)
+        e2 = feed(single2, t[k], p2[k], v2[k], f2[k], 0.05)
+        for name, expected in (("windowed:A", e1), ("windowed:B", e2)):
+            if expected is None:
+                assert name not in out
+            else:
+                np.testing.assert_allclose(out[name].position_m, expected.position_m, atol=1e-9)
+                assert out[name].time_s == t[k]
+    assert set(out) == {"windowed:A", "windowed:B"}
+    # B falls silent: its fix is carried for one window length (20 s), then dropped.
+    last_b = out["windowed:B"].position_m
+    for k in range(50, 60):
+        out = bank.step(epoch_input(t[k], ["A"], [p1[k]], [v1[k]], [f1[k]]))
+        assert out["windowed:B"].time_s == t[k]
+        np.testing.assert_allclose(out["windowed:B"].position_m, last_b)
+    later = t[49] + 20.5
+    out = bank.step(epoch_input(later, ["A"], [p1[59] + v1[59] * 11], [v1[59]], [f1[59]]))
+    assert "windowed:B" not in out
