@@ -69,7 +69,7 @@ class SignalSpec(BaseModel):
 
     # --- NLOS channel (multi-elliptical model) ----------------------------------
     delay_spread_s: float = Field(
-        1.0e-6,
+        0.5e-6,
         gt=0,
         description="RMS delay spread of the exponential power-delay profile of NLOS scattering [s] (urban: 0.5-3 us).",
     )
@@ -117,6 +117,11 @@ class SignalSpec(BaseModel):
         description="Peak refinement of the line estimator: `newton` iterates to the periodogram maximum "
         "(ML for one tone); `quadratic` interpolates log-magnitudes; `jacobsen` uses the complex DFT bins.",
     )
+    line_dechirp: bool = Field(
+        True,
+        description="Line estimator: remove the linear frequency sweep seen between the two half intervals "
+        "(UAV turns, close passes) before the final fit.",
+    )
     zero_padding: int = Field(2, ge=1, description="FFT length over the interval length of the line estimator [-].")
     line_noise_band_hz: float = Field(
         25.0,
@@ -146,6 +151,11 @@ class SignalSpec(BaseModel):
         gt=0,
         description="Energy detection: the emitter counts as received when the channel power exceeds the "
         "receiver noise power by this much; otherwise the cue is NLOS and the dispersed estimator is used [dB].",
+    )
+    cue_k_factor: Literal["min", "envelope"] = Field(
+        "min",
+        description="K-factor the cue reads: `envelope`, the moment estimate from |x|^2; `min`, the smaller of "
+        "that and the spectral one (strongest line's power over the rest).",
     )
     cue_los_k_factor_db: float = Field(
         6.0, description="Cue LOS when the estimated Rician K-factor of the interval is at least this [dB]."
