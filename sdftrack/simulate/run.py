@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.doppler import doppler_shift_hz
-from sdftrack.scenario.schema import UAV, Scenario
+from sdftrack.scenario.schema import UAV, Emitter, Route, Scenario
 from sdftrack.simulate.measurement import ErrorModelSource, UavKinematics
 from sdftrack.simulate.propagation import markov_states, scheduled_states
 from sdftrack.simulate.trajectory import SampledTrajectory, emitter_trajectory, expand_fleet, uav_trajectory
@@ -35,7 +35,7 @@ class Geometry:
         self.scenario = scenario
         self.uavs = scenario_uavs(scenario)
         self.time_s = epoch_times(scenario)
-        self.emitter = emitter_trajectory(scenario.emitter, scenario.duration_s)
+        self.emitter = emitter_trajectory(emitter_of(scenario, self), scenario.duration_s)
         self.uav_trajectories: dict[str, SampledTrajectory] = {
             uav.id: uav_trajectory(uav, scenario.duration_s) for uav in self.uavs
         }
@@ -45,6 +45,32 @@ class Geometry:
         from sdftrack.simulate.city import City
 
         return City.from_spec(self.scenario.city)
+
+
+def emitter_route_of(scenario: Scenario, geometry: Geometry) -> Route | None:
+    """The emitter's street route when ``city.route`` drives it (else None).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    geometry : Geometry
+        Its geometry; only its (cached) :attr:`Geometry.city` is used.
+
+    Returns
+    -------
+    Route or None
+        Waypoints along the street centre lines, the route's speed and its junction stops.
+    """
+    if scenario.city is None or scenario.city.route is None:
+        return None
+    return geometry.city.emitter_route(scenario.city.route)
+
+
+def emitter_of(scenario: Scenario, geometry: Geometry) -> Emitter:
+    """The scenario's emitter with its motion made explicit: a ``city.route`` becomes ``emitter.route``."""
+    route = emitter_route_of(scenario, geometry)
+    # model_copy skips the validator, which would (rightly) reject both a city route and an emitter route.
+    return scenario.emitter if route is None else scenario.emitter.model_copy(update={"route": route})
 
 
 @dataclass(frozen=True)

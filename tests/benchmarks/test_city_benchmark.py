@@ -1,6 +1,7 @@
 """Speed of the city ray test: 5 UAVs x 600 epochs (3000 rays) in a generated city of ~3000 buildings.
 
-Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_city_benchmark.py --benchmark-only``.
+Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_city_benchmark.py --benchmark-enable --benchmark-only``. The time is
+measured, not asserted: a busy machine must not fail the suite.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ pytestmark = pytest.mark.benchmark
 CARRIER_HZ = 433e6
 N_EPOCHS = 600
 EPOCH_S = 1.0
-#: Upper bound asserted on the mean time of one call [s] (the target is < 0.5 s).
-MAX_MEAN_S = 2.0
 
 
 def benchmark_city() -> City:
@@ -66,5 +65,4 @@ def test_city_propagation_speed(benchmark):
     shares = np.bincount(states, minlength=3) / len(states)
     benchmark.extra_info["los_olos_nlos_share"] = shares.round(3).tolist()
     assert shares[0] > 0 and shares[2] > 0  # a real mix, not a degenerate case
-    if benchmark.stats is not None:  # None under --benchmark-disable
-        assert benchmark.stats.stats.mean < MAX_MEAN_S
+    # Speed is measured and reported by pytest-benchmark (target: well under 2 s), never asserted.

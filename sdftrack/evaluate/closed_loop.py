@@ -1,0 +1,489 @@
+"""Closed-loop runs: the simulation stepped epoch by epoch, the UAVs steered from the fused estimate.
+
+Each epoch: the UAVs' trajectories are flown up to the end of the DFS interval, the
+propagation states and the measurements of the epoch are drawn, the estimation
+:class:`~sdftrack.estimate.pipeline.Pipeline` takes them, and the fused estimate (``graph``
+when run and available, else ``weighted``; ``guidance.steering_method``) steers the UAVs for
+what follows: from the end of the interval, each UAV turns towards the heading of
+:func:`sdftrack.simulate.guidance.guidance_command` at its turn-rate limit. Until guidance
+engages (``guidance.start_s`` passed and an estimate within ``guidance.engage_position_std_m``)
+the UAVs fly their scenario paths.
+
+The results are the open-loop runner's objects (:class:`~sdftrack.simulate.run.Simulation`,
+:class:`~sdftrack.estimate.pipeline.TrackingResult`, :class:`~sdftrack.evaluate.runner.RunResult`,
+:class:`~sdftrack.evaluate.runner.EvaluationResult`), so metrics, files and figures work unchanged.
+
+Random streams are those of :func:`sdftrack.simulate.run.simulate` (same spawning from the run
+seed, same draws): with the measurement model ``error``, a run in which guidance never engages
+(``enabled: false``) reproduces the open-loop run exactly, and the closed loop differs from it
+only through the UAVs' paths. The error model is therefore evaluated here one epoch at a time
+(:class:`ErrorModelEpochs`: the same noise, NLOS bias, outlier and power draws as
+:class:`~sdftrack.simulate.measurement.ErrorModelSource`, which needs the whole state sequence
+at once); any other source (``signal``) is called with one-epoch arrays and a stream spawned per
+epoch (statistically the same, not draw for draw).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.doppler import doppler_shift_hz
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.pipeline import Pipeline, TrackingResult, validate_methods
+from sdftrack.evaluate.runner import EvaluationResult, RunResult, score_run, tracking_context
+from sdftrack.scenario.guidance_schema import GuidanceSpec
+from sdftrack.scenario.schema import MeasurementSpec, Scenario
+from sdftrack.simulate.guidance import bearing_rad, fly_toward, guidance_command, worst_position_std_m
+from sdftrack.simulate.measurement import (
+    ErrorModelSource,
+    SourceOutput,
+    UavKinematics,
+    received_power_dbm,
+)
+from sdftrack.simulate.propagation import markov_states, scheduled_states
+from sdftrack.simulate.run import Geometry, Simulation, carrier_offset_hz, measurement_source, run_seed
+from sdftrack.simulate.trajectory import GRID_STEP_S, SampledTrajectory
+from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track, Truth
+
+ProgressCallback = Callable[[int, int], None]
+
+
+# --- measurements one epoch at a time ----------------------------------------------------------
+
+
+class ErrorModelEpochs:
+    """The measurement-level error model of one UAV, one epoch at a time.
+
+    Same model and same random draws as :meth:`ErrorModelSource.measure
+    <sdftrack.simulate.measurement.ErrorModelSource.measure>` over the whole run: the white
+    noise, outlier and shadowing draws do not depend on the states and are drawn up front; the
+    Gauss-Markov NLOS bias is drawn as the states come in, restarting at every NLOS stretch.
+
+    Parameters
+    ----------
+    spec : MeasurementSpec
+        Error model and power model.
+    carrier_hz : float
+        Nominal carrier f0 [Hz].
+    n_epochs : int
+        Epochs of the run [-].
+    rng : numpy.random.Generator
+        This UAV's source stream (the one ``ErrorModelSource.measure`` would get).
+    """
+
+    def __init__(self, spec: MeasurementSpec, carrier_hz: float, n_epochs: int, rng: np.random.Generator) -> None:
+        self._spec, self._carrier_hz = spec, carrier_hz
+        self._bias_rng, noise_rng, outlier_rng, self._power_rng = rng.spawn(4)
+        self._noise = noise_rng.standard_normal(n_epochs)
+        self._outlier_draw = outlier_rng.random(n_epochs)
+        self._outlier_noise = outlier_rng.standard_normal(n_epochs)
+        self._phi = np.exp(-spec.interval_s / spec.nlos.bias_correlation_s)
+        self._bias_innovation_hz = spec.nlos.bias_sigma_hz * np.sqrt(1 - self._phi**2)
+        self._bias_hz = 0.0
+        self._previous_state: int | None = None
+
+    def measure(self, epoch: int, kinematics: UavKinematics) -> SourceOutput:
+        """DFS and power of epoch ``epoch`` (``kinematics`` holds that one epoch, arrays of length 1)."""
+        spec = self._spec
+        state = int(kinematics.propagation[0])
+        true_doppler = doppler_shift_hz(
+            kinematics.emitter_position_m,
+            kinematics.emitter_velocity_mps,
+            kinematics.position_m,
+            kinematics.velocity_mps,
+            self._carrier_hz,
+            kinematics.carrier_offset_hz,
+        )
+        sigma_hz = {Propagation.LOS: spec.los.sigma_hz, Propagation.OLOS: spec.olos.sigma_hz}.get(
+            Propagation(state), spec.nlos.sigma_hz
+        )
+        error = sigma_hz * self._noise[epoch : epoch + 1]
+        bias_hz = 0.0
+        if state == Propagation.NLOS:
+            if self._previous_state != Propagation.NLOS:
+                self._bias_hz = spec.nlos.bias_sigma_hz * self._bias_rng.standard_normal()
+            else:
+                self._bias_hz = self._phi * self._bias_hz + self._bias_innovation_hz * self._bias_rng.standard_normal()
+            bias_hz = self._bias_hz
+        self._previous_state = state
+        error = error + bias_hz
+        is_outlier = state == Propagation.NLOS and self._outlier_draw[epoch] < spec.nlos.outlier_probability
+        error = error + (spec.nlos.outlier_sigma_hz * self._outlier_noise[epoch] if is_outlier else 0.0)
+        range_m = np.linalg.norm(kinematics.emitter_position_m - kinematics.position_m, axis=-1)
+        # One shadowing draw per epoch: the same stream values as one draw of all epochs at once.
+        power = received_power_dbm(spec.power, range_m, kinematics.propagation, self._carrier_hz, self._power_rng)
+        return SourceOutput(
+            doppler_hz=true_doppler + error,
+            power_dbm=power,
+            doppler_sigma_hz=np.full(1, np.nan),
+            propagation_cue=np.full(1, PROPAGATION_UNKNOWN, dtype=np.int64),
+        )
+
+
+class _SourceEpochs:
+    """Any measurement source called with one-epoch arrays, one spawned stream per epoch."""
+
+    def __init__(self, source, n_epochs: int, rng: np.random.Generator) -> None:
+        self._source = source
+        self._rngs = rng.spawn(n_epochs)
+
+    def measure(self, epoch: int, kinematics: UavKinematics) -> SourceOutput:
+        return self._source.measure(kinematics, self._rngs[epoch])
+
+
+# --- the UAVs' flight -------------------------------------------------------------------------------
+
+
+class _Flight:
+    """The UAVs' trajectories on the trajectory grid, flown forward as the heading commands come in.
+
+    Starts as the scenario paths; from the grid index where a UAV gets its first command, its
+    path is overwritten by :func:`~sdftrack.simulate.guidance.fly_toward` flights.
+    """
+
+    def __init__(self, geometry: Geometry, turn_rate_deg_s: float | None) -> None:
+        first = geometry.uav_trajectories[geometry.uavs[0].id]
+        self.time_s = first.time_s
+        self.position_m = np.stack([geometry.uav_trajectories[u.id].position_m for u in geometry.uavs]).copy()
+        self.velocity_mps = np.stack([geometry.uav_trajectories[u.id].velocity_mps for u in geometry.uavs]).copy()
+        self.heading_rad = np.arctan2(self.velocity_mps[..., 0], self.velocity_mps[..., 1])
+        self.speed_mps = np.array([u.speed_mps for u in geometry.uavs], float)
+        rates_deg_s = [turn_rate_deg_s or u.turn_rate_deg_s for u in geometry.uavs]
+        self.turn_rate_rad_s = np.radians(np.array(rates_deg_s, float))
+        self.command_rad = np.full(len(geometry.uavs), np.nan)  # NaN: still on the scenario path
+        self.flown_index = 0  # the grid is final up to and including this index
+
+    @property
+    def last_index(self) -> int:
+        return len(self.time_s) - 1
+
+    def index_at(self, time_s: float) -> int:
+        """First grid index at or after ``time_s``, within the grid."""
+        return int(min(np.ceil(time_s / GRID_STEP_S - 1e-9), self.last_index))
+
+    def fly_to(self, index: int) -> None:
+        """Make the trajectories final up to grid ``index``: the commanded UAVs fly their commands."""
+        steps = index - self.flown_index
+        if steps <= 0:
+            return
+        start = self.flown_index
+        for u in np.flatnonzero(np.isfinite(self.command_rad)):
+            heading, xy = fly_toward(
+                self.position_m[u, start, :2],
+                self.heading_rad[u, start],
+                self.command_rad[u],
+                self.speed_mps[u],
+                self.turn_rate_rad_s[u],
+                steps,
+                GRID_STEP_S,
+            )
+            span = slice(start, index + 1)
+            self.heading_rad[u, span] = heading
+            self.position_m[u, span, :2] = xy
+            self.velocity_mps[u, span, 0] = self.speed_mps[u] * np.sin(heading)
+            self.velocity_mps[u, span, 1] = self.speed_mps[u] * np.cos(heading)
+            self.velocity_mps[u, span, 2] = 0.0
+        self.flown_index = index
+
+    def trajectory(self, u: int) -> SampledTrajectory:
+        """UAV ``u``'s trajectory (final up to :attr:`flown_index`; the arrays are shared, not copied)."""
+        return SampledTrajectory(self.time_s, self.position_m[u], self.velocity_mps[u])
+
+
+# --- steering ---------------------------------------------------------------------------------------
+
+
+def steering_methods(spec: GuidanceSpec, methods: Sequence[str]) -> tuple[str, ...]:
+    """Fused methods the UAVs steer by, in order of preference (the first with an estimate is used)."""
+    if spec.steering_method != "auto":
+        return (spec.steering_method,)
+    return ("graph", "weighted") if ("graph" in methods or "smoother" in methods) else ("weighted",)
+
+
+class _Steering:
+    """When to engage, which estimate to trust, and the commands of every UAV."""
+
+    def __init__(self, spec: GuidanceSpec, flight: _Flight, preference: tuple[str, ...]) -> None:
+        self._spec, self._flight, self._preference = spec, flight, preference
+        self.engaged_s: float | None = None
+        self._accepted: Estimate | None = None
+        self._next_update_s = -np.inf
+
+    def _trusted(self, estimates: dict[str, Estimate]) -> Estimate | None:
+        for name in self._preference:
+            estimate = estimates.get(name)
+            if estimate is not None and np.all(np.isfinite(estimate.position_m)):
+                std = worst_position_std_m(estimate.covariance)
+                return estimate if std <= self._spec.engage_position_std_m else None
+        return None
+
+    def update(self, time_s: float, index: int, estimates: dict[str, Estimate]) -> None:
+        """Take this epoch's estimates; at update times command every UAV from grid ``index`` on."""
+        spec = self._spec
+        if not spec.enabled:
+            return
+        trusted = self._trusted(estimates)
+        if trusted is not None:
+            self._accepted = trusted
+        if self._accepted is None or time_s < spec.start_s - 1e-9:
+            return
+        if self.engaged_s is None:
+            self.engaged_s = time_s
+            self._next_update_s = time_s
+        if time_s < self._next_update_s - 1e-9:
+            return
+        while self._next_update_s <= time_s + 1e-9:
+            self._next_update_s += spec.update_interval_s
+        flight = self._flight
+        estimate_xy = self._accepted.position_m
+        positions = flight.position_m[:, index, :2]
+        bearings = np.array([bearing_rad(p, estimate_xy) for p in positions])
+        for u in range(len(positions)):
+            command = guidance_command(
+                positions[u],
+                estimate_xy,
+                self._accepted.covariance,
+                np.delete(bearings, u),
+                spec,
+                turn_radius_m=float(flight.speed_mps[u] / flight.turn_rate_rad_s[u]),
+            )
+            flight.command_rad[u] = command.heading_rad
+
+
+# --- one run ------------------------------------------------------------------------------------------
+
+
+def _propagation_schedule(geometry: Geometry, rngs: list[np.random.Generator]) -> NDArray[np.int64] | None:
+    """States (U, K) of the models that do not depend on the geometry; None for ``city``."""
+    scenario = geometry.scenario
+    if scenario.propagation.model == "schedule":
+        return np.array([scheduled_states(uav, geometry.time_s) for uav in geometry.uavs])
+    if scenario.propagation.model == "markov":
+        return np.array([markov_states(scenario.propagation.markov, geometry.time_s, rng) for rng in rngs])
+    return None
+
+
+def simulate_closed_loop(
+    scenario: Scenario,
+    run: int = 0,
+    methods: str | Sequence[str] = "weighted",
+    geometry: Geometry | None = None,
+) -> tuple[Simulation, TrackingResult]:
+    """Simulate and track Monte Carlo run ``run`` with the UAVs steered by ``scenario.guidance``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    run : int
+        Run index; its random streams are spawned from ``scenario.seed`` as in
+        :func:`~sdftrack.simulate.run.simulate`.
+    methods : str or sequence of str
+        Methods to run (validated names or ``all``); the steering method is run as well.
+    geometry : Geometry, optional
+        Precomputed scenario paths and city (saves time over many runs).
+
+    Returns
+    -------
+    simulation : Simulation
+        Truth (the flown paths), measurements and true states, as the open loop reports them.
+    tracking : TrackingResult
+        Tracks of the requested methods only.
+    """
+    geometry = geometry or Geometry(scenario)
+    requested = validate_methods(methods)
+    preference = steering_methods(scenario.guidance, requested)
+    pipeline = Pipeline(tracking_context(scenario), tuple(dict.fromkeys((*requested, *preference))))
+    uav_ids = np.array([u.id for u in geometry.uavs])
+    n_uavs, time_s = len(uav_ids), geometry.time_s
+    n_epochs = len(time_s)
+    interval_s = scenario.measurement.interval_s
+
+    # The random streams of `simulate`, spawned and drawn in the same order.
+    rng_offset, rng_navigation, *uav_rngs = np.random.default_rng(run_seed(scenario, run)).spawn(2 + n_uavs)
+    offset_hz = carrier_offset_hz(scenario, time_s, rng_offset)
+    propagation_rngs, source_rngs = zip(*(rng.spawn(2) for rng in uav_rngs), strict=True)
+    scheduled = _propagation_schedule(geometry, list(propagation_rngs))
+    source = measurement_source(scenario)
+    sources = [
+        ErrorModelEpochs(scenario.measurement, scenario.carrier_hz, n_epochs, rng)
+        if isinstance(source, ErrorModelSource)
+        else _SourceEpochs(source, n_epochs, rng)
+        for rng in source_rngs
+    ]
+    navigation = scenario.measurement.navigation
+    navigation_noise = [
+        (rng_navigation.standard_normal((n_epochs, 3)), rng_navigation.standard_normal((n_epochs, 3)))
+        for _ in range(n_uavs)
+    ]
+    emitter_position, emitter_velocity = geometry.emitter.state_at(time_s)
+
+    flight = _Flight(geometry, scenario.guidance.turn_rate_deg_s)
+    steering = _Steering(scenario.guidance, flight, preference)
+    row_order = np.argsort(uav_ids, kind="stable")  # rows in UAV-id order within an epoch, as `simulate` sorts
+    collected: dict[str, list[Estimate]] = {}
+    row_parts, sensed_parts, true_doppler_parts, true_state_parts = [], [], [], []
+    states = np.zeros((n_uavs, n_epochs), dtype=np.int64)
+    for k, now_s in enumerate(time_s):
+        interval_end = flight.index_at(now_s + interval_s / 2)
+        flight.fly_to(interval_end)
+        epoch_time = time_s[k : k + 1]
+        kinematics = [flight.trajectory(u).state_at(epoch_time) for u in range(n_uavs)]
+        uav_position = np.concatenate([p for p, _ in kinematics])
+        uav_velocity = np.concatenate([v for _, v in kinematics])
+        emitter_p, emitter_v = emitter_position[k : k + 1], emitter_velocity[k : k + 1]
+        if scheduled is not None:
+            states[:, k] = scheduled[:, k]
+        else:
+            states[:, k] = geometry.city.propagation_states(
+                np.repeat(emitter_p, n_uavs, axis=0), uav_position, scenario.carrier_hz
+            )
+        outputs = [
+            sources[u].measure(
+                k,
+                UavKinematics(
+                    time_s=epoch_time,
+                    position_m=uav_position[u : u + 1],
+                    velocity_mps=uav_velocity[u : u + 1],
+                    emitter_position_m=emitter_p,
+                    emitter_velocity_mps=emitter_v,
+                    carrier_offset_hz=offset_hz[k : k + 1],
+                    propagation=states[u, k : k + 1],
+                    trajectory=flight.trajectory(u),
+                    emitter_trajectory=geometry.emitter,
+                ),
+            )
+            for u in range(n_uavs)
+        ]
+        rows = MeasurementSet(
+            time_s=np.full(n_uavs, now_s),
+            uav=uav_ids.copy(),
+            position_m=uav_position
+            + navigation.position_sigma_m * np.array([noise[0][k] for noise in navigation_noise]),
+            velocity_mps=uav_velocity
+            + navigation.velocity_sigma_mps * np.array([noise[1][k] for noise in navigation_noise]),
+            doppler_hz=np.concatenate([o.doppler_hz for o in outputs]),
+            power_dbm=np.concatenate([o.power_dbm for o in outputs]),
+            doppler_sigma_hz=np.concatenate([o.doppler_sigma_hz for o in outputs]),
+            propagation_cue=np.concatenate([o.propagation_cue for o in outputs]),
+        ).take(row_order)
+        estimates, sensed = pipeline.step(float(now_s), rows)
+        for name, estimate in estimates.items():
+            if name.split(":", 1)[0] in requested:
+                collected.setdefault(name, []).append(estimate)
+        row_parts.append(rows)
+        sensed_parts.append(sensed)
+        true_doppler_parts.append(
+            doppler_shift_hz(
+                np.repeat(emitter_p, n_uavs, axis=0),
+                np.repeat(emitter_v, n_uavs, axis=0),
+                uav_position,
+                uav_velocity,
+                scenario.carrier_hz,
+                np.repeat(offset_hz[k : k + 1], n_uavs),
+            )[row_order]
+        )
+        true_state_parts.append(states[row_order, k])
+        # The DFS of this interval is in at its end: the new commands take effect from there.
+        steering.update(float(now_s + interval_s / 2), interval_end, estimates)
+    flight.fly_to(flight.last_index)
+
+    tracks = {name: Track.from_estimates(name, items) for name, items in collected.items()}
+    tracks.update({k: v for k, v in pipeline.finish().items() if k.split(":", 1)[0] in requested})
+    measurements = MeasurementSet.concatenate(row_parts)
+    sensed_state = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
+    uav_states = [flight.trajectory(u).state_at(time_s) for u in range(n_uavs)]
+    truth = Truth(
+        time_s,
+        emitter_position,
+        emitter_velocity,
+        {str(uav_ids[u]): uav_states[u][0] for u in range(n_uavs)},
+        {str(uav_ids[u]): uav_states[u][1] for u in range(n_uavs)},
+        {str(uav_ids[u]): states[u] for u in range(n_uavs)},
+        offset_hz,
+    )
+    simulation = Simulation(
+        scenario,
+        truth,
+        measurements,
+        np.concatenate(true_doppler_parts) if true_doppler_parts else np.zeros(0),
+        np.concatenate(true_state_parts) if true_state_parts else np.zeros(0, dtype=np.int64),
+    )
+    return simulation, TrackingResult(tracks, measurements, sensed_state)
+
+
+def evaluate_closed_loop_run(
+    scenario: Scenario,
+    run: int,
+    methods: Sequence[str],
+    geometry: Geometry | None = None,
+    context: TrackingContext | None = None,
+) -> RunResult:
+    """Simulate, track and score closed-loop Monte Carlo run ``run``."""
+    simulation, tracking = simulate_closed_loop(scenario, run, methods, geometry)
+    return score_run(run, simulation, tracking, context or tracking_context(scenario))
+
+
+def _closed_loop_runs(scenario: Scenario, runs: Sequence[int], methods: tuple[str, ...]) -> list[RunResult]:
+    geometry = Geometry(scenario)
+    return [evaluate_closed_loop_run(scenario, run, methods, geometry) for run in runs]
+
+
+def evaluate_closed_loop(
+    scenario: Scenario,
+    methods: str | Sequence[str] = "all",
+    runs: int | None = None,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> EvaluationResult:
+    """Monte Carlo evaluation of a scenario in closed loop (the arguments of :func:`runner.evaluate
+    <sdftrack.evaluate.runner.evaluate>`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        With ``guidance.enabled`` the UAVs are steered; without, the runs are the open-loop ones.
+    methods : str or sequence of str
+        Method names or ``"all"``.
+    runs : int, optional
+        Number of runs (default ``scenario.runs``); run i uses the i-th seed spawned from
+        ``scenario.seed``, as in the open loop, so open and closed loop see the same draws.
+    workers : int
+        Processes for runs 1.. (1: in this process).
+    progress : callable(done, total), optional
+        Called as runs finish.
+
+    Returns
+    -------
+    EvaluationResult
+        Run 0 in full as ``example``.
+    """
+    methods = validate_methods(methods)
+    count = scenario.runs if runs is None else runs
+    if count < 1:
+        raise ValueError("runs must be >= 1")
+    geometry = Geometry(scenario)
+    context = tracking_context(scenario)
+    example = simulate_closed_loop(scenario, 0, methods, geometry)
+    results = [score_run(0, *example, context)]
+    if progress:
+        progress(1, count)
+    remaining = list(range(1, count))
+    if workers <= 1 or not remaining:
+        for run in remaining:
+            results.append(evaluate_closed_loop_run(scenario, run, methods, geometry, context))
+            if progress:
+                progress(len(results), count)
+    else:
+        chunk = max(1, min(8, len(remaining) // (4 * workers)))
+        chunks = [remaining[i : i + chunk] for i in range(0, len(remaining), chunk)]
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for finished in pool.map(_closed_loop_runs, [scenario] * len(chunks), chunks, [methods] * len(chunks)):
+                results.extend(finished)
+                if progress:
+                    progress(len(results), count)
+    results.sort(key=lambda r: r.run)
+    return EvaluationResult(scenario, methods, geometry.time_s, results, example)

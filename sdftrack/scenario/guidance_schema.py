@@ -1,0 +1,84 @@
+"""Scenario fields of the closed-loop guidance of the UAVs (section ``guidance``).
+
+Off by default: the UAVs fly their scenario paths (the founding paper's open loop,
+each UAV on its own search direction). When ``enabled``, each UAV flies its path
+until the fused estimate is good enough, then steers by the law of
+:mod:`sdftrack.simulate.guidance`: orbit the estimated emitter outside a stand-off
+distance, flying abeam of it, the UAVs spread around it. Law and choices: ``docs/city.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class GuidanceSpec(BaseModel):
+    """Closed-loop guidance: each UAV's heading commanded from the fused estimate and its covariance."""
+
+    # Same config as `schema.Strict` (not imported from there: schema imports this module).
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    enabled: bool = Field(
+        False,
+        description="Steer the UAVs from the fused estimate (closed loop); false: every UAV flies its scenario path "
+        "(the founding paper's open loop) [-].",
+    )
+    steering_method: Literal["auto", "graph", "weighted", "weighted_ekf", "arithmetic", "arithmetic_ekf"] = Field(
+        "auto",
+        description="Fused estimate the UAVs steer by; `auto`: `graph` when it is among the evaluated methods and "
+        "has an estimate at the epoch, else `weighted` [-].",
+    )
+    start_s: float = Field(
+        0.0,
+        ge=0,
+        description="Earliest time guidance may take over from the scenario paths (the search phase) [s].",
+    )
+    engage_position_std_m: float = Field(
+        300.0,
+        gt=0,
+        description="An estimate steers the UAVs only if the std of its position along its worst direction is "
+        "below this; until the first such estimate the UAVs fly their scenario paths, later worse ones are "
+        "ignored (the UAVs keep steering by the last accepted one) [m].",
+    )
+    update_interval_s: float = Field(
+        1.0,
+        gt=0,
+        description="The heading commands are recomputed this often and held in between; the UAV turns towards "
+        "its command at its turn-rate limit [s].",
+    )
+    turn_rate_deg_s: float | None = Field(
+        None,
+        gt=0,
+        description="Turn-rate limit of the commanded turns [deg/s]; default: each UAV's own `turn_rate_deg_s`.",
+    )
+    standoff_m: float = Field(
+        300.0,
+        ge=0,
+        description="Minimum stand-off distance from the estimated emitter (horizontal) [m]; a UAV inside the "
+        "effective stand-off flies straight away from the estimate.",
+    )
+    standoff_sigma_gain: float = Field(
+        2.0,
+        ge=0,
+        description="The effective stand-off is `standoff_m` plus this many stds of the estimate along its worst "
+        "direction, so that the UAVs keep the stand-off from the true emitter too [-].",
+    )
+    orbit_factor: float = Field(
+        1.25,
+        ge=1,
+        description="Orbit radius as a multiple of the larger of the effective stand-off and the UAV's turn radius "
+        "(speed / turn rate) [-]; above 1 it leaves room to converge onto the orbit and to spread the UAVs.",
+    )
+    spread_gain: float = Field(
+        0.3,
+        ge=0,
+        lt=1,
+        description="Spreading of the UAVs' bearings to the emitter: a UAV crowded from behind on the orbit "
+        "tightens its orbit radius by up to this fraction (flying round faster), one crowded from ahead "
+        "widens it; 0: no spreading [-].",
+    )
+    orbit_direction: Literal["clockwise", "counterclockwise"] = Field(
+        "clockwise", description="Sense in which every UAV orbits the estimated emitter, seen from above [-]."
+    )
