@@ -7,6 +7,7 @@ continuous through a turn.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,24 +144,31 @@ def _headings_from_waypoints(
     turn_rate_deg_s: float,
     n: int,
 ) -> NDArray[np.float64]:
-    rate = np.radians(turn_rate_deg_s) * GRID_STEP_S
-    turn_radius = speed_mps / np.radians(turn_rate_deg_s)
-    capture_m = max(0.5 * turn_radius, 2 * speed_mps * GRID_STEP_S)
-    position = np.asarray(start_xy, float).copy()
-    targets = [np.asarray(w, float) for w in waypoints]
-    current = np.arctan2(*(targets[0] - position)) if np.linalg.norm(targets[0] - position) > 0 else 0.0
-    heading = np.empty(n)
+    """Pursuit of each waypoint in turn at the turn-rate limit, heading on the grid [rad]."""
+    # Plain floats and math: this loop runs once per grid step, numpy scalars would dominate it.
+    step_s = GRID_STEP_S
+    rate = math.radians(turn_rate_deg_s) * step_s
+    turn_radius = speed_mps / math.radians(turn_rate_deg_s)
+    capture_m = max(0.5 * turn_radius, 2 * speed_mps * step_s)
+    x, y = float(start_xy[0]), float(start_xy[1])
+    targets = [(float(w[0]), float(w[1])) for w in waypoints]
+    dx, dy = targets[0][0] - x, targets[0][1] - y
+    current = math.atan2(dx, dy) if math.hypot(dx, dy) > 0 else 0.0
+    heading = [0.0] * n
     target_index = 0
+    advance = speed_mps * step_s
     for i in range(n):
         if target_index < len(targets):
-            offset = targets[target_index] - position
-            if np.linalg.norm(offset) < capture_m:
+            dx, dy = targets[target_index][0] - x, targets[target_index][1] - y
+            if math.hypot(dx, dy) < capture_m:
                 target_index += 1
             else:
-                current += float(np.clip(_wrap(np.arctan2(offset[0], offset[1]) - current), -rate, rate))
+                error = (math.atan2(dx, dy) - current + math.pi) % (2 * math.pi) - math.pi
+                current += min(max(error, -rate), rate)
         heading[i] = current
-        position += speed_mps * GRID_STEP_S * np.array([np.sin(current), np.cos(current)])
-    return heading
+        x += advance * math.sin(current)
+        y += advance * math.cos(current)
+    return np.asarray(heading)
 
 
 def uav_trajectory(uav: UAV, duration_s: float) -> SampledTrajectory:
