@@ -112,7 +112,9 @@ measurement:
 
 estimation:
   motion: cv
-  accel_sigma: 0.5
+  accel_sigma: 0.1
+  ekf:
+    initial_speed_sigma_mps: 2.0
   windowed:
     window: 20
     max_position_std_m: 1000
