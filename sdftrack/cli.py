@@ -70,6 +70,117 @@ def _progress(quiet: bool):
     return bar, lambda done, total: bar.update(task, completed=done, total=total)
 
 
+class _RunProgress:
+    """Runs done and time left on a rich bar (on stderr), shown once the work has taken ``delay_s``.
+
+    Nothing is drawn with ``quiet`` or when stderr is not a terminal; notices (retried
+    runs) are printed either way.
+    """
+
+    def __init__(self, quiet: bool, label: str = "runs", delay_s: float = 2.0) -> None:
+        self._bar = None
+        self._task = None
+        self._timer = None
+        self._first = True
+        if quiet or not sys.stderr.isatty():
+            return
+        import threading
+
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+        self._bar = Progress(
+            label, BarColumn(), MofNCompleteColumn(), "elapsed", TimeElapsedColumn(), "left", TimeRemainingColumn(),
+            console=Console(stderr=True), transient=True,
+        )  # fmt: skip
+        self._task = self._bar.add_task(label, total=None)
+        self._timer = threading.Timer(delay_s, self._bar.start)
+        self._timer.daemon = True
+
+    def __enter__(self) -> _RunProgress:
+        if self._timer:
+            self._timer.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._timer:
+            self._timer.cancel()
+        if self._bar:
+            self._bar.stop()
+
+    def update(self, done: int, total: int) -> None:
+        """Progress callback: ``done`` of ``total`` runs finished (the first call may count stored runs)."""
+        if self._bar is None:
+            return
+        if self._first:
+            # Runs taken from the store are not speed: start the time estimate from here.
+            self._bar.reset(self._task, total=total, completed=done)
+            self._first = False
+        else:
+            self._bar.update(self._task, completed=done, total=total)
+
+    def notice(self, message: str) -> None:
+        """A warning line, above the bar when it is shown."""
+        if self._bar is not None and self._bar.live.is_started:
+            self._bar.console.print(f"sdftrack: warning: {message}", markup=False, highlight=False)
+        else:
+            typer.echo(f"sdftrack: warning: {message}", err=True)
+
+    def retried(self, notice) -> None:
+        """``on_retry`` callback: report runs executed again after their worker died."""
+        runs = ", ".join(f"{name} run {run}" for name, run in notice.runs)
+        self.notice(f"{notice.reason}; running again (attempt {notice.attempt}): {runs}")
+
+
+def _run_executor(workers: int | None, scheduler: str | None, retries: int):
+    """The executor of --workers/--scheduler/--retries (checked; OptionError if unusable)."""
+    from sdftrack.evaluate.parallel import DaskUnavailableError, make_executor
+
+    if workers is not None and workers < 1:
+        raise OptionError(f"--workers: must be >= 1, got {workers}")
+    if retries < 0:
+        raise OptionError(f"--retries: must be >= 0, got {retries}")
+    if scheduler is not None and workers is not None:
+        raise OptionError("--workers is for the local process pool; with --scheduler the cluster's workers run")
+    try:
+        return make_executor(workers, scheduler, max_attempts=retries + 1)
+    except DaskUnavailableError as error:
+        raise OptionError(f"--scheduler: {error}") from None
+
+
+def _run_guarded(compute, store, keys: list[str], command: str):
+    """Call ``compute()``; on Ctrl-C or a lost worker, say how many runs are stored and how to resume."""
+    from sdftrack.evaluate.parallel import SchedulerConnectionError, WorkerLostError
+
+    def stored() -> str:
+        count = sum(store.count(key) for key in keys)
+        return f"{count} finished run(s) are kept in {store.folder}; run the same command with --resume to continue"
+
+    try:
+        return compute()
+    except SchedulerConnectionError as error:
+        raise OptionError(f"--scheduler: {error}") from None
+    except KeyboardInterrupt:
+        typer.echo(f"sdftrack {command}: interrupted; {stored()}", err=True)
+        raise typer.Exit(130) from None
+    except WorkerLostError as error:
+        typer.echo(f"sdftrack {command}: error: {error}; {stored()}", err=True)
+        raise typer.Exit(1) from None
+
+
+WorkersOption = Annotated[
+    int | None, typer.Option("--workers", help="Local worker processes (default: every available core).")
+]
+SchedulerOption = Annotated[
+    str | None,
+    typer.Option("--scheduler", metavar="ADDRESS", help="Run on this Dask cluster (needs sdftrack[dask])."),
+]
+ResumeOption = Annotated[
+    bool, typer.Option("--resume", help="Continue an interrupted run: reuse the runs kept in OUTPUT/run-store.")
+]
+RetriesOption = Annotated[int, typer.Option("--retries", help="Times a run is restarted after its worker dies.")]
+
+
 @app.command()
 @reports_bad_input
 def evaluate(
@@ -78,14 +189,26 @@ def evaluate(
     runs: Annotated[int | None, typer.Option("--runs", help="Monte Carlo runs (default: the scenario's).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed (default: the scenario's).")] = None,
     methods: Annotated[str, typer.Option("--methods", help="Comma-separated method names, or all.")] = "all",
-    workers: Annotated[int, typer.Option("--workers", help="Worker processes for the runs.")] = 1,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    resume: ResumeOption = False,
+    retries: RetriesOption = 2,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the PNG figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
-    """Simulate a scenario, run every estimator, print the error table and write the results."""
+    """Simulate a scenario, run every estimator, print the error table and write the results.
+
+    The runs execute in parallel (a local process pool, or a Dask cluster with
+    --scheduler); each finished run is kept in OUTPUT/run-store at once, so an
+    interrupted evaluation continues with --resume. Results do not depend on
+    --workers.
+    """
     from rich.console import Console
 
+    from sdftrack.estimate.pipeline import validate_methods
     from sdftrack.evaluate.runner import evaluate as run_evaluation
+    from sdftrack.evaluate.runner import results_key
+    from sdftrack.evaluate.store import RunStore
     from sdftrack.report.files import write_evaluation
     from sdftrack.report.table import error_table
     from sdftrack.scenario.load import load_scenario
@@ -94,24 +217,88 @@ def evaluate(
         raise OptionError(f"--runs: must be >= 1, got {runs}")
     if seed is not None and seed < 0:
         raise OptionError(f"--seed: must be >= 0, got {seed}")
-    if workers < 1:
-        raise OptionError(f"--workers: must be >= 1, got {workers}")
+    executor = _run_executor(workers, scheduler, retries)
     scenario = load_scenario(scenario_path)
     if seed is not None:
         scenario = scenario.model_copy(update={"seed": seed})
-    method_list = [m.strip() for m in methods.split(",") if m.strip()]
+    requested = [m.strip() for m in methods.split(",") if m.strip()]
+    if not requested:
+        raise OptionError("--methods: no method given (all, or names separated by commas)")
+    method_list = validate_methods(requested)
     folder = output or Path("results") / scenario.name
-    bar, progress = _progress(quiet)
-    if bar:
-        bar.start()
-    try:
-        result = run_evaluation(scenario, method_list, runs=runs, workers=workers, progress=progress)
-    finally:
-        if bar:
-            bar.stop()
+    store = RunStore.in_output(folder)
+    with _RunProgress(quiet) as bar:
+        result = _run_guarded(
+            lambda: run_evaluation(
+                scenario, method_list, runs=runs, progress=bar.update, executor=executor, store=store,
+                resume=resume, on_retry=bar.retried,
+            ),
+            store, [results_key(scenario, method_list)], "evaluate",
+        )  # fmt: skip
     summary = result.summary()
     Console().print(error_table(summary))
+    if result.resumed_runs:
+        typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
+    if result.retried_runs:
+        typer.echo(f"retried after a worker died: run(s) {', '.join(map(str, result.retried_runs))}", err=True)
     written = write_evaluation(result, folder, figures=figures)
+    typer.echo(f"wrote {len(written)} files to {folder}")
+
+
+@app.command()
+@reports_bad_input
+def sweep(
+    sweep_path: Annotated[Path, typer.Argument(metavar="SWEEP.yaml", help="Sweep file.")],
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Folder for sweep.csv, sweep.png.")] = None,
+    runs: Annotated[int | None, typer.Option("--runs", help="Runs per point (default: the sweep's).")] = None,
+    methods: Annotated[
+        str | None, typer.Option("--methods", help="Comma-separated method names, or all (default: the sweep's).")
+    ] = None,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    resume: ResumeOption = False,
+    retries: RetriesOption = 2,
+    figure: Annotated[bool, typer.Option("--figure/--no-figure", help="Draw sweep.png.")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Evaluate a base scenario over one or two parameters; write the error table, sweep.csv and sweep.png.
+
+    Every run of every point is kept in OUTPUT/run-store as it finishes; an
+    interrupted sweep continues with --resume.
+    """
+    from rich.console import Console
+
+    from sdftrack.estimate.pipeline import validate_methods
+    from sdftrack.evaluate.runner import results_key
+    from sdftrack.evaluate.store import RunStore
+    from sdftrack.evaluate.sweep import load_sweep, run_sweep
+    from sdftrack.report.sweep import sweep_table, write_sweep
+
+    if runs is not None and runs < 1:
+        raise OptionError(f"--runs: must be >= 1, got {runs}")
+    executor = _run_executor(workers, scheduler, retries)
+    definition = load_sweep(sweep_path)
+    names = definition.spec.methods if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
+    method_list = validate_methods(names)
+    folder = output or Path("results") / definition.spec.name
+    store = RunStore.in_output(folder)
+    keys = [results_key(point.scenario, method_list) for point in definition.points]
+    with _RunProgress(quiet) as bar:
+        result = _run_guarded(
+            lambda: run_sweep(
+                definition, runs, method_list, executor=executor, store=store, resume=resume,
+                progress=bar.update, on_retry=bar.retried,
+            ),
+            store, keys, "sweep",
+        )  # fmt: skip
+    Console().print(sweep_table(result))
+    resumed = sum(r.resumed_runs for r in result.results)
+    if resumed:
+        typer.echo(f"resumed: {resumed} run(s) taken from {store.folder}", err=True)
+    if result.retried_runs:
+        retried = ", ".join(f"{label} run {run}" for label, run in result.retried_runs)
+        typer.echo(f"retried after a worker died: {retried}", err=True)
+    written = write_sweep(result, folder, figure=figure)
     typer.echo(f"wrote {len(written)} files to {folder}")
 
 

@@ -1,10 +1,23 @@
-"""Monte Carlo evaluation: simulate, run every estimator, compare with the truth and the bound."""
+"""Monte Carlo evaluation: simulate, run every estimator, compare with the truth and the bound.
+
+A Monte Carlo run is a pure function of (scenario, run index, methods): run ``i`` draws
+its random streams from the ``i``-th seed spawned from the scenario seed
+(:func:`~sdftrack.simulate.run.run_seed`). So runs can execute in any order, on any
+process or machine (:mod:`sdftrack.evaluate.parallel`), be stored as they finish and
+be resumed (:mod:`sdftrack.evaluate.store`), and the result is bit-identical whatever
+the number of workers.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import threading
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +33,11 @@ from sdftrack.evaluate.metrics import (
     summarise_errors,
 )
 from sdftrack.scenario.schema import Scenario
-from sdftrack.simulate.run import Geometry, Simulation, simulate
+from sdftrack.simulate.run import Geometry, Simulation, epoch_times, simulate
+
+if TYPE_CHECKING:
+    from sdftrack.evaluate.parallel import Executor, Retry
+    from sdftrack.evaluate.store import RunStore
 
 
 def tracking_context(scenario: Scenario) -> TrackingContext:
@@ -90,8 +107,107 @@ def score_run(run: int, simulation: Simulation, tracking: TrackingResult, contex
 def evaluate_run(scenario: Scenario, run: int, methods: Sequence[str], geometry: Geometry | None = None) -> RunResult:
     """Simulate and score Monte Carlo run ``run`` (a pure function of its arguments)."""
     context = tracking_context(scenario)
+    simulation, tracking = simulate_and_track(scenario, run, methods, geometry)
+    return score_run(run, simulation, tracking, context)
+
+
+def simulate_and_track(
+    scenario: Scenario, run: int, methods: Sequence[str], geometry: Geometry | None = None
+) -> tuple[Simulation, TrackingResult]:
+    """One run's simulation and tracks: open loop, or closed loop when the scenario's guidance is on."""
+    if scenario.guidance.enabled:
+        from sdftrack.evaluate.closed_loop import simulate_closed_loop
+
+        return simulate_closed_loop(scenario, run, methods, geometry)
     simulation = simulate(scenario, run, geometry)
-    return score_run(run, simulation, run_methods(simulation.measurements, context, methods), context)
+    return simulation, run_methods(simulation.measurements, tracking_context(scenario), methods)
+
+
+# --- identity of a scenario's runs ----------------------------------------------------------------
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """Hash of everything in a scenario that a run's result depends on (``runs`` excluded) [hex]."""
+    content = scenario.model_dump(mode="json", exclude={"runs"})
+    text = json.dumps(content, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def results_key(scenario: Scenario, methods: Sequence[str]) -> str:
+    """Key of the runs of ``scenario`` evaluated with ``methods``: scenario hash, methods, sdftrack version."""
+    text = json.dumps([scenario_digest(scenario), list(methods), __version__], separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+# --- one run as a unit of work ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One Monte Carlo run to execute somewhere (picklable; sent to a worker).
+
+    Attributes
+    ----------
+    scenario : Scenario
+    digest : str
+        :func:`scenario_digest` of ``scenario`` (the worker's geometry cache key).
+    run : int
+        Run index.
+    methods : tuple[str, ...]
+        Validated method names.
+    keep_example : bool
+        Also return the run's simulation and tracks in full (for figures).
+    """
+
+    scenario: Scenario
+    digest: str
+    run: int
+    methods: tuple[str, ...]
+    keep_example: bool = False
+
+    @property
+    def name(self) -> str:
+        """A readable unique label, e.g. ``paper-1a2b3c4d-run17``."""
+        return f"{self.scenario.name}-{self.digest[:8]}-run{self.run}"
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """What a worker sends back for one :class:`RunTask`."""
+
+    result: RunResult
+    example: tuple[Simulation, TrackingResult] | None = None
+
+
+_GEOMETRY_CACHE_SIZE = 8
+_geometries: OrderedDict[str, Geometry] = OrderedDict()
+_geometries_lock = threading.Lock()
+
+
+def _geometry(digest: str, scenario: Scenario) -> Geometry:
+    """The scenario's trajectories, computed once per worker process (they can take seconds)."""
+    with _geometries_lock:
+        if digest in _geometries:
+            _geometries.move_to_end(digest)
+            return _geometries[digest]
+    geometry = Geometry(scenario)
+    with _geometries_lock:
+        _geometries[digest] = geometry
+        while len(_geometries) > _GEOMETRY_CACHE_SIZE:
+            _geometries.popitem(last=False)
+    return geometry
+
+
+def run_task(task: RunTask) -> RunOutput:
+    """Execute one Monte Carlo run (the function the executors call in their workers)."""
+    scenario = task.scenario
+    context = tracking_context(scenario)
+    simulation, tracking = simulate_and_track(scenario, task.run, task.methods, _geometry(task.digest, scenario))
+    result = score_run(task.run, simulation, tracking, context)
+    return RunOutput(result, (simulation, tracking) if task.keep_example else None)
+
+
+# --- the result of many runs -------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -107,15 +223,21 @@ class EvaluationResult:
         Epoch grid [s].
     runs : list[RunResult]
         Per-run results, in run order.
-    example : tuple[Simulation, TrackingResult]
-        Run 0 in full, for figures.
+    example : tuple[Simulation, TrackingResult] or None
+        Run 0 in full, for figures (None when not asked for, as in a sweep).
+    retried_runs : tuple[int, ...]
+        Runs whose worker died and that were executed again.
+    resumed_runs : int
+        Runs taken from the results store instead of computed.
     """
 
     scenario: Scenario
     methods: tuple[str, ...]
     time_s: NDArray[np.float64]
     runs: list[RunResult]
-    example: tuple[Simulation, TrackingResult] = field(repr=False)
+    example: tuple[Simulation, TrackingResult] | None = field(default=None, repr=False)
+    retried_runs: tuple[int, ...] = ()
+    resumed_runs: int = 0
 
     @property
     def track_names(self) -> list[str]:
@@ -175,12 +297,140 @@ class EvaluationResult:
         }
 
 
+# --- running many runs -------------------------------------------------------------------------------
+
 ProgressCallback = Callable[[int, int], None]
 
 
-def _evaluate_runs(scenario: Scenario, runs: Sequence[int], methods: tuple[str, ...]) -> list[RunResult]:
-    geometry = Geometry(scenario)
-    return [evaluate_run(scenario, run, methods, geometry) for run in runs]
+@dataclass(frozen=True)
+class RetriedRuns:
+    """Runs executed again because the worker running them died.
+
+    Attributes
+    ----------
+    runs : tuple[tuple[str, int], ...]
+        (scenario name, run index) of each run that was in flight on the lost worker(s).
+    attempt : int
+        The attempt now starting (2 = first retry).
+    reason : str
+        What happened, e.g. ``"a worker process died (BrokenProcessPool)"``.
+    """
+
+    runs: tuple[tuple[str, int], ...]
+    attempt: int
+    reason: str
+
+
+RetryCallback = Callable[[RetriedRuns], None]
+
+
+def evaluate_many(
+    scenarios: Sequence[Scenario],
+    methods: str | Sequence[str] = "all",
+    runs: int | None = None,
+    *,
+    executor: Executor | None = None,
+    store: RunStore | None = None,
+    resume: bool = False,
+    keep_example: bool = False,
+    progress: ProgressCallback | None = None,
+    on_retry: RetryCallback | None = None,
+) -> list[EvaluationResult]:
+    """Monte Carlo evaluation of several scenarios, all their runs sharing one executor.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    methods : str or sequence of str
+        Method names or ``"all"``.
+    runs : int, optional
+        Runs per scenario (default: each scenario's ``runs``).
+    executor : Executor, optional
+        Where the runs execute (default: in this process). See :mod:`sdftrack.evaluate.parallel`.
+    store : RunStore, optional
+        Each finished run is saved to it at once, so an interruption loses no finished run.
+    resume : bool
+        Take the runs already in ``store`` instead of computing them again; without it
+        the stored runs of these scenarios are discarded first.
+    keep_example : bool
+        Keep run 0 of each scenario in full (simulation and tracks), for figures.
+    progress : callable(done, total), optional
+        Called with the number of finished runs, first with those taken from the store.
+    on_retry : callable(RetriedRuns), optional
+        Called when runs are executed again after their worker died.
+
+    Returns
+    -------
+    list of EvaluationResult
+        One per scenario, in the order given.
+    """
+    from sdftrack.evaluate.parallel import SerialExecutor
+
+    methods = validate_methods(methods)
+    counts = [scenario.runs if runs is None else runs for scenario in scenarios]
+    if any(count < 1 for count in counts):
+        raise ValueError("runs must be >= 1")
+    executor = executor or SerialExecutor()
+    digests = [scenario_digest(s) for s in scenarios]
+    keys = [results_key(s, methods) for s in scenarios]
+    finished: list[dict[int, RunResult]] = [{} for _ in scenarios]
+    if store is not None:
+        for point, key in enumerate(keys):
+            if resume:
+                stored = store.load(key)
+                finished[point] = {run: result for run, result in stored.items() if run < counts[point]}
+            else:
+                store.clear(key)
+            store.describe(key, scenarios[point], methods)
+    resumed = [len(f) for f in finished]
+    tasks: list[tuple[int, RunTask]] = []
+    for point, scenario in enumerate(scenarios):
+        for run in range(counts[point]):
+            example_needed = keep_example and run == 0
+            if run not in finished[point] or example_needed:
+                tasks.append((point, RunTask(scenario, digests[point], run, methods, example_needed)))
+    total = sum(counts)
+    done = sum(resumed)
+    if progress:
+        progress(done, total)
+    examples: list[tuple[Simulation, TrackingResult] | None] = [None] * len(scenarios)
+    retried: list[set[int]] = [set() for _ in scenarios]
+
+    def retry(notice: Retry) -> None:
+        lost = [tasks[i] for i in notice.tasks]
+        for point, task in lost:
+            retried[point].add(task.run)
+        if on_retry:
+            runs_lost = tuple((task.scenario.name, task.run) for _, task in lost)
+            on_retry(RetriedRuns(runs_lost, notice.attempt, notice.reason))
+
+    outputs = executor.map_unordered(run_task, [task for _, task in tasks], on_retry=retry)
+    # closing(): an exception here (Ctrl-C, a full disk) stops the executor's workers at once.
+    with contextlib.closing(outputs):
+        for index, output in outputs:
+            point, task = tasks[index]
+            if output.example is not None:
+                examples[point] = output.example
+            if task.run in finished[point]:
+                continue  # run 0 computed again for its example; already stored
+            finished[point][task.run] = output.result
+            if store is not None:
+                store.save(keys[point], output.result)
+            done += 1
+            if progress:
+                progress(done, total)
+    return [
+        EvaluationResult(
+            scenario,
+            methods,
+            epoch_times(scenario),
+            [finished[point][run] for run in range(counts[point])],
+            examples[point],
+            tuple(sorted(retried[point])),
+            resumed[point],
+        )
+        for point, scenario in enumerate(scenarios)
+    ]
 
 
 def evaluate(
@@ -189,6 +439,11 @@ def evaluate(
     runs: int | None = None,
     workers: int = 1,
     progress: ProgressCallback | None = None,
+    *,
+    executor: Executor | None = None,
+    store: RunStore | None = None,
+    resume: bool = False,
+    on_retry: RetryCallback | None = None,
 ) -> EvaluationResult:
     """Monte Carlo evaluation of every requested method on a scenario.
 
@@ -199,37 +454,38 @@ def evaluate(
         Method names or ``"all"``.
     runs : int, optional
         Number of runs (default: ``scenario.runs``). Run i uses the i-th seed spawned
-        from ``scenario.seed``, so results do not depend on ``workers``.
+        from ``scenario.seed``, so results do not depend on ``workers`` or the executor.
     workers : int
-        Processes to run the Monte Carlo runs on (1: in this process).
+        Local processes to run the Monte Carlo runs on (1: in this process); ignored
+        when ``executor`` is given.
     progress : callable(done, total), optional
         Called as runs finish.
+    executor : Executor, optional
+        Where the runs execute, e.g. :class:`~sdftrack.evaluate.parallel.DaskExecutor`.
+    store : RunStore, optional
+        Saves each run as it finishes (see :func:`evaluate_many`).
+    resume : bool
+        Take the runs already in ``store``.
+    on_retry : callable(RetriedRuns), optional
+        Told of runs executed again after their worker died.
+
+    Returns
+    -------
+    EvaluationResult
+        With run 0 in full as ``example``.
     """
-    methods = validate_methods(methods)
-    count = scenario.runs if runs is None else runs
-    if count < 1:
-        raise ValueError("runs must be >= 1")
-    geometry = Geometry(scenario)
-    context = tracking_context(scenario)
-    example_simulation = simulate(scenario, 0, geometry)
-    example_tracking = run_methods(example_simulation.measurements, context, methods)
-    results = [score_run(0, example_simulation, example_tracking, context)]
-    if progress:
-        progress(1, count)
-    remaining = list(range(1, count))
-    if workers <= 1 or not remaining:
-        for run in remaining:
-            results.append(evaluate_run(scenario, run, methods, geometry))
-            if progress:
-                progress(len(results), count)
-    else:
-        # Runs are handed out in small chunks; each worker builds its own geometry once per chunk.
-        chunk = max(1, min(8, len(remaining) // (4 * workers)))
-        chunks = [remaining[i : i + chunk] for i in range(0, len(remaining), chunk)]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for finished in pool.map(_evaluate_runs, [scenario] * len(chunks), chunks, [methods] * len(chunks)):
-                results.extend(finished)
-                if progress:
-                    progress(len(results), count)
-    results.sort(key=lambda r: r.run)
-    return EvaluationResult(scenario, methods, geometry.time_s, results, (example_simulation, example_tracking))
+    from sdftrack.evaluate.parallel import local_executor
+
+    executor = executor or local_executor(workers)
+    (result,) = evaluate_many(
+        [scenario],
+        methods,
+        runs,
+        executor=executor,
+        store=store,
+        resume=resume,
+        keep_example=True,
+        progress=progress,
+        on_retry=on_retry,
+    )
+    return result

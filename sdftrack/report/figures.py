@@ -151,4 +151,9 @@ def write_figures(result: EvaluationResult, folder: Path) -> list[Path]:
     for name, draw in FIGURES.items():
         draw(result, folder / name)
         paths.append(folder / name)
+    if result.scenario.city is not None:
+        from sdftrack.report.city_map import city_map
+
+        city_map(result, folder / "city_map.png")
+        paths.append(folder / "city_map.png")
     return paths

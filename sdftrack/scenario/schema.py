@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from sdftrack.scenario.city_schema import CitySpec
+from sdftrack.scenario.guidance_schema import GuidanceSpec
 from sdftrack.scenario.signal_schema import SignalSpec
 
 XY = Annotated[tuple[float, float], Field(description="(x, y) [m]")]
@@ -20,7 +21,7 @@ PropagationName = Literal["LOS", "OLOS", "NLOS"]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 # --- emitter -------------------------------------------------------------------
@@ -236,26 +237,51 @@ class EkfSpec(Strict):
     mirror_llr_threshold: float = Field(
         10.0,
         gt=0,
-        description="Accumulated log-likelihood ratio at which the less likely of the two mirror hypotheses "
-        "(windowed solution and its mirror about the UAV track) is dropped [nats].",
+        description="A hypothesis (the windowed solution's mirror about the UAV track, or a velocity component) is "
+        "dropped once its accumulated log-likelihood is this far below the best one's [nats].",
     )
     hypothesis_merge_sigma: float = Field(
         2.0,
         ge=0,
-        description="The two mirror hypotheses are merged (the less likely dropped) when their positions differ by "
-        "less than this Mahalanobis distance under the sum of their position covariances [-].",
+        description="Two hypotheses are merged (the less likely dropped) when their states differ by less than this "
+        "Mahalanobis distance under the sum of their covariances [-].",
+    )
+    mirror_prior_log_odds: float = Field(
+        0.0,
+        ge=0,
+        description="Prior log odds of the windowed solver's side over its mirror: the mirror hypothesis starts "
+        "this far behind [nats].",
+    )
+    windowed_position_floor_m: float = Field(
+        20.0,
+        ge=0,
+        description="Std added per axis to the windowed estimate's position covariance wherever the filter uses it "
+        "(initialisation, divergence test 2): that fit assumes a stationary emitter and white errors [m].",
+    )
+    windowed_disagreement_sigma: float = Field(
+        5.0,
+        gt=0,
+        description="Divergence test 2: the filter is re-initialised when its position is farther than this from "
+        "the windowed fix (Mahalanobis, both covariances) for `divergence_window` LOS epochs running [-].",
+    )
+    velocity_hypotheses: int = Field(
+        15,
+        ge=1,
+        description="Components the zero-mean velocity prior is split into along the direction across the line "
+        "of sight, at each start position (a Gaussian sum; 1: one wide Gaussian) [-].",
     )
     initial_position_sigma_m: float = Field(
         500.0,
         gt=0,
         description="Position std used at initialisation when the windowed estimate has no finite covariance [m].",
     )
-    max_iterations: int = Field(
-        3,
-        ge=1,
-        description="Linearisations per DFS update: 1 is the plain EKF, more iterate the update (Gauss-Newton, "
-        "an iterated EKF) [-].",
+    nlos_bias_sigma_hz: float = Field(
+        4.0,
+        ge=0,
+        description="Std of the DFS bias of a sensed-NLOS stretch, carried as a Gauss-Markov state reset at each "
+        "stretch's start (0: no bias state) [Hz].",
     )
+    nlos_bias_correlation_s: float = Field(30.0, gt=0, description="Correlation time of that NLOS bias state [s].")
     ukf_alpha: float = Field(
         1.0, gt=0, le=1, description="Spread alpha of the UKF's Merwe scaled sigma points (beta 2, kappa 0) [-]."
     )
@@ -269,6 +295,18 @@ class GraphSpec(Strict):
     lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
     nlos_bias_prior_hz: float = Field(4.0, gt=0, description="Prior std of an NLOS stretch's DFS bias [Hz].")
+    nlos_white_sigma_hz: float | None = Field(
+        None,
+        gt=0,
+        description="White DFS std of a row that has an NLOS bias variable; default: the sensed NLOS std "
+        "less the bias prior, sqrt(sigma^2 - prior^2), floored at half the sensed std [Hz].",
+    )
+    nlos_lookback_s: float = Field(
+        5.0,
+        ge=0,
+        description="A new NLOS stretch's bias also covers the UAV's LOS-sensed DFSs of this long before it "
+        "(sensing reacts late) [s].",
+    )
     nlos_bias_walk_hz_per_sqrt_s: float = Field(
         0.0,
         ge=0,
@@ -287,6 +325,15 @@ class GraphSpec(Strict):
     relinearize_frequency_hz: float = Field(
         0.2, gt=0, description="iSAM2 relinearises an offset or bias that changed more than this [Hz]."
     )
+    relinearize_skip: int = Field(
+        1, ge=1, description="iSAM2 checks which variables to relinearise every this many updates [-]."
+    )
+    marginalise_every_s: float = Field(
+        10.0,
+        ge=0,
+        description="The online smoother marginalises the epochs older than `lag_s` in blocks this long; "
+        "0: every epoch [s].",
+    )
     online_iterations: int = Field(1, ge=1, description="iSAM2 updates (Gauss-Newton iterations) per epoch [-].")
     warm_start_s: float = Field(
         5.0,
@@ -296,6 +343,17 @@ class GraphSpec(Strict):
     )
     init_min_epochs: int = Field(
         10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
+    )
+    manoeuvre_nis: float = Field(
+        4.0,
+        ge=0,
+        description="When the median normalised innovation squared of an epoch's DFSs exceeds this, that "
+        "step's process noise is scaled by it (a manoeuvre); 0: never [-].",
+    )
+    covariance_inflation: bool = Field(
+        True,
+        description="Scale the reported online covariance by the variance factor (>= 1) of the LOS rows' "
+        "normalised innovations over the last `lag_s`.",
     )
     init_max_position_std_m: float = Field(
         300.0,
@@ -338,13 +396,19 @@ class Scenario(Strict):
     carrier_hz: float = Field(gt=0, description="Nominal carrier frequency f0 [Hz].")
     duration_s: float = Field(gt=0, description="Length of the simulated flight [s].")
     emitter: Emitter = Field(description="The emitter and its motion.")
-    uavs: list[UAV] | UAVFleet = Field(
-        description="The receivers: a list of UAVs or a fleet fanned out from one point."
-    )
+    uavs: Annotated[
+        Annotated[list[UAV], Tag("List")] | Annotated[UAVFleet, Tag("Fleet")],
+        # Chosen by the input's shape, so a bad UAV is not also reported as a bad fleet.
+        Discriminator(lambda value: "List" if isinstance(value, list) else "Fleet"),
+    ] = Field(description="The receivers: a list of UAVs or a fleet fanned out from one point.")
     propagation: PropagationSpec = Field(default_factory=PropagationSpec, description="Propagation-state model.")
     measurement: MeasurementSpec = Field(default_factory=MeasurementSpec, description="DFS and power measurement.")
     estimation: EstimationSpec = Field(default_factory=EstimationSpec, description="What the trackers assume.")
     city: CitySpec | None = Field(None, description="Building geometry (used when `propagation.model` is `city`).")
+    guidance: GuidanceSpec = Field(
+        default_factory=GuidanceSpec,
+        description="Closed-loop guidance of the UAVs from the fused estimate (off by default: the paper's open loop).",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:

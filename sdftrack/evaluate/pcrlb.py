@@ -1,0 +1,297 @@
+"""Posterior Cramér-Rao lower bound (PCRLB) of the emitter position along the true trajectory.
+
+Tichavský, Muravchik & Nehorai (1998) recursion of the Bayesian information matrix for linear
+dynamics ``x_{k+1} = F_k x_k + w_k``, ``w_k ~ N(0, Q_k)``::
+
+    J_{k+1} = (Q_k + F_k J_k^-1 F_k^T)^-1 + sum_uav H_k^T R^-1 H_k
+
+with ``H`` the Jacobian of the project's Doppler model (:func:`sdftrack.doppler.planar_doppler_jacobian`)
+at the TRUE emitter state and the TRUE UAV positions and velocities, and ``R = sigma^2`` of each
+DFS's true propagation state. The expectation over the state in the Fisher term is replaced by
+its value on the true trajectory (the usual "PCRLB along the truth"). The bound on the position
+RMSE at epoch k is ``sqrt(trace of the 2x2 position block of J_k^-1)``.
+
+Choices (see docs/graph.md):
+
+- state: ``[x, y, vx, vy]`` with the constant-velocity model of the trackers (``accel_sigma``),
+  ``[x, y]`` with no process noise for a stationary emitter; the carrier offset is a further
+  random-walk state when the trackers estimate it (prior ``carrier_offset_sigma_hz``);
+- initial information ``J_0``: a diffuse prior of 1 km position std and the trackers' velocity
+  prior (``ekf.initial_speed_sigma_mps``), plus the first epoch's DFSs;
+- NLOS: by default ``sigma^2 = noise^2 + bias^2`` of the error model, the bias taken as white
+  (optimistic where the bias is correlated over a stretch); optionally (``nlos_bias``) the bias
+  of every UAV is a Gauss-Markov state, drawn afresh at the start of each true NLOS stretch as the
+  error model simulates it, with the white noise alone in the rows; gross outliers are left out,
+  since the robust estimators are meant to reject them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.doppler import planar_doppler_jacobian
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.types import MeasurementSet, Propagation, Truth
+
+#: Default position std of the diffuse initial prior [m].
+DEFAULT_INITIAL_POSITION_STD_M = 1000.0
+#: Rows are matched to truth epochs closer than this [s].
+TIME_MATCH_TOLERANCE_S = 1e-3
+
+
+def constant_velocity_model(dt_s: float, accel_sigma: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Transition ``F`` and process covariance ``Q`` of the planar CV model for ``[x, y, vx, vy]``.
+
+    ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]`` with ``q = accel_sigma^2`` [m^2/s^3]. Written
+    here, apart from the estimators' copies, so that the bound checks them rather than shares them.
+    """
+    eye = np.eye(2)
+    transition = np.block([[eye, dt_s * eye], [np.zeros((2, 2)), eye]])
+    q = accel_sigma**2
+    process = q * np.block([[dt_s**3 / 3 * eye, dt_s**2 / 2 * eye], [dt_s**2 / 2 * eye, dt_s * eye]])
+    return transition, process
+
+
+def fisher_information(
+    state: NDArray[np.float64],
+    uav_position_m: NDArray[np.float64],
+    uav_velocity_mps: NDArray[np.float64],
+    sigma_hz: NDArray[np.float64],
+    carrier_hz: float,
+    emitter_altitude_m: float,
+) -> NDArray[np.float64]:
+    """Fisher information of independent DFSs about the planar state: ``sum_i g_i g_i^T / sigma_i^2``.
+
+    Parameters
+    ----------
+    state : ndarray (4,) or (5,)
+        ``[x, y, vx, vy]`` (+ carrier offset) [m, m, m/s, m/s, Hz].
+    uav_position_m, uav_velocity_mps : ndarray (n, 3)
+        UAV positions [m] and velocities [m/s].
+    sigma_hz : ndarray (n,)
+        DFS standard deviations [Hz].
+    carrier_hz : float
+        Nominal carrier [Hz].
+    emitter_altitude_m : float
+        Emitter height [m].
+
+    Returns
+    -------
+    ndarray (4, 4) or (5, 5)
+        Information in the units of ``state`` (e.g. [1/m^2] on the position block).
+    """
+    gradient = planar_doppler_jacobian(state, uav_position_m, uav_velocity_mps, carrier_hz, emitter_altitude_m)
+    weighted = gradient / np.asarray(sigma_hz, float)[:, None]
+    return weighted.T @ weighted
+
+
+def measurement_sigma_for_bound(simulation, white_nlos: bool = False) -> NDArray[np.float64]:
+    """DFS std per measurement row for the bound [Hz], from the scenario's error model and the true states.
+
+    LOS and OLOS rows take their Gaussian sigma; NLOS rows ``sqrt(sigma^2 + bias_sigma^2)`` (white
+    noise plus the stretch bias, outliers excluded), or only the white ``sigma`` when
+    ``white_nlos`` (for :func:`pcrlb_position_m` with ``nlos_bias``, which models the bias as a
+    state). Where the receiver reports its own std (signal-level measurement), that value is used.
+
+    Parameters
+    ----------
+    simulation : sdftrack.simulate.run.Simulation
+    white_nlos : bool
+        Leave the bias out of the NLOS std.
+
+    Returns
+    -------
+    ndarray (N,)
+        Aligned with ``simulation.measurements`` [Hz].
+    """
+    spec = simulation.scenario.measurement
+    state = np.asarray(simulation.true_propagation)
+    nlos = spec.nlos.sigma_hz if white_nlos else np.hypot(spec.nlos.sigma_hz, spec.nlos.bias_sigma_hz)
+    sigma = np.select(
+        [state == Propagation.LOS, state == Propagation.OLOS], [spec.los.sigma_hz, spec.olos.sigma_hz], nlos
+    )
+    reported = np.asarray(simulation.measurements.doppler_sigma_hz, float)
+    return np.where(np.isfinite(reported) & (reported > 0), reported, sigma)
+
+
+def pcrlb_position_m(
+    truth: Truth,
+    measurements: MeasurementSet,
+    measurement_sigma_hz: NDArray[np.float64],
+    context: TrackingContext,
+    *,
+    initial_position_std_m: float = DEFAULT_INITIAL_POSITION_STD_M,
+    initial_speed_std_mps: float | None = None,
+    accel_sigma: float | None = None,
+    nlos_bias: tuple[float, float] | None = None,
+) -> NDArray[np.float64]:
+    """PCRLB of the emitter position at every truth epoch [m].
+
+    Parameters
+    ----------
+    truth : Truth
+        True emitter and UAV states on the epochs (the bound uses the TRUE UAV positions).
+    measurements : MeasurementSet
+        Which UAV measured at which time: each row adds one DFS to its epoch (the UAV's reported
+        position is not used).
+    measurement_sigma_hz : ndarray (N,)
+        DFS std per row [Hz] (e.g. :func:`measurement_sigma_for_bound`); rows with a non-finite
+        or non-positive std add no information.
+    context : TrackingContext
+        Motion model (``cv``/``stationary``), ``accel_sigma``, carrier-offset settings, carrier.
+    initial_position_std_m : float
+        Position std of the diffuse prior [m].
+    initial_speed_std_mps : float, optional
+        Velocity std of the prior [m/s]; default ``context.spec.ekf.initial_speed_sigma_mps``.
+    accel_sigma : float, optional
+        Override of the CV process noise [m/s^1.5]; 0 gives a deterministic CV model.
+    nlos_bias : (float, float), optional
+        ``(bias_sigma_hz, correlation_s)``: model each UAV's NLOS bias as a Gauss-Markov state,
+        drawn afresh (std ``bias_sigma_hz``) at the start of every true NLOS stretch, as the error
+        model simulates it; give then the white NLOS std in ``measurement_sigma_hz``. Default:
+        no bias state (the bias variance belongs in the NLOS sigma).
+
+    Returns
+    -------
+    ndarray (K,)
+        ``sqrt(trace(J_k^-1[:2, :2]))`` [m], one per ``truth.time_s``.
+    """
+    spec = context.spec
+    stationary = context.stationary
+    with_offset = context.estimates_offset
+    accel = spec.accel_sigma if accel_sigma is None else accel_sigma
+    speed_std = spec.ekf.initial_speed_sigma_mps if initial_speed_std_mps is None else initial_speed_std_mps
+    # Columns of the Doppler Jacobian kept in the bound's state, then one bias state per UAV.
+    columns = [0, 1] if stationary else [0, 1, 2, 3]
+    if with_offset:
+        columns.append(4)
+    n_core = len(columns)
+    uav_ids = list(truth.uav_position_m) if nlos_bias is not None else []
+    bias_index = {u: n_core + i for i, u in enumerate(uav_ids)}
+    n = n_core + len(uav_ids)
+
+    epoch_of_row, usable = _rows_to_epochs(truth.time_s, measurements.time_s, measurement_sigma_hz)
+    sigma = np.asarray(measurement_sigma_hz, float)
+    uav = np.asarray(measurements.uav)
+
+    prior = np.zeros(n)
+    prior[:2] = initial_position_std_m**-2
+    if not stationary:
+        prior[2:4] = speed_std**-2
+    if with_offset:
+        prior[n_core - 1] = spec.carrier_offset_sigma_hz**-2
+    if nlos_bias is not None:
+        prior[n_core:] = nlos_bias[0] ** -2
+    information = np.diag(prior)
+    bound = np.empty(len(truth.time_s))
+    order = np.argsort(epoch_of_row[usable], kind="stable")
+    rows_by_epoch = np.split(
+        np.flatnonzero(usable)[order], np.cumsum(np.bincount(epoch_of_row[usable], minlength=len(truth.time_s)))[:-1]
+    )
+    motion = _Motion(n, n_core, stationary, accel, spec, with_offset, nlos_bias)
+    for k, rows in enumerate(rows_by_epoch):
+        if k > 0:
+            information = motion.predict(information, truth.time_s[k] - truth.time_s[k - 1])
+        for u in uav_ids:
+            # A new true NLOS stretch: its bias is drawn afresh, independent of everything known.
+            state = truth.propagation[u]
+            if state[k] == Propagation.NLOS and (k == 0 or state[k - 1] != Propagation.NLOS):
+                information = _redraw(information, bias_index[u], nlos_bias[0])
+        if len(rows):
+            state = np.concatenate(
+                [truth.emitter_position_m[k, :2], truth.emitter_velocity_mps[k, :2], [truth.carrier_offset_hz[k]]]
+            )
+            uav_position = np.array([truth.uav_position_m[str(u)][k] for u in uav[rows]])
+            uav_velocity = np.array([truth.uav_velocity_mps[str(u)][k] for u in uav[rows]])
+            gradient = planar_doppler_jacobian(
+                state, uav_position, uav_velocity, context.carrier_hz, truth.emitter_position_m[k, 2]
+            )
+            design = np.zeros((len(rows), n))
+            design[:, :n_core] = gradient[:, columns]
+            for i, u in enumerate(uav[rows]):
+                if nlos_bias is not None and truth.propagation[str(u)][k] == Propagation.NLOS:
+                    design[i, bias_index[str(u)]] = 1.0
+            weighted = design / sigma[rows, None]
+            information = information + weighted.T @ weighted
+        bound[k] = np.sqrt(np.trace(np.linalg.inv(information)[:2, :2]))
+    return bound
+
+
+def pcrlb_for_simulation(
+    simulation, context: TrackingContext, nlos_bias_states: bool = False, **options
+) -> NDArray[np.float64]:
+    """:func:`pcrlb_position_m` of a :class:`~sdftrack.simulate.run.Simulation`.
+
+    Parameters
+    ----------
+    simulation : sdftrack.simulate.run.Simulation
+    context : TrackingContext
+    nlos_bias_states : bool
+        Model the NLOS biases as Gauss-Markov states with the scenario's ``bias_sigma_hz`` and
+        ``bias_correlation_s`` (white NLOS std in the rows) instead of adding their variance to
+        the NLOS std: a tighter model of what the error model simulates, and a larger bound.
+    **options
+        Passed to :func:`pcrlb_position_m`.
+    """
+    sigma = measurement_sigma_for_bound(simulation, white_nlos=nlos_bias_states)
+    if nlos_bias_states:
+        nlos = simulation.scenario.measurement.nlos
+        options["nlos_bias"] = (nlos.bias_sigma_hz, nlos.bias_correlation_s)
+    return pcrlb_position_m(simulation.truth, simulation.measurements, sigma, context, **options)
+
+
+class _Motion:
+    """Prediction of the information matrix: ``(Q + F J^-1 F^T)^-1``, or ``F^-T J F^-1`` when ``Q = 0``."""
+
+    def __init__(self, n, n_core, stationary, accel, spec, with_offset, nlos_bias) -> None:
+        self.n, self.n_core, self.stationary, self.accel = n, n_core, stationary, accel
+        self.spec, self.with_offset, self.nlos_bias = spec, with_offset, nlos_bias
+
+    def predict(self, information: NDArray[np.float64], dt_s: float) -> NDArray[np.float64]:
+        n, n_core = self.n, self.n_core
+        transition = np.eye(n)
+        process = np.zeros((n, n))
+        if not self.stationary:
+            f, q = constant_velocity_model(dt_s, self.accel)
+            transition[:4, :4], process[:4, :4] = f, q
+        if self.with_offset:
+            process[n_core - 1, n_core - 1] = self.spec.carrier_offset_walk_hz_per_sqrt_s**2 * dt_s
+        if self.nlos_bias is not None:
+            sigma, correlation = self.nlos_bias
+            phi = np.exp(-dt_s / correlation)
+            for i in range(n_core, n):
+                transition[i, i] = phi
+                process[i, i] = sigma**2 * (1 - phi**2)
+        if not np.any(process):
+            inverse_transition = np.linalg.inv(transition)
+            return inverse_transition.T @ information @ inverse_transition
+        predicted_covariance = process + transition @ np.linalg.inv(information) @ transition.T
+        return np.linalg.inv(predicted_covariance)
+
+
+def _redraw(information: NDArray[np.float64], index: int, sigma: float) -> NDArray[np.float64]:
+    """Information after state ``index`` is replaced by a fresh, independent draw of std ``sigma``.
+
+    The old value is marginalised out (Schur complement), the new one enters with ``1/sigma^2``.
+    """
+    others = np.delete(np.arange(len(information)), index)
+    kept = information[np.ix_(others, others)]
+    cross = information[others, index]
+    marginal = kept - np.outer(cross, cross) / information[index, index]
+    out = np.zeros_like(information)
+    out[np.ix_(others, others)] = marginal
+    out[index, index] = sigma**-2
+    return out
+
+
+def _rows_to_epochs(epoch_time_s, row_time_s, sigma_hz) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Truth epoch index of every row, and which rows take part (matched in time, finite positive std)."""
+    epoch_time_s = np.asarray(epoch_time_s, float)
+    row_time_s = np.asarray(row_time_s, float)
+    right = np.clip(np.searchsorted(epoch_time_s, row_time_s), 0, len(epoch_time_s) - 1)
+    left = np.clip(right - 1, 0, len(epoch_time_s) - 1)
+    nearest = np.where(np.abs(epoch_time_s[left] - row_time_s) < np.abs(epoch_time_s[right] - row_time_s), left, right)
+    sigma = np.asarray(sigma_hz, float)
+    usable = (np.abs(epoch_time_s[nearest] - row_time_s) < TIME_MATCH_TOLERANCE_S) & np.isfinite(sigma) & (sigma > 0)
+    return nearest.astype(np.int64), usable

@@ -1,0 +1,68 @@
+"""Speed of one whole Monte Carlo run of scenarios/paper.yaml: simulate, every estimator, score, PCRLB.
+
+Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_paper_benchmark.py --benchmark-enable``; by
+default (``--benchmark-disable`` in the pytest options, as CI runs it) the run executes once, untimed.
+The methods are ``all`` when the EKF and graph modules import, else those that do (the names
+used are in the benchmark's ``extra_info``). The trajectories (:class:`~sdftrack.simulate.run.Geometry`)
+are computed once outside the timing, as the Monte Carlo runner does once per worker.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdftrack.estimate.pipeline import METHODS
+from sdftrack.evaluate.runner import evaluate_run
+from sdftrack.scenario.load import load_scenario
+from sdftrack.simulate.run import Geometry
+
+pytestmark = pytest.mark.benchmark
+
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
+#: Bound on the CPU time of the fastest run [s]: 200 runs on 2 cores in 5 minutes need about 3 s.
+MAX_RUN_S = 60.0
+
+
+def available_methods() -> tuple[str, ...]:
+    """Every method whose estimator module imports (``all`` once the EKF and graph are complete)."""
+    missing = set()
+    for module, methods in (
+        ("sdftrack.estimate.ekf", {"ekf", "arithmetic_ekf", "weighted_ekf", "graph", "smoother"}),
+        ("sdftrack.estimate.graph", {"graph", "smoother"}),
+    ):
+        try:
+            importlib.import_module(module)
+        except Exception:
+            missing |= methods
+    return tuple(m for m in METHODS if m not in missing)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    scenario = load_scenario(PAPER)
+    return scenario, Geometry(scenario)
+
+
+def test_one_paper_run(benchmark, paper):
+    scenario, geometry = paper
+    methods = available_methods()
+    cpu_s: list[float] = []
+
+    def one_run():
+        start = time.process_time()
+        result = evaluate_run(scenario, 1, methods, geometry)
+        cpu_s.append(time.process_time() - start)
+        return result
+
+    result = benchmark.pedantic(one_run, rounds=3, iterations=1)
+    benchmark.extra_info["methods"] = list(methods)
+    benchmark.extra_info["min_cpu_s"] = min(cpu_s)
+    fused = [name for name in result.errors_m if ":" not in name]
+    assert fused, "no fused track"
+    assert all(np.isfinite(result.errors_m[name]).any() for name in fused)
+    assert min(cpu_s) < MAX_RUN_S

@@ -1,0 +1,72 @@
+"""Speed of the windowed SDF solver: one epoch of the 5-UAV bank of scenarios/paper.yaml.
+
+Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_windowed_benchmark.py --benchmark-enable``; by
+default (``--benchmark-disable`` in the pytest options, as CI runs it) each benchmark runs once, untimed.
+The bound is asserted on the CPU time of a call (``time.process_time``), which on an idle
+machine is the wall time and does not grow when other processes share the cores.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdftrack.estimate.base import EpochInput
+from sdftrack.estimate.windowed import WindowedSolverBank
+from sdftrack.evaluate.runner import tracking_context
+from sdftrack.scenario.load import load_scenario
+from sdftrack.simulate.run import simulate
+from sdftrack.types import Propagation
+
+pytestmark = pytest.mark.benchmark
+
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
+#: Epochs fed to the bank before the timed one (its windows are full) [-].
+WARM_EPOCHS = 100
+#: Bound on the median CPU time of one epoch of the bank [s] (about 25 ms measured).
+MAX_EPOCH_S = 0.25
+
+
+@pytest.fixture(scope="module")
+def warm_bank():
+    """The bank after ``WARM_EPOCHS`` epochs of paper.yaml run 0, and the next epoch's input."""
+    scenario = load_scenario(PAPER)
+    # Only the first epochs are used: a shorter flight keeps the trajectory set-up quick.
+    scenario = scenario.model_copy(update={"duration_s": float(WARM_EPOCHS + 5)})
+    simulation = simulate(scenario, 0)
+    context = tracking_context(scenario)
+    spec = context.spec.noise
+    inputs = []
+    for time_s, rows in simulation.measurements.epochs():
+        # The true state as the sensed one: this benchmark times the solver, not the sensing.
+        state = simulation.true_propagation[np.isin(simulation.measurements.time_s, [time_s])]
+        sigma = np.where(state == Propagation.NLOS, spec.nlos_sigma_hz, spec.los_sigma_hz)
+        inputs.append(EpochInput(time_s, rows, state, sigma, {}))
+    bank = WindowedSolverBank(context)
+    for epoch in inputs[:WARM_EPOCHS]:
+        bank.step(epoch)
+    return bank, inputs[WARM_EPOCHS]
+
+
+def test_windowed_bank_one_epoch(benchmark, warm_bank):
+    bank, epoch = warm_bank
+    assert len(epoch.measurements) == 5
+    cpu_s: list[float] = []
+
+    def one_epoch(fresh):
+        start = time.process_time()
+        estimates = fresh.step(epoch)
+        cpu_s.append(time.process_time() - start)
+        return estimates
+
+    # Each round steps a fresh copy of the warm bank, so every round times the same epoch.
+    estimates = benchmark.pedantic(
+        one_epoch, setup=lambda: ((copy.deepcopy(bank),), {}), rounds=30, warmup_rounds=2, iterations=1
+    )
+    assert sorted(estimates) == [f"windowed:U{i}" for i in range(1, 6)]
+    benchmark.extra_info["median_cpu_s"] = float(np.median(cpu_s))
+    assert float(np.median(cpu_s)) < MAX_EPOCH_S

@@ -1,0 +1,467 @@
+"""Factor-graph fusion: factor error functions and Jacobians, bookkeeping, online and batch solvers."""
+
+from __future__ import annotations
+
+import functools
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import numericalDerivative11
+
+from sdftrack.doppler import planar_doppler_hz
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.graph import (
+    M_ESTIMATORS,
+    DopplerRows,
+    FactorBook,
+    GraphFusion,
+    bias_key,
+    doppler_error,
+    doppler_factor,
+    doppler_noise_model,
+    levenberg_marquardt,
+    motion_factor,
+    offset_key,
+    state_key,
+    white_nlos_sigma_hz,
+)
+from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
+from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.scenario.load import scenario_from_dict
+from sdftrack.scenario.schema import EstimationSpec, GraphSpec
+from sdftrack.simulate.run import simulate
+from sdftrack.types import Estimate, MeasurementSet, Propagation, Track
+
+CARRIER_HZ = 900e6
+ALTITUDE_M = 1.5
+
+
+# --- helpers --------------------------------------------------------------------------
+
+
+def los_scenario_dict(n_uav=4, duration_s=120, seed=3, sigma_hz=0.3, estimation=None):
+    """UAVs on different headings round a vehicle driving an L-shaped route, LOS and Gaussian noise only."""
+    headings = [0, 90, 200, 300, 45][:n_uav]
+    starts = [(-1500, -1500), (-2000, 1500), (2000, 2500), (2500, -1000), (0, -2500)][:n_uav]
+    uavs = [
+        {
+            "id": f"U{i + 1}",
+            "start_m": list(start),
+            "altitude_m": 300,
+            "speed_mps": 25,
+            "legs": [{"heading_deg": heading, "duration_s": duration_s}],
+            "schedule": [{"state": "LOS", "until_s": duration_s}],
+        }
+        for i, (heading, start) in enumerate(zip(headings, starts, strict=True))
+    ]
+    return {
+        "name": "los",
+        "seed": seed,
+        "carrier_hz": CARRIER_HZ,
+        "duration_s": duration_s,
+        "emitter": {
+            "altitude_m": ALTITUDE_M,
+            "route": {"waypoints_m": [[0, 0], [600, 0], [600, 500]], "speed_mps": 8.0},
+        },
+        "uavs": uavs,
+        "measurement": {"los": {"sigma_hz": sigma_hz}},
+        "estimation": estimation or {},
+    }
+
+
+def context_of(scenario) -> TrackingContext:
+    return TrackingContext(scenario.carrier_hz, scenario.emitter.altitude_m, scenario.measurement.interval_s,
+                           scenario.estimation)  # fmt: skip
+
+
+def epoch_inputs(simulation, prior_std_m=100.0, seed=0, keep=None):
+    """Epochs as the pipeline would pass them, sigma from the true propagation state, and a
+    truth-perturbed ``weighted`` estimate standing in for the upstream initialisers."""
+    rng = np.random.default_rng(seed)
+    truth = simulation.truth
+    sigma = measurement_sigma_for_bound(simulation)
+    shift = rng.normal(0.0, prior_std_m, 2)
+    inputs = []
+    for k, (time_s, rows) in enumerate(simulation.measurements.epochs()):
+        mask = np.isclose(simulation.measurements.time_s, time_s)
+        if keep is not None:
+            chosen = keep(time_s, rows.uav)
+            rows, mask = rows.take(chosen), np.flatnonzero(mask)[chosen]
+        weighted = Estimate(
+            time_s, np.array([*(truth.emitter_position_m[k, :2] + shift), np.nan, np.nan]),
+            np.diag([prior_std_m**2, prior_std_m**2, np.nan, np.nan]),
+        )  # fmt: skip
+        inputs.append(EpochInput(time_s, rows, simulation.true_propagation[mask], sigma[mask], {"weighted": weighted}))
+    return inputs
+
+
+def run_graph(context, inputs):
+    fusion = GraphFusion(context)
+    online = [out["graph"] for out in map(fusion.step, inputs) if "graph" in out]
+    return fusion, Track.from_estimates("graph", online)
+
+
+def random_rows(rng, n=5, state_keys=None):
+    state_keys = (state_key(0),) if state_keys is None else state_keys
+    position = np.column_stack([rng.uniform(-3000, 3000, (n, 2)), np.full(n, 300.0)])
+    velocity = np.column_stack([rng.uniform(-25, 25, (n, 2)), np.zeros(n)])
+    row_state = rng.integers(0, len(state_keys), n)
+    return DopplerRows(state_keys, row_state, position, velocity, rng.normal(0, 30, n), CARRIER_HZ, ALTITUDE_M)
+
+
+@pytest.fixture(scope="module")
+def los_run():
+    scenario = scenario_from_dict(los_scenario_dict())
+    simulation = simulate(scenario, 0)
+    context = context_of(scenario)
+    fusion, online = run_graph(context, epoch_inputs(simulation))
+    return simulation, context, fusion, online, fusion.finish()["smoother"]
+
+
+# --- factors --------------------------------------------------------------------------
+
+
+def test_doppler_error_is_the_project_model_plus_offset_and_bias():
+    rng = np.random.default_rng(0)
+    rows = random_rows(rng, state_keys=(state_key(0), state_key(1)))
+    values = gtsam.Values()
+    states = {k: np.array([*rng.uniform(-500, 500, 2), *rng.uniform(-8, 8, 2)]) for k in rows.state_keys}
+    for key, state in states.items():
+        values.insert(key, state)
+    values.insert(offset_key(0), 17.5)
+    values.insert(bias_key(0), -3.25)
+    for row in range(len(rows)):
+        state = states[rows.state_keys[rows.row_state[row]]]
+        model = planar_doppler_hz(state, rows.uav_position_m[row], rows.uav_velocity_mps[row], CARRIER_HZ, ALTITUDE_M)
+        plain = doppler_error(rows, row, (), None, values, None)
+        shifted = doppler_error(rows, row, (offset_key(0), bias_key(0)), None, values, None)
+        assert plain.shape == (1,)
+        assert plain[0] == pytest.approx(model - rows.doppler_hz[row], abs=1e-9)
+        assert shifted[0] == pytest.approx(plain[0] + 17.5 - 3.25, abs=1e-9)
+
+
+def test_doppler_jacobians_match_numerical_derivatives():
+    rng = np.random.default_rng(1)
+    rows = random_rows(rng)
+    extra = (offset_key(0), bias_key(3))
+    state = np.array([420.0, -310.0, 6.5, -2.0])
+
+    def error_at(state_vector, offset=4.0, bias=-1.0):
+        values = gtsam.Values()
+        values.insert(rows.state_keys[0], state_vector)
+        values.insert(extra[0], float(np.asarray(offset).item()))
+        values.insert(extra[1], float(np.asarray(bias).item()))
+        return values
+
+    for row in range(len(rows)):
+        jacobians = [np.zeros((1, 4)), np.zeros((1, 1)), np.zeros((1, 1))]
+        doppler_error(rows, row, extra, None, error_at(state), jacobians)
+        numerical = numericalDerivative11(
+            lambda x, r=row: doppler_error(rows, r, extra, None, error_at(x), None), state
+        )
+        np.testing.assert_allclose(jacobians[0], numerical, rtol=1e-5, atol=1e-9)
+        d_offset = numericalDerivative11(
+            lambda o, r=row: doppler_error(rows, r, extra, None, error_at(state, o), None), 4.0
+        )
+        d_bias = numericalDerivative11(
+            lambda b, r=row: doppler_error(rows, r, extra, None, error_at(state, 4.0, b), None), -1.0
+        )
+        np.testing.assert_allclose(jacobians[1], d_offset, atol=1e-7)
+        np.testing.assert_allclose(jacobians[2], d_bias, atol=1e-7)
+
+
+def test_doppler_factor_linearises_to_whitened_jacobian():
+    rng = np.random.default_rng(2)
+    rows = random_rows(rng, n=3)
+    state = np.array([100.0, 200.0, 3.0, 4.0])
+    values = gtsam.Values()
+    values.insert(rows.state_keys[0], state)
+    sigma = 0.4
+    for row in range(len(rows)):
+        factor = doppler_factor(rows, row, (), doppler_noise_model(sigma, "none", 1.0))
+        linear = gtsam.JacobianFactor(factor.linearize(values))
+        jacobian, rhs = linear.jacobian()
+        numerical = numericalDerivative11(lambda x, r=row: doppler_error(rows, r, (), None, _values(x), None), state)
+        np.testing.assert_allclose(jacobian, numerical / sigma, rtol=1e-5, atol=1e-9)
+        residual = doppler_error(rows, row, (), None, values, None)
+        assert rhs[0] == pytest.approx(-residual[0] / sigma)
+        assert factor.error(values) == pytest.approx(0.5 * (residual[0] / sigma) ** 2)
+
+
+def _values(state):
+    values = gtsam.Values()
+    values.insert(state_key(0), state)
+    return values
+
+
+def test_shared_model_evaluation_never_serves_a_stale_row():
+    rng = np.random.default_rng(3)
+    rows = random_rows(rng, n=6, state_keys=(state_key(0), state_key(1)))
+    first = {k: np.array([0.0, 0.0, 1.0, 1.0]) for k in rows.state_keys}
+    moved = dict(first)
+    moved[state_key(1)] = np.array([50.0, -20.0, 2.0, 0.0])
+    for states in (first, moved, first):
+        values = gtsam.Values()
+        for key, state in states.items():
+            values.insert(key, state)
+        for row in range(len(rows)):
+            state = states[rows.state_keys[rows.row_state[row]]]
+            expected = planar_doppler_hz(
+                state, rows.uav_position_m[row], rows.uav_velocity_mps[row], CARRIER_HZ, ALTITUDE_M
+            )
+            assert doppler_error(rows, row, (), None, values, None)[0] == pytest.approx(expected - rows.doppler_hz[row])
+
+
+def test_constant_velocity_factor_matches_independent_formula():
+    rng = np.random.default_rng(4)
+    dt, accel = 1.7, 0.6
+    previous, current = rng.normal(0, 10, 4), rng.normal(0, 10, 4)
+    values = gtsam.Values()
+    values.insert(state_key(0), previous)
+    values.insert(state_key(1), current)
+    factor = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False)
+    # Independent CV model: x_k = F x_{k-1} + w, w ~ N(0, Q) with white acceleration of density q.
+    transition = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], float)
+    q = accel**2
+    process = q * np.array(
+        [
+            [dt**3 / 3, 0, dt**2 / 2, 0],
+            [0, dt**3 / 3, 0, dt**2 / 2],
+            [dt**2 / 2, 0, dt, 0],
+            [0, dt**2 / 2, 0, dt],
+        ]
+    )
+    residual = current - transition @ previous
+    assert factor.error(values) == pytest.approx(0.5 * residual @ np.linalg.solve(process, residual), rel=1e-9)
+    # Its linearisation is exact: the same information matrix at any point.
+    information = np.linalg.inv(process)
+    expected = np.block([[transition.T @ information @ transition, -transition.T @ information],
+                         [-information @ transition, information]])  # fmt: skip
+    hessian, _ = gtsam.HessianFactor(factor.linearize(values)).information(), None
+    np.testing.assert_allclose(hessian[:8, :8], expected, rtol=1e-8, atol=1e-8)
+
+
+def test_stationary_motion_ties_position_and_velocity():
+    values = gtsam.Values()
+    values.insert(state_key(0), np.array([10.0, 20.0, 0.0, 0.0]))
+    values.insert(state_key(1), np.array([10.0, 20.0, 0.0, 0.0]))
+    factor = motion_factor(state_key(0), state_key(1), 1.0, 0.5, stationary=True)
+    assert factor.error(values) == pytest.approx(0.0)
+    values.update(state_key(1), np.array([10.1, 20.0, 0.0, 0.0]))
+    assert factor.error(values) > 1e3  # 0.1 m is 100 tie sigmas
+
+
+@pytest.mark.parametrize("loss", ["none", *M_ESTIMATORS])
+def test_noise_models_by_name(loss):
+    model = doppler_noise_model(0.5, loss, 2.0)
+    assert model.sigmas()[0] == pytest.approx(0.5) if loss == "none" else isinstance(model, gtsam.noiseModel.Robust)
+    if loss != "none":
+        assert isinstance(model.noise(), gtsam.noiseModel.Isotropic)
+        assert model.noise().sigma() == pytest.approx(0.5)
+
+
+def test_white_nlos_sigma_removes_the_bias_share():
+    assert white_nlos_sigma_hz(5.0, 4.0) == pytest.approx(3.0)
+    assert white_nlos_sigma_hz(3.0, 4.0) == pytest.approx(1.5)
+
+
+# --- bookkeeping ------------------------------------------------------------------------
+
+
+def _epoch(time_s, states, uavs=("U1", "U2")):
+    n = len(uavs)
+    rows = MeasurementSet(
+        np.full(n, time_s), np.array(uavs), np.tile([0.0, 0.0, 300.0], (n, 1)), np.tile([25.0, 0.0, 0.0], (n, 1)),
+        np.zeros(n), np.full(n, np.nan), np.full(n, np.nan),
+    )  # fmt: skip
+    sigma = np.where(np.array(states) == Propagation.NLOS, 5.0, 0.4)
+    return EpochInput(time_s, rows, np.array(states), sigma, {})
+
+
+def _context(**graph):
+    return TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, EstimationSpec(graph=GraphSpec(**graph)))
+
+
+def test_nlos_stretches_get_one_bias_each_kept_alive_while_open():
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=0.0, nlos_lookback_s=0.0))
+    n, los = Propagation.NLOS, Propagation.LOS
+    pattern = [(n, los), (n, los), (n, n), (los, n), (n, n)]
+    records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate(pattern)]
+    bias_of = [[k for extra in r.additive_keys for k in extra] for r in records]
+    # U1: one stretch over epochs 0-2, a new one at 4; U2: one stretch over 2-4.
+    assert bias_of[0] == bias_of[1] == [bias_key(0)]
+    assert bias_of[2] == [bias_key(0), bias_key(1)]
+    assert bias_of[3] == [bias_key(1)]
+    assert bias_of[4] == [bias_key(2), bias_key(1)]
+    assert bias_key(1) in records[3].stamp_keys and bias_key(1) in records[4].stamp_keys
+    assert bias_key(0) not in records[3].stamp_keys  # closed: free to be marginalised
+    # Bias rows keep only the white share of the NLOS std.
+    assert records[0].sigma_hz[0] == pytest.approx(3.0) and records[0].sigma_hz[1] == pytest.approx(0.4)
+
+
+def test_a_new_stretch_looks_back_at_late_sensed_rows():
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=0.0, nlos_lookback_s=2.0))
+    n, los = Propagation.NLOS, Propagation.LOS
+    records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate([(los, los)] * 4 + [(n, los)])]
+    # U1's stretch opens at epoch 4 and also covers its rows of epochs 2 and 3 (2 s back), not 0-1 nor U2.
+    assert [r.additive_keys[0] for r in records] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
+    assert all(r.additive_keys[1] == () for r in records)
+    assert records[2].sigma_hz[0] == pytest.approx(3.0) and records[1].sigma_hz[0] == pytest.approx(0.4)
+    assert [r.index for r in book.pop_revised()] == [3, 2]
+    assert book.pop_revised() == []
+
+
+def test_random_walk_bias_opens_linked_blocks():
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0))
+    records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(7)]
+    keys = [r.additive_keys[0][-1] for r in records]
+    assert keys == [bias_key(0)] * 3 + [bias_key(1)] * 3 + [bias_key(2)]
+    assert records[3].bias_previous == {bias_key(1): bias_key(0)}
+    assert isinstance(records[3].bias_factors[0], gtsam.BetweenFactorDouble)
+
+
+def test_offset_variables():
+    walk = FactorBook(_context())
+    spec = EstimationSpec(carrier_offset_sigma_hz=50.0, carrier_offset_walk_hz_per_sqrt_s=0.1)
+    walk = FactorBook(TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, spec))
+    records = [walk.add(_epoch(t + 0.5, [0, 0])) for t in range(3)]
+    assert [r.offset_key for r in records] == [offset_key(0), offset_key(1), offset_key(2)]
+    assert records[0].offset_link is None and records[1].offset_link is not None
+    spec = EstimationSpec(carrier_offset_sigma_hz=50.0, carrier_offset_walk_hz_per_sqrt_s=0.0)
+    constant = FactorBook(TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, spec))
+    records = [constant.add(_epoch(t + 0.5, [0, 0])) for t in range(3)]
+    assert {r.offset_key for r in records} == {offset_key(0)}
+    assert all(offset_key(0) in r.stamp_keys for r in records)
+
+
+def test_levenberg_marquardt_agrees_with_gtsam():
+    rng = np.random.default_rng(5)
+    rows = random_rows(rng, n=12)
+    truth = np.array([250.0, -400.0, 5.0, 3.0])
+    rows.doppler_hz[:] = planar_doppler_hz(truth, rows.uav_position_m, rows.uav_velocity_mps, CARRIER_HZ, ALTITUDE_M)
+    rows.doppler_hz[:] += rng.normal(0, 0.3, len(rows))
+    graph = gtsam.NonlinearFactorGraph()
+    for row in range(len(rows)):
+        graph.add(doppler_factor(rows, row, (), doppler_noise_model(0.3, "huber", 1.345)))
+    start = _values(truth + np.array([60.0, -40.0, 1.0, -1.0]))
+    ours, iterations = levenberg_marquardt(graph, start, relative_tolerance=1e-10)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-10)
+    theirs = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
+    assert iterations > 0
+    np.testing.assert_allclose(ours.atVector(state_key(0)), theirs.atVector(state_key(0)), atol=1e-3)
+
+
+# --- solvers on a small LOS scenario ------------------------------------------------------
+
+
+@pytest.mark.accuracy
+def test_online_graph_converges_near_the_bound(los_run):
+    simulation, context, _, online, smoother = los_run
+    bound = pcrlb_position_m(simulation.truth, simulation.measurements, measurement_sigma_for_bound(simulation),
+                             context)  # fmt: skip
+    errors = errors_on_grid(online, simulation.truth)
+    settled = simulation.truth.time_s >= 20.0
+    rmse = np.sqrt(np.nanmean(errors[settled] ** 2))
+    bound_rms = np.sqrt(np.mean(bound[settled] ** 2))
+    assert np.isfinite(errors[settled]).all()
+    assert rmse < 1.2 * bound_rms
+    assert errors[-10:].max() < 5.0
+    smoothed = errors_on_grid(smoother, simulation.truth)
+    assert np.sqrt(np.nanmean(smoothed[settled] ** 2)) <= rmse
+
+
+@pytest.mark.accuracy
+def test_reported_covariances_are_calibrated(los_run):
+    simulation, _, _, online, smoother = los_run
+    assert 0.85 <= np.nanmean(inside_two_sigma_on_grid(online, simulation.truth)) <= 0.99
+    # The smoother may be conservative: the CV model's random accelerations exceed the straight drive's.
+    assert np.nanmean(inside_two_sigma_on_grid(smoother, simulation.truth)) >= 0.85
+    for track in (online, smoother):
+        assert track.covariance.shape == (len(track), 4, 4)
+        assert np.all(np.linalg.eigvalsh(track.covariance) > 0)
+
+
+def test_smoother_covers_every_epoch(los_run):
+    simulation, _, _, online, smoother = los_run
+    assert len(smoother) == len(simulation.truth.time_s)
+    assert online.time_s[0] >= smoother.time_s[0]
+
+
+def test_online_estimate_uses_only_the_past():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=60))
+    simulation = simulate(scenario, 1)
+    context = context_of(scenario)
+    inputs = epoch_inputs(simulation)
+    _, full = run_graph(context, inputs)
+    _, truncated = run_graph(context, inputs[:40])
+    common = len(truncated)
+    np.testing.assert_array_equal(full.state[:common], truncated.state)
+    np.testing.assert_array_equal(full.covariance[:common], truncated.covariance)
+
+
+def test_gaps_and_silent_uavs():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=100))
+    simulation = simulate(scenario, 2)
+    context = context_of(scenario)
+
+    def keep(time_s, uav):
+        silent_u2 = (uav == "U2") & (30 < time_s < 70)  # one UAV silent for 40 s
+        thinned = (uav != "U1") | (int(time_s) % 3 == 0)  # another reports every third epoch
+        return ~silent_u2 & thinned
+
+    inputs = [e for e in epoch_inputs(simulation, keep=keep) if not 50 < e.time_s < 53]  # a 3 s gap
+    _, online = run_graph(context, inputs)
+    errors = errors_on_grid(online, simulation.truth)
+    assert np.isfinite(errors[simulation.truth.time_s > 20]).sum() >= 70
+    assert np.nanmax(errors[simulation.truth.time_s > 30]) < 15.0
+
+
+@pytest.mark.parametrize("loss", ["cauchy", "tukey"])
+def test_non_convex_losses_start_from_huber(loss):
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=60))
+    simulation = simulate(scenario, 0)
+    graph = {"robust_loss": loss, "robust_threshold": 4.6851 if loss == "tukey" else 2.3849}
+    spec = scenario.estimation.model_copy(update={"graph": GraphSpec(**graph)})
+    context = TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, spec)
+    fusion, online = run_graph(context, epoch_inputs(simulation, prior_std_m=300.0))
+    errors = errors_on_grid(online, simulation.truth)
+    assert np.nanmax(errors[simulation.truth.time_s > 30]) < 10.0
+    smoothed = errors_on_grid(fusion.finish()["smoother"], simulation.truth)
+    assert np.nanmax(smoothed[simulation.truth.time_s > 30]) < 10.0
+
+
+def test_unknown_carrier_offset_is_estimated():
+    estimation = {"carrier_offset_sigma_hz": 200.0, "carrier_offset_walk_hz_per_sqrt_s": 0.02}
+    data = los_scenario_dict(n_uav=4, duration_s=100, estimation=estimation)
+    data["emitter"]["carrier_offset"] = {"offset_hz": 85.0}
+    scenario = scenario_from_dict(data)
+    simulation = simulate(scenario, 0)
+    context = context_of(scenario)
+    _, online = run_graph(context, epoch_inputs(simulation))
+    late = online.time_s > 40
+    assert np.all(np.abs(online.carrier_offset_hz[late] - 85.0) < 3 * online.carrier_offset_std_hz[late] + 0.05)
+    assert np.all(online.carrier_offset_std_hz[late] < 1.0)
+    # The offset trades off against the emitter velocity: the bound itself grows, the graph follows it.
+    bound = pcrlb_position_m(simulation.truth, simulation.measurements, measurement_sigma_for_bound(simulation),
+                             context)  # fmt: skip
+    errors = errors_on_grid(online, simulation.truth)
+    settled = simulation.truth.time_s > 20
+    assert np.sqrt(np.nanmean(errors[settled] ** 2)) < 1.2 * np.sqrt(np.mean(bound[settled] ** 2))
+
+
+def test_no_upstream_estimate_means_no_output():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=30))
+    simulation = simulate(scenario, 0)
+    inputs = [EpochInput(e.time_s, e.measurements, e.sensed_state, e.sigma_hz, {}) for e in epoch_inputs(simulation)]
+    fusion, online = run_graph(context_of(scenario), inputs)
+    assert len(online) == 0
+    assert fusion.finish() == {}
+
+
+def test_functools_partial_error_function_is_module_level():
+    rows = random_rows(np.random.default_rng(6), n=1)
+    factor = doppler_factor(rows, 0, (), doppler_noise_model(1.0, "huber", 1.345))
+    assert isinstance(factor, gtsam.CustomFactor)
+    assert functools.partial(doppler_error, rows, 0, ())(None, _values(np.zeros(4)), None).shape == (1,)

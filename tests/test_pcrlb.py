@@ -1,0 +1,208 @@
+"""The posterior Cramér-Rao bound: Fisher information, the Tichavský recursion, and its inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdftrack.doppler import planar_doppler_hz
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.evaluate.pcrlb import (
+    fisher_information,
+    measurement_sigma_for_bound,
+    pcrlb_for_simulation,
+    pcrlb_position_m,
+)
+from sdftrack.scenario.load import scenario_from_dict
+from sdftrack.scenario.schema import EstimationSpec
+from sdftrack.simulate.run import simulate
+from sdftrack.types import MeasurementSet, Propagation, Truth
+
+CARRIER_HZ = 900e6
+ALTITUDE_M = 1.5
+HEADINGS_DEG = (0.0, 72.0, 144.0, 216.0, 288.0)
+
+
+def numerical_gradient(state, uav_position_m, uav_velocity_mps, step=None):
+    """Central differences of the Doppler model w.r.t. the state, shape (n_rows, n_state)."""
+    state = np.asarray(state, float)
+    step = np.array([1e-2, 1e-2, 1e-4, 1e-4, 1e-4][: len(state)]) if step is None else step
+    columns = []
+    for i in range(len(state)):
+        up, down = state.copy(), state.copy()
+        up[i] += step[i]
+        down[i] -= step[i]
+        f_up = planar_doppler_hz(up, uav_position_m, uav_velocity_mps, CARRIER_HZ, ALTITUDE_M)
+        f_down = planar_doppler_hz(down, uav_position_m, uav_velocity_mps, CARRIER_HZ, ALTITUDE_M)
+        columns.append((f_up - f_down) / (2 * step[i]))
+    return np.stack(columns, axis=-1)
+
+
+def straight_uavs(time_s, count):
+    """UAVs flying straight at 25 m/s and 300 m from points round the origin, on different headings."""
+    positions, velocities = {}, {}
+    for i in range(count):
+        heading = np.radians(HEADINGS_DEG[i])
+        velocity = 25.0 * np.array([np.sin(heading), np.cos(heading), 0.0])
+        start = np.array([2500.0 * np.cos(1.3 * i), 2500.0 * np.sin(1.3 * i), 300.0])
+        positions[f"U{i + 1}"] = start + time_s[:, None] * velocity
+        velocities[f"U{i + 1}"] = np.tile(velocity, (len(time_s), 1))
+    return positions, velocities
+
+
+def make_truth(n_epochs=40, count=5, emitter_velocity=(0.0, 0.0)):
+    """Truth of an emitter near the origin (static or straight CV), UAVs from :func:`straight_uavs`."""
+    time_s = np.arange(n_epochs) + 0.5
+    velocity = np.array([*emitter_velocity, 0.0])
+    position = np.array([100.0, -200.0, ALTITUDE_M]) + time_s[:, None] * velocity
+    uav_position, uav_velocity = straight_uavs(time_s, count)
+    return Truth(
+        time_s=time_s,
+        emitter_position_m=position,
+        emitter_velocity_mps=np.tile(velocity, (n_epochs, 1)),
+        uav_position_m=uav_position,
+        uav_velocity_mps=uav_velocity,
+        propagation={u: np.zeros(n_epochs, np.int64) for u in uav_position},
+        carrier_offset_hz=np.zeros(n_epochs),
+    )
+
+
+def rows_of(truth: Truth, uavs=None) -> MeasurementSet:
+    """One DFS row per epoch per UAV (the values of the DFS do not matter to the bound)."""
+    uavs = list(truth.uav_position_m) if uavs is None else uavs
+    time_s = np.repeat(truth.time_s, len(uavs))
+    uav = np.tile(np.array(uavs), len(truth.time_s))
+    index = np.repeat(np.arange(len(truth.time_s)), len(uavs))
+    position = np.array([truth.uav_position_m[u][k] for u, k in zip(uav, index, strict=True)])
+    velocity = np.array([truth.uav_velocity_mps[u][k] for u, k in zip(uav, index, strict=True)])
+    n = len(time_s)
+    return MeasurementSet(time_s, uav, position, velocity, np.zeros(n), np.full(n, np.nan), np.full(n, np.nan))
+
+
+def context(**spec) -> TrackingContext:
+    return TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, EstimationSpec(**spec))
+
+
+def test_fisher_information_matches_numerical_derivatives():
+    rng = np.random.default_rng(1)
+    state = np.array([300.0, -150.0, 6.0, -4.0, 12.0])
+    uav_position = rng.uniform(-3000, 3000, (6, 3))
+    uav_position[:, 2] = 300.0
+    uav_velocity = np.column_stack([rng.uniform(-25, 25, (6, 2)), np.zeros(6)])
+    sigma = rng.uniform(0.2, 5.0, 6)
+    gradient = numerical_gradient(state, uav_position, uav_velocity)
+    expected = (gradient / sigma[:, None]).T @ (gradient / sigma[:, None])
+    analytic = fisher_information(state, uav_position, uav_velocity, sigma, CARRIER_HZ, ALTITUDE_M)
+    np.testing.assert_allclose(analytic, expected, rtol=1e-5, atol=1e-12)
+
+
+def test_static_emitter_without_process_noise_is_inverse_of_summed_fisher():
+    truth = make_truth()
+    rows = rows_of(truth)
+    sigma = np.full(len(rows), 0.3)
+    bound = pcrlb_position_m(truth, rows, sigma, context(motion="stationary"), initial_position_std_m=1000.0)
+    information = np.eye(2) / 1000.0**2
+    for k in range(len(truth.time_s)):
+        uavs = list(truth.uav_position_m)
+        position = np.array([truth.uav_position_m[u][k] for u in uavs])
+        velocity = np.array([truth.uav_velocity_mps[u][k] for u in uavs])
+        state = np.array([*truth.emitter_position_m[k, :2], 0.0, 0.0])
+        gradient = numerical_gradient(state, position, velocity)[:, :2] / 0.3
+        information = information + gradient.T @ gradient
+        assert bound[k] == pytest.approx(np.sqrt(np.trace(np.linalg.inv(information))), rel=1e-6)
+
+
+def test_deterministic_constant_velocity_matches_batch_information():
+    """With no process noise the recursion is the information about x_k of all DFSs mapped through F."""
+    truth = make_truth(n_epochs=25, emitter_velocity=(6.0, -3.0))
+    rows = rows_of(truth)
+    sigma = np.full(len(rows), 0.5)
+    bound = pcrlb_position_m(
+        truth, rows, sigma, context(), accel_sigma=0.0, initial_position_std_m=1000.0, initial_speed_std_mps=8.0
+    )
+    last = len(truth.time_s) - 1
+
+    def transition(dt):
+        f = np.eye(4)
+        f[0, 2] = f[1, 3] = dt
+        return f
+
+    # The prior sits on x_0 = F(t_0 - t_K) x_K; each DFS at t_j sees x_j = F(t_j - t_K) x_K.
+    to_first = transition(truth.time_s[0] - truth.time_s[last])
+    information = to_first.T @ np.diag([1e-6, 1e-6, 1 / 64, 1 / 64]) @ to_first
+    for k in range(len(truth.time_s)):
+        uavs = list(truth.uav_position_m)
+        position = np.array([truth.uav_position_m[u][k] for u in uavs])
+        velocity = np.array([truth.uav_velocity_mps[u][k] for u in uavs])
+        state = np.array([*truth.emitter_position_m[k, :2], *truth.emitter_velocity_mps[k, :2]])
+        mapped = numerical_gradient(state, position, velocity) @ transition(truth.time_s[k] - truth.time_s[last])
+        information = information + (mapped / 0.5).T @ (mapped / 0.5)
+    expected = np.sqrt(np.trace(np.linalg.inv(information)[:2, :2]))
+    assert bound[last] == pytest.approx(expected, rel=1e-4)
+
+
+def test_bound_shrinks_with_more_uavs_and_smaller_sigma():
+    truth = make_truth(emitter_velocity=(8.0, 0.0))
+    three, five = rows_of(truth, ["U1", "U2", "U3"]), rows_of(truth)
+    spec = context()
+    bound_three = pcrlb_position_m(truth, three, np.full(len(three), 0.5), spec)
+    bound_five = pcrlb_position_m(truth, five, np.full(len(five), 0.5), spec)
+    bound_five_sharp = pcrlb_position_m(truth, five, np.full(len(five), 0.25), spec)
+    assert np.all(bound_five <= bound_three + 1e-9)
+    assert np.all(bound_five_sharp <= bound_five + 1e-9)
+    assert bound_five[-1] < 0.9 * bound_three[-1]
+    assert bound_five_sharp[-1] < 0.7 * bound_five[-1]
+
+
+def test_unknown_offset_and_missing_rows_only_loosen_the_bound():
+    truth = make_truth(emitter_velocity=(5.0, 5.0))
+    rows = rows_of(truth)
+    sigma = np.full(len(rows), 0.4)
+    known = pcrlb_position_m(truth, rows, sigma, context())
+    unknown = pcrlb_position_m(truth, rows, sigma, context(carrier_offset_sigma_hz=100.0))
+    assert np.all(unknown >= known - 1e-9)
+    silenced = sigma.copy()
+    silenced[rows.uav == "U1"] = np.nan  # rows without a usable std add nothing
+    assert np.all(pcrlb_position_m(truth, rows, silenced, context()) >= known - 1e-9)
+
+
+def test_measurement_sigma_for_bound_follows_the_error_model(small_moving_scenario_dict):
+    simulation = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
+    sigma = measurement_sigma_for_bound(simulation)
+    spec = simulation.scenario.measurement
+    state = simulation.true_propagation
+    assert np.allclose(sigma[state == Propagation.LOS], spec.los.sigma_hz)
+    assert np.allclose(sigma[state == Propagation.OLOS], spec.olos.sigma_hz)
+    assert np.allclose(sigma[state == Propagation.NLOS], np.hypot(spec.nlos.sigma_hz, spec.nlos.bias_sigma_hz))
+    bound = pcrlb_for_simulation(simulation, context())
+    assert bound.shape == simulation.truth.time_s.shape
+    assert np.all(np.isfinite(bound)) and np.all(bound > 0)
+    assert bound[-1] < bound[0]
+
+
+def test_bias_states_redrawn_every_epoch_equal_white_bias():
+    """A stretch of one epoch draws an independent bias per DFS: exactly white noise of the summed variance."""
+    truth = make_truth(n_epochs=30, emitter_velocity=(4.0, 1.0))
+    alternating = (np.arange(30) % 2 == 0).astype(np.int64) * Propagation.NLOS
+    for u in ("U1", "U3"):
+        truth.propagation[u][:] = alternating
+    rows = rows_of(truth)
+    pairs = zip(rows.uav, rows.time_s, strict=True)
+    nlos_row = np.array([truth.propagation[u][int(t)] == Propagation.NLOS for u, t in pairs])
+    white, bias = 3.0, 4.0
+    combined = np.where(nlos_row, np.hypot(white, bias), 0.3)
+    plain = pcrlb_position_m(truth, rows, combined, context())
+    with_states = pcrlb_position_m(truth, rows, np.where(nlos_row, white, 0.3), context(), nlos_bias=(bias, 30.0))
+    np.testing.assert_allclose(with_states, plain, rtol=1e-6)
+
+
+def test_correlated_bias_states_give_a_larger_bound():
+    truth = make_truth(n_epochs=40, emitter_velocity=(8.0, 0.0))
+    for u in ("U1", "U2", "U3"):
+        truth.propagation[u][:] = Propagation.NLOS
+    rows = rows_of(truth)
+    nlos_row = np.isin(rows.uav, ["U1", "U2", "U3"])
+    plain = pcrlb_position_m(truth, rows, np.where(nlos_row, 5.0, 0.3), context())
+    with_states = pcrlb_position_m(truth, rows, np.where(nlos_row, 3.0, 0.3), context(), nlos_bias=(4.0, 30.0))
+    assert np.all(with_states >= plain - 1e-9)
+    assert with_states[-1] > 1.05 * plain[-1]
