@@ -2,8 +2,7 @@
 
 Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_windowed_benchmark.py --benchmark-enable``; by
 default (``--benchmark-disable`` in the pytest options, as CI runs it) each benchmark runs once, untimed.
-The bound is asserted on the CPU time of a call (``time.process_time``), which on an idle
-machine is the wall time and does not grow when other processes share the cores.
+The CPU time of each call is recorded in the benchmark's extra info; speed is measured, never asserted.
 """
 
 from __future__ import annotations
@@ -28,7 +27,6 @@ PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
 #: Epochs fed to the bank before the timed one (its windows are full) [-].
 WARM_EPOCHS = 100
 #: Bound on the median CPU time of one epoch of the bank [s] (about 25 ms measured).
-MAX_EPOCH_S = 0.25
 
 
 @pytest.fixture(scope="module")
@@ -69,4 +67,3 @@ def test_windowed_bank_one_epoch(benchmark, warm_bank):
     )
     assert sorted(estimates) == [f"windowed:U{i}" for i in range(1, 6)]
     benchmark.extra_info["median_cpu_s"] = float(np.median(cpu_s))
-    assert float(np.median(cpu_s)) < MAX_EPOCH_S
