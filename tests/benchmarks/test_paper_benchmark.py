@@ -2,14 +2,12 @@
 
 Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_paper_benchmark.py --benchmark-enable``; by
 default (``--benchmark-disable`` in the pytest options, as CI runs it) the run executes once, untimed.
-The methods are ``all`` when the EKF and graph modules import, else those that do (the names
-used are in the benchmark's ``extra_info``). The trajectories (:class:`~sdftrack.simulate.run.Geometry`)
+All methods run. The trajectories (:class:`~sdftrack.simulate.run.Geometry`)
 are computed once outside the timing, as the Monte Carlo runner does once per worker.
 """
 
 from __future__ import annotations
 
-import importlib
 import time
 from pathlib import Path
 
@@ -24,21 +22,6 @@ from sdftrack.simulate.run import Geometry
 pytestmark = pytest.mark.benchmark
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
-#: Bound on the CPU time of the fastest run [s]: 200 runs on 2 cores in 5 minutes need about 3 s.
-
-
-def available_methods() -> tuple[str, ...]:
-    """Every method whose estimator module imports (``all`` once the EKF and graph are complete)."""
-    missing = set()
-    for module, methods in (
-        ("sdftrack.estimate.ekf", {"ekf", "arithmetic_ekf", "weighted_ekf", "graph", "smoother"}),
-        ("sdftrack.estimate.graph", {"graph", "smoother"}),
-    ):
-        try:
-            importlib.import_module(module)
-        except Exception:
-            missing |= methods
-    return tuple(m for m in METHODS if m not in missing)
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +32,7 @@ def paper():
 
 def test_one_paper_run(benchmark, paper):
     scenario, geometry = paper
-    methods = available_methods()
+    methods = METHODS
     cpu_s: list[float] = []
 
     def one_run():
