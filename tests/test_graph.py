@@ -24,7 +24,6 @@ from sdftrack.estimate.graph import (
     motion_factor,
     offset_key,
     state_key,
-    white_nlos_sigma_hz,
 )
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
@@ -261,11 +260,6 @@ def test_noise_models_by_name(loss):
         assert model.noise().sigma() == pytest.approx(0.5)
 
 
-def test_white_nlos_sigma_removes_the_bias_share():
-    assert white_nlos_sigma_hz(5.0, 4.0) == pytest.approx(3.0)
-    assert white_nlos_sigma_hz(3.0, 4.0) == pytest.approx(1.5)
-
-
 # --- bookkeeping ------------------------------------------------------------------------
 
 
@@ -296,8 +290,10 @@ def test_nlos_stretches_get_one_bias_each_kept_alive_while_open():
     assert bias_of[4] == [bias_key(2), bias_key(1)]
     assert bias_key(1) in records[3].stamp_keys and bias_key(1) in records[4].stamp_keys
     assert bias_key(0) not in records[3].stamp_keys  # closed: free to be marginalised
-    # Bias rows keep only the white share of the NLOS std.
-    assert records[0].sigma_hz[0] == pytest.approx(3.0) and records[0].sigma_hz[1] == pytest.approx(0.4)
+    # Bias rows keep the sensed NLOS std unless a white std is configured.
+    assert records[0].sigma_hz[0] == pytest.approx(5.0) and records[0].sigma_hz[1] == pytest.approx(0.4)
+    white = FactorBook(_context(nlos_white_sigma_hz=3.0, nlos_lookback_s=0.0)).add(_epoch(0.5, pattern[2]))
+    np.testing.assert_allclose(white.sigma_hz, [3.0, 3.0])
 
 
 def test_a_new_stretch_looks_back_at_late_sensed_rows():
@@ -307,7 +303,7 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
     # U1's stretch opens at epoch 4 and also covers its rows of epochs 2 and 3 (2 s back), not 0-1 nor U2.
     assert [r.additive_keys[0] for r in records] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
     assert all(r.additive_keys[1] == () for r in records)
-    assert records[2].sigma_hz[0] == pytest.approx(3.0) and records[1].sigma_hz[0] == pytest.approx(0.4)
+    assert records[2].sigma_hz[0] == pytest.approx(5.0) and records[1].sigma_hz[0] == pytest.approx(0.4)
     assert [r.index for r in book.pop_revised()] == [3, 2]
     assert book.pop_revised() == []
 

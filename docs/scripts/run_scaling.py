@@ -106,9 +106,9 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, label, column, xlabel in (
-        (axes[0], "length", 1, f"flight length [s] ({FIXED_UAVS} UAVs)"),
-        (axes[1], "uavs", 2, f"number of UAVs ({FIXED_DURATION_S} s flight)"),
+    for ax, label, column, xlabel, unit in (
+        (axes[0], "length", 1, f"flight length [s] ({FIXED_UAVS} UAVs)", "s of flight"),
+        (axes[1], "uavs", 2, f"number of UAVs ({FIXED_DURATION_S} s flight)", "UAV"),
     ):
         picked = [r for r in rows if r[0] == label]
         x = np.array([r[column] for r in picked], float)
@@ -116,7 +116,7 @@ def main() -> None:
         ax.plot(x, y, "o", label="one run (CPU)")
         slope, intercept = np.polyfit(x, y, 1)
         line = np.linspace(0, x.max(), 50)
-        ax.plot(line, intercept + slope * line, "k:", label=f"linear fit: {intercept:.2f} s + {slope:.3g} s per unit")
+        ax.plot(line, intercept + slope * line, "k:", label=f"linear fit: {intercept:.2f} s + {slope:.3g} s per {unit}")
         print(f"{label}: linear fit {intercept:.2f} s + {slope:.4g} s x {xlabel}")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("CPU time [s]")

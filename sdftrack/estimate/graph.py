@@ -353,15 +353,6 @@ class EpochRecord:
         return doppler_factors(self.rows, self.sigma_hz, self.additive_keys, loss, threshold)
 
 
-def white_nlos_sigma_hz(total_sigma_hz: float, bias_prior_hz: float) -> float:
-    """White DFS std of an NLOS row whose bias is a variable: ``sqrt(total^2 - bias^2)`` [Hz].
-
-    Floored at half the total, so a bias prior at or above the sensed std cannot leave a
-    factor with (almost) no noise.
-    """
-    return float(max(np.sqrt(max(total_sigma_hz**2 - bias_prior_hz**2, 0.0)), 0.5 * total_sigma_hz))
-
-
 @dataclass
 class _Stretch:
     key: int
@@ -432,7 +423,6 @@ class FactorBook:
             if spec.nlos_bias and state == Propagation.NLOS:
                 stretch = self._stretch_for(uav, time_s, bias_factors, new_keys, bias_previous)
                 extra = (*extra, stretch.key)
-                # The bias variable carries the bias part of the sensed NLOS std: the factor keeps the rest.
                 sigma_hz[row] = self._white_sigma(sigma_hz[row])
             else:
                 self._stretches.pop(uav, None)
@@ -512,10 +502,12 @@ class FactorBook:
                 self.revised.append(record)
 
     def _white_sigma(self, sensed_sigma_hz: float) -> float:
-        """DFS std of a row whose bias is a variable [Hz]: the configured one, else derived from the sensed std."""
-        if self.spec.nlos_white_sigma_hz is not None:
-            return self.spec.nlos_white_sigma_hz
-        return white_nlos_sigma_hz(sensed_sigma_hz, self.spec.nlos_bias_prior_hz)
+        """DFS std of a row whose bias is a variable [Hz]: the configured one, else the sensed std.
+
+        The sensed NLOS std is kept whole rather than split into bias and noise: when the biases are
+        larger than sensing assumes, a split leaves the factors overconfident (measured in docs/graph.md).
+        """
+        return sensed_sigma_hz if self.spec.nlos_white_sigma_hz is None else self.spec.nlos_white_sigma_hz
 
     def pop_revised(self) -> list[EpochRecord]:
         """Records whose rows were re-assigned to a bias since the last call."""

@@ -288,18 +288,45 @@ class EkfSpec(Strict):
 
 
 class GraphSpec(Strict):
+    """Factor-graph fusion (``graph`` online, ``smoother`` batch); measurements behind the defaults in docs/graph.md."""
+
+    # Robust losses.
     robust_loss: Literal["none", "huber", "cauchy", "geman_mcclure", "dcs", "tukey"] = Field(
-        "huber", description="M-estimator wrapped around each Doppler factor's noise model."
+        "geman_mcclure",
+        description="M-estimator wrapped around each Doppler factor's noise model (non-convex ones start from "
+        "Huber); comparison in docs/graph.md.",
     )
-    robust_threshold: float = Field(1.345, gt=0, description="M-estimator threshold, in sigmas [-].")
-    lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
+    robust_threshold: float = Field(
+        1.0,
+        gt=0,
+        description="M-estimator threshold in sigmas (DCS: in squared sigmas); usual: huber 1.345, cauchy 2.385, "
+        "geman_mcclure 1, dcs 1, tukey 4.685 [-].",
+    )
+    warm_start_s: float = Field(
+        5.0,
+        ge=0,
+        description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
+        "switches to the chosen loss this long after its epoch [s].",
+    )
+    # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
-    nlos_bias_prior_hz: float = Field(4.0, gt=0, description="Prior std of an NLOS stretch's DFS bias [Hz].")
+    nlos_bias_prior_hz: float = Field(
+        10.0, gt=0, description="Prior std of an NLOS stretch's DFS bias (err on the large side) [Hz]."
+    )
+    nlos_bias_walk_hz_per_sqrt_s: float = Field(
+        2.0,
+        ge=0,
+        description="Random-walk intensity of an NLOS bias inside its stretch; 0: one constant bias per stretch "
+        "[Hz/sqrt(s)].",
+    )
+    nlos_bias_block_s: float = Field(
+        5.0, gt=0, description="Length of the piecewise-constant blocks of a random-walk NLOS bias [s]."
+    )
     nlos_white_sigma_hz: float | None = Field(
         None,
         gt=0,
-        description="White DFS std of a row that has an NLOS bias variable; default: the sensed NLOS std "
-        "less the bias prior, sqrt(sigma^2 - prior^2), floored at half the sensed std [Hz].",
+        description="DFS std of a row that has an NLOS bias variable (the noise about the bias); default: "
+        "the sensed NLOS std [Hz].",
     )
     nlos_lookback_s: float = Field(
         5.0,
@@ -307,45 +334,29 @@ class GraphSpec(Strict):
         description="A new NLOS stretch's bias also covers the UAV's LOS-sensed DFSs of this long before it "
         "(sensing reacts late) [s].",
     )
-    nlos_bias_walk_hz_per_sqrt_s: float = Field(
-        0.0,
-        ge=0,
-        description="Random-walk intensity of an NLOS bias inside its stretch; 0: one constant bias per stretch "
-        "[Hz/sqrt(s)].",
-    )
-    nlos_bias_block_s: float = Field(
-        10.0, gt=0, description="Length of the piecewise-constant blocks of a random-walk NLOS bias [s]."
-    )
-    relinearize_position_m: float = Field(
-        1.0, gt=0, description="iSAM2 relinearises a state whose position moved more than this [m]."
-    )
-    relinearize_velocity_mps: float = Field(
-        0.2, gt=0, description="iSAM2 relinearises a state whose velocity changed more than this [m/s]."
-    )
-    relinearize_frequency_hz: float = Field(
-        0.2, gt=0, description="iSAM2 relinearises an offset or bias that changed more than this [Hz]."
-    )
-    relinearize_skip: int = Field(
-        1, ge=1, description="iSAM2 checks which variables to relinearise every this many updates [-]."
-    )
+    # Online solver.
+    lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
     marginalise_every_s: float = Field(
         10.0,
         ge=0,
         description="The online smoother marginalises the epochs older than `lag_s` in blocks this long; "
         "0: every epoch [s].",
     )
+    relinearize_position_m: float = Field(
+        3.0, gt=0, description="iSAM2 relinearises a state whose position moved more than this [m]."
+    )
+    relinearize_velocity_mps: float = Field(
+        0.5, gt=0, description="iSAM2 relinearises a state whose velocity changed more than this [m/s]."
+    )
+    relinearize_frequency_hz: float = Field(
+        2.0, gt=0, description="iSAM2 relinearises an offset or bias that changed more than this [Hz]."
+    )
+    relinearize_skip: int = Field(
+        1, ge=1, description="iSAM2 checks which variables to relinearise every this many updates [-]."
+    )
     online_iterations: int = Field(1, ge=1, description="iSAM2 updates (Gauss-Newton iterations) per epoch [-].")
-    warm_start_s: float = Field(
-        5.0,
-        ge=0,
-        description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
-        "switches to the chosen loss this long after its epoch [s].",
-    )
-    init_min_epochs: int = Field(
-        10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
-    )
     manoeuvre_nis: float = Field(
-        4.0,
+        0.0,
         ge=0,
         description="When the median normalised innovation squared of an epoch's DFSs exceeds this, that "
         "step's process noise is scaled by it (a manoeuvre); 0: never [-].",
@@ -354,6 +365,10 @@ class GraphSpec(Strict):
         True,
         description="Scale the reported online covariance by the variance factor (>= 1) of the LOS rows' "
         "normalised innovations over the last `lag_s`.",
+    )
+    # Initialisation.
+    init_min_epochs: int = Field(
+        10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
     )
     init_max_position_std_m: float = Field(
         300.0,
