@@ -321,10 +321,7 @@ def test_closed_loop_takes_the_signal_level_source(small_scenario_dict):
         uav["legs"] = [{"heading_deg": leg["heading_deg"], "duration_s": 10} for leg in uav["legs"]]
         uav["schedule"] = [{"state": "LOS", "until_s": 20}]
     small_scenario_dict["guidance"] = {"enabled": True, "engage_position_std_m": 1e6}
-    try:
-        scenario = scenario_from_dict(small_scenario_dict)
-    except Exception as error:  # the signal section belongs to another module; skip if it differs
-        pytest.skip(f"signal scenario not accepted: {error}")
+    scenario = scenario_from_dict(small_scenario_dict)
     simulation, _ = simulate_closed_loop(scenario, 0, ["windowed"])
     assert len(simulation.measurements) == 20 * 3
     assert np.isfinite(simulation.measurements.doppler_hz).mean() > 0.9

@@ -41,8 +41,6 @@ def cpu_timed(function, cpu_s: list[float]):
 
 
 def signal_scenario() -> Scenario:
-    if not PAPER.exists():
-        pytest.skip("scenarios/paper.yaml is not there")
     scenario = load_scenario(PAPER)
     return scenario.model_copy(
         update={"measurement": scenario.measurement.model_copy(update={"model": "signal"}), "runs": 1}
