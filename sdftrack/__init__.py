@@ -8,7 +8,7 @@ Quick use::
 
     import sdftrack
     scenario = sdftrack.load_scenario("scenarios/paper.yaml")
-    result = sdftrack.evaluate(scenario, runs=5)
+    result = sdftrack.evaluate_scenario(scenario, runs=5)
     log = sdftrack.read_measurements("flight.csv")
 """
 
@@ -30,23 +30,24 @@ __all__ = [
     "Truth",
     "__version__",
     "doppler_shift_hz",
-    "evaluate",
+    "evaluate_scenario",
     "load_scenario",
     "planar_doppler_hz",
     "planar_doppler_jacobian",
     "read_measurements",
     "run_methods",
-    "simulate",
+    "simulate_scenario",
 ]
 
 
 def __getattr__(name: str):
-    # Later stages are imported on first use, so `import sdftrack` stays light.
+    # Later stages are imported on first use, so `import sdftrack` stays light. The functions
+    # carry their own names (not `simulate`/`evaluate`): those are the stages' subpackages.
     if name == "load_scenario":
         from sdftrack.scenario.load import load_scenario
 
         return load_scenario
-    if name == "simulate":
+    if name == "simulate_scenario":
         from sdftrack.simulate.run import simulate
 
         return simulate
@@ -54,7 +55,7 @@ def __getattr__(name: str):
         from sdftrack.estimate.pipeline import run_methods
 
         return run_methods
-    if name == "evaluate":
+    if name == "evaluate_scenario":
         from sdftrack.evaluate.runner import evaluate
 
         return evaluate
