@@ -173,7 +173,7 @@ WorkersOption = Annotated[
 ]
 SchedulerOption = Annotated[
     str | None,
-    typer.Option("--scheduler", metavar="ADDRESS", help="Run on this Dask cluster (needs sdftrack[dask])."),
+    typer.Option("--scheduler", metavar="ADDRESS", help="Run on this Dask cluster (needs sdftrack\\[dask])."),
 ]
 ResumeOption = Annotated[
     bool, typer.Option("--resume", help="Continue an interrupted run: reuse the runs kept in OUTPUT/run-store.")

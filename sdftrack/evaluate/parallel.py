@@ -173,6 +173,7 @@ class ProcessExecutor:
         attempts = [0] * len(tasks)
         workers = min(self.workers, len(tasks))
         context = _pool_context()
+        answered = False
         while pending:
             pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupts)
             in_flight: dict[Future, int] = {}
@@ -194,6 +195,7 @@ class ProcessExecutor:
                         except BrokenProcessPool:
                             lost.append(index)
                             continue
+                        answered = True
                         yield index, result
                 completed = not lost
             finally:
@@ -206,6 +208,10 @@ class ProcessExecutor:
                 reason = "a worker process died (BrokenProcessPool)"
                 exhausted = [i for i in lost if attempts[i] >= self.max_attempts]
                 if exhausted:
+                    if not answered:
+                        # Workers that never answer once are usually a script without a main guard.
+                        reason += "; no task ever finished: a script must guard its entry point with "
+                        reason += "`if __name__ == '__main__':` to use worker processes"
                     raise WorkerLostError(exhausted, self.max_attempts, reason)
                 if on_retry:
                     on_retry(Retry(tuple(lost), max(attempts[i] for i in lost) + 1, reason))
