@@ -447,13 +447,18 @@ def test_unknown_carrier_offset_is_estimated():
     assert np.sqrt(np.nanmean(errors[settled] ** 2)) < 1.2 * np.sqrt(np.mean(bound[settled] ** 2))
 
 
-def test_no_upstream_estimate_means_no_output():
-    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=30))
+def test_without_upstream_estimates_it_searches_blind_after_a_while():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=70))
     simulation = simulate(scenario, 0)
     inputs = [EpochInput(e.time_s, e.measurements, e.sensed_state, e.sigma_hz, {}) for e in epoch_inputs(simulation)]
-    fusion, online = run_graph(context_of(scenario), inputs)
-    assert len(online) == 0
-    assert fusion.finish() == {}
+    context = context_of(scenario)
+    fusion, online = run_graph(context, inputs)
+    assert online.time_s[0] == pytest.approx(inputs[context.spec.graph.init_blind_after_epochs - 1].time_s)
+    errors = errors_on_grid(online, simulation.truth)
+    assert np.nanmax(errors[simulation.truth.time_s > 45]) < 10.0
+    assert "smoother" in fusion.finish()
+    fusion, online = run_graph(context, inputs[:20])
+    assert len(online) == 0 and fusion.finish() == {}
 
 
 def test_functools_partial_error_function_is_module_level():

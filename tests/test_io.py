@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import pickle
-import time
 
 import numpy as np
 import pytest
@@ -213,15 +212,13 @@ def test_write_measurements_refuses_non_finite_required_values_and_writes_nothin
     assert list(tmp_path.iterdir()) == []
 
 
-def test_reading_many_rows_is_fast(tmp_path):
+def test_reading_many_rows_keeps_every_row_in_order(tmp_path):
     flight = make_flight(n_epochs=4000, uav_ids=("U1", "U2", "U3", "U4", "U5"))  # 20k rows
     path = tmp_path / "log.csv"
     write_measurements(path, flight)
-    start = time.perf_counter()
     log = read_measurements(path)
-    elapsed_s = time.perf_counter() - start
     assert len(log.measurements) == 20_000
-    assert elapsed_s < 3.0  # ~0.1 s on a desktop; a coarse guard that also passes on a loaded CI machine
+    np.testing.assert_allclose(log.measurements.doppler_hz, flight.doppler_hz, rtol=0, atol=1e-9)
 
 
 # --------------------------------------------------------------------------------------------

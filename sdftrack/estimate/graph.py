@@ -10,14 +10,16 @@ Variables
 Factors
     a Doppler factor per DFS (a :class:`gtsam.CustomFactor` on the project's one Doppler model,
     :func:`sdftrack.doppler.planar_doppler_hz`, with its analytic Jacobian), its sigma from sensing
-    and wrapped in a robust M-estimator; constant-velocity motion factors between consecutive
-    epochs; random-walk factors of the offset and the biases; a prior on the first state from the
-    upstream estimates, a prior on the offset and on every bias.
+    and wrapped in a robust M-estimator (non-convex ones warm-started from Huber); linear
+    constant-velocity motion factors between consecutive epochs; random-walk factors of the offset
+    and the biases; a prior on the first online state from the upstream estimates (after a
+    multi-start fit), a prior on the offset and on every bias.
 
 Solvers
     online: :class:`gtsam.IncrementalFixedLagSmoother` (iSAM2 over the last ``lag_s``), whose
-    estimate at ``t`` uses only the DFSs up to ``t``; batch: Levenberg-Marquardt over every factor
-    of the whole record, from the online estimates. Both report marginal covariances.
+    estimate at ``t`` uses only the DFSs up to ``t``; batch: Levenberg-Marquardt (driven from
+    Python) over every factor of the whole record, from the online estimates. Both report marginal
+    covariances. Design, measurements and the defaults' reasons: docs/graph.md.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ STATE_DIM = 4
 _IDENTITY4 = np.eye(STATE_DIM)
 _ONE_BY_ONE = np.ones((1, 1))
 _ZERO4 = np.zeros(STATE_DIM)
+_EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
+_ZEROS = {1: np.zeros(1), STATE_DIM: _ZERO4}
 _UNIT_NOISE = {1: gtsam.noiseModel.Unit.Create(1), STATE_DIM: gtsam.noiseModel.Unit.Create(STATE_DIM)}
 
 #: Robust losses by the name used in :class:`~sdftrack.scenario.schema.GraphSpec`.
@@ -55,16 +59,17 @@ NON_CONVEX_LOSSES = frozenset({"cauchy", "geman_mcclure", "dcs", "tukey"})
 WARM_START_HUBER_K = 1.345
 #: Motion-factor sigmas that tie a stationary emitter's position and zero velocity [m, m/s].
 STATIONARY_TIE_SIGMA = 1e-3
-#: Levenberg-Marquardt stopping rule of the batch smoother (IRLS converges linearly: a loose tolerance).
+#: Levenberg-Marquardt stopping rule of the batch smoother: robust losses converge linearly (IRLS), and
+#: stopping at a 0.1 % error decrease was as accurate on paper.yaml as 1e-5 at a third of the time.
 BATCH_MAX_ITERATIONS = 50
-BATCH_RELATIVE_TOLERANCE = 1e-5
+BATCH_RELATIVE_TOLERANCE = 1e-3
 #: Gauss-Newton iterations of the online smoother's first system, and their stopping step [m].
 INIT_MAX_ITERATIONS = 10
 INIT_STEP_TOLERANCE_M = 0.1
+#: How many times more grid starts a blind search (no upstream estimate) uses [-].
+BLIND_GRID_FACTOR = 4
 #: Normalised innovations squared above this count as this much in the variance factor [-].
 NIS_CLIP = 9.0
-#: Largest factor a detected manoeuvre scales one step's process noise by [-].
-MANOEUVRE_MAX_SCALE = 100.0
 #: A UAV silent for longer than this many DFS intervals starts a new NLOS stretch when heard again.
 STRETCH_GAP_INTERVALS = 5.0
 
@@ -346,7 +351,6 @@ class EpochRecord:
     stamp_keys: list[int] = field(default_factory=list)
     bias_previous: dict[int, int] = field(default_factory=dict)
     biased: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
-    manoeuvre_scale: float = 1.0
 
     def doppler_factors(self, loss: str, threshold: float) -> list[gtsam.CustomFactor]:
         """One Doppler factor per row with the given robust loss."""
@@ -706,7 +710,7 @@ def levenberg_marquardt(
             damped = linear.clone()
             root = np.sqrt(damping)
             for key, dim in keys:
-                damped.add(gtsam.JacobianFactor(key, root * np.eye(dim), np.zeros(dim), _UNIT_NOISE[dim]))
+                damped.add(gtsam.JacobianFactor(key, root * _EYE[dim], _ZEROS[dim], _UNIT_NOISE[dim]))
             trial = values.retract(damped.optimize())
             trial_error = graph.error(trial)
             if trial_error <= error:
@@ -769,14 +773,15 @@ class OnlineGraph:
         self.smoother = gtsam.IncrementalFixedLagSmoother(self.spec.lag_s, params)
         self.loss = self.spec.robust_loss
         self.threshold = self.spec.robust_threshold
-        self.warm_start = self.loss in NON_CONVEX_LOSSES
+        self.warm_start = self.loss in NON_CONVEX_LOSSES and self.spec.warm_start_s > 0
         self.entry_loss = "huber" if self.warm_start else self.loss
         self.entry_threshold = WARM_START_HUBER_K if self.warm_start else self.threshold
         self.initialised = False
         self.last_record: EpochRecord | None = None
         self._last_state: NDArray[np.float64] | None = None
         self._last_offset = 0.0
-        self._pending_switch: deque[EpochRecord] = deque()
+        # (time the Huber factors entered, record): due for the chosen loss ``warm_start_s`` later
+        self._pending_switch: deque[tuple[float, EpochRecord]] = deque()
         # record index -> (iSAM2 indices of its Doppler factors, whether they carry the chosen loss)
         self._doppler_indices: dict[int, tuple[list[int], bool]] = {}
         self._window_epochs = int(np.ceil(self.spec.lag_s / context.interval_s)) + 2
@@ -822,7 +827,8 @@ class OnlineGraph:
             if gtsam.Symbol(key).chr() == ord("b"):
                 noise = gtsam.noiseModel.Isotropic.Sigma(1, self.spec.nlos_bias_prior_hz)
                 graph.add(gtsam.PriorFactorDouble(key, 0.0, noise))
-        self._update(graph, values, stamps, entries, [])
+        # The buffered factors all enter under Huber now, and switch warm_start_s after this first solve.
+        self._update(graph, values, stamps, entries, [], records[-1].time_s)
         # iSAM2 takes one Gauss-Newton step per update: iterate the first system to convergence.
         key = state_key(records[-1].index)
         previous = self.smoother.calculateEstimateVector(key)
@@ -857,14 +863,14 @@ class OnlineGraph:
             graph.add(factor)
         return record, positions, final or not self.warm_start
 
-    def _update(self, graph, values, stamps, entries, remove) -> None:
+    def _update(self, graph, values, stamps, entries, remove, now_s: float) -> None:
         self.smoother.update(graph, values, stamps, remove)
         indices = self.smoother.getISAM2Result().getNewFactorsIndices()
         for record, positions, final in entries:
             # Where each record's Doppler factors sit in iSAM2, to switch or revise them later.
             self._doppler_indices[record.index] = ([indices[p] for p in positions], final)
             if not final and positions:
-                self._pending_switch.append(record)
+                self._pending_switch.append((now_s, record))
         for _ in range(self.spec.online_iterations - 1):
             self.smoother.update()
 
@@ -898,19 +904,7 @@ class OnlineGraph:
                 previous = record.bias_previous.get(key)
                 start = self.smoother.calculateEstimateDouble(previous) if previous is not None else 0.0
                 values.insert(key, start)
-        nis = self._track_innovations(record, values.atVector(state_key(record.index)), dt_s)
-        if self.spec.manoeuvre_nis > 0 and nis > self.spec.manoeuvre_nis and not self.context.stationary:
-            # Most DFSs disagree with the prediction: a manoeuvre (start, stop, turn) the CV model did
-            # not expect. Open up this step's process noise by that factor so the state can follow.
-            scale = min(nis, MANOEUVRE_MAX_SCALE)
-            record.motion = motion_factor(
-                state_key(self.last_record.index),
-                state_key(record.index),
-                dt_s,
-                self.context.spec.accel_sigma * np.sqrt(scale),
-                False,
-            )
-            record.manoeuvre_scale = scale
+        self._track_innovations(record, values.atVector(state_key(record.index)), dt_s)
         graph.add(record.motion)
         entries = [self._add_doppler(graph, record)]
         stamps = dict.fromkeys(record.stamp_keys, self._stamp(record.time_s))
@@ -920,34 +914,29 @@ class OnlineGraph:
         for old in revised:
             if old.time_s > live_after_s and old.index != record.index:
                 self._replace_doppler(graph, entries, remove, old, self._doppler_indices.get(old.index, (0, True))[1])
-        # Graduated schedule: factors old enough move from the convex loss to the chosen one.
-        while self._pending_switch and record.time_s - self._pending_switch[0].time_s >= self.spec.warm_start_s:
-            old = self._pending_switch.popleft()
+        # Graduated schedule: factors that have had warm_start_s under Huber move to the chosen loss.
+        while self._pending_switch and record.time_s - self._pending_switch[0][0] >= self.spec.warm_start_s:
+            _, old = self._pending_switch.popleft()
             if old.time_s > live_after_s and not self._doppler_indices.get(old.index, (0, True))[1]:
                 self._replace_doppler(graph, entries, remove, old, True)
-        self._update(graph, values, stamps, entries, remove)
+        self._update(graph, values, stamps, entries, remove, record.time_s)
         for index in [i for i in self._doppler_indices if i < record.index - self._window_epochs]:
             del self._doppler_indices[index]
         self.last_record = record
         self._refresh(record)
 
-    def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
-        """Normalised innovations of the new DFSs at the predicted state; update :attr:`variance_factor`.
+    def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> None:
+        """Update :attr:`variance_factor` from the normalised innovations of the rows without a bias.
 
-        ``nis = (z - h(x_pred) - offset - bias)^2 / (H P_pred H^T + sigma^2 + var(offset) [+ var(bias)])``
-        with ``P_pred = F P F^T + Q`` and, for rows with a bias, its prior variance (an upper bound).
-        The rows without a bias, clipped at :data:`NIS_CLIP` (gross outliers are the robust loss's
-        business) and averaged over about ``lag_s``, make the variance factor. The Doppler model is
-        evaluated at the predicted state the new factors are linearised at, so the evaluation is reused.
-
-        Returns
-        -------
-        float
-            Median NIS over all the epoch's rows (0 when there are none) [-].
+        ``nis = (z - h(x_pred) - offset)^2 / (H P_pred H^T + sigma^2 + var(offset))`` with
+        ``P_pred = F P F^T + Q``, clipped at :data:`NIS_CLIP` (gross outliers are the robust loss's
+        business) and averaged over about ``lag_s``. The Doppler model is evaluated at the predicted
+        state the new factors are then linearised at, so the shared evaluation is reused.
         """
         rows = record.rows
-        if self._covariance is None or len(rows) == 0:
-            return 0.0
+        plain = ~record.biased
+        if not self.spec.covariance_inflation or self._covariance is None or not plain.any():
+            return
         values = gtsam.Values()
         values.insert(state_key(record.index), predicted)
         model, jacobian = rows.evaluate(values, 0, True)
@@ -957,21 +946,12 @@ class OnlineGraph:
             transition, process = constant_velocity_model(dt_s, self.context.spec.accel_sigma)
         predicted_covariance = transition @ self._covariance @ transition.T + process
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + record.sigma_hz**2
-        variance += self._offset_variance + np.where(record.biased, self.spec.nlos_bias_prior_hz**2, 0.0)
         innovation = rows.doppler_hz - model
         if record.offset_key is not None:
             innovation -= self._last_offset
-        for row in np.flatnonzero(record.biased):
-            key = record.additive_keys[row][-1]
-            if key not in record.new_keys:
-                innovation[row] -= self.smoother.calculateEstimateDouble(key)
-        nis = innovation**2 / variance
-        plain = ~record.biased
-        if plain.any() and self.spec.covariance_inflation:
-            weight = min(1.0, self.context.interval_s / self.spec.lag_s)
-            mean_nis = float(np.mean(np.minimum(nis[plain], NIS_CLIP)))
-            self.variance_factor = (1 - weight) * self.variance_factor + weight * mean_nis
-        return float(np.median(nis))
+        nis = np.minimum(innovation**2 / (variance + self._offset_variance), NIS_CLIP)[plain]
+        weight = min(1.0, self.context.interval_s / self.spec.lag_s)
+        self.variance_factor = (1 - weight) * self.variance_factor + weight * float(np.mean(nis))
 
     def _refresh(self, record: EpochRecord) -> None:
         self._last_state = self.smoother.calculateEstimateVector(state_key(record.index))
@@ -1047,18 +1027,27 @@ class GraphFusion:
     def _buffer(self, now_s: float) -> list[EpochRecord]:
         return [r for r in self.book.records if now_s - r.time_s < self.spec.lag_s]
 
-    def _try_initialise(self, epoch: EpochInput, record: EpochRecord, extra=()) -> bool:
+    def _try_initialise(self, epoch: EpochInput, record: EpochRecord) -> bool:
         """Initialise the online smoother on the buffered epochs once a multi-start fit is well determined."""
         candidates = _upstream_candidates(epoch.upstream)
         buffered = self._buffer(record.time_s)
-        if not (candidates or extra) or len(buffered) < self.spec.init_min_epochs:
+        if len(buffered) < self.spec.init_min_epochs:
             return False
-        fit = self._multi_start([*extra, *candidates], buffered, record.time_s)
+        region = None
+        if not candidates:
+            # No upstream fix at all (e.g. every per-UAV solver defeated by a carrier offset): after a
+            # while, search blind on a grid round the UAVs.
+            if len(self.book.records) < self.spec.init_blind_after_epochs:
+                return False
+            centre = np.mean([r.rows.uav_position_m[:, :2].mean(axis=0) for r in buffered if len(r.rows)], axis=0)
+            radius = self.spec.init_search_radius_m
+            region = centre + radius * np.array([[-1.0, -1.0], [1.0, 1.0]])
+        fit = self._multi_start(candidates, buffered, record.time_s, region)
         if fit is None or fit.position_std_m > self.spec.init_max_position_std_m:
             return False
         self.init_fit = fit
         self.init_record = record
-        self.priors = self._initial_priors(candidates, record, fit)
+        self.priors = self._initial_priors(candidates, record, fit, blind=region is not None)
         values = self._track_values(fit, buffered, record.time_s)
         try:
             self.online.initialise(buffered, values, self.priors)
@@ -1070,8 +1059,9 @@ class GraphFusion:
         self.book.pop_revised()  # the first system already holds the revised rows
         return True
 
-    def _multi_start(self, candidates, buffered: list[EpochRecord], now_s: float) -> InitialFit | None:
-        """Fit a straight track to the buffered DFSs from every candidate and a grid around them; keep the best."""
+    def _multi_start(self, candidates, buffered: list[EpochRecord], now_s: float, region=None) -> InitialFit | None:
+        """Fit a straight track to the buffered DFSs from every candidate and a grid around them (or over
+        ``region``, corner points (2, 2) [m]); keep the best."""
         rows = [r for r in buffered if len(r.rows)]
         if not rows:
             return None
@@ -1092,7 +1082,10 @@ class GraphFusion:
             starts.append(start)
             names.append(name)
         # A grid over the region of the candidates: the upstream fixes may be km off, or mirrored.
-        for point in _start_grid(np.array([s[:2] for s in starts]), self.spec.init_grid_points):
+        around = np.array([s[:2] for s in starts]) if region is None else region
+        # A blind search covers a wider square: more starts keep the spacing near a few hundred metres.
+        count = self.spec.init_grid_points * (BLIND_GRID_FACTOR if region is not None else 1)
+        for point in _start_grid(around, count):
             start = np.zeros(n_param)
             start[:2] = point
             starts.append(start)
@@ -1104,9 +1097,11 @@ class GraphFusion:
         offset = float(params[best, 4]) if n_param > 4 else 0.0
         return InitialFit(params[best, :4].copy(), offset, float(cost[best]), float(position_std[best]), names[best])
 
-    def _initial_priors(self, candidates, record: EpochRecord, fit: InitialFit) -> list[gtsam.NonlinearFactor]:
+    def _initial_priors(
+        self, candidates, record: EpochRecord, fit: InitialFit, blind: bool = False
+    ) -> list[gtsam.NonlinearFactor]:
         """Prior on the current state: the fused upstream position, its std the reported one plus the spread
-        of the per-UAV fixes around it (floored); the fit itself when there is no upstream estimate."""
+        of the per-UAV fixes around it (floored); after a blind search, the fit with half the search radius."""
         named = dict(candidates)
         fused = named.get("weighted") or named.get("arithmetic")
         if fused is None:
@@ -1116,6 +1111,8 @@ class GraphFusion:
         reported = np.trace(fused.covariance[:2, :2]) / 2
         variance = spread + (reported if np.isfinite(reported) else 0.0)
         position_std = max(np.sqrt(variance), self.spec.init_position_std_floor_m)
+        if blind:
+            position_std = max(position_std, 0.5 * self.spec.init_search_radius_m)
         speed_std = STATIONARY_TIE_SIGMA if self.context.stationary else self.context.spec.ekf.initial_speed_sigma_mps
         mean = np.array([*fused.position_m, 0.0, 0.0])
         sigmas = np.array([position_std, position_std, speed_std, speed_std])

@@ -306,7 +306,7 @@ class GraphSpec(Strict):
         5.0,
         ge=0,
         description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
-        "switches to the chosen loss this long after its epoch [s].",
+        "switches to the chosen loss this long after it entered (the first system: after it was solved) [s].",
     )
     # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
@@ -355,12 +355,6 @@ class GraphSpec(Strict):
         1, ge=1, description="iSAM2 checks which variables to relinearise every this many updates [-]."
     )
     online_iterations: int = Field(1, ge=1, description="iSAM2 updates (Gauss-Newton iterations) per epoch [-].")
-    manoeuvre_nis: float = Field(
-        0.0,
-        ge=0,
-        description="When the median normalised innovation squared of an epoch's DFSs exceeds this, that "
-        "step's process noise is scaled by it (a manoeuvre); 0: never [-].",
-    )
     covariance_inflation: bool = Field(
         True,
         description="Scale the reported online covariance by the variance factor (>= 1) of the LOS rows' "
@@ -377,6 +371,15 @@ class GraphSpec(Strict):
     )
     init_grid_points: int = Field(
         144, ge=0, description="Grid starts added to the upstream estimates in the multi-start fit [-]."
+    )
+    init_blind_after_epochs: int = Field(
+        30,
+        ge=1,
+        description="With no upstream estimate after this many epochs, initialise from a grid search round the "
+        "UAVs [-].",
+    )
+    init_search_radius_m: float = Field(
+        5000.0, gt=0, description="Half-width of that blind search square round the UAVs' centre [m]."
     )
     init_position_std_floor_m: float = Field(
         200.0, gt=0, description="Smallest position std of the initial prior from the upstream estimates [m]."
