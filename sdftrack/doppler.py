@@ -89,6 +89,57 @@ def doppler_gradients(
     return d_position, d_velocity
 
 
+def planar_doppler_and_jacobian(
+    state: ArrayLike,
+    receiver_position_m: ArrayLike,
+    receiver_velocity_mps: ArrayLike,
+    carrier_hz: float,
+    emitter_altitude_m: float = 0.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`planar_doppler_hz` and :func:`planar_doppler_jacobian` in one pass.
+
+    The same formulas, written out per component: the filters and solvers call the
+    model on small arrays in tight loops, where numpy's per-call overhead, not the
+    arithmetic, sets the cost (one call here instead of two, no temporaries of the
+    3D embedding).
+
+    Returns
+    -------
+    doppler_hz : ndarray, shape (...)
+        ``h(state, uav)`` [Hz].
+    jacobian : ndarray, shape (..., n_state)
+        d/dx, d/dy [Hz/m], d/dvx, d/dvy [Hz/(m/s)], and 1 for the offset when the
+        state carries one.
+    """
+    state = np.asarray(state, float)
+    receiver_position_m = np.asarray(receiver_position_m, float)
+    receiver_velocity_mps = np.asarray(receiver_velocity_mps, float)
+    inverse_wavelength = carrier_hz / SPEED_OF_LIGHT_MPS
+    dx = state[..., 0] - receiver_position_m[..., 0]
+    dy = state[..., 1] - receiver_position_m[..., 1]
+    dz = emitter_altitude_m - receiver_position_m[..., 2]
+    inverse_range = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
+    ux, uy, uz = dx * inverse_range, dy * inverse_range, dz * inverse_range
+    # Emitter minus receiver velocity (the emitter moves on its plane).
+    rvx = state[..., 2] - receiver_velocity_mps[..., 0]
+    rvy = state[..., 3] - receiver_velocity_mps[..., 1]
+    rvz = -receiver_velocity_mps[..., 2]
+    radial = ux * rvx + uy * rvy + uz * rvz
+    doppler_hz = -radial * inverse_wavelength
+    n_state = state.shape[-1]
+    if n_state > 4:
+        doppler_hz = doppler_hz + state[..., STATE_OFFSET]
+    scale = -inverse_wavelength * inverse_range
+    jacobian = np.empty(np.broadcast_shapes(doppler_hz.shape) + (n_state,))
+    jacobian[..., 0] = scale * (rvx - ux * radial)
+    jacobian[..., 1] = scale * (rvy - uy * radial)
+    jacobian[..., 2] = -ux * inverse_wavelength
+    jacobian[..., 3] = -uy * inverse_wavelength
+    if n_state > 4:
+        jacobian[..., 4] = 1.0
+    return doppler_hz, jacobian
+
+
 def _planar_to_3d(state: NDArray[np.float64], altitude_m: float):
     position = np.concatenate([state[..., 0:2], np.full(state.shape[:-1] + (1,), altitude_m)], axis=-1)
     velocity = np.concatenate([state[..., 2:4], np.zeros(state.shape[:-1] + (1,))], axis=-1)

@@ -9,6 +9,7 @@ from sdftrack.doppler import (
     SPEED_OF_LIGHT_MPS,
     doppler_gradients,
     doppler_shift_hz,
+    planar_doppler_and_jacobian,
     planar_doppler_hz,
     planar_doppler_jacobian,
     wavelength_m,
@@ -248,4 +249,23 @@ def test_planar_model_is_the_3d_model_on_the_plane():
     np.testing.assert_array_equal(jacobian[:, 4], 1.0)
     np.testing.assert_allclose(
         planar_doppler_jacobian(state[:, :4], uav_p, uav_v, CARRIER_HZ, altitude), jacobian[:, :4], rtol=1e-12
+    )
+
+
+@pytest.mark.parametrize("with_offset", [False, True])
+@pytest.mark.parametrize("shape", [(), (7,), (3, 20)])
+def test_one_pass_value_and_jacobian_equal_the_separate_functions(with_offset, shape):
+    rng = np.random.default_rng(len(shape) + 10 * with_offset)
+    state = np.concatenate(
+        [rng.uniform(-3000, 3000, shape + (2,)), rng.normal(0, 10, shape + (2,))]
+        + ([rng.normal(0, 30, shape + (1,))] if with_offset else []),
+        axis=-1,
+    )
+    uav_p = rng.uniform(-2000, 2000, shape + (3,))
+    uav_v = rng.normal(0, 30, shape + (3,))
+    doppler_hz, jacobian = planar_doppler_and_jacobian(state, uav_p, uav_v, CARRIER_HZ, 1.5)
+    assert doppler_hz.shape == shape and jacobian.shape == state.shape
+    np.testing.assert_allclose(doppler_hz, planar_doppler_hz(state, uav_p, uav_v, CARRIER_HZ, 1.5), rtol=1e-12)
+    np.testing.assert_allclose(
+        jacobian, planar_doppler_jacobian(state, uav_p, uav_v, CARRIER_HZ, 1.5), rtol=1e-10, atol=1e-15
     )
