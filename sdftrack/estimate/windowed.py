@@ -15,13 +15,14 @@ resolves the mirror ambiguity by misfit, then by continuity.
 
 from __future__ import annotations
 
-from collections import deque
+import functools
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.doppler import SPEED_OF_LIGHT_MPS, doppler_gradients, doppler_shift_hz
+from sdftrack.doppler import SPEED_OF_LIGHT_MPS, planar_doppler_and_jacobian
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.types import Estimate, Track
 
@@ -57,6 +58,19 @@ class Solution:
     carrier_offset_std_hz: float
 
 
+@functools.lru_cache(maxsize=64)
+def _pair_indices(n: int, min_separation: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Index pairs (i, j) of n samples with j - i >= min_separation."""
+    return np.triu_indices(n, k=min_separation)
+
+
+def _row_medians(values: NDArray[np.float64]) -> list[float]:
+    """Median of each row (as ``np.median(values, axis=1)``, without its per-call overhead)."""
+    count = values.shape[1]
+    middle = np.partition(values, [(count - 1) // 2, count // 2], axis=1)
+    return (0.5 * (middle[:, (count - 1) // 2] + middle[:, count // 2])).tolist()
+
+
 def closed_form_candidates(
     window: Window, carrier_hz: float, emitter_altitude_m: float, min_pair_separation: int
 ) -> list[NDArray[np.float64]]:
@@ -75,7 +89,7 @@ def closed_form_candidates(
         return []
     direction = np.array([np.sin(heading[-1]), np.cos(heading[-1])])
     normal = np.array([direction[1], -direction[0]])  # to the right of the track
-    speed = float(np.mean(np.linalg.norm(velocity_xy[index], axis=1)))
+    speed = float(np.sqrt(np.sum(velocity_xy[index] ** 2, axis=1)).mean())
     origin = window.position_m[index[-1], :2]
     along_m = (window.position_m[index, :2] - origin) @ direction
     max_doppler = carrier_hz * speed / SPEED_OF_LIGHT_MPS
@@ -84,7 +98,7 @@ def closed_form_candidates(
     cotangent = normalised / np.sqrt(np.clip(1 - normalised**2, 1e-12, None))
     # Noise of B from the DFS noise: dB/dF = (1 - F^2)^(-3/2).
     cotangent_sigma = window.sigma_hz[index] / max_doppler * np.clip(1 - normalised**2, 1e-6, None) ** -1.5
-    i, j = np.triu_indices(len(index), k=min_pair_separation)
+    i, j = _pair_indices(len(index), min_pair_separation)
     keep = usable[i] & usable[j]
     separation = np.abs(cotangent[i] - cotangent[j])
     keep &= separation > 3 * np.hypot(cotangent_sigma[i], cotangent_sigma[j])
@@ -94,8 +108,8 @@ def closed_form_candidates(
     # Eq. (1) in terms of B = 1/A: x0 = x_i + rho B_i for both instants of the pair.
     rho = (along_m[j] - along_m[i]) / (cotangent[i] - cotangent[j])
     x0 = along_m[i] + rho * cotangent[i]
-    rho_m, x0_m = float(np.median(rho)), float(np.median(x0))
-    relative_height = emitter_altitude_m - float(np.mean(window.position_m[index, 2]))
+    rho_m, x0_m = _row_medians(np.stack([rho, x0]))
+    relative_height = emitter_altitude_m - float(window.position_m[index, 2].mean())
     if rho_m <= 0:
         return []
     cross_m = np.sqrt(max(rho_m**2 - relative_height**2, 0.0))
@@ -112,6 +126,7 @@ def refine(
     emitter_altitude_m: float,
     offset_prior_sigma_hz: float,
     iterations: int = 10,
+    max_position_std_m: float = np.inf,
 ) -> list[Solution | None]:
     """Robust (Huber-reweighted) Gauss-Newton fits of a stationary emitter, a batch at once.
 
@@ -125,65 +140,98 @@ def refine(
         Start point of each fit [m].
     offset_prior_sigma_hz : float
         Prior std of a carrier offset fitted as a nuisance parameter [Hz]; 0: none.
+    iterations : int
+        Most Gauss-Newton steps [-]. The batch stops earlier once every fit has
+        converged (a step below 5 cm or below 0.03 of its own standard deviation) or
+        is hopeless (from the third step on, a position std above ``max_position_std_m``).
+    max_position_std_m : float
+        The std beyond which a fit will be rejected anyway [m].
     """
     with_offset = offset_prior_sigma_hz > 0
     n_param = 3 if with_offset else 2
     batch, n = doppler_hz.shape
-    estimate = np.zeros((batch, n_param))
-    estimate[:, :2] = starts_xy
+    # The planar state [x, y, vx, vy(, offset)] of a stationary emitter: velocity stays zero.
+    state = np.zeros((batch, 1, 5 if with_offset else 4))
+    state[:, 0, :2] = starts_xy
+    parameters = [0, 1, 4] if with_offset else [0, 1]
     prior_information = 1.0 / offset_prior_sigma_hz**2 if with_offset else 0.0
-    zero_velocity = np.zeros(3)
-    emitter = np.full((batch, n, 3), emitter_altitude_m)
+    inverse_sigma = 1.0 / sigma_hz
+    last_position_xy = position_m[:, -1, :2]
+    damping = 1e-9 * np.eye(n_param)
 
-    def residual_of(params):
-        emitter[..., :2] = params[:, None, :2]
-        offset = params[:, 2:3] if with_offset else 0.0
-        predicted = doppler_shift_hz(emitter, zero_velocity, position_m, velocity_mps, carrier_hz, offset)
-        return (doppler_hz - predicted) / sigma_hz
+    def linearise():
+        predicted, jacobian = planar_doppler_and_jacobian(
+            state, position_m, velocity_mps, carrier_hz, emitter_altitude_m
+        )
+        return (doppler_hz - predicted) * inverse_sigma, jacobian[..., parameters] * inverse_sigma[..., None]
 
-    def huber_weights(residual):
-        magnitude = np.abs(residual)
-        return np.where(magnitude <= HUBER_K, 1.0, HUBER_K / np.maximum(magnitude, 1e-12))
-
-    normal = np.tile(np.eye(n_param), (batch, 1, 1))
-    for _ in range(iterations):
-        residual = residual_of(estimate)
+    residual, jacobian = linearise()
+    for iteration in range(iterations):
         weights = huber_weights(residual)
-        d_position, _ = doppler_gradients(emitter, zero_velocity, position_m, velocity_mps, carrier_hz)
-        jacobian = np.empty((batch, n, n_param))
-        jacobian[..., :2] = d_position[..., :2]
-        if with_offset:
-            jacobian[..., 2] = 1.0
-        jacobian /= sigma_hz[..., None]
-        weighted = jacobian * weights[..., None]
-        normal = np.matmul(weighted.transpose(0, 2, 1), jacobian)
-        gradient = np.matmul(weighted.transpose(0, 2, 1), residual[..., None])[..., 0]
+        weighted_t = (jacobian * weights[..., None]).transpose(0, 2, 1)
+        normal = weighted_t @ jacobian
+        gradient = (weighted_t @ residual[..., None])[..., 0]
         if with_offset:
             normal[:, 2, 2] += prior_information
-            gradient[:, 2] -= prior_information * estimate[:, 2]
-        step = np.linalg.solve(normal + 1e-9 * np.eye(n_param), gradient[..., None])[..., 0]
+            gradient[:, 2] -= prior_information * state[:, 0, 4]
+        inverse = _inverse(normal + damping)
+        step = (inverse @ gradient[..., None])[..., 0]
         # Limit a step to half the range so a fit cannot jump across the UAV's track.
-        range_m = np.linalg.norm(estimate[:, :2] - position_m[:, -1, :2], axis=1) + 1.0
-        step_m = np.linalg.norm(step[:, :2], axis=1)
-        estimate += np.minimum(1.0, 0.5 * range_m / np.maximum(step_m, 1e-12))[:, None] * step
-        if np.all(step_m < 0.05):
+        range_m = np.sqrt(np.sum((state[:, 0, :2] - last_position_xy) ** 2, axis=1)) + 1.0
+        step_m = np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2)
+        scale = np.minimum(1.0, 0.5 * range_m / np.maximum(step_m, 1e-12))
+        state[:, 0, parameters] += scale[:, None] * step
+        residual, jacobian = linearise()
+        # A step of 0.03 sigma changes the cost by 1e-3: far below what the mirror choice (9) resolves.
+        converged = (step_m < 0.05) | (np.einsum("bi,bi->b", step, gradient) < 1e-3)
+        if iteration >= 2:
+            # Hopeless: std beyond the acceptance limit, or a step cut below a quarter because the fit
+            # keeps trying to cross the UAV's track (it ends with a misfit the mirror choice rejects).
+            converged |= (inverse[:, 0, 0] + inverse[:, 1, 1] > max_position_std_m**2) | (scale < 0.25)
+        if converged.all():
             break
-    residual = residual_of(estimate)
-    magnitude = np.abs(residual)
+    # The covariance is that of the last step's normal equations (the step is then below 5 cm).
     weights = huber_weights(residual)
+    magnitude = np.abs(residual)
     cost = 2 * np.sum(np.where(magnitude <= HUBER_K, 0.5 * residual**2, HUBER_K * magnitude - 0.5 * HUBER_K**2), 1)
     # The emitter moves during the window: inflate by the misfit so the covariance is not optimistic.
     inflation = np.maximum(1.0, np.sum(weights * residual**2, 1) / max(n - n_param, 1))
     determinant = np.linalg.det(normal)
-    solutions: list[Solution | None] = []
-    for c in range(batch):
-        if not np.isfinite(determinant[c]) or determinant[c] <= 0:
-            solutions.append(None)
-            continue
-        covariance = np.linalg.inv(normal[c]) * inflation[c]
-        offset = (float(estimate[c, 2]), float(np.sqrt(covariance[2, 2]))) if with_offset else (np.nan, np.nan)
-        solutions.append(Solution(estimate[c, :2].copy(), covariance[:2, :2], float(cost[c]), *offset))
+    solvable = np.isfinite(determinant) & (determinant > 0)
+    covariance = np.full_like(normal, np.nan)
+    if solvable.any():
+        covariance[solvable] = _inverse(normal[solvable]) * inflation[solvable, None, None]
+    positions = state[:, 0, :2].tolist()
+    offsets = state[:, 0, 4].tolist() if with_offset else [np.nan] * batch
+    offset_stds = np.sqrt(covariance[:, 2, 2]).tolist() if with_offset else [np.nan] * batch
+    costs = cost.tolist()
+    solutions: list[Solution | None] = [
+        Solution(np.array(positions[c]), covariance[c, :2, :2], costs[c], offsets[c], offset_stds[c])
+        if solvable[c]
+        else None
+        for c in range(batch)
+    ]
     return solutions
+
+
+def _inverse(matrices: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverses of a batch of symmetric matrices (B, n, n); 2x2 in closed form (the common, no-offset case)."""
+    if matrices.shape[-1] != 2:
+        return np.linalg.inv(matrices)
+    a, b, d = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 1, 1]
+    inverse = np.empty_like(matrices)
+    # Callers pass damped or positive-definite matrices: the determinant is > 0.
+    inverse_determinant = 1.0 / (a * d - b * b)
+    inverse[:, 0, 0] = d * inverse_determinant
+    inverse[:, 1, 1] = a * inverse_determinant
+    inverse[:, 0, 1] = inverse[:, 1, 0] = -b * inverse_determinant
+    return inverse
+
+
+def huber_weights(residual: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Iteratively-reweighted least-squares weights of the Huber loss at ``HUBER_K`` [-]."""
+    magnitude = np.abs(residual)
+    return np.where(magnitude <= HUBER_K, 1.0, HUBER_K / np.maximum(magnitude, 1e-12))
 
 
 class WindowedSolver:
@@ -196,7 +244,15 @@ class WindowedSolver:
     def __init__(self, context: TrackingContext) -> None:
         self._context = context
         self._spec = context.spec.windowed
-        self._buffer: deque[tuple[float, NDArray, NDArray, float, float]] = deque(maxlen=self._spec.window)
+        size = self._spec.window
+        # Fixed-size buffers, oldest DFS first: one solve per epoch reads them without rebuilding arrays.
+        self._time_s = np.zeros(size)
+        self._position_m = np.zeros((size, 3))
+        self._velocity_mps = np.zeros((size, 3))
+        self._doppler_hz = np.zeros(size)
+        self._sigma_hz = np.zeros(size)
+        self._count = 0
+        self._window: Window | None = None
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
         self.last_heard_s = -np.inf
@@ -204,10 +260,14 @@ class WindowedSolver:
     def add(self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float) -> list[NDArray]:
         """Buffer one DFS; return the start points of this epoch's solve (empty: no solve)."""
         self.last_heard_s = time_s
-        self._buffer.append(
-            (time_s, np.asarray(position_m, float), np.asarray(velocity_mps, float), doppler_hz, sigma_hz)
-        )
-        if len(self._buffer) < self._spec.window:
+        for buffer in (self._time_s, self._position_m, self._velocity_mps, self._doppler_hz, self._sigma_hz):
+            buffer[:-1] = buffer[1:]
+        self._time_s[-1], self._doppler_hz[-1], self._sigma_hz[-1] = time_s, doppler_hz, sigma_hz
+        self._position_m[-1] = position_m
+        self._velocity_mps[-1] = velocity_mps
+        self._count += 1
+        self._window = None
+        if self._count < self._spec.window:
             return []
         window = self.window()
         starts = closed_form_candidates(
@@ -243,13 +303,23 @@ class WindowedSolver:
         return self.last
 
     def window(self) -> Window:
-        time_s, position, velocity, doppler, sigma = zip(*self._buffer, strict=True)
-        return Window(np.array(time_s), np.array(position), np.array(velocity), np.array(doppler), np.array(sigma))
+        """The buffered DFSs, oldest first (once the buffer is full)."""
+        if self._window is None:
+            start = max(self._spec.window - self._count, 0)
+            self._window = Window(
+                self._time_s[start:].copy(),
+                self._position_m[start:].copy(),
+                self._velocity_mps[start:].copy(),
+                self._doppler_hz[start:].copy(),
+                self._sigma_hz[start:].copy(),
+            )
+        return self._window
 
     def _plausible(self, solution: Solution, window: Window) -> bool:
-        range_m = float(np.linalg.norm(solution.position_m - window.position_m[-1, :2]))
-        std_m = float(np.sqrt(max(np.trace(solution.covariance), 0.0)))
-        return np.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
+        x_m, y_m = solution.position_m - window.position_m[-1, :2]
+        range_m = math.hypot(x_m, y_m)
+        std_m = math.sqrt(max(solution.covariance[0, 0] + solution.covariance[1, 1], 0.0))
+        return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
 
 
 def _mirror(point_xy: NDArray[np.float64], window: Window, sample: int) -> NDArray[np.float64]:
@@ -310,6 +380,7 @@ class WindowedSolverBank:
             context.carrier_hz,
             context.emitter_altitude_m,
             context.spec.carrier_offset_sigma_hz,
+            max_position_std_m=context.spec.windowed.max_position_std_m,
         )
 
     def finish(self) -> dict[str, Track]:

@@ -16,6 +16,7 @@ all-NLOS case.
 
 from __future__ import annotations
 
+import statistics
 from collections import defaultdict, deque
 
 import numpy as np
@@ -39,7 +40,9 @@ class PowerSensor:
     def __init__(self, spec: SensingSpec) -> None:
         self._spec = spec
         self._recent: dict[str, deque[float]] = defaultdict(lambda: deque(maxlen=spec.smoothing))
-        self._history: list[float] = []
+        # Every smoothed level shared so far; a growing buffer, not a list, because each epoch reads it all.
+        self._history = np.empty(1024)
+        self._history_count = 0
         self._state: dict[str, int] = {}
 
     def update(
@@ -58,12 +61,12 @@ class PowerSensor:
         for i, (name, value) in enumerate(zip(uav, level, strict=True)):
             if np.isfinite(value):
                 self._recent[str(name)].append(float(value))
-                smoothed[i] = float(np.median(self._recent[str(name)]))
-        self._history.extend(smoothed[np.isfinite(smoothed)].tolist())
+                smoothed[i] = statistics.median(self._recent[str(name)])
+        self._append_history(smoothed[np.isfinite(smoothed)])
         states = np.full(len(uav), PROPAGATION_UNKNOWN, dtype=np.int64)
-        if not self._history:
+        if not self._history_count:
             return states
-        history = np.asarray(self._history)
+        history = self._history[: self._history_count]
         # The k-th largest value: the LOS cluster is found as soon as k LOS powers were shared,
         # however many NLOS ones came before, and a single lucky fade-free value does not set it.
         rank = min(spec.reference_rank, len(history))
@@ -82,3 +85,12 @@ class PowerSensor:
             states[i] = Propagation.NLOS if smoothed[i] < los_level - spec.margin_db - shift else Propagation.LOS
             self._state[name] = int(states[i])
         return states
+
+    def _append_history(self, values: NDArray[np.float64]) -> None:
+        end = self._history_count + len(values)
+        if end > len(self._history):
+            grown = np.empty(max(2 * len(self._history), end))
+            grown[: self._history_count] = self._history[: self._history_count]
+            self._history = grown
+        self._history[self._history_count : end] = values
+        self._history_count = end
