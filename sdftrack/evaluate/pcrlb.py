@@ -190,6 +190,7 @@ def pcrlb_position_m(
         np.flatnonzero(usable)[order], np.cumsum(np.bincount(epoch_of_row[usable], minlength=len(truth.time_s)))[:-1]
     )
     motion = _Motion(n, n_core, stationary, accel, spec, with_offset, nlos_bias)
+    fisher = _fisher_by_epoch(truth, uav, sigma, np.flatnonzero(usable), epoch_of_row, context, columns, bias_index, n)
     for k, rows in enumerate(rows_by_epoch):
         if k > 0:
             information = motion.predict(information, truth.time_s[k] - truth.time_s[k - 1])
@@ -199,23 +200,52 @@ def pcrlb_position_m(
             if state[k] == Propagation.NLOS and (k == 0 or state[k - 1] != Propagation.NLOS):
                 information = _redraw(information, bias_index[u], nlos_bias[0])
         if len(rows):
-            state = np.concatenate(
-                [truth.emitter_position_m[k, :2], truth.emitter_velocity_mps[k, :2], [truth.carrier_offset_hz[k]]]
-            )
-            uav_position = np.array([truth.uav_position_m[str(u)][k] for u in uav[rows]])
-            uav_velocity = np.array([truth.uav_velocity_mps[str(u)][k] for u in uav[rows]])
-            gradient = planar_doppler_jacobian(
-                state, uav_position, uav_velocity, context.carrier_hz, truth.emitter_position_m[k, 2]
-            )
-            design = np.zeros((len(rows), n))
-            design[:, :n_core] = gradient[:, columns]
-            for i, u in enumerate(uav[rows]):
-                if nlos_bias is not None and truth.propagation[str(u)][k] == Propagation.NLOS:
-                    design[i, bias_index[str(u)]] = 1.0
-            weighted = design / sigma[rows, None]
-            information = information + weighted.T @ weighted
+            information = information + fisher[k]
         bound[k] = np.sqrt(np.trace(np.linalg.inv(information)[:2, :2]))
     return bound
+
+
+def _fisher_by_epoch(
+    truth: Truth,
+    uav: NDArray[np.str_],
+    sigma_hz: NDArray[np.float64],
+    rows: NDArray[np.int64],
+    epoch_of_row: NDArray[np.int64],
+    context: TrackingContext,
+    columns: list[int],
+    bias_index: dict[str, int],
+    n: int,
+) -> NDArray[np.float64]:
+    """Fisher information of every epoch's DFSs, ``sum H^T H / sigma^2`` (K, n, n), in one pass over the rows."""
+    epochs = epoch_of_row[rows]
+    names = [str(u) for u in uav[rows]]
+    uav_position = np.empty((len(rows), 3))
+    uav_velocity = np.empty((len(rows), 3))
+    for name in set(names):
+        mine = np.array([u == name for u in names])
+        uav_position[mine] = truth.uav_position_m[name][epochs[mine]]
+        uav_velocity[mine] = truth.uav_velocity_mps[name][epochs[mine]]
+    state = np.column_stack(
+        [truth.emitter_position_m[epochs, :2], truth.emitter_velocity_mps[epochs, :2], truth.carrier_offset_hz[epochs]]
+    )
+    altitude = truth.emitter_position_m[epochs, 2]
+    # The planar model takes one emitter altitude: the truth's altitude is constant over a run
+    # in practice, but is honoured per row by evaluating each distinct value.
+    gradient = np.empty((len(rows), 5))
+    for value in np.unique(altitude):
+        same = altitude == value
+        gradient[same] = planar_doppler_jacobian(
+            state[same], uav_position[same], uav_velocity[same], context.carrier_hz, float(value)
+        )
+    design = np.zeros((len(rows), n))
+    design[:, : len(columns)] = gradient[:, columns]
+    for name, index in bias_index.items():
+        nlos = np.array([u == name for u in names]) & (truth.propagation[name][epochs] == Propagation.NLOS)
+        design[nlos, index] = 1.0
+    weighted = design / sigma_hz[rows, None]
+    fisher = np.zeros((len(truth.time_s), n, n))
+    np.add.at(fisher, epochs, weighted[:, :, None] * weighted[:, None, :])
+    return fisher
 
 
 def pcrlb_for_simulation(
