@@ -59,17 +59,6 @@ def _parse_origin(text: str | None) -> tuple[float, float, float] | None:
         raise OptionError(f"--origin: {error}") from None
 
 
-def _progress(quiet: bool):
-    """A rich progress bar on a terminal, nothing otherwise."""
-    if quiet or not sys.stderr.isatty():
-        return None, None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-    bar = Progress("runs", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True)
-    task = bar.add_task("runs", total=None)
-    return bar, lambda done, total: bar.update(task, completed=done, total=total)
-
-
 class _RunProgress:
     """Runs done and time left on a rich bar (on stderr), shown once the work has taken ``delay_s``.
 
