@@ -257,3 +257,18 @@ def test_streaming_keeps_the_receivers_propagation_cues(simulation):
     tracker = make_tracker(scenario)
     tracker.add(cued)
     assert_same_tracks({"weighted": tracker.finish()["weighted"]}, {"weighted": expected.tracks["weighted"]})
+
+
+def test_the_batch_smoother_runs_only_when_asked_for(simulation, monkeypatch):
+    import sdftrack.estimate.graph as graph_module
+
+    calls = []
+    original = graph_module.GraphFusion.finish
+    monkeypatch.setattr(graph_module.GraphFusion, "finish", lambda self: calls.append(1) or original(self))
+    scenario, sim = simulation
+    context = tracking_context(scenario)
+    online = run_methods(sim.measurements, context, ["graph"])
+    assert calls == [] and "smoother" not in online.tracks
+    both = run_methods(sim.measurements, context, ["graph", "smoother"])
+    assert calls == [1] and "smoother" in both.tracks
+    np.testing.assert_array_equal(online.tracks["graph"].state, both.tracks["graph"].state)

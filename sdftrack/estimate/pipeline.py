@@ -33,12 +33,17 @@ def _graph(context: TrackingContext) -> Estimator:
 
 @dataclass(frozen=True)
 class Stage:
-    """One estimator in the pipeline: the method names it answers and what it needs before it."""
+    """One estimator in the pipeline: the method names it answers and what it needs before it.
+
+    ``batch_produces`` are the methods its ``finish`` alone makes (a batch smoother): when none
+    of them is asked for, ``finish`` is not called, so their cost is not paid.
+    """
 
     name: str
     build: Callable[[TrackingContext], Estimator]
     needs: tuple[str, ...]
     produces: tuple[str, ...]
+    batch_produces: tuple[str, ...] = ()
 
 
 STAGES: tuple[Stage, ...] = (
@@ -48,7 +53,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("weighted", lambda c: MeanFusion(c, "windowed", "weighted", True), ("windowed",), ("weighted",)),
     Stage("arithmetic_ekf", lambda c: MeanFusion(c, "ekf", "arithmetic_ekf", False), ("ekf",), ("arithmetic_ekf",)),
     Stage("weighted_ekf", lambda c: MeanFusion(c, "ekf", "weighted_ekf", True), ("ekf",), ("weighted_ekf",)),
-    Stage("graph", _graph, ("windowed", "ekf", "arithmetic", "weighted"), ("graph", "smoother")),
+    Stage("graph", _graph, ("windowed", "ekf", "arithmetic", "weighted"), ("graph", "smoother"), ("smoother",)),
 )
 
 #: Every method name a user may ask for, in report order.
@@ -135,7 +140,9 @@ class Pipeline:
     def finish(self) -> dict[str, Track]:
         """Tracks that need the whole record (the batch smoother)."""
         out: dict[str, Track] = {}
-        for _, estimator in self._stages:
+        for stage, estimator in self._stages:
+            if stage.batch_produces and not set(stage.batch_produces) & set(self.methods):
+                continue
             out.update({k: v for k, v in estimator.finish().items() if _method_of(k) in self.methods})
         return out
 
