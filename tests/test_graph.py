@@ -13,6 +13,7 @@ from sdftrack.doppler import planar_doppler_hz
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph import (
     M_ESTIMATORS,
+    BatchProblem,
     DopplerRows,
     FactorBook,
     GraphFusion,
@@ -23,6 +24,7 @@ from sdftrack.estimate.graph import (
     levenberg_marquardt,
     motion_factor,
     offset_key,
+    robust_loss_and_weight,
     state_key,
 )
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
@@ -331,6 +333,56 @@ def test_offset_variables():
     assert all(offset_key(0) in r.stamp_keys for r in records)
 
 
+@pytest.mark.parametrize("loss", ["none", *M_ESTIMATORS])
+def test_vectorised_robust_losses_are_gtsams(loss):
+    threshold = {"huber": 1.345, "cauchy": 2.385, "tukey": 4.685}.get(loss, 1.0)
+    distance = np.concatenate([np.linspace(0.0, 12.0, 241), [threshold, np.sqrt(threshold), 60.0]])
+    rho, weight = robust_loss_and_weight(distance, loss, threshold)
+    if loss == "none":
+        np.testing.assert_allclose(rho, 0.5 * distance**2)
+        np.testing.assert_array_equal(weight, 1.0)
+        return
+    estimator = M_ESTIMATORS[loss].Create(threshold)
+    np.testing.assert_allclose(rho, [estimator.loss(d) for d in distance], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(weight, [estimator.weight(d) for d in distance], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("loss", ["none", "huber", "geman_mcclure", "tukey"])
+def test_batch_problem_is_the_graph_of_doppler_factors(loss):
+    """Same error and same linear system as one CustomFactor per row, over several states, offset and biases."""
+    rng = np.random.default_rng(7)
+    keys = (state_key(0), state_key(1), state_key(2))
+    rows = random_rows(rng, n=9, state_keys=keys)
+    extra = [(), (offset_key(0),), (offset_key(0), bias_key(0)), (bias_key(1),), (), (bias_key(0),)] + [()] * 3
+    sigma = rng.uniform(0.3, 5.0, len(rows))
+    values = gtsam.Values()
+    for key in keys:
+        values.insert(key, np.array([*rng.uniform(-500, 500, 2), *rng.uniform(-8, 8, 2)]))
+    for key, value in ((offset_key(0), 3.0), (bias_key(0), -7.0), (bias_key(1), 12.0)):
+        values.insert(key, value)
+    # Predictions near the measurements, so that the losses are exercised on both sides of their thresholds.
+    rows.doppler_hz[:] = rng.normal(0.0, 3.0 * sigma) + planar_doppler_hz(
+        np.array([values.atVector(k) for k in keys])[rows.row_state], rows.uav_position_m, rows.uav_velocity_mps,
+        CARRIER_HZ, ALTITUDE_M,
+    )  # fmt: skip
+    base = gtsam.NonlinearFactorGraph()
+    base.add(gtsam.PriorFactorVector(keys[0], np.zeros(4), gtsam.noiseModel.Isotropic.Sigma(4, 100.0)))
+    threshold = 4.685 if loss == "tukey" else 1.0
+    graph = gtsam.NonlinearFactorGraph(base)
+    for row in range(len(rows)):
+        graph.add(doppler_factor(rows, row, extra[row], doppler_noise_model(float(sigma[row]), loss, threshold)))
+    problem = BatchProblem(base, rows, sigma, extra, loss, threshold)
+    assert problem.error(values) == pytest.approx(graph.error(values), rel=1e-12)
+    ours, theirs = problem.linearize(values), graph.linearize(values)
+    for _ in range(3):
+        delta = gtsam.VectorValues()
+        for key in keys:
+            delta.insert(key, rng.normal(0.0, 10.0, 4))
+        for key in (offset_key(0), bias_key(0), bias_key(1)):
+            delta.insert(key, rng.normal(0.0, 2.0, 1))
+        assert ours.error(delta) == pytest.approx(theirs.error(delta), rel=1e-10)
+
+
 def test_levenberg_marquardt_agrees_with_gtsam():
     rng = np.random.default_rng(5)
     rows = random_rows(rng, n=12)
@@ -377,6 +429,43 @@ def test_reported_covariances_are_calibrated(los_run):
     for track in (online, smoother):
         assert track.covariance.shape == (len(track), 4, 4)
         assert np.all(np.linalg.eigvalsh(track.covariance) > 0)
+
+
+def test_non_convex_first_system_ends_its_warm_start_at_once():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=40))
+    simulation = simulate(scenario, 0)
+    spec = scenario.estimation.model_copy(update={"graph": GraphSpec(robust_loss="geman_mcclure")})
+    fusion = GraphFusion(TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, spec))
+    inputs = epoch_inputs(simulation)
+    step = next(i for i, epoch in enumerate(inputs) if fusion.step(epoch))
+    # Solved under Huber, then under Geman-McClure before the first estimate: nothing left to switch.
+    assert not fusion.online._pending_switch
+    assert all(final for _, final in fusion.online._doppler_indices.values())
+    fusion.step(inputs[step + 1])
+    assert len(fusion.online._pending_switch) == 1  # a new epoch's factors still enter under Huber
+
+
+def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=100))
+    simulation = simulate(scenario, 2)
+    fusion = GraphFusion(context_of(scenario))
+    inputs = epoch_inputs(simulation)
+    outputs = [fusion.step(epoch) for epoch in inputs[:40]]
+    assert outputs[-1] and fusion.restarts == 0
+
+    def ill_posed(self, record, revised=()):
+        raise RuntimeError("Indeterminate linear system detected")
+
+    monkeypatch.setattr(type(fusion.online), "add", ill_posed)
+    broken = fusion.online
+    restarted = fusion.step(inputs[40])
+    monkeypatch.undo()
+    assert fusion.restarts == 1 and fusion.online is not broken
+    # A new smoother started from the buffered epochs at once, and goes on.
+    assert "graph" in restarted and all("graph" in fusion.step(epoch) for epoch in inputs[41:])
+    errors = errors_on_grid(Track.from_estimates("graph", list(fusion._online_estimates.values())), simulation.truth)
+    assert np.nanmax(errors[simulation.truth.time_s > 30]) < 10.0  # 7.2 m (6.9 m without the restart)
+    assert "smoother" in fusion.finish()
 
 
 def test_smoother_covers_every_epoch(los_run):

@@ -9,17 +9,20 @@ Variables
 
 Factors
     a Doppler factor per DFS (a :class:`gtsam.CustomFactor` on the project's one Doppler model,
-    :func:`sdftrack.doppler.planar_doppler_hz`, with its analytic Jacobian), its sigma from sensing
-    and wrapped in a robust M-estimator (non-convex ones warm-started from Huber); linear
+    :func:`sdftrack.doppler.planar_doppler_and_jacobian`: value and analytic Jacobian), its sigma
+    from sensing, wrapped in a robust M-estimator (Huber by default; non-convex ones warm-started
+    from Huber); linear
     constant-velocity motion factors between consecutive epochs; random-walk factors of the offset
     and the biases; a prior on the first online state from the upstream estimates (after a
     multi-start fit), a prior on the offset and on every bias.
 
 Solvers
     online: :class:`gtsam.IncrementalFixedLagSmoother` (iSAM2 over the last ``lag_s``), whose
-    estimate at ``t`` uses only the DFSs up to ``t``; batch: Levenberg-Marquardt (driven from
-    Python) over every factor of the whole record, from the online estimates. Both report marginal
-    covariances. Design, measurements and the defaults' reasons: docs/graph.md.
+    estimate at ``t`` uses only the DFSs up to ``t`` (restarted from the buffered epochs if an update
+    is ill-posed); batch: Levenberg-Marquardt (driven from Python) over every factor of the whole
+    record, from the online estimates, with the DFSs evaluated and linearised as arrays
+    (:class:`BatchProblem`). Both report marginal covariances. Design, measurements and the defaults'
+    reasons: docs/graph.md.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.doppler import planar_doppler_hz, planar_doppler_jacobian
+from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.types import Estimate, Propagation, Track
 
@@ -70,6 +73,8 @@ INIT_STEP_TOLERANCE_M = 0.1
 BLIND_GRID_FACTOR = 4
 #: Normalised innovations squared above this count as this much in the variance factor [-].
 NIS_CLIP = 9.0
+#: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
+_NLOS = int(Propagation.NLOS)
 #: A UAV silent for longer than this many DFS intervals starts a new NLOS stretch when heard again.
 STRETCH_GAP_INTERVALS = 5.0
 
@@ -118,13 +123,17 @@ def constant_velocity_model(dt_s: float, accel_sigma: float) -> tuple[NDArray[np
 
 
 @functools.lru_cache(maxsize=256)
+def _prediction_model(dt_s: float, accel_sigma: float, stationary: bool) -> tuple[NDArray[np.float64], ...]:
+    """``(F, Q)`` of one prediction step (cached: steps repeat); the stationary tie when ``stationary``."""
+    if stationary:
+        return _IDENTITY4, np.eye(STATE_DIM) * STATIONARY_TIE_SIGMA**2
+    return constant_velocity_model(dt_s, accel_sigma)
+
+
+@functools.lru_cache(maxsize=256)
 def _whitened_motion(dt_s: float, accel_sigma: float, stationary: bool) -> tuple[NDArray[np.float64], ...]:
     """``(-W F, W)`` with ``W`` the inverse Cholesky factor of ``Q``: whitened motion Jacobians."""
-    if stationary:
-        transition = _IDENTITY4
-        process = np.eye(STATE_DIM) * STATIONARY_TIE_SIGMA**2
-    else:
-        transition, process = constant_velocity_model(dt_s, accel_sigma)
+    transition, process = _prediction_model(dt_s, accel_sigma, stationary)
     whitening = np.linalg.inv(np.linalg.cholesky(process))
     return -whitening @ transition, whitening
 
@@ -175,8 +184,8 @@ class DopplerRows:
         self.doppler_hz = np.ascontiguousarray(doppler_hz, float)
         self.carrier_hz = float(carrier_hz)
         self.emitter_altitude_m = float(emitter_altitude_m)
-        # (state tags, predicted (n,), jacobian (n, 4) or None), replaced as one tuple.
-        self._cache: tuple[list[bytes], NDArray[np.float64], NDArray[np.float64] | None] | None = None
+        # (state tags, predicted (n,), jacobian (n, 4)), replaced as one tuple.
+        self._cache: tuple[list[bytes], NDArray[np.float64], NDArray[np.float64]] | None = None
 
     @classmethod
     def concatenate(cls, parts: list[DopplerRows]) -> DopplerRows:
@@ -196,25 +205,21 @@ class DopplerRows:
     def __len__(self) -> int:
         return len(self.doppler_hz)
 
-    def evaluate(
-        self, values: gtsam.Values, row: int, with_jacobian: bool
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-        """Predicted DFS of every row [Hz], and the (n, 4) Jacobian when asked (else None)."""
+    def evaluate(self, values: gtsam.Values, row: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Predicted DFS of every row [Hz] and the (n, 4) Jacobian, at the states in ``values``.
+
+        Both come from one pass of the model (:func:`~sdftrack.doppler.planar_doppler_and_jacobian`), so
+        a factor linearised after its error was evaluated at the same values finds its Jacobian cached.
+        """
         index = self.row_state[row]
         tag = values.atVector(self.state_keys[index]).tobytes()
         cached = self._cache
-        if cached is not None and cached[0][index] == tag and (cached[2] is not None or not with_jacobian):
+        if cached is not None and cached[0][index] == tag:
             return cached[1], cached[2]
         states = np.array([values.atVector(k) for k in self.state_keys])
-        args = (
-            states[self.row_state],
-            self.uav_position_m,
-            self.uav_velocity_mps,
-            self.carrier_hz,
-            self.emitter_altitude_m,
+        predicted, jacobian = planar_doppler_and_jacobian(
+            states[self.row_state], self.uav_position_m, self.uav_velocity_mps, self.carrier_hz, self.emitter_altitude_m
         )
-        predicted = planar_doppler_hz(*args)
-        jacobian = planar_doppler_jacobian(*args) if with_jacobian else None
         self._cache = ([s.tobytes() for s in states], predicted, jacobian)
         return predicted, jacobian
 
@@ -244,7 +249,7 @@ def doppler_error(
     this, values, H
         As GTSAM calls a custom factor's error function; ``H`` is None unless Jacobians are wanted.
     """
-    predicted, jacobian = rows.evaluate(values, row, H is not None)
+    predicted, jacobian = rows.evaluate(values, row)
     error = predicted[row] - rows.doppler_hz[row]
     for key in additive_keys:
         error += values.atDouble(key)
@@ -303,6 +308,117 @@ def doppler_factors(rows: DopplerRows, sigma_hz, additive_keys, loss: str, thres
         doppler_factor(rows, row, extra, doppler_noise_model(float(sigma), loss, threshold))
         for row, (sigma, extra) in enumerate(zip(sigma_hz, additive_keys, strict=True))
     ]
+
+
+def robust_loss_and_weight(
+    distance: NDArray[np.float64], loss: str, threshold: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``rho`` and IRLS weight of the named M-estimator at whitened residuals ``distance`` [sigmas], vectorised.
+
+    The formulas of GTSAM's :mod:`gtsam.noiseModel.mEstimator` (``loss`` and ``weight``; checked against
+    them in tests/test_graph.py); ``none`` is the Gaussian ``u^2 / 2`` with weight 1.
+    """
+    u2 = distance**2
+    k, k2 = threshold, threshold**2
+    if loss == "none":
+        return 0.5 * u2, np.ones_like(u2)
+    if loss == "huber":
+        small = distance <= k
+        return np.where(small, 0.5 * u2, k * (distance - 0.5 * k)), np.where(small, 1.0, k / np.maximum(distance, k))
+    if loss == "cauchy":
+        return 0.5 * k2 * np.log1p(u2 / k2), k2 / (k2 + u2)
+    if loss == "geman_mcclure":
+        return 0.5 * k2 * u2 / (k2 + u2), k2 * k2 / (k2 + u2) ** 2
+    if loss == "dcs":
+        # The threshold of DCS is in squared sigmas.
+        large = u2 > k
+        rho = np.where(large, 0.5 * (3.0 * k * u2 - k2) / (k + u2), 0.5 * u2)
+        return rho, np.where(large, (2.0 * k / (k + u2)) ** 2, 1.0)
+    if loss == "tukey":
+        inside = distance <= k
+        cube = np.where(inside, (1.0 - u2 / k2) ** 3, 0.0)
+        return k2 * (1.0 - cube) / 6.0, np.where(inside, (1.0 - u2 / k2) ** 2, 0.0)
+    raise ValueError(f"unknown robust loss {loss!r}")
+
+
+class BatchProblem:
+    """The batch smoother's problem: the factors of ``base`` plus every DFS of a record, the DFSs in numpy.
+
+    It answers ``error(values)`` and ``linearize(values)`` as a :class:`gtsam.NonlinearFactorGraph` with one
+    :func:`doppler_factor` per row would, but evaluates the model once for all rows and builds the linear
+    Doppler factors from arrays, with no Python callback per row: the batch smoother's time was those
+    callbacks. The rows that observe the same variables share one :class:`gtsam.JacobianFactor`.
+
+    Parameters
+    ----------
+    base : gtsam.NonlinearFactorGraph
+        Motion, offset, bias and prior factors.
+    rows : DopplerRows
+        Every DFS row of the record.
+    sigma_hz : ndarray (n,)
+        Assumed DFS std per row [Hz].
+    additive_keys : list of tuple of int
+        Offset and bias keys of each row (at most two).
+    loss : str
+        Robust loss (``none`` or a key of :data:`M_ESTIMATORS`).
+    threshold : float
+        Its threshold [sigmas].
+    """
+
+    def __init__(self, base, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> None:
+        self.base, self.rows, self.loss, self.threshold = base, rows, loss, threshold
+        self.sigma_hz = np.asarray(sigma_hz, float)
+        self.extra_keys = sorted({k for keys in additive_keys for k in keys})
+        slot = {k: i for i, k in enumerate(self.extra_keys)}
+        # Index of each row's offset / bias value; the extra last slot holds zero.
+        self.slots = np.full((len(rows), 2), len(self.extra_keys))
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for row, keys in enumerate(additive_keys):
+            self.slots[row, : len(keys)] = [slot[k] for k in keys]
+            groups.setdefault((rows.state_keys[rows.row_state[row]], *keys), []).append(row)
+        # Rows reordered group by group, so that each group is a slice of the reordered arrays.
+        self.order = np.array([row for members in groups.values() for row in members], np.int64)
+        bounds = np.cumsum([0] + [len(members) for members in groups.values()])
+        self.groups = [(keys, slice(a, b)) for keys, a, b in zip(groups, bounds[:-1], bounds[1:], strict=True)]
+
+    def _whitened(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Whitened residuals (n,) and the model's Jacobian (n, 4) at ``values``."""
+        rows = self.rows
+        states = np.array([values.atVector(k) for k in rows.state_keys])
+        extra = np.array([values.atDouble(k) for k in self.extra_keys] + [0.0])
+        predicted, jacobian = planar_doppler_and_jacobian(
+            states[rows.row_state], rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
+        )
+        # Summed in the order of doppler_error: model minus measurement, then offset, then bias.
+        error = predicted - rows.doppler_hz + extra[self.slots[:, 0]] + extra[self.slots[:, 1]]
+        return error / self.sigma_hz, jacobian
+
+    def error(self, values: gtsam.Values) -> float:
+        """Total cost: the base graph's error plus ``sum rho(u)`` of the DFSs [-]."""
+        whitened, _ = self._whitened(values)
+        rho, _ = robust_loss_and_weight(np.abs(whitened), self.loss, self.threshold)
+        return self.base.error(values) + float(np.sum(rho))
+
+    def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The linearised system at ``values``: rows whitened by sigma and scaled by the root of the robust weight."""
+        whitened, jacobian = self._whitened(values)
+        _, weight = robust_loss_and_weight(np.abs(whitened), self.loss, self.threshold)
+        root = np.sqrt(weight)[self.order]
+        scale = (root / self.sigma_hz[self.order])[:, None]
+        state_block = jacobian[self.order] * scale
+        rhs = -root * whitened[self.order]
+        linear = self.base.linearize(values)
+        for keys, rows in self.groups:
+            blocks: list = [keys[0], state_block[rows]]
+            for key in keys[1:]:
+                blocks += [key, scale[rows]]
+            linear.add(gtsam.JacobianFactor(*blocks, rhs[rows], _unit_noise(rows.stop - rows.start)))
+        return linear
+
+
+@functools.lru_cache(maxsize=64)
+def _unit_noise(dim: int) -> gtsam.noiseModel.Unit:
+    return gtsam.noiseModel.Unit.Create(dim)
 
 
 @dataclass
@@ -424,7 +540,7 @@ class FactorBook:
         for row, (uav, state) in enumerate(zip(uav_ids, sensed, strict=True)):
             extra = () if the_offset_key is None else (the_offset_key,)
             uav = str(uav)
-            if spec.nlos_bias and state == Propagation.NLOS:
+            if spec.nlos_bias and state == _NLOS:
                 stretch = self._stretch_for(uav, time_s, bias_factors, new_keys, bias_previous)
                 extra = (*extra, stretch.key)
                 sigma_hz[row] = self._white_sigma(sigma_hz[row])
@@ -602,32 +718,33 @@ def fit_constant_velocity_track(
     t = time_from_reference_s[None, :, None]
 
     def residuals(p):
+        """Normalised residuals (C, n) and the model's Jacobian (C, n, 4) along the tracks ``p``."""
         states = np.concatenate(
             [p[:, None, 0:2] + t * p[:, None, 2:4], np.broadcast_to(p[:, None, 2:4], (n_start, t.shape[1], 2))], axis=-1
         )
-        predicted = planar_doppler_hz(
+        predicted, jacobian = planar_doppler_and_jacobian(
             states, uav_position_m, uav_velocity_mps, context.carrier_hz, context.emitter_altitude_m
         )
         if n_param > 4:
             predicted = predicted + p[:, 4:5]
-        return states, (doppler_hz - predicted) / sigma_hz
+        return (doppler_hz - predicted) / sigma_hz, jacobian
+
+    def design_of(jacobian, r):
+        # Chain rule to the track parameters: d/dv = d/dp * t + d/dv.
+        columns = [jacobian[..., 0:2], jacobian[..., 0:2] * t + jacobian[..., 2:4]]
+        if n_param > 4:
+            columns.append(np.ones(r.shape + (1,)))
+        return np.concatenate(columns, axis=-1)[..., free] / sigma_hz[None, :, None]
 
     def huber_cost(r):
         a = np.abs(r)
         return np.sum(np.where(a <= huber_k, 0.5 * r**2, huber_k * (a - 0.5 * huber_k)), axis=-1)
 
-    states, r = residuals(params)
+    r, jacobian = residuals(params)
     cost = huber_cost(r)
     damping = np.full(n_start, 1e-3)
     for _ in range(iterations):
-        jacobian = planar_doppler_jacobian(
-            states, uav_position_m, uav_velocity_mps, context.carrier_hz, context.emitter_altitude_m
-        )
-        # Chain rule to the track parameters: d/dv = d/dp * t + d/dv.
-        columns = [jacobian[..., 0:2], jacobian[..., 0:2] * t + jacobian[..., 2:4]]
-        if n_param > 4:
-            columns.append(np.ones(r.shape + (1,)))
-        design = np.concatenate(columns, axis=-1)[..., free] / sigma_hz[None, :, None]
+        design = design_of(jacobian, r)
         weight = np.minimum(1.0, huber_k / np.maximum(np.abs(r), 1e-12))
         normal = np.einsum("cni,cn,cnj->cij", design, weight, design)
         gradient = np.einsum("cni,cn,cn->ci", design, weight, r)
@@ -636,24 +753,18 @@ def fit_constant_velocity_track(
         step = np.linalg.solve(lhs, gradient[..., None])[..., 0]
         trial = params.copy()
         trial[:, free] += step
-        trial_states, trial_r = residuals(trial)
+        trial_r, trial_jacobian = residuals(trial)
         trial_cost = huber_cost(trial_r)
         better = trial_cost < cost
-        params[better], states[better], r[better], cost[better] = (
+        params[better], jacobian[better], r[better], cost[better] = (
             trial[better],
-            trial_states[better],
+            trial_jacobian[better],
             trial_r[better],
             trial_cost[better],
         )
         damping = np.where(better, damping * 0.3, damping * 10.0)
     # Spread of the fit: the worst-direction position std from the final normal matrix.
-    jacobian = planar_doppler_jacobian(
-        states, uav_position_m, uav_velocity_mps, context.carrier_hz, context.emitter_altitude_m
-    )
-    columns = [jacobian[..., 0:2], jacobian[..., 0:2] * t + jacobian[..., 2:4]]
-    if n_param > 4:
-        columns.append(np.ones(r.shape + (1,)))
-    design = np.concatenate(columns, axis=-1)[..., free] / sigma_hz[None, :, None]
+    design = design_of(jacobian, r)
     weight = np.minimum(1.0, huber_k / np.maximum(np.abs(r), 1e-12))
     normal = np.einsum("cni,cn,cnj->cij", design, weight, design) + 1e-12 * np.eye(free.sum())
     position_covariance = np.linalg.inv(normal)[:, 0:2, 0:2]
@@ -669,7 +780,7 @@ def _dimension(key: int) -> int:
 
 
 def levenberg_marquardt(
-    graph: gtsam.NonlinearFactorGraph,
+    graph: gtsam.NonlinearFactorGraph | BatchProblem,
     values: gtsam.Values,
     max_iterations: int = BATCH_MAX_ITERATIONS,
     relative_tolerance: float = BATCH_RELATIVE_TOLERANCE,
@@ -683,7 +794,8 @@ def levenberg_marquardt(
 
     Parameters
     ----------
-    graph : gtsam.NonlinearFactorGraph
+    graph : gtsam.NonlinearFactorGraph or BatchProblem
+        Anything with ``error(values)`` and ``linearize(values)``.
     values : gtsam.Values
         Initial values.
     max_iterations : int
@@ -827,10 +939,27 @@ class OnlineGraph:
             if gtsam.Symbol(key).chr() == ord("b"):
                 noise = gtsam.noiseModel.Isotropic.Sigma(1, self.spec.nlos_bias_prior_hz)
                 graph.add(gtsam.PriorFactorDouble(key, 0.0, noise))
-        # The buffered factors all enter under Huber now, and switch warm_start_s after this first solve.
+        # The buffered factors all enter under Huber (the warm start of a non-convex loss).
         self._update(graph, values, stamps, entries, [], records[-1].time_s)
         # iSAM2 takes one Gauss-Newton step per update: iterate the first system to convergence.
         key = state_key(records[-1].index)
+        self._converge(key)
+        if self.warm_start:
+            # The first system is solved to convergence anyway: finish its graduated schedule here (the
+            # chosen loss from the Huber solution) rather than switch its factors warm_start_s later.
+            graph = gtsam.NonlinearFactorGraph()
+            entries, remove = [], []
+            self._pending_switch.clear()
+            for record in records:
+                self._replace_doppler(graph, entries, remove, record, True)
+            self._update(graph, gtsam.Values(), {}, entries, remove, records[-1].time_s)
+            self._converge(key)
+        self.initialised = True
+        self.last_record = records[-1]
+        self._refresh(records[-1])
+
+    def _converge(self, key: int) -> None:
+        """Update until the position of state ``key`` moves less than :data:`INIT_STEP_TOLERANCE_M`."""
         previous = self.smoother.calculateEstimateVector(key)
         for _ in range(INIT_MAX_ITERATIONS):
             self.smoother.update()
@@ -838,9 +967,6 @@ class OnlineGraph:
             if np.linalg.norm(current[:2] - previous[:2]) < INIT_STEP_TOLERANCE_M:
                 break
             previous = current
-        self.initialised = True
-        self.last_record = records[-1]
-        self._refresh(records[-1])
 
     def _stamp(self, time_s: float) -> float:
         """Smoother timestamp of a variable last used at ``time_s`` [s].
@@ -939,11 +1065,8 @@ class OnlineGraph:
             return
         values = gtsam.Values()
         values.insert(state_key(record.index), predicted)
-        model, jacobian = rows.evaluate(values, 0, True)
-        if self.context.stationary:
-            transition, process = _IDENTITY4, np.eye(STATE_DIM) * STATIONARY_TIE_SIGMA**2
-        else:
-            transition, process = constant_velocity_model(dt_s, self.context.spec.accel_sigma)
+        model, jacobian = rows.evaluate(values, 0)
+        transition, process = _prediction_model(round(dt_s, 9), self.context.spec.accel_sigma, self.context.stationary)
         predicted_covariance = transition @ self._covariance @ transition.T + process
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + record.sigma_hz**2
         innovation = rows.doppler_hz - model
@@ -1010,6 +1133,8 @@ class GraphFusion:
         self.init_fit: InitialFit | None = None
         self.init_record: EpochRecord | None = None
         self._online_estimates: dict[int, Estimate] = {}
+        #: Times the online smoother was restarted after an ill-posed update [-].
+        self.restarts = 0
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         """Add one epoch; answer the online estimate ``{"graph": Estimate}`` once initialised."""
@@ -1018,7 +1143,15 @@ class GraphFusion:
             if not self._try_initialise(epoch, record):
                 return {}
         else:
-            self.online.add(record, self.book.pop_revised())
+            try:
+                self.online.add(record, self.book.pop_revised())
+            except RuntimeError:
+                # iSAM2 found the system ill-posed (seen with the Gaussian loss and gross outliers): start
+                # afresh from the buffered epochs rather than end the run.
+                self.restarts += 1
+                self.online = OnlineGraph(self.context)
+                if not self._try_initialise(epoch, record):
+                    return {}
         estimate = self.online.estimate(record)
         self._online_estimates[record.index] = estimate
         return {"graph": estimate}
@@ -1045,6 +1178,7 @@ class GraphFusion:
         fit = self._multi_start(candidates, buffered, record.time_s, region)
         if fit is None or fit.position_std_m > self.spec.init_max_position_std_m:
             return False
+        previous = self.init_fit, self.init_record, self.priors
         self.init_fit = fit
         self.init_record = record
         self.priors = self._initial_priors(candidates, record, fit, blind=region is not None)
@@ -1054,7 +1188,7 @@ class GraphFusion:
         except RuntimeError:
             # An ill-posed first system (iSAM2's IndeterminateLinearSystem): wait for more data.
             self.online = OnlineGraph(self.context)
-            self.init_fit = None
+            self.init_fit, self.init_record, self.priors = previous
             return False
         self.book.pop_revised()  # the first system already holds the revised rows
         return True
@@ -1166,20 +1300,18 @@ class GraphFusion:
         schedule = [(self.spec.robust_loss, self.spec.robust_threshold)]
         if self.spec.robust_loss in NON_CONVEX_LOSSES:
             schedule.insert(0, ("huber", WARM_START_HUBER_K))
-        # One model evaluation over every row of the record per pass, instead of one per epoch.
+        # One model evaluation over every row of the record per pass, and no Python callback per DFS.
         rows = DopplerRows.concatenate([r.rows for r in records])
         sigma = np.concatenate([r.sigma_hz for r in records])
         additive = [extra for r in records for extra in r.additive_keys]
         for loss, threshold in schedule:
-            graph = gtsam.NonlinearFactorGraph(base)
-            for factor in doppler_factors(rows, sigma, additive, loss, threshold):
-                graph.add(factor)
-            values, _ = levenberg_marquardt(graph, values)
-        return self._track_from(graph, values, records)
+            problem = BatchProblem(base, rows, sigma, additive, loss, threshold)
+            values, _ = levenberg_marquardt(problem, values)
+        return self._track_from(problem, values, records)
 
-    def _track_from(self, graph, values, records: list[EpochRecord]) -> Track:
+    def _track_from(self, problem: BatchProblem, values: gtsam.Values, records: list[EpochRecord]) -> Track:
         try:
-            marginals = gtsam.Marginals(graph, values)
+            marginals = gtsam.Marginals(problem.linearize(values), values)
         except RuntimeError:
             marginals = None
         estimates = []

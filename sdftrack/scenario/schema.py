@@ -292,12 +292,12 @@ class GraphSpec(Strict):
 
     # Robust losses.
     robust_loss: Literal["none", "huber", "cauchy", "geman_mcclure", "dcs", "tukey"] = Field(
-        "geman_mcclure",
+        "huber",
         description="M-estimator wrapped around each Doppler factor's noise model (non-convex ones start from "
         "Huber); comparison in docs/graph.md.",
     )
     robust_threshold: float = Field(
-        1.0,
+        1.345,
         gt=0,
         description="M-estimator threshold in sigmas (DCS: in squared sigmas); usual: huber 1.345, cauchy 2.385, "
         "geman_mcclure 1, dcs 1, tukey 4.685 [-].",
@@ -306,7 +306,7 @@ class GraphSpec(Strict):
         5.0,
         ge=0,
         description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
-        "switches to the chosen loss this long after it entered (the first system: after it was solved) [s].",
+        "switches to the chosen loss this long after it entered (the first system: once solved under Huber) [s].",
     )
     # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")

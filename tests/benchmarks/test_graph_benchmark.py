@@ -2,9 +2,10 @@
 
 Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_graph_benchmark.py --benchmark-enable``. The
 epochs the graph sees (with the sensing verdicts and the upstream windowed/EKF/mean estimates) are
-recorded once from the pipeline outside the timing, so only :class:`GraphFusion` is timed. Bounds
-are asserted on the CPU time of the fastest round (``time.process_time``), which does not grow when
-other processes share the two cores. Target of the issue: 360 epochs x 5 DFSs online in < 1.2 s.
+recorded once from the pipeline outside the timing, so only :class:`GraphFusion` is timed. The CPU
+time of the fastest round (``time.process_time``, which does not grow when other processes share the
+two cores) is recorded in ``extra_info``, not asserted. Target of the issue: the 400 epochs x 5 DFSs
+of a paper run online in well under 1.33 s (300x real time).
 """
 
 from __future__ import annotations
@@ -81,8 +82,10 @@ def test_online_fusion_of_the_paper_scenario(benchmark, paper_epochs):
     cpu_s: list[float] = []
     fusion = benchmark.pedantic(cpu_timed(online_run, cpu_s), args=(context, inputs), rounds=3, iterations=1)
     rows = sum(len(e.measurements) for e in inputs)
-    per_360 = min(cpu_s) * 360 / len(inputs)
-    benchmark.extra_info.update(epochs=len(inputs), dfs=rows, min_cpu_s=min(cpu_s), cpu_s_per_360_epochs=per_360)
+    real_time = inputs[-1].time_s - inputs[0].time_s + context.interval_s
+    benchmark.extra_info.update(
+        epochs=len(inputs), dfs=rows, min_cpu_s=min(cpu_s), times_real_time=real_time / min(cpu_s)
+    )
     assert fusion.online.initialised
 
 

@@ -1,0 +1,257 @@
+"""The factor graph against the targets of issue #8 (docs/graph.md, "Against the targets").
+
+Runs 0-3 of scenarios/paper.yaml, scenarios/paper-los.yaml (every UAV LOS) and paper.yaml with an
+unknown carrier offset. The pipeline (sensing, windowed, EKF, the mean fusions) runs once per run and
+what the graph stage is given each epoch is recorded; the graph variants then run on those records,
+as docs/scripts/graph_targets.py does (same outlier rows, so the numbers agree with docs/graph.md).
+Ratios to the PCRLB are over the epochs the method has an estimate, as ``evaluate`` computes
+``rmse_over_bound``; the smoother's over the online graph's epochs (over every epoch the bound of the
+first, diffuse epochs would make any smoother pass). Each threshold is the issue's target; the value
+measured on these runs (and over runs 0-9 with the script) is in the comment beside it. Targets not
+met yet are strict ``xfail``: they fail the suite the day they pass, so the marker is then removed.
+About 50-55 s CPU on the shared 2-core machine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+import sdftrack.estimate.graph as graph_module
+from sdftrack.estimate.graph import GraphFusion
+from sdftrack.estimate.pipeline import run_methods
+from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
+from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.evaluate.runner import tracking_context
+from sdftrack.scenario.load import load_scenario, scenario_from_dict
+from sdftrack.simulate.run import simulate
+from sdftrack.types import Track
+
+pytestmark = pytest.mark.accuracy
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+RUNS = (0, 1, 2, 3)
+#: Gross outliers of the robustness target: share of all DFSs and their std [-, Hz].
+OUTLIER_SHARE = 0.05
+OUTLIER_SIGMA_HZ = 20.0
+
+
+class _Recorder:
+    """Stands in for GraphFusion in the pipeline and keeps what it is given each epoch."""
+
+    inputs: ClassVar[list] = []
+
+    def __init__(self, context) -> None:
+        _Recorder.inputs = []
+
+    def step(self, epoch):
+        _Recorder.inputs.append(epoch)
+        return {}
+
+    def finish(self):
+        return {}
+
+
+def _graph_inputs(simulation, context) -> list:
+    original = graph_module.GraphFusion
+    graph_module.GraphFusion = _Recorder
+    try:
+        run_methods(simulation.measurements, context, ["graph"])
+    finally:
+        graph_module.GraphFusion = original
+    return list(_Recorder.inputs)
+
+
+def _with_outliers(inputs: list, run: int) -> list:
+    """An extra N(0, 20^2) Hz error on 5 % of all DFSs, LOS rows too (the upstream estimates stay clean)."""
+    rng = np.random.default_rng([8, run])
+    out = []
+    for epoch in inputs:
+        rows = epoch.measurements
+        hit = rng.random(len(rows)) < OUTLIER_SHARE
+        extra = np.where(hit, OUTLIER_SIGMA_HZ * rng.standard_normal(len(rows)), 0.0)
+        out.append(
+            dataclasses.replace(epoch, measurements=dataclasses.replace(rows, doppler_hz=rows.doppler_hz + extra))
+        )
+    return out
+
+
+def _gaussian(context):
+    graph = context.spec.graph.model_copy(update={"robust_loss": "none"})
+    return dataclasses.replace(context, spec=context.spec.model_copy(update={"graph": graph}))
+
+
+def _graph(context, inputs, smoother: bool = False) -> dict[str, Track]:
+    fusion = GraphFusion(context)
+    online = [out["graph"] for out in map(fusion.step, inputs) if "graph" in out]
+    tracks = {"graph": Track.from_estimates("graph", online)}
+    if smoother:
+        tracks.update(fusion.finish())
+    return tracks
+
+
+@dataclasses.dataclass
+class Runs:
+    """Scores of several runs of one scenario: (runs, K) arrays per track name."""
+
+    bound: np.ndarray
+    errors: dict[str, np.ndarray]
+    inside: dict[str, np.ndarray]
+    offset_error_hz: np.ndarray | None
+    confusion: dict[str, int]
+
+    def stats(self, name: str, over: str | None = None) -> dict[str, float]:
+        """RMSE and mean error [m] and their ratios to the bound over the epochs ``over`` (default ``name``) covers.
+
+        As ``evaluate``: the bound is the RMS over runs at each epoch, taken over the covered (run, epoch) cells.
+        """
+        errors = self.errors[name]
+        covered = np.isfinite(self.errors[over or name]) & np.isfinite(errors)
+        bound = np.broadcast_to(np.sqrt(np.mean(self.bound**2, axis=0)), errors.shape)[covered]
+        rmse, mean = float(np.sqrt(np.mean(errors[covered] ** 2))), float(np.mean(errors[covered]))
+        return {
+            "rmse": rmse,
+            "mean": mean,
+            "rmse_ratio": rmse / np.sqrt(np.mean(bound**2)),
+            "mean_ratio": mean / bound.mean(),
+        }
+
+    def inside_share(self, name: str) -> float:
+        return float(np.nanmean(self.inside[name]))
+
+    def growth(self, clean: str, dirty: str) -> float:
+        return self.stats(dirty)["rmse"] / self.stats(clean)["rmse"] - 1
+
+
+def _score(scenario, variants: bool) -> Runs:
+    """Every run: the default graph and smoother; with ``variants`` also outliers and the Gaussian loss."""
+    context = tracking_context(scenario)
+    bounds, errors, inside, offsets = [], {}, {}, []
+    confusion = dict.fromkeys(("nlos_sensed_nlos", "nlos_sensed_los", "los_sensed_nlos", "los_sensed_los"), 0)
+    for run in RUNS:
+        simulation = simulate(scenario, run)
+        truth = simulation.truth
+        inputs = _graph_inputs(simulation, context)
+        bounds.append(
+            pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
+        )
+        tracks = _graph(context, inputs, smoother=variants)
+        if variants:
+            weighted = [e.upstream["weighted"] for e in inputs if "weighted" in e.upstream]
+            tracks["weighted"] = Track.from_estimates("weighted", weighted)
+            dirty = _with_outliers(inputs, run)
+            tracks["graph+outliers"] = _graph(context, dirty)["graph"]
+            tracks["gaussian"] = _graph(_gaussian(context), inputs)["graph"]
+            tracks["gaussian+outliers"] = _graph(_gaussian(context), dirty)["graph"]
+        for name, track in tracks.items():
+            errors.setdefault(name, []).append(errors_on_grid(track, truth))
+            inside.setdefault(name, []).append(inside_two_sigma_on_grid(track, truth))
+        online = tracks["graph"]
+        index = np.searchsorted(truth.time_s, online.time_s - 1e-6)
+        offset = np.full(len(truth.time_s), np.nan)
+        offset[index] = online.carrier_offset_hz - truth.carrier_offset_hz[index]
+        offsets.append(offset)
+        counts = confusion_counts(simulation.true_propagation, np.concatenate([e.sensed_state for e in inputs]))
+        confusion = {key: confusion[key] + counts[key] for key in confusion}
+    as_array = {name: np.array(v) for name, v in errors.items()}
+    inside_array = {name: np.array(v) for name, v in inside.items()}
+    offset_error = np.array(offsets) if context.estimates_offset else None
+    return Runs(np.array(bounds), as_array, inside_array, offset_error, confusion)
+
+
+@pytest.fixture(scope="module")
+def paper() -> Runs:
+    return _score(load_scenario(SCENARIOS / "paper.yaml"), variants=True)
+
+
+@pytest.fixture(scope="module")
+def los() -> Runs:
+    return _score(load_scenario(SCENARIOS / "paper-los.yaml"), variants=True)
+
+
+@pytest.fixture(scope="module")
+def offset() -> Runs:
+    """paper.yaml with a 450 Hz transmitter offset drifting as a 0.01 Hz/sqrt(s) walk; the trackers know neither."""
+    data = load_scenario(SCENARIOS / "paper.yaml").model_dump(mode="json")
+    data["emitter"]["carrier_offset"] = {"offset_hz": 450.0, "random_walk_hz_per_sqrt_s": 0.01}
+    data["estimation"]["carrier_offset_sigma_hz"] = 1000.0
+    data["estimation"]["carrier_offset_walk_hz_per_sqrt_s"] = 0.02
+    return _score(scenario_from_dict(data), variants=False)
+
+
+# --- accuracy against the weighted mean and the PCRLB ------------------------------------------------
+
+
+def test_paper_online_is_four_times_better_than_the_weighted_mean(paper):
+    ratio = paper.stats("weighted")["rmse"] / paper.stats("graph")["rmse"]
+    assert ratio >= 4.0  # measured 13.7x on runs 0-3 (11.9x over runs 0-9)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="not met: 1.59 on runs 0-3 (1.64 over runs 0-9); the excess is where one LOS UAV is left while the "
+    "emitter starts moving (40-60 s, 300-330 s), see docs/graph.md",
+)
+def test_paper_online_rmse_within_one_and_a_half_pcrlb(paper):
+    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.588 on runs 0-3 (1.637 over runs 0-9)
+
+
+@pytest.mark.xfail(strict=True, reason="not met: 1.32 on runs 0-3 (1.36 over runs 0-9), see docs/graph.md")
+def test_paper_online_mean_error_within_the_mean_pcrlb(paper):
+    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 1.318 on runs 0-3 (1.363 over runs 0-9)
+
+
+@pytest.mark.xfail(strict=True, reason="not met: 0.90 on runs 0-3 (0.82 over runs 0-9), see docs/graph.md")
+def test_paper_smoother_within_seven_tenths_of_the_pcrlb(paper):
+    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.900 (0.821 over runs 0-9)
+
+
+def test_los_only_online_within_one_point_two_pcrlb(los):
+    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 1.117 on runs 0-3 (1.117 over runs 0-9)
+
+
+# --- sensing, calibration, robustness, carrier offset --------------------------------------------------
+
+
+def test_power_cue_detects_nlos(paper):
+    c = paper.confusion
+    recall = c["nlos_sensed_nlos"] / (c["nlos_sensed_nlos"] + c["nlos_sensed_los"])
+    false_alarms = c["los_sensed_nlos"] / (c["los_sensed_nlos"] + c["los_sensed_los"])
+    assert recall >= 0.95  # measured 97.7 % on runs 0-3 (97.7 % over runs 0-9)
+    assert false_alarms <= 0.02  # measured 1.48 % on runs 0-3 (1.30 % over runs 0-9)
+
+
+def test_online_two_sigma_ellipses_are_calibrated(paper, los):
+    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 93.5 % on runs 0-3 (91.9 % over runs 0-9)
+    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 94.0 % on runs 0-3 (94.7 % over runs 0-9)
+
+
+def test_los_only_smoother_ellipses_are_calibrated(los):
+    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 90.5 % on runs 0-3 (92.1 % over runs 0-9)
+
+
+@pytest.mark.xfail(strict=True, reason="not met: 78.8 % on runs 0-3 (79.4 % over runs 0-9), see docs/graph.md")
+def test_paper_smoother_ellipses_are_calibrated(paper):
+    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 78.8 % on runs 0-3 (79.4 % over runs 0-9)
+
+
+def test_gross_outliers_barely_move_the_robust_graph(paper, los):
+    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +2.5 % on runs 0-3 (+10.0 % over runs 0-9)
+    assert los.growth("graph", "graph+outliers") < 0.20  # measured +10.0 % on runs 0-3 (+9.7 % over runs 0-9)
+    # Beside it, the Gaussian-loss graph on the same rows: the outliers are no small matter.
+    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +1952 % (+1264 % over runs 0-9)
+    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +755 % (+841 % over runs 0-9)
+
+
+def test_unknown_carrier_offset_is_estimated_at_little_cost(paper, offset):
+    unknown, known = offset.errors["graph"], paper.errors["graph"]
+    # Over the epochs both have: the blind start with an unknown offset comes 10 s later (29.5 s).
+    common = np.isfinite(unknown) & np.isfinite(known)
+    ratio = np.sqrt(np.mean(unknown[common] ** 2) / np.mean(known[common] ** 2))
+    assert ratio <= 1.5  # measured 1.274 on runs 0-3 (1.277 over runs 0-9)
+    offset_rmse = np.sqrt(np.nanmean(offset.offset_error_hz**2))
+    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.55 Hz on runs 0-3 (0.57 Hz over runs 0-9)
