@@ -125,7 +125,7 @@ def refine(
     carrier_hz: float,
     emitter_altitude_m: float,
     offset_prior_sigma_hz: float,
-    iterations: int = 10,
+    iterations: int = 8,
     max_position_std_m: float = np.inf,
 ) -> list[Solution | None]:
     """Robust (Huber-reweighted) Gauss-Newton fits of a stationary emitter, a batch at once.
@@ -141,7 +141,8 @@ def refine(
     offset_prior_sigma_hz : float
         Prior std of a carrier offset fitted as a nuisance parameter [Hz]; 0: none.
     iterations : int
-        Most Gauss-Newton steps [-]. The batch stops earlier once every fit has
+        Most Gauss-Newton steps [-]. Eight: over runs 1-12 of paper.yaml ten gave the same
+        errors (weighted mean 31.4 against 31.3 m) for 9 % more CPU. The batch stops earlier once every fit has
         converged (a step below 5 cm or below 0.03 of its own standard deviation) or
         is hopeless (from the third step on, a position std above ``max_position_std_m``).
     max_position_std_m : float
