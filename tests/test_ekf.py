@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ from sdftrack.estimate.ekf import (
     FilterConfig,
     MotionModel,
     StateLayout,
+    _close_pairs,
     mirror_about_track,
     normalized_estimation_error_squared,
     normalized_innovation_squared,
@@ -151,6 +153,46 @@ def test_nlos_bias_state_is_gauss_markov_and_only_seen_by_nlos_dfs():
     assert config.doppler_jacobian(state, uav_position, uav_velocity, nlos=False)[4] == 0.0
 
 
+@pytest.mark.parametrize(
+    ("estimation", "dim"), [({}, 5), ({"carrier_offset_sigma_hz": 50.0}, 6), ({"motion": "stationary"}, 3)]
+)
+def test_one_pass_model_matches_the_separate_value_and_jacobian(estimation: dict[str, Any], dim: int):
+    data = _tiny_scenario()
+    data["estimation"].update(estimation)
+    config = FilterConfig.from_context(tracking_context(scenario_from_dict(data)))
+    assert config.layout.dim == dim
+    rng = np.random.default_rng(4)
+    points = np.concatenate([rng.uniform(0, 2000, (6, 2)), rng.normal(0, 3, (6, dim - 2))], axis=1)
+    uav_position = np.concatenate([rng.uniform(-500, 500, (6, 2)), np.full((6, 1), 300.0)], axis=1)
+    uav_velocity = np.concatenate([rng.normal(0, 25, (6, 2)), np.zeros((6, 1))], axis=1)
+    nlos = np.arange(6) % 2 == 1
+    values, jacobian = config.doppler_and_jacobian(points, uav_position, uav_velocity, nlos)
+    # The same model in another order of operations: equal to rounding.
+    np.testing.assert_allclose(values, config.doppler_hz(points, uav_position, uav_velocity, nlos), rtol=1e-12)
+    np.testing.assert_allclose(
+        jacobian, config.doppler_jacobian(points, uav_position, uav_velocity, nlos), rtol=1e-10, atol=1e-15
+    )
+
+
+@pytest.mark.parametrize("count", [2, 3, 4, 7, 12])
+def test_close_pairs_are_the_pairs_within_the_merge_distance(count: int):
+    """The component bound only skips solves: the result is the brute-force pairwise test's."""
+    rng = np.random.default_rng(count)
+    states, covariances = [], []
+    for _ in range(count):
+        a = rng.normal(size=(5, 5)) * rng.uniform(0.3, 3.0, 5)
+        covariances.append(a @ a.T + 0.1 * np.eye(5))
+        states.append(rng.normal(0.0, 1.0, 5) + 8.0 * rng.integers(0, 3))  # clusters: near and far pairs
+    expected = set()
+    for j in range(count):
+        for i in range(j):
+            difference = states[j] - states[i]
+            if difference @ np.linalg.solve(covariances[j] + covariances[i], difference) < 4.0:
+                expected.add((i, j))
+    assert expected
+    assert _close_pairs(states, covariances, 4.0) == expected
+
+
 def test_mirror_about_track_reflects_across_the_uav_line():
     uav_position, uav_velocity = np.array([100.0, 0.0, 300.0]), np.array([0.0, 30.0, 0.0])  # flying north on x=100
     covariance = np.array([[400.0, 100.0], [100.0, 900.0]])
@@ -256,6 +298,40 @@ def test_gate_down_weights_a_gross_outlier():
     assert not ungated.assimilate(1.0, clean + 40.0, 0.3, uav_position, uav_velocity).gated
     moved, moved_ungated = (np.linalg.norm(f.state[2:4] - normal.state[2:4]) for f in (outlier, ungated))
     assert moved < 0.3 * moved_ungated
+
+
+def test_bank_updates_every_hypothesis_as_its_filter_alone_would(tiny_simulation):
+    """The bank's batched model call and gate give each hypothesis what ``DopplerEkf.assimilate`` gives it alone."""
+    scenario, simulation = tiny_simulation
+    bank = EkfBank(tracking_context(scenario))
+    epochs = list(simulation.measurements.epochs())
+    covariance = np.full((4, 4), np.nan)
+    covariance[:2, :2] = np.eye(2) * 50.0**2
+    start = Estimate(epochs[0][0], np.array([*simulation.truth.emitter_position_m[0, :2], np.nan, np.nan]), covariance)
+    sigma = np.full(1, 0.3)
+    bank.step(EpochInput(epochs[0][0], epochs[0][1], np.zeros(1, int), sigma, {"windowed:A": start}))
+    compared = 0
+    for k, (time_s, rows) in enumerate(epochs[1:8], start=1):
+        nlos = k >= 4  # sensed NLOS from the fourth DFS: the NLOS bias state enters, reset at the stretch's start
+        hypotheses = list(bank._trackers["A"].hypotheses)
+        alone = [copy.deepcopy(h.filter) for h in hypotheses]
+        log_likelihoods = [h.log_likelihood for h in hypotheses]
+        sensed = np.full(1, int(Propagation.NLOS if nlos else Propagation.LOS))
+        bank.step(EpochInput(time_s, rows, sensed, sigma, {}))
+        kept = {id(h) for h in bank._trackers["A"].hypotheses}
+        for hypothesis, filter_alone, log_likelihood in zip(hypotheses, alone, log_likelihoods, strict=True):
+            if k == 4:
+                filter_alone.reset_nlos_bias()
+            record = filter_alone.assimilate(
+                time_s, rows.doppler_hz[0], 0.3, rows.position_m[0], rows.velocity_mps[0], nlos=nlos
+            )
+            if id(hypothesis) in kept:
+                # The gate and the likelihood too (the bank computes H P H^T for all hypotheses at once).
+                assert hypothesis.log_likelihood == pytest.approx(log_likelihood + record.log_likelihood, rel=1e-12)
+                np.testing.assert_allclose(hypothesis.filter.state, filter_alone.state, rtol=1e-12, atol=1e-9)
+                np.testing.assert_allclose(hypothesis.filter.covariance, filter_alone.covariance, rtol=1e-10, atol=1e-9)
+                compared += 1
+    assert compared > 7  # several hypotheses over several DFSs
 
 
 def test_stationary_motion_holds_the_velocity_at_zero(tiny_simulation):

@@ -20,16 +20,23 @@ accuracy and speed.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
-from sdftrack.doppler import STATE_OFFSET, planar_doppler_hz, planar_doppler_jacobian
+from sdftrack.doppler import (
+    STATE_OFFSET,
+    planar_doppler_and_jacobian,
+    planar_doppler_hz,
+    planar_doppler_jacobian,
+)
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.scenario.schema import EkfSpec
 from sdftrack.types import Estimate, Propagation, Track
@@ -40,6 +47,8 @@ METHOD_PREFIX = "ekf"
 _LOG_TWO_PI = math.log(2.0 * math.pi)
 #: Log-likelihood margin below which hypotheses count as tied (the windowed side is reported) [nats].
 _TIE_BREAK_NATS = 1e-6
+#: ``Propagation.NLOS`` as a plain int: numpy compares an int array with it 3x faster than with the IntEnum.
+_NLOS = int(Propagation.NLOS)
 #: The velocity components span the prior over +- this many sigmas [-].
 _VELOCITY_SPAN_SIGMAS = 2.0
 
@@ -146,11 +155,11 @@ class StateLayout:
 
     def estimate(self, time_s: float, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> Estimate:
         """The :class:`Estimate` of a filter state: kinematics [m, m/s] and carrier offset [Hz]."""
-        full_state = np.zeros(4)
-        full_covariance = np.zeros((4, 4))
-        k = self.kinematic_dim
-        full_state[:k] = state[:k]
-        full_covariance[:k, :k] = covariance[:k, :k]
+        if self.moving:
+            full_state, full_covariance = state[:4].copy(), covariance[:4, :4].copy()
+        else:
+            full_state, full_covariance = np.zeros(4), np.zeros((4, 4))
+            full_state[:2], full_covariance[:2, :2] = state[:2], covariance[:2, :2]
         if self.has_offset:
             i = self.offset_index
             offset, offset_std = float(state[i]), math.sqrt(max(float(covariance[i, i]), 0.0))
@@ -197,15 +206,21 @@ class MotionModel:
         self.nlos_bias_variance = nlos_bias_sigma_hz**2
         self.nlos_bias_correlation_s = nlos_bias_correlation_s
         self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        # The last step asked for and its matrices: consecutive calls (every hypothesis of a UAV) share it.
+        self._last: tuple[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = (math.nan, (None, None))
 
     def matrices(self, dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(F, Q)`` for a step of ``dt_s`` [s]; the arrays are shared: do not modify them."""
+        last_dt_s, last = self._last
+        if dt_s == last_dt_s:
+            return last
         key = round(dt_s, 9)
         cached = self._cache.get(key)
         if cached is None:
             if len(self._cache) >= self._CACHE_SIZE:
                 self._cache.clear()
             cached = self._cache[key] = self._build(key)
+        self._last = (dt_s, cached)
         return cached
 
     def _build(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -308,10 +323,31 @@ class FilterConfig:
         full = planar_doppler_jacobian(
             self.layout.to_full(points), uav_position_m, uav_velocity_mps, self.carrier_hz, self.emitter_altitude_m
         )
+        return self._filter_jacobian(full, points.shape, nlos)
+
+    def doppler_and_jacobian(
+        self, points: NDArray[np.float64], uav_position_m, uav_velocity_mps, nlos: ArrayLike = False
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`doppler_hz` [Hz] and :meth:`doppler_jacobian` [Hz per unit] from one pass of the model.
+
+        One call of :func:`sdftrack.doppler.planar_doppler_and_jacobian` instead of two: on the
+        bank's few points numpy's per-call overhead, not the arithmetic, sets the cost.
+        """
+        values, full = planar_doppler_and_jacobian(
+            self.layout.to_full(points), uav_position_m, uav_velocity_mps, self.carrier_hz, self.emitter_altitude_m
+        )
+        if self.layout.has_nlos_bias:
+            values = values + points[..., -1] * nlos
+        return values, self._filter_jacobian(full, points.shape, nlos)
+
+    def _filter_jacobian(
+        self, full: NDArray[np.float64], shape: tuple[int, ...], nlos: ArrayLike
+    ) -> NDArray[np.float64]:
+        """The Jacobian w.r.t. the planar state of :mod:`sdftrack.doppler` mapped onto the filter components."""
         layout = self.layout
         if layout.moving and not layout.has_nlos_bias:
             return full
-        jacobian = np.empty(points.shape)
+        jacobian = np.empty(shape)
         if layout.moving:
             jacobian[..., :-1] = full
         else:
@@ -321,9 +357,11 @@ class FilterConfig:
         return jacobian
 
 
-@dataclass(frozen=True)
-class UpdateRecord:
-    """What one DFS update did.
+class UpdateRecord(NamedTuple):
+    """What one DFS update did (immutable).
+
+    A named tuple rather than a frozen dataclass: one is built per hypothesis and DFS, and a
+    frozen dataclass takes four times as long to build.
 
     Attributes
     ----------
@@ -416,15 +454,12 @@ class _GatedFilter:
             The DFS was sensed NLOS: it carries the NLOS bias state (when the layout has one).
         """
         self.predict(time_s)
-        # One filter alone: the EKF's single point as a 1-D state (cheaper in numpy than a 1-row batch).
-        points = self.state if self.needs_jacobian else self.measurement_points()
-        values = self.config.doppler_hz(points, uav_position_m, uav_velocity_mps, nlos)
-        jacobian = (
-            self.config.doppler_jacobian(points, uav_position_m, uav_velocity_mps, nlos)
-            if self.needs_jacobian
-            else None
-        )
-        return self.update(doppler_hz, sigma_hz, values, jacobian)
+        if self.needs_jacobian:
+            # One filter alone: the EKF's single point as a 1-D state (cheaper in numpy than a 1-row batch).
+            value, jacobian = self.config.doppler_and_jacobian(self.state, uav_position_m, uav_velocity_mps, nlos)
+            return self.update(float(doppler_hz), sigma_hz, float(value), jacobian[None, :])
+        values = self.config.doppler_hz(self.measurement_points(), uav_position_m, uav_velocity_mps, nlos)
+        return self.update(doppler_hz, sigma_hz, values)
 
     def reset_nlos_bias(self) -> None:
         """A new NLOS stretch starts: its bias is a fresh draw, independent of the rest of the state."""
@@ -467,6 +502,8 @@ class DopplerEkf(_GatedFilter):
         kf.P = np.array(covariance, float).reshape(n, n)
         kf.F, kf.Q = config.motion.matrices(0.0)
         self._kf = kf
+        # Reused for filterpy's R (it does not keep R): one array build per DFS saved.
+        self._r = np.zeros((1, 1))
 
     @property
     def state(self) -> NDArray[np.float64]:
@@ -480,8 +517,9 @@ class DopplerEkf(_GatedFilter):
         """Propagate to ``time_s`` [s] with the step's cached ``F`` and ``Q``."""
         dt = time_s - self.time_s
         if dt > 0:
-            self._kf.F, self._kf.Q = self.config.motion.matrices(dt)
-            self._kf.predict()
+            kf = self._kf
+            kf.F, kf.Q = self.config.motion.matrices(dt)
+            kf.predict()
             self.time_s = float(time_s)
 
     def measurement_points(self) -> NDArray[np.float64]:
@@ -492,8 +530,9 @@ class DopplerEkf(_GatedFilter):
         self,
         doppler_hz: float,
         sigma_hz: float,
-        predicted_hz: NDArray[np.float64],
-        jacobian: NDArray[np.float64] | None,
+        predicted_hz: float,
+        jacobian: NDArray[np.float64],
+        predicted_variance_hz2: float | None = None,
     ) -> UpdateRecord:
         """Gate and assimilate one DFS.
 
@@ -501,25 +540,22 @@ class DopplerEkf(_GatedFilter):
         ----------
         doppler_hz, sigma_hz : float
             Measured DFS and its standard deviation [Hz].
-        predicted_hz : ndarray (1,)
+        predicted_hz : float
             ``h`` at :meth:`measurement_points` [Hz].
         jacobian : ndarray (1, dim)
-            ``dh/dx`` there.
+            ``dh/dx`` there, handed to filterpy as its ``H`` as it is.
+        predicted_variance_hz2 : float, optional
+            ``H P H^T`` [Hz^2] when the caller has it (the bank computes it for all hypotheses in one call).
         """
         kf = self._kf
-        h_row = np.asarray(jacobian, float).reshape(1, -1)
-        predicted = np.asarray(predicted_hz, float).reshape(1)
-        innovation = float(doppler_hz - predicted[0])
-        p_ht = kf.P @ h_row[0]
-        used_r, record = self._gate(innovation, float(h_row[0] @ p_ht), sigma_hz)
-        kf.update(
-            np.array([doppler_hz], float),
-            _return_precomputed,
-            _return_precomputed,
-            R=np.array([[used_r]]),
-            args=(h_row,),
-            hx_args=(predicted,),
-        )
+        if predicted_variance_hz2 is None:
+            h = jacobian[0]
+            predicted_variance_hz2 = float(h.dot(kf.P.dot(h)))  # .dot: less call overhead than @
+        used_r, record = self._gate(doppler_hz - predicted_hz, predicted_variance_hz2, sigma_hz)
+        r = self._r
+        r[0, 0] = used_r
+        # z as a float: filterpy's scalar path for dim_z = 1 costs less than its test of an array.
+        kf.update(doppler_hz, _return_precomputed, _return_precomputed, R=r, args=(jacobian,), hx_args=(predicted_hz,))
         return record
 
     def _set(self, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
@@ -570,8 +606,12 @@ class DopplerUkf(_GatedFilter):
         sigma_hz: float,
         predicted_hz: NDArray[np.float64],
         jacobian: NDArray[np.float64] | None = None,
+        predicted_variance_hz2: float | None = None,
     ) -> UpdateRecord:
-        """Gate and assimilate one DFS; ``predicted_hz`` is ``h`` at each sigma point [Hz]."""
+        """Gate and assimilate one DFS; ``predicted_hz`` is ``h`` at each sigma point [Hz].
+
+        ``jacobian`` and ``predicted_variance_hz2`` are not used (the spread of the sigma points gives the variance).
+        """
         kf = self._kf
         values = np.asarray(predicted_hz, float).reshape(-1)
         predicted_mean = float(kf.Wm @ values)
@@ -603,8 +643,78 @@ class _Hypothesis:
         self.recent_nis: deque[float] = deque(maxlen=divergence_window)
 
 
-def _mahalanobis2(difference: NDArray[np.float64], covariance: NDArray[np.float64]) -> float:
-    return float(difference @ np.linalg.solve(covariance, difference))
+#: Up to this many hypotheses the pair bound of :func:`_close_pairs` is cheaper in Python floats than in numpy [-].
+_PYTHON_PAIRS_MAX = 4
+#: Relative margin on that bound: keeps every pair the solve, with its rounding, could place below the threshold [-].
+_BOUND_MARGIN = 1e-6
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_triangle(count: int) -> NDArray[np.bool_]:
+    """``mask[i, j] = i < j`` for ``count`` items (read-only, shared)."""
+    mask = np.triu(np.ones((count, count), dtype=bool), 1)
+    mask.flags.writeable = False
+    return mask
+
+
+def _close_pairs(
+    states: list[NDArray[np.float64]], covariances: list[NDArray[np.float64]], distance2: float
+) -> set[tuple[int, int]]:
+    """Pairs ``(i, j)``, ``i < j``, whose squared Mahalanobis distance under ``P_i + P_j`` is below ``distance2``.
+
+    ``d^T A^-1 d >= d_k^2 / A_kk`` for every component ``k`` (Cauchy-Schwarz): a pair beyond
+    ``distance2`` on one component alone needs no solve (nearly 90% of the pairs on paper.yaml).
+    That bound is checked first (in Python floats for a few hypotheses, by numpy broadcasting
+    for more), and the remaining pairs are solved in one batched call (a fresh start has dozens
+    of hypotheses; one ``np.linalg.solve`` per pair made the pruning a quarter of the bank's time).
+
+    Parameters
+    ----------
+    states : list of ndarray (n,)
+        Filter states (any consistent units).
+    covariances : list of ndarray (n, n)
+        Their covariances.
+    distance2 : float
+        Squared Mahalanobis threshold [-].
+
+    Returns
+    -------
+    set of (int, int)
+        The close pairs: ``d^T (P_j + P_i)^-1 d < distance2`` with ``d = x_j - x_i``.
+    """
+    count = len(states)
+    limit = distance2 * (1.0 + _BOUND_MARGIN)
+    if count <= _PYTHON_PAIRS_MAX:
+        rows = [state.tolist() for state in states]
+        variances = [covariance.diagonal().tolist() for covariance in covariances]
+        pairs = [
+            (i, j)
+            for j in range(1, count)
+            for i in range(j)
+            if all(
+                (b - a) * (b - a) <= limit * (vb + va)
+                for a, b, va, vb in zip(rows[i], rows[j], variances[i], variances[j], strict=True)
+            )
+        ]
+        if not pairs:
+            return set()
+        difference = np.array([states[j] - states[i] for i, j in pairs])
+        covariance = np.array([covariances[j] + covariances[i] for i, j in pairs])
+    else:
+        stacked = np.array(states)
+        variances = np.array([covariance.diagonal() for covariance in covariances])
+        difference = stacked[None, :, :] - stacked[:, None, :]  # [i, j] = x_j - x_i
+        bound = (difference * difference / (variances[None, :, :] + variances[:, None, :])).max(axis=2)
+        first, second = ((bound <= limit) & _upper_triangle(count)).nonzero()
+        if len(first) == 0:
+            return set()
+        pairs = list(zip(first.tolist(), second.tolist(), strict=True))
+        difference = difference[first, second]
+        stacked_covariances = np.array(covariances)
+        covariance = stacked_covariances[second] + stacked_covariances[first]
+    solved = np.linalg.solve(covariance, difference[:, :, None])[:, :, 0]
+    close = (np.einsum("ij,ij->i", difference, solved) < distance2).tolist()
+    return {pair for pair, near in zip(pairs, close, strict=True) if near}
 
 
 def mirror_about_track(
@@ -687,11 +797,20 @@ class _UavTracker:
         self.diverged = False
         self.in_nlos = False
         self.disagreeing_epochs = 0
+        self.method_name = f"{METHOD_PREFIX}:{uav}"
+        self.windowed_name = f"windowed:{uav}"
+        self._windowed_floor_m2 = spec.windowed_position_floor_m**2
+        # The most likely hypothesis, kept until a log-likelihood or the set of hypotheses changes.
+        self._best: _Hypothesis | None = None
 
     @property
     def best(self) -> _Hypothesis:
         """The most likely hypothesis; on a tie (a straight flight: exact symmetry) the windowed solver's side."""
-        return max(self.hypotheses, key=lambda h: h.log_likelihood + (_TIE_BREAK_NATS if h.label == "windowed" else 0))
+        if self._best is None:
+            self._best = max(
+                self.hypotheses, key=lambda h: h.log_likelihood + (_TIE_BREAK_NATS if h.label == "windowed" else 0)
+            )
+        return self._best
 
     def initialise(self, time_s: float, windowed: Estimate, uav_position_m, uav_velocity_mps) -> bool:
         """Start the hypotheses from a windowed estimate; False when it has no usable position."""
@@ -719,6 +838,7 @@ class _UavTracker:
                 )
                 hypothesis.log_likelihood = start_log_weight + log_weight
                 self.hypotheses.append(hypothesis)
+        self._best = None
         self.diverged = False
         self.disagreeing_epochs = 0
         return True
@@ -760,14 +880,27 @@ class _UavTracker:
             components.append((component_state, component_covariance, float(log_weight)))
         return components
 
-    def record(self, hypothesis: _Hypothesis, update: UpdateRecord) -> None:
-        hypothesis.log_likelihood += update.log_likelihood
-        # Clipped so a single gross outlier cannot trip the divergence test on its own.
-        hypothesis.recent_nis.append(min(update.nis, self.spec.divergence_nis_clip))
+    def assimilated(self, updates: list[UpdateRecord]) -> UpdateRecord:
+        """Book one DFS's updates (one per hypothesis, in order), prune, and run divergence test 1.
+
+        Returns the update of the reported hypothesis (the most likely one before this DFS).
+        """
+        reported = updates[self.hypotheses.index(self.best)]
+        clip = self.spec.divergence_nis_clip
+        for hypothesis, update in zip(self.hypotheses, updates, strict=True):
+            hypothesis.log_likelihood += update.log_likelihood
+            # Clipped so a single gross outlier cannot trip the divergence test on its own (min()'s rule, inline).
+            hypothesis.recent_nis.append(clip if clip < update.nis else update.nis)
+        if len(self.hypotheses) > 1:  # a lone hypothesis stays the best one
+            self._best = None
+            self.prune()
+        self.check_divergence()
+        return reported
 
     def prune(self) -> None:
         """Drop hypotheses ruled out by the log-likelihood ratio, and duplicates of a more likely one."""
         if len(self.hypotheses) < 2:
+            self._best = self.hypotheses[0] if self.hypotheses else None
             return
         best = self.best
         floor = best.log_likelihood - self.spec.mirror_llr_threshold
@@ -776,19 +909,22 @@ class _UavTracker:
             key=lambda h: -h.log_likelihood,
         )
         kept = [best]
-        merge_distance2 = self.spec.hypothesis_merge_sigma**2
-        for candidate in ranked:
+        if ranked:
+            candidates = [best, *ranked]
             # Full state: positions alone can look close along a long range-uncertainty axis.
-            duplicate = any(
-                _mahalanobis2(
-                    candidate.filter.state - h.filter.state, candidate.filter.covariance + h.filter.covariance
-                )
-                < merge_distance2
-                for h in kept
+            close = _close_pairs(
+                [h.filter.state for h in candidates],
+                [h.filter.covariance for h in candidates],
+                self.spec.hypothesis_merge_sigma**2,
             )
-            if not duplicate:
-                kept.append(candidate)
+            kept_index = [0]
+            for j in range(1, len(candidates)):
+                if not any((i, j) in close for i in kept_index):
+                    kept_index.append(j)
+            kept = [candidates[i] for i in kept_index]
         self.hypotheses = kept
+        # Still the most likely: it heads the list, so max() finds it first on a tie too.
+        self._best = best
 
     def check_divergence(self) -> None:
         """Test 1: the mean clipped NIS of the reported hypothesis over a full window exceeds ``divergence_nis``."""
@@ -804,13 +940,18 @@ class _UavTracker:
         distance under both position covariances, the windowed one floored by
         ``windowed_position_floor_m``; only epochs the caller judged LOS/OLOS count.
         """
-        position = np.asarray(windowed.state[:2], float)
-        covariance = np.asarray(windowed.covariance, float)[:2, :2]
-        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(covariance))):
+        # In Python floats: on 2x2 blocks numpy's per-call overhead is ten times the arithmetic.
+        x, y = np.asarray(windowed.state)[:2].tolist()
+        (w00, w01), (w10, w11) = np.asarray(windowed.covariance)[:2, :2].tolist()
+        if not all(map(math.isfinite, (x, y, w00, w01, w10, w11))):
             return
         best = self.best.filter
-        joint = best.covariance[:2, :2] + covariance + np.eye(2) * self.spec.windowed_position_floor_m**2
-        distance2 = _mahalanobis2(best.state[:2] - position, joint)
+        (p00, p01), (p10, p11) = best.covariance[:2, :2].tolist()
+        best_x, best_y = best.state[:2].tolist()
+        floor = self._windowed_floor_m2
+        a, b, c, d = p00 + w00 + floor, p01 + w01, p10 + w10, p11 + w11 + floor
+        dx, dy = best_x - x, best_y - y
+        distance2 = (d * dx * dx - (b + c) * dx * dy + a * dy * dy) / (a * d - b * c)
         apart = distance2 > self.spec.windowed_disagreement_sigma**2
         self.disagreeing_epochs = self.disagreeing_epochs + 1 if apart else 0
         if self.disagreeing_epochs >= self.spec.divergence_window:
@@ -871,11 +1012,15 @@ class EkfBank:
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         """Assimilate this epoch's DFSs; answer ``ekf:<uav>`` for every UAV with an initialised filter."""
         rows = epoch.measurements
+        # Rows as Python values once per epoch: on a handful of rows, numpy's per-call overhead dominates.
+        uavs = [str(uav) for uav in rows.uav.tolist()]
+        doppler_hz, positions_m = rows.doppler_hz.tolist(), rows.position_m.tolist()
+        nlos_mask = np.asarray(epoch.sensed_state) == _NLOS
+        nlos_rows = nlos_mask.tolist()
         pending: list[tuple[_UavTracker, int]] = []
         started_now: set[str] = set()
-        for row in range(len(rows)):
-            uav = str(rows.uav[row])
-            if not (np.isfinite(rows.doppler_hz[row]) and np.all(np.isfinite(rows.position_m[row]))):
+        for row, uav in enumerate(uavs):
+            if not (math.isfinite(doppler_hz[row]) and all(map(math.isfinite, positions_m[row]))):
                 continue
             if uav in started_now:
                 continue
@@ -884,83 +1029,98 @@ class EkfBank:
                 pending.append((tracker, row))
                 continue
             windowed = epoch.upstream.get(f"windowed:{uav}")
+            if windowed is None:
+                continue
             candidate = _UavTracker(uav, self.config, self.spec, self.context)
-            if windowed is not None and candidate.initialise(
-                epoch.time_s, windowed, rows.position_m[row], rows.velocity_mps[row]
-            ):
+            if candidate.initialise(epoch.time_s, windowed, rows.position_m[row], rows.velocity_mps[row]):
                 # The windowed estimate already holds this epoch's DFS: the filter starts after it.
                 self._trackers[uav] = candidate
                 self.nis_history[uav] = []
                 self.reinitialisation_times_s[uav] = []
                 started_now.add(uav)
-        self._assimilate(epoch, pending)
-        sensed_nlos = {
-            str(u) for u, state in zip(rows.uav, epoch.sensed_state, strict=True) if state == Propagation.NLOS
-        }
+        if pending:
+            self._assimilate(epoch, pending, nlos_mask)
+        sensed_nlos = {uav for uav, nlos in zip(uavs, nlos_rows, strict=True) if nlos}
         for uav, tracker in self._trackers.items():
-            windowed = epoch.upstream.get(f"windowed:{uav}")
+            windowed = epoch.upstream.get(tracker.windowed_name)
             if windowed is not None and uav not in started_now and uav not in sensed_nlos:
                 tracker.compare_with_windowed(windowed)
             if tracker.diverged:
                 self._reinitialise(tracker, epoch)
-        return {
-            self.method_name(uav): tracker.best.filter.estimate(epoch.time_s) for uav, tracker in self._trackers.items()
-        }
+        return {tracker.method_name: tracker.best.filter.estimate(epoch.time_s) for tracker in self._trackers.values()}
 
     def finish(self) -> dict[str, Track]:
         """The filters answer online only: nothing more at the end."""
         return {}
 
-    def _assimilate(self, epoch: EpochInput, pending: list[tuple[_UavTracker, int]]) -> None:
+    def _assimilate(
+        self, epoch: EpochInput, pending: list[tuple[_UavTracker, int]], nlos_mask: NDArray[np.bool_]
+    ) -> None:
         """Predict and update every hypothesis, the Doppler model evaluated in one call per round.
 
         A round holds at most one DFS per UAV; a UAV with several DFSs in one epoch takes several rounds.
+        ``nlos_mask`` tells per row whether sensing called it NLOS.
         """
-        rows, sigma_hz = epoch.measurements, epoch.sigma_hz
-        nlos_rows = np.asarray(epoch.sensed_state) == Propagation.NLOS
+        rows = epoch.measurements
+        times_s, doppler_hz = rows.time_s.tolist(), rows.doppler_hz.tolist()
+        sigmas_hz = np.asarray(epoch.sigma_hz, float).tolist()
+        nlos_rows = nlos_mask.tolist()
         while pending:
             round_rows, later, in_round = [], [], set()
             for tracker, row in pending:
                 (later if tracker.uav in in_round else round_rows).append((tracker, row))
                 in_round.add(tracker.uav)
             pending = later
-            jobs = []
+            # Every hypothesis's filter of the round, predicted, with its DFS row and sigma.
+            filters, filter_rows, filter_sigmas = [], [], []
             for tracker, row in round_rows:
-                reported = tracker.best
-                sigma = float(sigma_hz[row]) if np.isfinite(sigma_hz[row]) and sigma_hz[row] > 0 else None
-                starts_nlos = bool(nlos_rows[row]) and not tracker.in_nlos
-                tracker.in_nlos = bool(nlos_rows[row])
+                sigma = sigmas_hz[row]
+                if not (math.isfinite(sigma) and sigma > 0):
+                    sigma = self._fallback_sigma_hz
+                starts_nlos = nlos_rows[row] and not tracker.in_nlos
+                tracker.in_nlos = nlos_rows[row]
                 for hypothesis in tracker.hypotheses:
                     if starts_nlos:
                         hypothesis.filter.reset_nlos_bias()
-                    hypothesis.filter.predict(float(rows.time_s[row]))
-                    jobs.append((tracker, row, hypothesis, hypothesis is reported, sigma or self._fallback_sigma_hz))
-            if not jobs:
+                    hypothesis.filter.predict(times_s[row])
+                    filters.append(hypothesis.filter)
+                count = len(tracker.hypotheses)
+                filter_rows += [row] * count
+                filter_sigmas += [sigma] * count
+            if not filters:
                 return
-            point_sets = [job[2].filter.measurement_points() for job in jobs]
-            counts = [len(points) for points in point_sets]
-            points = np.concatenate(point_sets)
-            row_of_point = np.repeat([job[1] for job in jobs], counts)
+            if self.spec.variant == "ekf":
+                # One point per hypothesis, its prior mean: stacked directly (no concatenate, no np.repeat).
+                points, row_of_point = np.array([f.state for f in filters]), np.array(filter_rows)
+            else:
+                point_sets = [f.measurement_points() for f in filters]
+                counts = [len(points) for points in point_sets]
+                points, row_of_point = np.concatenate(point_sets), np.repeat(filter_rows, counts)
             uav_position, uav_velocity = rows.position_m[row_of_point], rows.velocity_mps[row_of_point]
-            nlos = nlos_rows[row_of_point]
-            values = self.config.doppler_hz(points, uav_position, uav_velocity, nlos)
-            jacobians = (
-                self.config.doppler_jacobian(points, uav_position, uav_velocity, nlos)
-                if self.spec.variant == "ekf"
-                else None
-            )
+            nlos = nlos_mask[row_of_point]
+            if self.spec.variant == "ekf":
+                values, jacobians = self.config.doppler_and_jacobian(points, uav_position, uav_velocity, nlos)
+                # H P H^T of every hypothesis in one call, for the gates.
+                covariances = np.array([f.covariance for f in filters])
+                variances = np.einsum("ij,ijk,ik->i", jacobians, covariances, jacobians).tolist()
+                # Per hypothesis: h as a float, and the (1, dim) Jacobian row filterpy takes as its H.
+                predictions = zip(values.tolist(), jacobians[:, None, :], variances, strict=True)
+            else:
+                values = self.config.doppler_hz(points, uav_position, uav_velocity, nlos)
+                predictions = ((part, None, None) for part in np.split(values, np.cumsum(counts)[:-1]))
+            updates = [
+                f.update(doppler_hz[row], sigma, predicted, jacobian, variance)
+                for f, row, sigma, (predicted, jacobian, variance) in zip(
+                    filters, filter_rows, filter_sigmas, predictions, strict=True
+                )
+            ]
+            # Each tracker's hypotheses are consecutive in the round, in their order.
             start = 0
-            for (tracker, row, hypothesis, is_reported, sigma), count in zip(jobs, counts, strict=True):
-                stop = start + count
-                jacobian = jacobians[start:stop] if jacobians is not None else None
-                update = hypothesis.filter.update(float(rows.doppler_hz[row]), sigma, values[start:stop], jacobian)
-                tracker.record(hypothesis, update)
-                if is_reported:
-                    self.nis_history[tracker.uav].append((update.time_s, update.nis, 1))
+            for tracker, _ in round_rows:
+                stop = start + len(tracker.hypotheses)
+                reported = tracker.assimilated(updates[start:stop])
+                self.nis_history[tracker.uav].append((reported.time_s, reported.nis, 1))
                 start = stop
-            for tracker in {id(t): t for t, _ in round_rows}.values():
-                tracker.prune()
-                tracker.check_divergence()
 
     def _reinitialise(self, tracker: _UavTracker, epoch: EpochInput) -> None:
         """Restart a diverged UAV from this epoch's windowed estimate (kept diverged until one exists)."""

@@ -8,6 +8,9 @@ dependency: it is imported here and nowhere in the package.
 Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_ekf_benchmark.py --benchmark-enable``; by
 default (``--benchmark-disable`` in the pytest options) each benchmark runs once, untimed.
 The speed ratio is asserted on CPU time (``time.process_time``) measured in one process.
+The whole bank over a paper.yaml run is timed on epochs recorded once from the pipeline (so
+only :class:`EkfBank` is timed); its least CPU time is recorded in ``extra_info`` and printed,
+not asserted (target: <= 0.35 s per run).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import time
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -30,9 +34,11 @@ from stonesoup.types.hypothesis import SingleHypothesis
 from stonesoup.types.state import GaussianState
 from stonesoup.updater.kalman import ExtendedKalmanUpdater
 
+import sdftrack.estimate.ekf as ekf_module
 from sdftrack.doppler import planar_doppler_hz, planar_doppler_jacobian
 from sdftrack.estimate.base import EpochInput
 from sdftrack.estimate.ekf import DopplerEkf, EkfBank, FilterConfig
+from sdftrack.estimate.pipeline import run_methods
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import simulate
@@ -243,6 +249,56 @@ def test_ekf_bank_one_epoch_of_five_uavs(benchmark, paper_run):
         lambda fresh: fresh.step(inputs[-1]), setup=lambda: ((copy.deepcopy(bank),), {}), rounds=30, iterations=1
     )
     assert sorted(estimates) == [f"ekf:U{i}" for i in range(1, 6)]
+
+
+class _Recorder:
+    """Stands in for EkfBank in the pipeline and keeps the epochs it is given."""
+
+    inputs: ClassVar[list] = []
+
+    def __init__(self, context) -> None:
+        _Recorder.inputs = []
+
+    def step(self, epoch):
+        _Recorder.inputs.append(epoch)
+        return {}
+
+    def finish(self):
+        return {}
+
+
+@pytest.fixture(scope="module")
+def paper_epochs():
+    """A whole paper.yaml run (400 epochs, 5 UAVs) as the bank sees it: DFSs, sensing, windowed estimates."""
+    scenario = load_scenario(PAPER)
+    context = tracking_context(scenario)
+    simulation = simulate(scenario, 0)
+    original = ekf_module.EkfBank
+    ekf_module.EkfBank = _Recorder
+    try:
+        run_methods(simulation.measurements, context, ["ekf"])
+    finally:
+        ekf_module.EkfBank = original
+    return context, list(_Recorder.inputs)
+
+
+def test_ekf_bank_over_a_paper_run(benchmark, paper_epochs):
+    """The bank's CPU time over a whole paper run, recorded (``extra_info``, printed), not asserted."""
+    context, inputs = paper_epochs
+    cpu_s: list[float] = []
+
+    def run() -> EkfBank:
+        bank = EkfBank(context)
+        start = time.process_time()
+        for epoch in inputs:
+            bank.step(epoch)
+        cpu_s.append(time.process_time() - start)
+        return bank
+
+    bank = benchmark.pedantic(run, rounds=3, iterations=1)
+    benchmark.extra_info.update(epochs=len(inputs), min_cpu_s=min(cpu_s))
+    print(f"EkfBank over a paper run ({len(inputs)} epochs): {min(cpu_s):.3f} s CPU, best of {len(cpu_s)}")
+    assert sorted(bank.nis_history) == [f"U{i}" for i in range(1, 6)]
 
 
 def _pass_cpu_s(make, step, stream: Stream, repeats: int = 3) -> tuple[float, object]:
