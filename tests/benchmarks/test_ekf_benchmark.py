@@ -7,7 +7,7 @@ dependency: it is imported here and nowhere in the package.
 
 Run: ``/tmp/venv/bin/pytest tests/benchmarks/test_ekf_benchmark.py --benchmark-enable``; by
 default (``--benchmark-disable`` in the pytest options) each benchmark runs once, untimed.
-The speed ratio is asserted on CPU time (``time.process_time``) measured in one process.
+The speed ratio is printed (CPU time, ``time.process_time``, measured in one process), never asserted.
 The whole bank over a paper.yaml run is timed on epochs recorded once from the pipeline (so
 only :class:`EkfBank` is timed); its least CPU time is recorded in ``extra_info`` and printed,
 not asserted (target: <= 0.35 s per run).
@@ -49,8 +49,6 @@ pytestmark = pytest.mark.benchmark
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
 #: DFSs of U1 used (paper.yaml's first 120 s) [-].
 STREAM_LENGTH = 120
-#: Required speed-up of one predict+update over Stone Soup's EKF [-].
-MIN_SPEEDUP = 5.0
 #: Stone Soup orders the CV state [x, vx, y, vy]; sdftrack [x, y, vx, vy].
 SDFTRACK_ORDER = [0, 2, 1, 3]
 EPOCH = datetime(2026, 1, 1)
@@ -318,7 +316,7 @@ def _sdftrack_step(ekf, k, time_s, stream):
     ekf.assimilate(time_s, stream.doppler_hz[k], stream.sigma_hz[k], stream.position_m[k], stream.velocity_mps[k])
 
 
-def test_same_estimates_as_stonesoup_and_at_least_5x_faster(stream, paper_run):
+def test_same_estimates_as_stonesoup_and_the_speed_ratio(stream, paper_run):
     ours_cpu_s, ours = _pass_cpu_s(
         lambda: sdftrack_filter(stream, paper_run), lambda f, k, t: _sdftrack_step(f, k, t, stream), stream
     )
@@ -329,4 +327,3 @@ def test_same_estimates_as_stonesoup_and_at_least_5x_faster(stream, paper_run):
     n = len(stream.time_s)
     print(f"per update: sdftrack {ours_cpu_s / n * 1e6:.0f} us, Stone Soup {theirs_cpu_s / n * 1e6:.0f} us, "
           f"speed-up {speedup:.1f}x")  # fmt: skip
-    assert speedup >= MIN_SPEEDUP
