@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import pytest
 
-import sdftrack.estimate.graph as graph_module
 from sdftrack.estimate.graph import GraphFusion
-from sdftrack.estimate.pipeline import run_methods
+from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.evaluate.runner import tracking_context
@@ -40,30 +38,8 @@ OUTLIER_SHARE = 0.05
 OUTLIER_SIGMA_HZ = 20.0
 
 
-class _Recorder:
-    """Stands in for GraphFusion in the pipeline and keeps what it is given each epoch."""
-
-    inputs: ClassVar[list] = []
-
-    def __init__(self, context) -> None:
-        _Recorder.inputs = []
-
-    def step(self, epoch):
-        _Recorder.inputs.append(epoch)
-        return {}
-
-    def finish(self):
-        return {}
-
-
 def _graph_inputs(simulation, context) -> list:
-    original = graph_module.GraphFusion
-    graph_module.GraphFusion = _Recorder
-    try:
-        run_methods(simulation.measurements, context, ["graph"])
-    finally:
-        graph_module.GraphFusion = original
-    return list(_Recorder.inputs)
+    return stage_inputs(simulation.measurements, context, "graph")
 
 
 def _with_outliers(inputs: list, run: int) -> list:

@@ -272,3 +272,21 @@ def test_the_batch_smoother_runs_only_when_asked_for(simulation, monkeypatch):
     both = run_methods(sim.measurements, context, ["graph", "smoother"])
     assert calls == [1] and "smoother" in both.tracks
     np.testing.assert_array_equal(online.tracks["graph"].state, both.tracks["graph"].state)
+
+
+def test_stage_inputs_are_what_the_stage_is_given(simulation):
+    from sdftrack.estimate.fusion import MeanFusion
+    from sdftrack.estimate.pipeline import UnknownMethodError, stage_inputs
+
+    scenario, sim = simulation
+    context = tracking_context(scenario)
+    inputs = stage_inputs(sim.measurements, context, "weighted")
+    assert len(inputs) == len(np.unique(sim.measurements.time_s))
+    assert all(any(name.startswith("windowed:") for name in e.upstream) for e in inputs[-5:])
+    fusion = MeanFusion(context, "windowed", "weighted", True)
+    replayed = [fusion.step(epoch).get("weighted") for epoch in inputs]
+    batch = run_methods(sim.measurements, context, ["weighted"]).tracks["weighted"]
+    states = np.array([e.state for e in replayed if e is not None])
+    np.testing.assert_array_equal(states, batch.state)
+    with pytest.raises(UnknownMethodError, match="unknown stage 'smoother'"):
+        stage_inputs(sim.measurements, context, "smoother")

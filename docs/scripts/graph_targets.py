@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-import sdftrack.estimate.graph as graph_module
 from sdftrack.doppler import doppler_gradients
 from sdftrack.estimate.graph import GraphFusion
-from sdftrack.estimate.pipeline import run_methods
+from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.evaluate.runner import tracking_context
@@ -41,31 +40,9 @@ OUTLIER_SHARE = 0.05
 OUTLIER_SIGMA_HZ = 20.0
 
 
-class _Recorder:
-    """Stands in for GraphFusion in the pipeline and keeps what it is given each epoch."""
-
-    inputs: list = []  # noqa: RUF012 (one recording at a time)
-
-    def __init__(self, context) -> None:
-        _Recorder.inputs = []
-
-    def step(self, epoch):
-        _Recorder.inputs.append(epoch)
-        return {}
-
-    def finish(self):
-        return {}
-
-
 def record_graph_inputs(simulation, context) -> list:
     """The EpochInputs the pipeline hands the graph stage (sensing and upstream estimates included)."""
-    original = graph_module.GraphFusion
-    graph_module.GraphFusion = _Recorder
-    try:
-        run_methods(simulation.measurements, context, ["graph"])
-    finally:
-        graph_module.GraphFusion = original
-    return list(_Recorder.inputs)
+    return stage_inputs(simulation.measurements, context, "graph")
 
 
 def offset_scenario(scenario):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,12 +102,17 @@ class Pipeline:
         Carrier, emitter altitude and estimator settings.
     methods : sequence of str
         Validated method names (see :func:`validate_methods`).
+    estimators : mapping of stage name to Estimator, optional
+        Estimators to use instead of building those stages (see :func:`stage_inputs`).
     """
 
-    def __init__(self, context: TrackingContext, methods: Sequence[str]) -> None:
+    def __init__(
+        self, context: TrackingContext, methods: Sequence[str], estimators: Mapping[str, Estimator] | None = None
+    ) -> None:
         self.context = context
         self.methods = validate_methods(methods)
-        self._stages = [(stage, stage.build(context)) for stage in _stages_for(self.methods)]
+        given = dict(estimators or {})
+        self._stages = [(stage, given.get(stage.name) or stage.build(context)) for stage in _stages_for(self.methods)]
         self._sensor = PowerSensor(context.spec.sensing)
         self._reference_xy: NDArray[np.float64] | None = None
         self._noise = context.spec.noise
@@ -182,3 +187,39 @@ def run_methods(measurements: MeasurementSet, context: TrackingContext, methods:
     processed = MeasurementSet.concatenate(row_parts) if row_parts else measurements
     sensed = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
     return TrackingResult(tracks, processed, sensed)
+
+
+class _InputRecorder:
+    """Stands in for one stage and keeps what the pipeline hands it each epoch."""
+
+    def __init__(self) -> None:
+        self.inputs: list[EpochInput] = []
+
+    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        self.inputs.append(epoch)
+        return {}
+
+    def finish(self) -> dict[str, Track]:
+        return {}
+
+
+def stage_inputs(measurements: MeasurementSet, context: TrackingContext, stage: str) -> list[EpochInput]:
+    """What the pipeline hands one stage at every epoch, without running that stage.
+
+    The epochs carry the DFSs, the sensed states, the sigmas and every upstream
+    estimate, as :func:`run_methods` would give them: a stage can then be timed
+    alone, or variants of it run on the same inputs.
+
+    Parameters
+    ----------
+    stage : str
+        A stage name (``windowed``, ``ekf``, ``arithmetic``, ``weighted``,
+        ``arithmetic_ekf``, ``weighted_ekf``, ``graph``).
+    """
+    if stage not in {s.name for s in STAGES}:
+        raise UnknownMethodError(f"unknown stage {stage!r}: expected one of {', '.join(s.name for s in STAGES)}")
+    recorder = _InputRecorder()
+    pipeline = Pipeline(context, [stage], estimators={stage: recorder})
+    for time_s, rows in measurements.epochs():
+        pipeline.step(time_s, rows)
+    return recorder.inputs

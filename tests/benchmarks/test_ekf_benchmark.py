@@ -20,7 +20,6 @@ import time
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -34,11 +33,10 @@ from stonesoup.types.hypothesis import SingleHypothesis
 from stonesoup.types.state import GaussianState
 from stonesoup.updater.kalman import ExtendedKalmanUpdater
 
-import sdftrack.estimate.ekf as ekf_module
 from sdftrack.doppler import planar_doppler_hz, planar_doppler_jacobian
 from sdftrack.estimate.base import EpochInput
 from sdftrack.estimate.ekf import DopplerEkf, EkfBank, FilterConfig
-from sdftrack.estimate.pipeline import run_methods
+from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import simulate
@@ -249,35 +247,13 @@ def test_ekf_bank_one_epoch_of_five_uavs(benchmark, paper_run):
     assert sorted(estimates) == [f"ekf:U{i}" for i in range(1, 6)]
 
 
-class _Recorder:
-    """Stands in for EkfBank in the pipeline and keeps the epochs it is given."""
-
-    inputs: ClassVar[list] = []
-
-    def __init__(self, context) -> None:
-        _Recorder.inputs = []
-
-    def step(self, epoch):
-        _Recorder.inputs.append(epoch)
-        return {}
-
-    def finish(self):
-        return {}
-
-
 @pytest.fixture(scope="module")
 def paper_epochs():
     """A whole paper.yaml run (400 epochs, 5 UAVs) as the bank sees it: DFSs, sensing, windowed estimates."""
     scenario = load_scenario(PAPER)
     context = tracking_context(scenario)
     simulation = simulate(scenario, 0)
-    original = ekf_module.EkfBank
-    ekf_module.EkfBank = _Recorder
-    try:
-        run_methods(simulation.measurements, context, ["ekf"])
-    finally:
-        ekf_module.EkfBank = original
-    return context, list(_Recorder.inputs)
+    return context, stage_inputs(simulation.measurements, context, "ekf")
 
 
 def test_ekf_bank_over_a_paper_run(benchmark, paper_epochs):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import ClassVar
 
 import gtsam
 import numpy as np
@@ -20,7 +19,7 @@ import pytest
 
 import sdftrack.estimate.graph as graph_module
 from sdftrack.estimate.graph import GraphFusion, doppler_factor, doppler_noise_model, state_key
-from sdftrack.estimate.pipeline import run_methods
+from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import simulate
@@ -30,34 +29,12 @@ pytestmark = pytest.mark.benchmark
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
 
 
-class _Recorder:
-    """Stands in for GraphFusion in the pipeline and keeps what it is given."""
-
-    inputs: ClassVar[list] = []
-
-    def __init__(self, context) -> None:
-        _Recorder.inputs = []
-
-    def step(self, epoch):
-        _Recorder.inputs.append(epoch)
-        return {}
-
-    def finish(self):
-        return {}
-
-
 @pytest.fixture(scope="module")
 def paper_epochs():
     scenario = load_scenario(PAPER)
     context = tracking_context(scenario)
     simulation = simulate(scenario, 0)
-    original = graph_module.GraphFusion
-    graph_module.GraphFusion = _Recorder
-    try:
-        run_methods(simulation.measurements, context, ["graph"])
-    finally:
-        graph_module.GraphFusion = original
-    return context, list(_Recorder.inputs)
+    return context, stage_inputs(simulation.measurements, context, "graph")
 
 
 def cpu_timed(function, cpu_s: list[float]):
