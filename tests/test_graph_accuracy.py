@@ -15,59 +15,43 @@ About 50-55 s CPU on the shared 2-core machine.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sdftrack.estimate.graph import GraphFusion
-from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.evaluate.runner import tracking_context
-from sdftrack.scenario.load import load_scenario, scenario_from_dict
+from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import simulate
 from sdftrack.types import Track
 
 pytestmark = pytest.mark.accuracy
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
 RUNS = (0, 1, 2, 3)
-#: Gross outliers of the robustness target: share of all DFSs and their std [-, Hz].
-OUTLIER_SHARE = 0.05
-OUTLIER_SIGMA_HZ = 20.0
 
 
-def _graph_inputs(simulation, context) -> list:
-    return stage_inputs(simulation.measurements, context, "graph")
+def _load_targets_script():
+    # The variants (outliers, Gaussian loss, unknown offset) are those docs/scripts/graph_targets.py
+    # measures for docs/graph.md: one definition, so the tests and the documented numbers agree.
+    spec = importlib.util.spec_from_file_location("graph_targets", ROOT / "docs" / "scripts" / "graph_targets.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
 
 
-def _with_outliers(inputs: list, run: int) -> list:
-    """An extra N(0, 20^2) Hz error on 5 % of all DFSs, LOS rows too (the upstream estimates stay clean)."""
-    rng = np.random.default_rng([8, run])
-    out = []
-    for epoch in inputs:
-        rows = epoch.measurements
-        hit = rng.random(len(rows)) < OUTLIER_SHARE
-        extra = np.where(hit, OUTLIER_SIGMA_HZ * rng.standard_normal(len(rows)), 0.0)
-        out.append(
-            dataclasses.replace(epoch, measurements=dataclasses.replace(rows, doppler_hz=rows.doppler_hz + extra))
-        )
-    return out
-
-
-def _gaussian(context):
-    graph = context.spec.graph.model_copy(update={"robust_loss": "none"})
-    return dataclasses.replace(context, spec=context.spec.model_copy(update={"graph": graph}))
+targets = _load_targets_script()
 
 
 def _graph(context, inputs, smoother: bool = False) -> dict[str, Track]:
-    fusion = GraphFusion(context)
-    online = [out["graph"] for out in map(fusion.step, inputs) if "graph" in out]
-    tracks = {"graph": Track.from_estimates("graph", online)}
-    if smoother:
-        tracks.update(fusion.finish())
-    return tracks
+    online, smoothed = targets.run_graph(context, inputs, smoother=smoother)
+    return {"graph": online, **({"smoother": smoothed} if smoother else {})}
 
 
 @dataclasses.dataclass
@@ -111,7 +95,7 @@ def _score(scenario, variants: bool) -> Runs:
     for run in RUNS:
         simulation = simulate(scenario, run)
         truth = simulation.truth
-        inputs = _graph_inputs(simulation, context)
+        inputs = targets.record_graph_inputs(simulation, context)
         bounds.append(
             pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
         )
@@ -119,10 +103,11 @@ def _score(scenario, variants: bool) -> Runs:
         if variants:
             weighted = [e.upstream["weighted"] for e in inputs if "weighted" in e.upstream]
             tracks["weighted"] = Track.from_estimates("weighted", weighted)
-            dirty = _with_outliers(inputs, run)
+            dirty = targets.with_outliers(inputs, run)
             tracks["graph+outliers"] = _graph(context, dirty)["graph"]
-            tracks["gaussian"] = _graph(_gaussian(context), inputs)["graph"]
-            tracks["gaussian+outliers"] = _graph(_gaussian(context), dirty)["graph"]
+            gaussian = targets.with_graph(context, robust_loss="none")
+            tracks["gaussian"] = _graph(gaussian, inputs)["graph"]
+            tracks["gaussian+outliers"] = _graph(gaussian, dirty)["graph"]
         for name, track in tracks.items():
             errors.setdefault(name, []).append(errors_on_grid(track, truth))
             inside.setdefault(name, []).append(inside_two_sigma_on_grid(track, truth))
@@ -152,11 +137,7 @@ def los() -> Runs:
 @pytest.fixture(scope="module")
 def offset() -> Runs:
     """paper.yaml with a 450 Hz transmitter offset drifting as a 0.01 Hz/sqrt(s) walk; the trackers know neither."""
-    data = load_scenario(SCENARIOS / "paper.yaml").model_dump(mode="json")
-    data["emitter"]["carrier_offset"] = {"offset_hz": 450.0, "random_walk_hz_per_sqrt_s": 0.01}
-    data["estimation"]["carrier_offset_sigma_hz"] = 1000.0
-    data["estimation"]["carrier_offset_walk_hz_per_sqrt_s"] = 0.02
-    return _score(scenario_from_dict(data), variants=False)
+    return _score(targets.offset_scenario(load_scenario(SCENARIOS / "paper.yaml")), variants=False)
 
 
 # --- accuracy against the weighted mean and the PCRLB ------------------------------------------------
