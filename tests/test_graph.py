@@ -22,10 +22,14 @@ from sdftrack.estimate.graph import (
     doppler_factor,
     doppler_noise_model,
     levenberg_marquardt,
+    manoeuvre_components,
+    manoeuvre_motion_factor,
+    mixture_motion_error,
     motion_factor,
     offset_key,
     robust_loss_and_weight,
     state_key,
+    velocity_jump_covariance,
 )
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
@@ -251,6 +255,72 @@ def test_stationary_motion_ties_position_and_velocity():
     assert factor.error(values) == pytest.approx(0.0)
     values.update(state_key(1), np.array([10.1, 20.0, 0.0, 0.0]))
     assert factor.error(values) > 1e3  # 0.1 m is 100 tie sigmas
+
+
+def test_velocity_jump_covariance_matches_a_monte_carlo_of_jumps():
+    # Independent: a velocity jump dv at a uniform time tau in the step moves the position by dv (dt - tau).
+    rng = np.random.default_rng(11)
+    dt, sigma, n = 2.0, 0.7, 400_000
+    jump = rng.normal(0.0, sigma, (n, 2))
+    position = jump * (dt - rng.uniform(0.0, dt, (n, 1)))
+    sample = np.cov(np.hstack([position, jump]).T)
+    np.testing.assert_allclose(velocity_jump_covariance(dt, sigma), sample, atol=0.01)
+
+
+def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
+    dt, accel, rate, jump = 1.0, 0.1, 0.005, 0.7
+    steady, manoeuvre = manoeuvre_components(dt, accel, rate, jump)
+    # The steady component is the plain CV factor's whitening.
+    plain = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False)
+    values = gtsam.Values()
+    values.insert(state_key(0), np.zeros(4))
+    values.insert(state_key(1), np.zeros(4))
+    np.testing.assert_allclose(plain.linearize(values).jacobian()[0][:, 4:], steady.current_block, atol=1e-12)
+    # The manoeuvre whitening inverts Q + J, and the costs carry log det and the prior probability.
+    covariance = np.linalg.inv(manoeuvre.current_block.T @ manoeuvre.current_block)
+    from sdftrack.estimate.graph import constant_velocity_model
+
+    _, process = constant_velocity_model(dt, accel)
+    np.testing.assert_allclose(covariance, process + velocity_jump_covariance(dt, jump), rtol=1e-9, atol=1e-12)
+    probability = -np.expm1(-rate * dt)
+    expected = 0.5 * np.log(np.linalg.det(covariance) / np.linalg.det(process)) - np.log(
+        probability / (1 - probability)
+    )
+    assert manoeuvre.cost - steady.cost == pytest.approx(expected, rel=1e-9)
+    # Manoeuvre step factor of the online graph = the manoeuvre component.
+    swapped = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False, jump_sigma_mps=jump)
+    np.testing.assert_allclose(swapped.linearize(values).jacobian()[0][:, 4:], manoeuvre.current_block, atol=1e-12)
+
+
+def test_max_mixture_motion_picks_the_likelier_component_with_exact_jacobians():
+    dt, accel, rate, jump = 1.0, 0.1, 0.005, 0.7
+    factor = manoeuvre_motion_factor(state_key(0), state_key(1), dt, accel, rate, jump)
+    steady, manoeuvre = manoeuvre_components(dt, accel, rate, jump)
+    previous = np.array([100.0, 50.0, 1.5, 0.0])
+    for velocity_change, chosen in ((0.05, steady), (1.5, manoeuvre)):
+        current = previous + np.array([dt * previous[2], 0.0, velocity_change, 0.0])
+        values = gtsam.Values()
+        values.insert(state_key(0), previous)
+        values.insert(state_key(1), current)
+        residual = chosen.previous_block @ previous + chosen.current_block @ current
+        # Error = the chosen component's negative log-likelihood above the cheapest constant.
+        assert factor.error(values) == pytest.approx(0.5 * residual @ residual + chosen.cost - steady.cost, rel=1e-9)
+        H = [None, None]
+        mixture_motion_error((steady, manoeuvre), factor, values, H)
+        for i, (key, state) in enumerate(((state_key(0), previous), (state_key(1), current))):
+
+            def error_at(x, key=key, values=values):
+                moved = gtsam.Values(values)
+                moved.update(key, x)
+                return mixture_motion_error((steady, manoeuvre), factor, moved, None)
+
+            numeric = numericalDerivative11(error_at, state, delta=1e-6)
+            np.testing.assert_allclose(H[i], numeric, atol=1e-5)
+    # A step with no change at all costs nothing above the steady constant.
+    values = gtsam.Values()
+    values.insert(state_key(0), previous)
+    values.insert(state_key(1), previous + np.array([dt * 1.5, 0, 0, 0]))
+    assert factor.error(values) == pytest.approx(0.0, abs=1e-12)
 
 
 @pytest.mark.parametrize("loss", ["none", *M_ESTIMATORS])

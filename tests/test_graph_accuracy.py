@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sdftrack.estimate.graph import GraphFusion
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.evaluate.runner import tracking_context
@@ -145,30 +146,43 @@ def offset() -> Runs:
 
 def test_paper_online_is_four_times_better_than_the_weighted_mean(paper):
     ratio = paper.stats("weighted")["rmse"] / paper.stats("graph")["rmse"]
-    assert ratio >= 4.0  # measured 13.7x on runs 0-3 (11.9x over runs 0-9)
+    assert ratio >= 4.0  # measured 15.5x on runs 0-3 (12.4x over runs 0-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="not met: 1.59 on runs 0-3 (1.64 over runs 0-9); the excess is where one LOS UAV is left while the "
-    "emitter starts moving (40-60 s, 300-330 s), see docs/graph.md",
-)
 def test_paper_online_rmse_within_one_and_a_half_pcrlb(paper):
-    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.588 on runs 0-3 (1.637 over runs 0-9)
+    # Met on these runs, NOT over runs 0-9 (1.550, docs/graph.md): the start at 300 s while no UAV is LOS.
+    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.397 on runs 0-3
 
 
-@pytest.mark.xfail(strict=True, reason="not met: 1.32 on runs 0-3 (1.36 over runs 0-9), see docs/graph.md")
+@pytest.mark.xfail(strict=True, reason="not met: 1.16 on runs 0-3 (1.29 over runs 0-9), see docs/graph.md")
 def test_paper_online_mean_error_within_the_mean_pcrlb(paper):
-    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 1.318 on runs 0-3 (1.363 over runs 0-9)
+    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 1.164 on runs 0-3 (1.287 over runs 0-9)
 
 
-@pytest.mark.xfail(strict=True, reason="not met: 0.90 on runs 0-3 (0.82 over runs 0-9), see docs/graph.md")
 def test_paper_smoother_within_seven_tenths_of_the_pcrlb(paper):
-    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.900 (0.821 over runs 0-9)
+    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.631 (0.617 over runs 0-9)
+
+
+def test_stop_and_go_motion_catches_the_start_and_the_stop():
+    # paper.yaml run 0: the emitter starts at 40 s, stops at 240 s and starts again at 300 s (while no UAV is LOS).
+    scenario = load_scenario(SCENARIOS / "paper.yaml")
+    context = tracking_context(scenario)
+    simulation = simulate(scenario, 0)
+    inputs = targets.record_graph_inputs(simulation, context)
+    early = (simulation.truth.time_s >= 40) & (simulation.truth.time_s < 60)
+    rmse = {}
+    for rate in (0.0, scenario.estimation.graph.manoeuvre_rate_per_s):
+        fusion = GraphFusion(targets.with_graph(context, manoeuvre_rate_per_s=rate))
+        online = [out["graph"] for out in map(fusion.step, inputs) if "graph" in out]
+        errors = errors_on_grid(Track.from_estimates("graph", online), simulation.truth)
+        rmse[rate] = np.sqrt(np.nanmean(errors[early] ** 2))
+    tried = np.array(fusion.online.manoeuvre_times_s)
+    assert np.any((tried > 40) & (tried <= 41.5)) and np.any((tried > 240) & (tried <= 241.5))  # both at +0.5 s
+    assert rmse[rate] < 0.6 * rmse[0.0]  # measured 5.28 m against 10.57 m with CV only, 40-60 s
 
 
 def test_los_only_online_within_one_point_two_pcrlb(los):
-    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 1.117 on runs 0-3 (1.117 over runs 0-9)
+    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 1.071 on runs 0-3 (1.069 over runs 0-9)
 
 
 # --- sensing, calibration, robustness, carrier offset --------------------------------------------------
@@ -183,25 +197,24 @@ def test_power_cue_detects_nlos(paper):
 
 
 def test_online_two_sigma_ellipses_are_calibrated(paper, los):
-    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 93.5 % on runs 0-3 (91.9 % over runs 0-9)
-    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 94.0 % on runs 0-3 (94.7 % over runs 0-9)
+    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 96.3 % on runs 0-3 (93.6 % over runs 0-9)
+    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 94.9 % on runs 0-3 (95.8 % over runs 0-9)
 
 
 def test_los_only_smoother_ellipses_are_calibrated(los):
-    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 90.5 % on runs 0-3 (92.1 % over runs 0-9)
+    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 91.8 % on runs 0-3 (93.1 % over runs 0-9)
 
 
-@pytest.mark.xfail(strict=True, reason="not met: 78.8 % on runs 0-3 (79.4 % over runs 0-9), see docs/graph.md")
 def test_paper_smoother_ellipses_are_calibrated(paper):
-    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 78.8 % on runs 0-3 (79.4 % over runs 0-9)
+    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 87.7 % on runs 0-3 (86.4 % over runs 0-9)
 
 
 def test_gross_outliers_barely_move_the_robust_graph(paper, los):
-    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +2.5 % on runs 0-3 (+10.0 % over runs 0-9)
-    assert los.growth("graph", "graph+outliers") < 0.20  # measured +10.0 % on runs 0-3 (+9.7 % over runs 0-9)
+    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +6.0 % on runs 0-3 (+12.2 % over runs 0-9)
+    assert los.growth("graph", "graph+outliers") < 0.20  # measured +14.4 % on runs 0-3 (+13.6 % over runs 0-9)
     # Beside it, the Gaussian-loss graph on the same rows: the outliers are no small matter.
-    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +1952 % (+1264 % over runs 0-9)
-    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +755 % (+841 % over runs 0-9)
+    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +2044 % (+2730 % over runs 0-9)
+    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +811 % (+852 % over runs 0-9)
 
 
 def test_unknown_carrier_offset_is_estimated_at_little_cost(paper, offset):
@@ -209,6 +222,6 @@ def test_unknown_carrier_offset_is_estimated_at_little_cost(paper, offset):
     # Over the epochs both have: the blind start with an unknown offset comes 10 s later (29.5 s).
     common = np.isfinite(unknown) & np.isfinite(known)
     ratio = np.sqrt(np.mean(unknown[common] ** 2) / np.mean(known[common] ** 2))
-    assert ratio <= 1.5  # measured 1.274 on runs 0-3 (1.277 over runs 0-9)
+    assert ratio <= 1.5  # measured 1.479 on runs 0-3 (1.364 over runs 0-9)
     offset_rmse = np.sqrt(np.nanmean(offset.offset_error_hz**2))
     assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.55 Hz on runs 0-3 (0.57 Hz over runs 0-9)

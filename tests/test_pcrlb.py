@@ -12,6 +12,7 @@ from sdftrack.evaluate.pcrlb import (
     measurement_sigma_for_bound,
     pcrlb_for_simulation,
     pcrlb_position_m,
+    true_manoeuvre_epochs,
 )
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.scenario.schema import EstimationSpec
@@ -206,3 +207,27 @@ def test_correlated_bias_states_give_a_larger_bound():
     with_states = pcrlb_position_m(truth, rows, np.where(nlos_row, 3.0, 0.3), context(), nlos_bias=(4.0, 30.0))
     assert np.all(with_states >= plain - 1e-9)
     assert with_states[-1] > 1.05 * plain[-1]
+
+
+def test_bound_given_the_true_manoeuvres_only_loosens_from_the_manoeuvre_on():
+    truth = make_truth(emitter_velocity=(8.0, 0.0))
+    rows = rows_of(truth, ["U1", "U2", "U3"])
+    sigma, spec = np.full(len(rows), 0.5), context(accel_sigma=0.1)
+    plain = pcrlb_position_m(truth, rows, sigma, spec)
+    none = np.zeros(len(truth.time_s), bool)
+    np.testing.assert_array_equal(pcrlb_position_m(truth, rows, sigma, spec, manoeuvres=(none, 0.7)), plain)
+    flagged = none.copy()
+    flagged[20] = True
+    given = pcrlb_position_m(truth, rows, sigma, spec, manoeuvres=(flagged, 0.7))
+    np.testing.assert_array_equal(given[:20], plain[:20])
+    assert given[20] > 1.01 * plain[20]  # 202.6 against 199.3 m
+    assert np.all(given[20:] >= plain[20:] - 1e-12)
+
+
+def test_true_manoeuvres_of_a_stop_and_go_route():
+    truth = make_truth(n_epochs=10, emitter_velocity=(8.0, 0.0))
+    assert not true_manoeuvre_epochs(truth).any()
+    velocity = truth.emitter_velocity_mps.copy()
+    velocity[:4] = 0.0  # waits, then drives off between epochs 3 and 4
+    stop_and_go = Truth(**{**truth.__dict__, "emitter_velocity_mps": velocity})
+    np.testing.assert_array_equal(np.flatnonzero(true_manoeuvre_epochs(stop_and_go)), [4])

@@ -28,7 +28,7 @@ from sdftrack.doppler import doppler_gradients
 from sdftrack.estimate.graph import GraphFusion
 from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
-from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m, true_manoeuvre_epochs
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
 from sdftrack.simulate.run import simulate
@@ -117,6 +117,7 @@ class RunRecord:
 
     bound: np.ndarray
     bound_navigation: np.ndarray
+    bound_manoeuvre: np.ndarray
     errors: dict[str, np.ndarray]
     inside: dict[str, np.ndarray]
     confusion: dict[str, int]
@@ -142,6 +143,11 @@ def measure_run(scenario, run: int, cache: Path | None = None, outliers: bool = 
     truth = simulation.truth
     bound = pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
     bound_navigation = pcrlb_position_m(truth, simulation.measurements, navigation_aware_sigma(simulation), context)
+    # Conditioned on the true manoeuvre steps of the graph's stop-and-go model (a diagnostic).
+    manoeuvres = (true_manoeuvre_epochs(truth), context.spec.graph.manoeuvre_velocity_sigma_mps)
+    bound_manoeuvre = pcrlb_position_m(
+        truth, simulation.measurements, measurement_sigma_for_bound(simulation), context, manoeuvres=manoeuvres
+    )
     errors, inside = {}, {}
     weighted = Track.from_estimates("weighted", [e.upstream["weighted"] for e in inputs if "weighted" in e.upstream])
     errors["weighted"] = errors_on_grid(weighted, truth)
@@ -164,20 +170,20 @@ def measure_run(scenario, run: int, cache: Path | None = None, outliers: bool = 
         offset_error = np.full(len(truth.time_s), np.nan)
         offset_error[index] = online.carrier_offset_hz - truth.carrier_offset_hz[index]
     confusion = confusion_counts(simulation.true_propagation, sensed)
-    return RunRecord(bound, bound_navigation, errors, inside, confusion, offset_error)
+    return RunRecord(bound, bound_navigation, bound_manoeuvre, errors, inside, confusion, offset_error)
 
 
-def ratio_stats(
-    records: list[RunRecord], name: str, over: str | None = None, navigation: bool = False
-) -> dict[str, float]:
+def ratio_stats(records: list[RunRecord], name: str, over: str | None = None, bound: str = "bound") -> dict[str, float]:
     """RMSE, mean error and their ratios to the PCRLB over the epochs ``over`` (default: ``name``) covers.
 
     As ``evaluate``: the bound is the RMS over runs at each epoch, taken over the covered (run, epoch) cells.
-    ``navigation``: against the bound with the navigation errors in the DFS noise (a diagnostic).
+    ``bound``: the :class:`RunRecord` field of the bound: ``bound`` (evaluate's), ``bound_navigation`` (the
+    navigation errors in the DFS noise) or ``bound_manoeuvre`` (conditioned on the true manoeuvres); the
+    last two are diagnostics.
     """
     errors = np.array([r.errors[name] for r in records])
     covered = np.isfinite(np.array([r.errors[over or name] for r in records])) & np.isfinite(errors)
-    runs_bound = np.array([r.bound_navigation if navigation else r.bound for r in records])
+    runs_bound = np.array([getattr(r, bound) for r in records])
     bound = np.broadcast_to(np.sqrt(np.mean(runs_bound**2, axis=0)), errors.shape)
     rmse = float(np.sqrt(np.mean(errors[covered] ** 2)))
     mean = float(np.mean(errors[covered]))
@@ -212,7 +218,9 @@ def table(paper: list[RunRecord], los: list[RunRecord], offset: list[RunRecord])
     w = ratio_stats(paper, "weighted")
     lg, ls = ratio_stats(los, "graph"), ratio_stats(los, "smoother", over="graph")
     recall, false_alarm = nlos_sensing(paper)
-    gn, lgn = ratio_stats(paper, "graph", navigation=True), ratio_stats(los, "graph", navigation=True)
+    gn, lgn = ratio_stats(paper, "graph", bound="bound_navigation"), ratio_stats(los, "graph", bound="bound_navigation")
+    gm = ratio_stats(paper, "graph", bound="bound_manoeuvre")
+    sm = ratio_stats(paper, "smoother", over="graph", bound="bound_manoeuvre")
     o = ratio_stats(offset, "graph")
     offset_rmse = float(np.sqrt(np.nanmean(np.array([r.offset_error for r in offset]) ** 2)))
     # Known against unknown carrier over the epochs both have (the blind start comes 10 s later).
@@ -226,6 +234,8 @@ def table(paper: list[RunRecord], los: list[RunRecord], offset: list[RunRecord])
         ("paper", "online mean error / mean PCRLB", "<= 1.0", f"{g['mean_over_bound']:.3f}"),
         ("paper", "online RMSE / PCRLB with the navigation errors (diagnostic)", "",
          f"{gn['rmse_over_bound']:.3f} (mean {gn['mean_over_bound']:.3f})"),
+        ("paper", "online RMSE / PCRLB given the true manoeuvre steps (diagnostic)", "",
+         f"{gm['rmse_over_bound']:.3f} (mean {gm['mean_over_bound']:.3f}; smoother {sm['rmse_over_bound']:.3f})"),
         ("paper", "smoother RMSE / PCRLB (graph's epochs)", "<= 0.7",
          f"{s['rmse_over_bound']:.3f} ({s['rmse']:.2f} m)"),
         ("paper", "NLOS sensing recall / false alarms", ">= 95 % / <= 2 %",

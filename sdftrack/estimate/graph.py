@@ -46,6 +46,7 @@ _ZERO4 = np.zeros(STATE_DIM)
 _EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
 _ZEROS = {1: np.zeros(1), STATE_DIM: _ZERO4}
 _UNIT_NOISE = {1: gtsam.noiseModel.Unit.Create(1), STATE_DIM: gtsam.noiseModel.Unit.Create(STATE_DIM)}
+_UNIT_NOISE_5 = gtsam.noiseModel.Unit.Create(STATE_DIM + 1)
 
 #: Robust losses by the name used in :class:`~sdftrack.scenario.schema.GraphSpec`.
 M_ESTIMATORS = {
@@ -75,6 +76,11 @@ BLIND_GRID_FACTOR = 4
 NIS_CLIP = 9.0
 #: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
 _NLOS = int(Propagation.NLOS)
+#: Above this NIS the largest bias-free row may be a gross outlier: a manoeuvre is then tried only when the
+#: next epoch alarms too (below it, at once: a false try is dropped an epoch later) [-].
+MANOEUVRE_OUTLIER_NIS = 100.0
+#: A manoeuvre detected after a stretch with no bias-free DFS is looked for this many steps back at most [-].
+MANOEUVRE_SEARCH_STEPS = 15
 #: A UAV silent for longer than this many DFS intervals starts a new NLOS stretch when heard again.
 STRETCH_GAP_INTERVALS = 5.0
 
@@ -278,7 +284,7 @@ def doppler_noise_model(sigma_hz: float, loss: str, threshold: float) -> gtsam.n
 
 
 def motion_factor(
-    previous_key: int, current_key: int, dt_s: float, accel_sigma: float, stationary: bool
+    previous_key: int, current_key: int, dt_s: float, accel_sigma: float, stationary: bool, jump_sigma_mps: float = 0.0
 ) -> gtsam.LinearContainerFactor:
     """Motion factor between consecutive states, residual ``x_k - F x_{k-1}`` whitened by ``Q``.
 
@@ -286,10 +292,15 @@ def motion_factor(
     tight tie (sigma :data:`STATIONARY_TIE_SIGMA`) so positions stay equal and velocities stay at
     their zero prior. The model is linear, so it is a :class:`gtsam.JacobianFactor` (pre-whitened
     by the Cholesky factor of ``Q``) in a :class:`gtsam.LinearContainerFactor` linearised at zero:
-    exact at any values, and no Python call when GTSAM linearises it.
+    exact at any values, and no Python call when GTSAM linearises it. ``jump_sigma_mps > 0`` gives the
+    manoeuvre step of the stop-and-go model: ``Q`` plus :func:`velocity_jump_covariance`.
     """
     # Steps repeat (1 s), so the whitened Jacobians are cached per rounded step.
-    previous_block, current_block = _whitened_motion(round(dt_s, 9), accel_sigma, stationary)
+    if jump_sigma_mps > 0 and not stationary:
+        component = manoeuvre_components(round(dt_s, 9), accel_sigma, 0.5, jump_sigma_mps)[1]
+        previous_block, current_block = component.previous_block, component.current_block
+    else:
+        previous_block, current_block = _whitened_motion(round(dt_s, 9), accel_sigma, stationary)
     linear = gtsam.JacobianFactor(
         previous_key, previous_block, current_key, current_block, _ZERO4, _UNIT_NOISE[STATE_DIM]
     )
@@ -297,6 +308,111 @@ def motion_factor(
     zero.insert(previous_key, _ZERO4)
     zero.insert(current_key, _ZERO4)
     return gtsam.LinearContainerFactor(linear, zero)
+
+
+def velocity_jump_covariance(dt_s: float, jump_sigma_mps: float) -> NDArray[np.float64]:
+    """Covariance that one abrupt velocity change adds to a CV step, for ``[x, y, vx, vy]``.
+
+    A jump ``dv ~ N(0, jump_sigma^2 I)`` at a time uniform in the step moves the position by
+    ``dv (dt - tau)``: ``J = jump_sigma^2 [[dt^2/3 I, dt/2 I], [dt/2 I, I]]``.
+
+    Parameters
+    ----------
+    dt_s : float
+        Time step [s].
+    jump_sigma_mps : float
+        Std of the velocity change per axis [m/s].
+    """
+    eye = np.eye(2)
+    return jump_sigma_mps**2 * np.block([[dt_s**2 / 3 * eye, dt_s / 2 * eye], [dt_s / 2 * eye, eye]])
+
+
+@dataclass(frozen=True)
+class MotionComponent:
+    """One component of a mixture motion factor: whitened Jacobians and its constant cost.
+
+    Attributes
+    ----------
+    previous_block, current_block : ndarray (4, 4)
+        ``-W F`` and ``W``, ``W`` the inverse Cholesky factor of the component's ``Q``.
+    cost : float
+        ``0.5 log det Q - log(prior probability)`` [-]: added to ``0.5 |r|^2`` to compare components.
+    """
+
+    previous_block: NDArray[np.float64]
+    current_block: NDArray[np.float64]
+    cost: float
+
+
+@functools.lru_cache(maxsize=256)
+def manoeuvre_components(
+    dt_s: float, accel_sigma: float, probability_per_s: float, jump_sigma_mps: float
+) -> tuple[MotionComponent, MotionComponent]:
+    """The steady (CV) and the manoeuvre (CV plus a velocity jump) components of one step.
+
+    Parameters
+    ----------
+    dt_s : float
+        Time step [s].
+    accel_sigma : float
+        CV process noise [m/s^1.5].
+    probability_per_s : float
+        Rate of abrupt velocity changes (start, stop, turn) [1/s]; the step's manoeuvre probability is
+        ``1 - exp(-rate dt)``.
+    jump_sigma_mps : float
+        Std of the velocity change per axis [m/s].
+    """
+    transition, process = constant_velocity_model(dt_s, accel_sigma)
+    jump = -np.expm1(-probability_per_s * dt_s)
+    components = []
+    for covariance, probability in (
+        (process, 1.0 - jump),
+        (process + velocity_jump_covariance(dt_s, jump_sigma_mps), jump),
+    ):
+        cholesky = np.linalg.cholesky(covariance)
+        whitening = np.linalg.inv(cholesky)
+        cost = float(np.sum(np.log(np.diag(cholesky))) - np.log(probability))
+        components.append(MotionComponent(-whitening @ transition, whitening, cost))
+    return components[0], components[1]
+
+
+def mixture_motion_error(
+    components: tuple[MotionComponent, ...], this: gtsam.CustomFactor, values: gtsam.Values, H: list | None
+) -> NDArray[np.float64]:
+    """Max-mixture motion error (Olson & Agarwal 2013): the whitened residual of the likeliest component, (5,).
+
+    The component with the smallest ``0.5 |r_i|^2 + cost_i`` at the current states is used; the fifth
+    entry ``sqrt(2 (cost_i - min cost))`` (zero Jacobian) keeps the factor's error equal to that
+    component's negative log-likelihood up to one constant, so the cost is continuous in the
+    optimiser's eyes wherever the choice does not change.
+    """
+    previous = values.atVector(this.keys()[0])
+    current = values.atVector(this.keys()[1])
+    best, best_cost, best_residual = None, np.inf, None
+    for component in components:
+        residual = component.previous_block @ previous + component.current_block @ current
+        cost = 0.5 * float(residual @ residual) + component.cost
+        if cost < best_cost:
+            best, best_cost, best_residual = component, cost, residual
+    floor = min(c.cost for c in components)
+    if H is not None:
+        H[0] = np.vstack([best.previous_block, np.zeros((1, STATE_DIM))])
+        H[1] = np.vstack([best.current_block, np.zeros((1, STATE_DIM))])
+    return np.append(best_residual, np.sqrt(2.0 * (best.cost - floor)))
+
+
+def manoeuvre_motion_factor(
+    previous_key: int,
+    current_key: int,
+    dt_s: float,
+    accel_sigma: float,
+    probability_per_s: float,
+    jump_sigma_mps: float,
+) -> gtsam.CustomFactor:
+    """Stop-and-go motion factor: CV, or CV with an abrupt velocity change, whichever explains the step better."""
+    components = manoeuvre_components(round(dt_s, 9), accel_sigma, probability_per_s, jump_sigma_mps)
+    error_fn = functools.partial(mixture_motion_error, components)
+    return gtsam.CustomFactor(_UNIT_NOISE_5, [previous_key, current_key], error_fn)
 
 
 # --- bookkeeping of epochs and their factors -------------------------------------------
@@ -901,6 +1017,21 @@ class OnlineGraph:
         self._offset_variance = 0.0
         #: Innovation-based variance factor (EWMA of the LOS rows' clipped NIS over about ``lag_s``).
         self.variance_factor = 1.0
+        # Stop-and-go motion: record index -> (iSAM2 index of its motion factor, manoeuvre component?).
+        # Not with an unknown carrier: the tries did not help the unknown-carrier graph (paper.yaml with a
+        # 450 Hz offset, runs 0-3: 1.51x the known-carrier RMSE with them, 1.48x without; docs/graph.md).
+        self._stop_and_go = (
+            self.spec.manoeuvre_rate_per_s > 0 and not context.stationary and not context.estimates_offset
+        )
+        # record index -> (iSAM2 index of its motion factor, manoeuvre component?, step [s]), and its time [s]
+        self._motion_indices: dict[int, tuple[int, bool, float]] = {}
+        self._motion_times: dict[int, float] = {}
+        self._alarm_record: int | None = None
+        self._quiet_record = -1
+        self._alarm_tried = False
+        self._group: list[int] = []
+        #: Times [s] of the epochs whose step into them was tried as a manoeuvre (kept or not).
+        self.manoeuvre_times_s: list[float] = []
 
     # The first update: the buffered records, the priors, and initial values from the fit.
     def initialise(
@@ -1030,13 +1161,23 @@ class OnlineGraph:
                 previous = record.bias_previous.get(key)
                 start = self.smoother.calculateEstimateDouble(previous) if previous is not None else 0.0
                 values.insert(key, start)
-        self._track_innovations(record, values.atVector(state_key(record.index)), dt_s)
-        graph.add(record.motion)
-        entries = [self._add_doppler(graph, record)]
-        stamps = dict.fromkeys(record.stamp_keys, self._stamp(record.time_s))
+        largest_nis = self._track_innovations(record, values.atVector(state_key(record.index)), dt_s)
         remove: list[int] = []
         # Records still well inside the window (older ones are being marginalised).
         live_after_s = record.time_s - self.spec.lag_s + self.context.interval_s
+        switched: list[tuple[int, int, bool]] = []
+        motion = record.motion
+        if self._stop_and_go:
+            switched, manoeuvre = self._manoeuvres(graph, remove, record, largest_nis, live_after_s)
+            if manoeuvre:
+                motion = motion_factor(
+                    state_key(self.last_record.index), state_key(record.index), max(dt_s, 1e-6),
+                    self.context.spec.accel_sigma, False, self.spec.manoeuvre_velocity_sigma_mps,
+                )  # fmt: skip
+        motion_position = graph.size()
+        graph.add(motion)
+        entries = [self._add_doppler(graph, record)]
+        stamps = dict.fromkeys(record.stamp_keys, self._stamp(record.time_s))
         for old in revised:
             if old.time_s > live_after_s and old.index != record.index:
                 self._replace_doppler(graph, entries, remove, old, self._doppler_indices.get(old.index, (0, True))[1])
@@ -1046,12 +1187,103 @@ class OnlineGraph:
             if old.time_s > live_after_s and not self._doppler_indices.get(old.index, (0, True))[1]:
                 self._replace_doppler(graph, entries, remove, old, True)
         self._update(graph, values, stamps, entries, remove, record.time_s)
+        if self._stop_and_go:
+            indices = self.smoother.getISAM2Result().getNewFactorsIndices()
+            self._motion_indices[record.index] = (
+                indices[motion_position],
+                motion is not record.motion,
+                max(dt_s, 1e-6),
+            )
+            self._motion_times[record.index] = record.time_s
+            for index, position, manoeuvre in switched:
+                self._motion_indices[index] = (indices[position], manoeuvre, self._motion_indices[index][2])
+            for index in [i for i in self._motion_indices if i < record.index - self._window_epochs]:
+                del self._motion_indices[index], self._motion_times[index]
         for index in [i for i in self._doppler_indices if i < record.index - self._window_epochs]:
             del self._doppler_indices[index]
         self.last_record = record
         self._refresh(record)
 
-    def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> None:
+    def _manoeuvres(self, graph, remove: list[int], record: EpochRecord, largest_nis: float, live_after_s: float):
+        """Switch motion factors between the steady and the manoeuvre component of the stop-and-go model.
+
+        Max-mixture needs the choice made at the estimate, but iSAM2 linearises a factor where its
+        variables were when last relinearised (metres off), so the choice is made here, at the current
+        estimate, and a factor is swapped (removed and added again) when it changes:
+
+        * *try*: when the largest NIS of the rows without a bias exceeds ``manoeuvre_nis_threshold`` (and,
+          above :data:`MANOEUVRE_OUTLIER_NIS`, again at the next epoch), the step into the first alarm
+          takes the manoeuvre component; after epochs with no such row, every step since the last quiet
+          epoch does (at most :data:`MANOEUVRE_SEARCH_STEPS`), and the next update keeps the likeliest;
+        * *keep or drop*: a manoeuvre step still in the window keeps it while, at the current estimate,
+          ``0.5 |r|^2 + cost`` is lower under the manoeuvre than under the steady component.
+
+        Returns ``(record index, position in graph, manoeuvre?)`` of the factors added.
+        """
+        switched = []
+
+        def swap(index: int, manoeuvre: bool) -> None:
+            factor_index, _, dt_s = self._motion_indices[index]
+            remove.append(factor_index)
+            switched.append((index, graph.size(), manoeuvre))
+            jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
+            graph.add(
+                motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, False, jump)
+            )
+
+        # A group tried together (a detection after epochs with no bias-free row): keep the likeliest step.
+        group, self._group = self._group, []
+        live_group = [i for i in group if i in self._motion_indices and self._motion_times[i] > live_after_s]
+        best = max(live_group, key=self._manoeuvre_advantage, default=None)
+        for index, (_, manoeuvre, _) in list(self._motion_indices.items()):
+            if not manoeuvre or self._motion_times[index] <= live_after_s:
+                continue
+            if (index in live_group and index != best) or self._manoeuvre_advantage(index) <= 0:
+                swap(index, False)
+        alarm = largest_nis > self.spec.manoeuvre_nis_threshold
+        first = (record.index if self._alarm_record is None else self._alarm_record) if alarm else None
+        current = False
+        # A gross outlier looks like a manoeuvre seen by one row for one epoch: only a repeat counts then.
+        needed = 1 if largest_nis <= MANOEUVRE_OUTLIER_NIS else 2
+        if alarm and not self._alarm_tried and record.index - first + 1 >= needed:
+            self._alarm_tried = True
+            # The jump happened after the last epoch whose bias-free rows were quiet: with such rows
+            # all along that is the step into the first alarm; after a blind stretch, any step in it.
+            steps = self._motion_indices
+            onset = [
+                i for i in range(max(self._quiet_record + 1, first - MANOEUVRE_SEARCH_STEPS), first + 1)
+                if i == record.index or (i in steps and not steps[i][1] and self._motion_times[i] > live_after_s)
+            ]  # fmt: skip
+            for index in onset:
+                if index == record.index:
+                    current = True
+                    self.manoeuvre_times_s.append(record.time_s)
+                else:
+                    swap(index, True)
+                    self.manoeuvre_times_s.append(self._motion_times[index])
+            self._group = onset if len(onset) > 1 else []
+        # The first epoch of the current run of alarms, and the last quiet one.
+        self._alarm_record = first
+        self._alarm_tried = self._alarm_tried and alarm
+        if largest_nis > 0 and not alarm:
+            self._quiet_record = record.index
+        return switched, current
+
+    def _manoeuvre_advantage(self, index: int) -> float:
+        """How much lower the manoeuvre component's cost is than the steady one's for the step into record
+        ``index``, at the current estimate (``0.5 |r|^2 + cost`` of each) [-]."""
+        previous = self.smoother.calculateEstimateVector(state_key(index - 1))
+        current = self.smoother.calculateEstimateVector(state_key(index))
+        costs = []
+        for component in manoeuvre_components(
+            round(self._motion_indices[index][2], 9), self.context.spec.accel_sigma,
+            self.spec.manoeuvre_rate_per_s, self.spec.manoeuvre_velocity_sigma_mps,
+        ):  # fmt: skip
+            residual = component.previous_block @ previous + component.current_block @ current
+            costs.append(0.5 * float(residual @ residual) + component.cost)
+        return costs[0] - costs[1]
+
+    def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
         """Update :attr:`variance_factor` from the normalised innovations of the rows without a bias.
 
         ``nis = (z - h(x_pred) - offset)^2 / (H P_pred H^T + sigma^2 + var(offset))`` with
@@ -1061,8 +1293,8 @@ class OnlineGraph:
         """
         rows = record.rows
         plain = ~record.biased
-        if not self.spec.covariance_inflation or self._covariance is None or not plain.any():
-            return
+        if self._covariance is None or not plain.any():
+            return 0.0
         values = gtsam.Values()
         values.insert(state_key(record.index), predicted)
         model, jacobian = rows.evaluate(values, 0)
@@ -1072,9 +1304,12 @@ class OnlineGraph:
         innovation = rows.doppler_hz - model
         if record.offset_key is not None:
             innovation -= self._last_offset
-        nis = np.minimum(innovation**2 / (variance + self._offset_variance), NIS_CLIP)[plain]
+        nis = (innovation**2 / (variance + self._offset_variance))[plain]
         weight = min(1.0, self.context.interval_s / self.spec.lag_s)
-        self.variance_factor = (1 - weight) * self.variance_factor + weight * float(np.mean(nis))
+        if self.spec.covariance_inflation:
+            clipped = np.minimum(nis, NIS_CLIP)
+            self.variance_factor = (1 - weight) * self.variance_factor + weight * float(np.mean(clipped))
+        return float(np.max(nis))
 
     def _refresh(self, record: EpochRecord) -> None:
         self._last_state = self.smoother.calculateEstimateVector(state_key(record.index))
@@ -1291,8 +1526,18 @@ class GraphFusion:
             if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
                 values.update(record.offset_key, estimate.carrier_offset_hz)
         base = gtsam.NonlinearFactorGraph()
-        for record in records:
-            for factor in (record.motion, record.offset_link, *record.bias_factors):
+        stop_and_go = self.spec.manoeuvre_rate_per_s > 0 and not self.context.stationary
+        for previous, record in zip([None, *records[:-1]], records, strict=True):
+            motion = record.motion
+            if stop_and_go and previous is not None:
+                # Max-mixture motion: the batch relinearises every factor at every iteration, so the
+                # choice of component is always made at the current estimate.
+                motion = manoeuvre_motion_factor(
+                    state_key(previous.index), state_key(record.index), max(record.time_s - previous.time_s, 1e-6),
+                    self.context.spec.accel_sigma, self.spec.manoeuvre_rate_per_s,
+                    self.spec.manoeuvre_velocity_sigma_mps,
+                )  # fmt: skip
+            for factor in (motion, record.offset_link, *record.bias_factors):
                 if factor is not None:
                     base.add(factor)
         for factor in self.priors:

@@ -53,6 +53,23 @@ def constant_velocity_model(dt_s: float, accel_sigma: float) -> tuple[NDArray[np
     return transition, process
 
 
+def velocity_jump_covariance(dt_s: float, jump_sigma_mps: float) -> NDArray[np.float64]:
+    """Covariance an abrupt velocity change at a uniform time inside a step adds to ``[x, y, vx, vy]``.
+
+    ``jump_sigma^2 [[dt^2/3 I, dt/2 I], [dt/2 I, I]]`` (the graph's stop-and-go manoeuvre component).
+    """
+    eye = np.eye(2)
+    return jump_sigma_mps**2 * np.block([[dt_s**2 / 3 * eye, dt_s / 2 * eye], [dt_s / 2 * eye, eye]])
+
+
+def true_manoeuvre_epochs(truth: Truth, threshold_mps: float = 0.1) -> NDArray[np.bool_]:
+    """Epochs whose step from the previous one holds an abrupt change of the true velocity (> ``threshold_mps``)."""
+    velocity = np.asarray(truth.emitter_velocity_mps, float)[:, :2]
+    change = np.zeros(len(velocity), bool)
+    change[1:] = np.linalg.norm(np.diff(velocity, axis=0), axis=1) > threshold_mps
+    return change
+
+
 def fisher_information(
     state: NDArray[np.float64],
     uav_position_m: NDArray[np.float64],
@@ -125,6 +142,7 @@ def pcrlb_position_m(
     initial_speed_std_mps: float | None = None,
     accel_sigma: float | None = None,
     nlos_bias: tuple[float, float] | None = None,
+    manoeuvres: tuple[NDArray[np.bool_], float] | None = None,
 ) -> NDArray[np.float64]:
     """PCRLB of the emitter position at every truth epoch [m].
 
@@ -151,6 +169,10 @@ def pcrlb_position_m(
         drawn afresh (std ``bias_sigma_hz``) at the start of every true NLOS stretch, as the error
         model simulates it; give then the white NLOS std in ``measurement_sigma_hz``. Default:
         no bias state (the bias variance belongs in the NLOS sigma).
+    manoeuvres : (ndarray (K,) of bool, float), optional
+        ``(epochs, jump_sigma_mps)``: the bound conditioned on the true manoeuvre sequence of a
+        stop-and-go model (Bessell et al. 2003): the steps into the flagged epochs (e.g.
+        :func:`true_manoeuvre_epochs`) add :func:`velocity_jump_covariance` to ``Q``. Default: CV only.
 
     Returns
     -------
@@ -193,7 +215,8 @@ def pcrlb_position_m(
     fisher = _fisher_by_epoch(truth, uav, sigma, np.flatnonzero(usable), epoch_of_row, context, columns, bias_index, n)
     for k, rows in enumerate(rows_by_epoch):
         if k > 0:
-            information = motion.predict(information, truth.time_s[k] - truth.time_s[k - 1])
+            jump = manoeuvres[1] if manoeuvres is not None and manoeuvres[0][k] and not stationary else 0.0
+            information = motion.predict(information, truth.time_s[k] - truth.time_s[k - 1], jump)
         for u in uav_ids:
             # A new true NLOS stretch: its bias is drawn afresh, independent of everything known.
             state = truth.propagation[u]
@@ -278,13 +301,15 @@ class _Motion:
         self.n, self.n_core, self.stationary, self.accel = n, n_core, stationary, accel
         self.spec, self.with_offset, self.nlos_bias = spec, with_offset, nlos_bias
 
-    def predict(self, information: NDArray[np.float64], dt_s: float) -> NDArray[np.float64]:
+    def predict(
+        self, information: NDArray[np.float64], dt_s: float, jump_sigma_mps: float = 0.0
+    ) -> NDArray[np.float64]:
         n, n_core = self.n, self.n_core
         transition = np.eye(n)
         process = np.zeros((n, n))
         if not self.stationary:
             f, q = constant_velocity_model(dt_s, self.accel)
-            transition[:4, :4], process[:4, :4] = f, q
+            transition[:4, :4], process[:4, :4] = f, q + velocity_jump_covariance(dt_s, jump_sigma_mps)
         if self.with_offset:
             process[n_core - 1, n_core - 1] = self.spec.carrier_offset_walk_hz_per_sqrt_s**2 * dt_s
         if self.nlos_bias is not None:

@@ -308,6 +308,22 @@ class GraphSpec(Strict):
         description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
         "switches to the chosen loss this long after it entered (the first system: once solved under Huber) [s].",
     )
+    # Stop-and-go motion.
+    manoeuvre_rate_per_s: float = Field(
+        0.005,
+        ge=0,
+        description="Rate of abrupt velocity changes of the emitter (starts, stops, turns) in the graph's motion "
+        "model: each step is CV or CV plus a velocity jump, whichever is likelier (max-mixture); 0: CV only [1/s].",
+    )
+    manoeuvre_velocity_sigma_mps: float = Field(
+        0.7, gt=0, description="Std per axis of the velocity change of one manoeuvre [m/s]."
+    )
+    manoeuvre_nis_threshold: float = Field(
+        9.0,
+        gt=0,
+        description="Online: a step takes the manoeuvre component when the largest normalised innovation squared "
+        "of the rows without an NLOS bias exceeds this at two epochs in a row [-].",
+    )
     # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
     nlos_bias_prior_hz: float = Field(
