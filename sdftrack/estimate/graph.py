@@ -376,6 +376,14 @@ def manoeuvre_components(
     return components[0], components[1]
 
 
+def component_costs(
+    components: tuple[MotionComponent, ...], previous: NDArray[np.float64], current: NDArray[np.float64]
+) -> tuple[list[float], list[NDArray[np.float64]]]:
+    """``0.5 |r_i|^2 + cost_i`` of each component for the step ``previous -> current``, and the whitened ``r_i``."""
+    residuals = [c.previous_block @ previous + c.current_block @ current for c in components]
+    return [0.5 * float(r @ r) + c.cost for r, c in zip(residuals, components, strict=True)], residuals
+
+
 def mixture_motion_error(
     components: tuple[MotionComponent, ...], this: gtsam.CustomFactor, values: gtsam.Values, H: list | None
 ) -> NDArray[np.float64]:
@@ -386,14 +394,9 @@ def mixture_motion_error(
     component's negative log-likelihood up to one constant, so the cost is continuous in the
     optimiser's eyes wherever the choice does not change.
     """
-    previous = values.atVector(this.keys()[0])
-    current = values.atVector(this.keys()[1])
-    best, best_cost, best_residual = None, np.inf, None
-    for component in components:
-        residual = component.previous_block @ previous + component.current_block @ current
-        cost = 0.5 * float(residual @ residual) + component.cost
-        if cost < best_cost:
-            best, best_cost, best_residual = component, cost, residual
+    costs, residuals = component_costs(components, values.atVector(this.keys()[0]), values.atVector(this.keys()[1]))
+    choice = int(np.argmin(costs))
+    best, best_residual = components[choice], residuals[choice]
     floor = min(c.cost for c in components)
     if H is not None:
         H[0] = np.vstack([best.previous_block, np.zeros((1, STATE_DIM))])
@@ -1017,7 +1020,6 @@ class OnlineGraph:
         self._offset_variance = 0.0
         #: Innovation-based variance factor (EWMA of the LOS rows' clipped NIS over about ``lag_s``).
         self.variance_factor = 1.0
-        # Stop-and-go motion: record index -> (iSAM2 index of its motion factor, manoeuvre component?).
         # Not with an unknown carrier: the tries did not help the unknown-carrier graph (paper.yaml with a
         # 450 Hz offset, runs 0-3: 1.51x the known-carrier RMSE with them, 1.48x without; docs/graph.md).
         self._stop_and_go = (
@@ -1170,10 +1172,7 @@ class OnlineGraph:
         if self._stop_and_go:
             switched, manoeuvre = self._manoeuvres(graph, remove, record, largest_nis, live_after_s)
             if manoeuvre:
-                motion = motion_factor(
-                    state_key(self.last_record.index), state_key(record.index), max(dt_s, 1e-6),
-                    self.context.spec.accel_sigma, False, self.spec.manoeuvre_velocity_sigma_mps,
-                )  # fmt: skip
+                motion = self._step_factor(record.index, max(dt_s, 1e-6), True)
         motion_position = graph.size()
         graph.add(motion)
         entries = [self._add_doppler(graph, record)]
@@ -1226,10 +1225,7 @@ class OnlineGraph:
             factor_index, _, dt_s = self._motion_indices[index]
             remove.append(factor_index)
             switched.append((index, graph.size(), manoeuvre))
-            jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
-            graph.add(
-                motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, False, jump)
-            )
+            graph.add(self._step_factor(index, dt_s, manoeuvre))
 
         # A group tried together (a detection after epochs with no bias-free row): keep the likeliest step.
         group, self._group = self._group, []
@@ -1269,18 +1265,23 @@ class OnlineGraph:
             self._quiet_record = record.index
         return switched, current
 
+    def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
+        """The linear motion factor of the step into record ``index``: steady or manoeuvre component."""
+        jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
+        return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, False, jump)
+
     def _manoeuvre_advantage(self, index: int) -> float:
         """How much lower the manoeuvre component's cost is than the steady one's for the step into record
         ``index``, at the current estimate (``0.5 |r|^2 + cost`` of each) [-]."""
-        previous = self.smoother.calculateEstimateVector(state_key(index - 1))
-        current = self.smoother.calculateEstimateVector(state_key(index))
-        costs = []
-        for component in manoeuvre_components(
+        components = manoeuvre_components(
             round(self._motion_indices[index][2], 9), self.context.spec.accel_sigma,
             self.spec.manoeuvre_rate_per_s, self.spec.manoeuvre_velocity_sigma_mps,
-        ):  # fmt: skip
-            residual = component.previous_block @ previous + component.current_block @ current
-            costs.append(0.5 * float(residual @ residual) + component.cost)
+        )  # fmt: skip
+        costs, _ = component_costs(
+            components,
+            self.smoother.calculateEstimateVector(state_key(index - 1)),
+            self.smoother.calculateEstimateVector(state_key(index)),
+        )
         return costs[0] - costs[1]
 
     def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
