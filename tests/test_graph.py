@@ -17,6 +17,7 @@ from sdftrack.estimate.graph import (
     DopplerRows,
     FactorBook,
     GraphFusion,
+    MixtureMotion,
     bias_key,
     doppler_error,
     doppler_factor,
@@ -451,6 +452,42 @@ def test_batch_problem_is_the_graph_of_doppler_factors(loss):
         for key in (offset_key(0), bias_key(0), bias_key(1)):
             delta.insert(key, rng.normal(0.0, 2.0, 1))
         assert ours.error(delta) == pytest.approx(theirs.error(delta), rel=1e-10)
+
+
+def test_mixture_motion_arrays_are_the_graph_of_max_mixture_factors():
+    """Same error and linear system as one max-mixture CustomFactor per step, with both components chosen."""
+    rng = np.random.default_rng(9)
+    keys = [state_key(i) for i in range(6)]
+    dts = [1.0, 1.0, 2.0, 1.0, 0.5]
+    values = gtsam.Values()
+    state = np.array([0.0, 0.0, 1.5, 0.0])
+    for i, key in enumerate(keys):
+        values.insert(key, state.copy())
+        # Steady steps with a little noise, and one abrupt start and one stop.
+        jump = {1: [0.0, 1.5], 3: [-1.5, -1.5]}.get(i, [0.0, 0.0])
+        state = state + np.array([dts[min(i, 4)] * state[2], dts[min(i, 4)] * state[3], *jump])
+        state += rng.normal(0.0, 0.02, 4)
+    components = [manoeuvre_components(dt, 0.1, 0.005, 0.7) for dt in dts]
+    mixture = MixtureMotion(keys[:-1], keys[1:], components)
+    graph = gtsam.NonlinearFactorGraph()
+    for previous, current, dt in zip(keys[:-1], keys[1:], dts, strict=True):
+        graph.add(manoeuvre_motion_factor(previous, current, dt, 0.1, 0.005, 0.7))
+    choice, _, _ = mixture._chosen(values)
+    assert set(choice.tolist()) == {0, 1}
+    assert mixture.error(values) == pytest.approx(graph.error(values), rel=1e-12)
+    ours = gtsam.GaussianFactorGraph()
+    mixture.add_linear(ours, values)
+    theirs = graph.linearize(values)
+    zero = gtsam.VectorValues()
+    for key in keys:
+        zero.insert(key, np.zeros(4))
+    # The same quadratic up to the factors' constant rows (cost above the cheapest component, zero Jacobian).
+    for _ in range(3):
+        delta = gtsam.VectorValues()
+        for key in keys:
+            delta.insert(key, rng.normal(0.0, 1.0, 4))
+        change = ours.error(delta) - ours.error(zero)
+        assert change == pytest.approx(theirs.error(delta) - theirs.error(zero), rel=1e-10)
 
 
 def test_levenberg_marquardt_agrees_with_gtsam():

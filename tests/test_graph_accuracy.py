@@ -35,6 +35,9 @@ pytestmark = pytest.mark.accuracy
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 RUNS = (0, 1, 2, 3)
+#: The carrier-offset target compares two graphs' RMSEs; on four runs the ratio scatters by several
+#: per cent about the ten-run value (1.511 on runs 0-3, 1.465 on runs 0-9), so it takes ten.
+OFFSET_RUNS = tuple(range(10))
 
 
 def _load_targets_script():
@@ -88,12 +91,12 @@ class Runs:
         return self.stats(dirty)["rmse"] / self.stats(clean)["rmse"] - 1
 
 
-def _score(scenario, variants: bool) -> Runs:
+def _score(scenario, variants: bool, runs=RUNS) -> Runs:
     """Every run: the default graph and smoother; with ``variants`` also outliers and the Gaussian loss."""
     context = tracking_context(scenario)
     bounds, errors, inside, offsets = [], {}, {}, []
     confusion = dict.fromkeys(("nlos_sensed_nlos", "nlos_sensed_los", "los_sensed_nlos", "los_sensed_los"), 0)
-    for run in RUNS:
+    for run in runs:
         simulation = simulate(scenario, run)
         truth = simulation.truth
         inputs = targets.record_graph_inputs(simulation, context)
@@ -138,7 +141,13 @@ def los() -> Runs:
 @pytest.fixture(scope="module")
 def offset() -> Runs:
     """paper.yaml with a 450 Hz transmitter offset drifting as a 0.01 Hz/sqrt(s) walk; the trackers know neither."""
-    return _score(targets.offset_scenario(load_scenario(SCENARIOS / "paper.yaml")), variants=False)
+    return _score(targets.offset_scenario(load_scenario(SCENARIOS / "paper.yaml")), variants=False, runs=OFFSET_RUNS)
+
+
+@pytest.fixture(scope="module")
+def paper_known_carrier() -> Runs:
+    """paper.yaml on the runs of :func:`offset`, the default graph only."""
+    return _score(load_scenario(SCENARIOS / "paper.yaml"), variants=False, runs=OFFSET_RUNS)
 
 
 # --- accuracy against the weighted mean and the PCRLB ------------------------------------------------
@@ -146,21 +155,20 @@ def offset() -> Runs:
 
 def test_paper_online_is_four_times_better_than_the_weighted_mean(paper):
     ratio = paper.stats("weighted")["rmse"] / paper.stats("graph")["rmse"]
-    assert ratio >= 4.0  # measured 15.5x on runs 0-3 (12.4x over runs 0-9)
+    assert ratio >= 4.0  # measured 15.7x on runs 0-3 (13.2x over runs 0-9)
 
 
 def test_paper_online_rmse_within_one_and_a_half_pcrlb(paper):
-    # Met on these runs, NOT over runs 0-9 (1.550, docs/graph.md): the start at 300 s while no UAV is LOS.
-    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.397 on runs 0-3
+    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.384 on runs 0-3 (1.456 over runs 0-9)
 
 
-@pytest.mark.xfail(strict=True, reason="not met: 1.16 on runs 0-3 (1.29 over runs 0-9), see docs/graph.md")
+@pytest.mark.xfail(strict=True, reason="not met: 1.17 on runs 0-3 (1.20 over runs 0-9), see docs/graph.md")
 def test_paper_online_mean_error_within_the_mean_pcrlb(paper):
-    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 1.164 on runs 0-3 (1.287 over runs 0-9)
+    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 1.166 on runs 0-3 (1.204 over runs 0-9)
 
 
 def test_paper_smoother_within_seven_tenths_of_the_pcrlb(paper):
-    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.631 (0.617 over runs 0-9)
+    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.638 (0.608 over runs 0-9)
 
 
 def test_stop_and_go_motion_catches_the_start_and_the_stop():
@@ -178,11 +186,12 @@ def test_stop_and_go_motion_catches_the_start_and_the_stop():
         rmse[rate] = np.sqrt(np.nanmean(errors[early] ** 2))
     tried = np.array(fusion.online.manoeuvre_times_s)
     assert np.any((tried > 40) & (tried <= 41.5)) and np.any((tried > 240) & (tried <= 241.5))  # both at +0.5 s
+    assert np.any(np.isclose(tried, 300.5))  # in the group tried when U2 turns LOS after the blind 300-310 s
     assert rmse[rate] < 0.6 * rmse[0.0]  # measured 5.28 m against 10.57 m with CV only, 40-60 s
 
 
 def test_los_only_online_within_one_point_two_pcrlb(los):
-    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 1.071 on runs 0-3 (1.069 over runs 0-9)
+    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 1.064 on runs 0-3 (1.065 over runs 0-9)
 
 
 # --- sensing, calibration, robustness, carrier offset --------------------------------------------------
@@ -197,31 +206,31 @@ def test_power_cue_detects_nlos(paper):
 
 
 def test_online_two_sigma_ellipses_are_calibrated(paper, los):
-    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 96.3 % on runs 0-3 (93.6 % over runs 0-9)
-    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 94.9 % on runs 0-3 (95.8 % over runs 0-9)
+    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 95.3 % on runs 0-3 (93.1 % over runs 0-9)
+    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 95.9 % on runs 0-3 (96.5 % over runs 0-9)
 
 
 def test_los_only_smoother_ellipses_are_calibrated(los):
-    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 91.8 % on runs 0-3 (93.1 % over runs 0-9)
+    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 90.9 % on runs 0-3 (92.6 % over runs 0-9)
 
 
 def test_paper_smoother_ellipses_are_calibrated(paper):
-    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 87.7 % on runs 0-3 (86.4 % over runs 0-9)
+    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 87.2 % on runs 0-3 (86.5 % over runs 0-9)
 
 
 def test_gross_outliers_barely_move_the_robust_graph(paper, los):
-    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +6.0 % on runs 0-3 (+12.2 % over runs 0-9)
-    assert los.growth("graph", "graph+outliers") < 0.20  # measured +14.4 % on runs 0-3 (+13.6 % over runs 0-9)
+    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +4.5 % on runs 0-3 (+16.2 % over runs 0-9)
+    assert los.growth("graph", "graph+outliers") < 0.20  # measured +15.9 % on runs 0-3 (+14.1 % over runs 0-9)
     # Beside it, the Gaussian-loss graph on the same rows: the outliers are no small matter.
-    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +2044 % (+2730 % over runs 0-9)
-    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +811 % (+852 % over runs 0-9)
+    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +2020 % (+2857 % over runs 0-9)
+    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +811 % (+860 % over runs 0-9)
 
 
-def test_unknown_carrier_offset_is_estimated_at_little_cost(paper, offset):
-    unknown, known = offset.errors["graph"], paper.errors["graph"]
+def test_unknown_carrier_offset_is_estimated_at_little_cost(paper_known_carrier, offset):
+    unknown, known = offset.errors["graph"], paper_known_carrier.errors["graph"]
     # Over the epochs both have: the blind start with an unknown offset comes 10 s later (29.5 s).
     common = np.isfinite(unknown) & np.isfinite(known)
     ratio = np.sqrt(np.mean(unknown[common] ** 2) / np.mean(known[common] ** 2))
-    assert ratio <= 1.5  # measured 1.479 on runs 0-3 (1.364 over runs 0-9)
+    assert ratio <= 1.5  # measured 1.465 on runs 0-9
     offset_rmse = np.sqrt(np.nanmean(offset.offset_error_hz**2))
-    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.55 Hz on runs 0-3 (0.57 Hz over runs 0-9)
+    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.57 Hz over runs 0-9

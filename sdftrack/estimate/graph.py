@@ -76,9 +76,15 @@ BLIND_GRID_FACTOR = 4
 NIS_CLIP = 9.0
 #: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
 _NLOS = int(Propagation.NLOS)
-#: Above this NIS the largest bias-free row may be a gross outlier: a manoeuvre is then tried only when the
-#: next epoch alarms too (below it, at once: a false try is dropped an epoch later) [-].
-MANOEUVRE_OUTLIER_NIS = 100.0
+#: Above this scaled NIS the largest bias-free row may be a gross outlier: a manoeuvre is then tried only
+#: when the next epoch alarms too (below it, at once) [-].
+MANOEUVRE_OUTLIER_NIS = 25.0
+#: A tried step keeps the manoeuvre component at least this long before the estimate decides [s].
+MANOEUVRE_PROBATION_S = 3.0
+#: Epochs without a bias-free DFS after which the steps of the stretch are tried as a manoeuvre [-].
+MANOEUVRE_BLIND_EPOCHS = 3
+#: Time constant of each UAV's running NIS level that scales its NIS for the manoeuvre alarm [s].
+NIS_LEVEL_S = 10.0
 #: A manoeuvre detected after a stretch with no bias-free DFS is looked for this many steps back at most [-].
 MANOEUVRE_SEARCH_STEPS = 15
 #: A UAV silent for longer than this many DFS intervals starts a new NLOS stretch when heard again.
@@ -460,6 +466,60 @@ def robust_loss_and_weight(
     raise ValueError(f"unknown robust loss {loss!r}")
 
 
+class MixtureMotion:
+    """Max-mixture motion factors of many steps as arrays (the batch smoother's stop-and-go model).
+
+    Error and linearisation equal those of one :func:`manoeuvre_motion_factor` per step (tests/test_graph.py),
+    without a Python callback per step.
+
+    Parameters
+    ----------
+    previous_keys, current_keys : sequence of int
+        State keys of each step's ends.
+    components : sequence of tuple of MotionComponent
+        Each step's components (:func:`manoeuvre_components`).
+    """
+
+    def __init__(self, previous_keys, current_keys, components) -> None:
+        self.previous_keys = [int(k) for k in previous_keys]
+        self.current_keys = [int(k) for k in current_keys]
+        self.previous_blocks = np.array([[c.previous_block for c in pair] for pair in components])  # (S, C, 4, 4)
+        self.current_blocks = np.array([[c.current_block for c in pair] for pair in components])
+        self.costs = np.array([[c.cost for c in pair] for pair in components])  # (S, C)
+
+    def _chosen(self, values: gtsam.Values) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """Chosen component per step, its whitened residual (S, 4) and its cost above the cheapest constant (S,)."""
+        previous = np.array([values.atVector(k) for k in self.previous_keys])
+        current = np.array([values.atVector(k) for k in self.current_keys])
+        residuals = np.einsum("scij,sj->sci", self.previous_blocks, previous)
+        residuals += np.einsum("scij,sj->sci", self.current_blocks, current)
+        choice = np.argmin(0.5 * np.sum(residuals**2, axis=-1) + self.costs, axis=1)
+        steps = np.arange(len(choice))
+        extra = self.costs[steps, choice] - self.costs.min(axis=1)
+        return choice, residuals[steps, choice], extra
+
+    def error(self, values: gtsam.Values) -> float:
+        """Sum over the steps of ``0.5 |r|^2 + cost - min cost`` of the chosen component [-]."""
+        if not self.previous_keys:
+            return 0.0
+        _, residuals, extra = self._chosen(values)
+        return float(0.5 * np.sum(residuals**2) + np.sum(extra))
+
+    def add_linear(self, linear: gtsam.GaussianFactorGraph, values: gtsam.Values) -> None:
+        """Append each step's linearisation (the chosen component's whitened Jacobians) to ``linear``."""
+        if not self.previous_keys:
+            return
+        choice, residuals, _ = self._chosen(values)
+        for step, component in enumerate(choice):
+            linear.add(
+                gtsam.JacobianFactor(
+                    self.previous_keys[step], self.previous_blocks[step, component],
+                    self.current_keys[step], self.current_blocks[step, component],
+                    -residuals[step], _UNIT_NOISE[STATE_DIM],
+                )
+            )  # fmt: skip
+
+
 class BatchProblem:
     """The batch smoother's problem: the factors of ``base`` plus every DFS of a record, the DFSs in numpy.
 
@@ -482,10 +542,15 @@ class BatchProblem:
         Robust loss (``none`` or a key of :data:`M_ESTIMATORS`).
     threshold : float
         Its threshold [sigmas].
+    motion : MixtureMotion, optional
+        Stop-and-go motion factors kept as arrays (then not in ``base``).
     """
 
-    def __init__(self, base, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> None:
+    def __init__(
+        self, base, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float, motion=None
+    ) -> None:
         self.base, self.rows, self.loss, self.threshold = base, rows, loss, threshold
+        self.motion = motion
         self.sigma_hz = np.asarray(sigma_hz, float)
         self.extra_keys = sorted({k for keys in additive_keys for k in keys})
         slot = {k: i for i, k in enumerate(self.extra_keys)}
@@ -516,7 +581,8 @@ class BatchProblem:
         """Total cost: the base graph's error plus ``sum rho(u)`` of the DFSs [-]."""
         whitened, _ = self._whitened(values)
         rho, _ = robust_loss_and_weight(np.abs(whitened), self.loss, self.threshold)
-        return self.base.error(values) + float(np.sum(rho))
+        motion = self.motion.error(values) if self.motion is not None else 0.0
+        return self.base.error(values) + motion + float(np.sum(rho))
 
     def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
         """The linearised system at ``values``: rows whitened by sigma and scaled by the root of the robust weight."""
@@ -527,6 +593,8 @@ class BatchProblem:
         state_block = jacobian[self.order] * scale
         rhs = -root * whitened[self.order]
         linear = self.base.linearize(values)
+        if self.motion is not None:
+            self.motion.add_linear(linear, values)
         for keys, rows in self.groups:
             blocks: list = [keys[0], state_block[rows]]
             for key in keys[1:]:
@@ -1020,17 +1088,15 @@ class OnlineGraph:
         self._offset_variance = 0.0
         #: Innovation-based variance factor (EWMA of the LOS rows' clipped NIS over about ``lag_s``).
         self.variance_factor = 1.0
-        # Not with an unknown carrier: the tries did not help the unknown-carrier graph (paper.yaml with a
-        # 450 Hz offset, runs 0-3: 1.51x the known-carrier RMSE with them, 1.48x without; docs/graph.md).
-        self._stop_and_go = (
-            self.spec.manoeuvre_rate_per_s > 0 and not context.stationary and not context.estimates_offset
-        )
+        self._stop_and_go = self.spec.manoeuvre_rate_per_s > 0 and not context.stationary
         # record index -> (iSAM2 index of its motion factor, manoeuvre component?, step [s]), and its time [s]
         self._motion_indices: dict[int, tuple[int, bool, float]] = {}
         self._motion_times: dict[int, float] = {}
         self._alarm_record: int | None = None
         self._quiet_record = -1
         self._alarm_tried = False
+        self._blind_epochs = 0
+        self._nis_level: dict[str, float] = {}
         self._group: list[int] = []
         #: Times [s] of the epochs whose step into them was tried as a manoeuvre (kept or not).
         self.manoeuvre_times_s: list[float] = []
@@ -1210,14 +1276,18 @@ class OnlineGraph:
         variables were when last relinearised (metres off), so the choice is made here, at the current
         estimate, and a factor is swapped (removed and added again) when it changes:
 
-        * *try*: when the largest NIS of the rows without a bias exceeds ``manoeuvre_nis_threshold`` (and,
-          above :data:`MANOEUVRE_OUTLIER_NIS`, again at the next epoch), the step into the first alarm
-          takes the manoeuvre component; after epochs with no such row, every step since the last quiet
-          epoch does (at most :data:`MANOEUVRE_SEARCH_STEPS`), and the next update keeps the likeliest;
-        * *keep or drop*: a manoeuvre step still in the window keeps it while, at the current estimate,
-          ``0.5 |r|^2 + cost`` is lower under the manoeuvre than under the steady component.
+        * *try*: when the largest scaled NIS of the rows without a bias (:meth:`_track_innovations`)
+          exceeds ``manoeuvre_nis_threshold`` (and, above :data:`MANOEUVRE_OUTLIER_NIS`, again at the
+          next epoch), the step into the first alarm takes the manoeuvre component. At the first
+          bias-free rows after :data:`MANOEUVRE_BLIND_EPOCHS` without any, a jump inside the blind
+          stretch would have gone unseen: its steps (and the one into the last quiet epoch) are tried
+          as a group whatever the NIS, at most :data:`MANOEUVRE_SEARCH_STEPS`;
+        * *keep or drop*: once a tried step is :data:`MANOEUVRE_PROBATION_S` old, it keeps the
+          manoeuvre component while max-mixture prefers it at the current estimate (``0.5 |r|^2 + cost``
+          lower); of a group, only the likeliest step stays a candidate.
 
-        Returns ``(record index, position in graph, manoeuvre?)`` of the factors added.
+        Returns ``(record index, position in graph, manoeuvre?)`` of the factors added, and whether the new
+        epoch's own step takes the manoeuvre component.
         """
         switched = []
 
@@ -1227,27 +1297,39 @@ class OnlineGraph:
             switched.append((index, graph.size(), manoeuvre))
             graph.add(self._step_factor(index, dt_s, manoeuvre))
 
-        # A group tried together (a detection after epochs with no bias-free row): keep the likeliest step.
-        group, self._group = self._group, []
-        live_group = [i for i in group if i in self._motion_indices and self._motion_times[i] > live_after_s]
-        best = max(live_group, key=self._manoeuvre_advantage, default=None)
-        for index, (_, manoeuvre, _) in list(self._motion_indices.items()):
-            if not manoeuvre or self._motion_times[index] <= live_after_s:
+        decide_before_s = record.time_s - MANOEUVRE_PROBATION_S
+        live = {
+            i for i, (_, manoeuvre, _) in self._motion_indices.items()
+            if manoeuvre and live_after_s < self._motion_times[i] <= decide_before_s
+        }  # fmt: skip
+        advantage = {i: self._manoeuvre_advantage(i) for i in live}
+        # A group is decided at once, when its last step has had its probation.
+        group = [i for i in self._group if i in self._motion_indices and self._motion_times[i] > live_after_s]
+        best = None
+        if group and all(i in live for i in group):
+            best, self._group = max(group, key=advantage.get), []
+        for index in live:
+            if index in self._group:
                 continue
-            if (index in live_group and index != best) or self._manoeuvre_advantage(index) <= 0:
+            if (index in group and index != best) or advantage[index] <= 0:
                 swap(index, False)
         alarm = largest_nis > self.spec.manoeuvre_nis_threshold
-        first = (record.index if self._alarm_record is None else self._alarm_record) if alarm else None
+        seen = bool((~record.biased).any())
+        blind_end = seen and self._blind_epochs >= MANOEUVRE_BLIND_EPOCHS
+        self._blind_epochs = 0 if seen else self._blind_epochs + 1
+        first = (record.index if self._alarm_record is None else self._alarm_record) if alarm or blind_end else None
         current = False
         # A gross outlier looks like a manoeuvre seen by one row for one epoch: only a repeat counts then.
-        needed = 1 if largest_nis <= MANOEUVRE_OUTLIER_NIS else 2
-        if alarm and not self._alarm_tried and record.index - first + 1 >= needed:
+        needed = 1 if largest_nis <= MANOEUVRE_OUTLIER_NIS or blind_end else 2
+        if first is not None and not self._alarm_tried and record.index - first + 1 >= needed:
             self._alarm_tried = True
             # The jump happened after the last epoch whose bias-free rows were quiet: with such rows
-            # all along that is the step into the first alarm; after a blind stretch, any step in it.
+            # all along that is the step into the first alarm; after a blind stretch, any step in it or
+            # the step into the quiet epoch (one epoch barely shows a jump).
+            start = self._quiet_record + (0 if blind_end else 1)
             steps = self._motion_indices
             onset = [
-                i for i in range(max(self._quiet_record + 1, first - MANOEUVRE_SEARCH_STEPS), first + 1)
+                i for i in range(max(start, first - MANOEUVRE_SEARCH_STEPS), first + 1)
                 if i == record.index or (i in steps and not steps[i][1] and self._motion_times[i] > live_after_s)
             ]  # fmt: skip
             for index in onset:
@@ -1260,7 +1342,7 @@ class OnlineGraph:
             self._group = onset if len(onset) > 1 else []
         # The first epoch of the current run of alarms, and the last quiet one.
         self._alarm_record = first
-        self._alarm_tried = self._alarm_tried and alarm
+        self._alarm_tried = self._alarm_tried and first is not None
         if largest_nis > 0 and not alarm:
             self._quiet_record = record.index
         return switched, current
@@ -1307,10 +1389,18 @@ class OnlineGraph:
             innovation -= self._last_offset
         nis = (innovation**2 / (variance + self._offset_variance))[plain]
         weight = min(1.0, self.context.interval_s / self.spec.lag_s)
+        clipped = np.minimum(nis, NIS_CLIP)
         if self.spec.covariance_inflation:
-            clipped = np.minimum(nis, NIS_CLIP)
             self.variance_factor = (1 - weight) * self.variance_factor + weight * float(np.mean(clipped))
-        return float(np.max(nis))
+        # Each UAV's NIS against its own recent level, for the manoeuvre alarm: an OLOS UAV sensed LOS
+        # (true std 0.8 Hz against the 0.4 Hz assumed) sits at about 4 and raised most false alarms.
+        scaled = 0.0
+        level_weight = self.context.interval_s / NIS_LEVEL_S
+        for uav, value, bounded in zip(record.uav[plain], nis, clipped, strict=True):
+            level = self._nis_level.get(uav, 1.0)
+            scaled = max(scaled, float(value) / max(level, 1.0))
+            self._nis_level[uav] = (1 - level_weight) * level + level_weight * float(bounded)
+        return scaled
 
     def _refresh(self, record: EpochRecord) -> None:
         self._last_state = self.smoother.calculateEstimateVector(state_key(record.index))
@@ -1528,19 +1618,25 @@ class GraphFusion:
                 values.update(record.offset_key, estimate.carrier_offset_hz)
         base = gtsam.NonlinearFactorGraph()
         stop_and_go = self.spec.manoeuvre_rate_per_s > 0 and not self.context.stationary
+        steps: tuple[list, list, list] = ([], [], [])
         for previous, record in zip([None, *records[:-1]], records, strict=True):
             motion = record.motion
             if stop_and_go and previous is not None:
                 # Max-mixture motion: the batch relinearises every factor at every iteration, so the
                 # choice of component is always made at the current estimate.
-                motion = manoeuvre_motion_factor(
-                    state_key(previous.index), state_key(record.index), max(record.time_s - previous.time_s, 1e-6),
-                    self.context.spec.accel_sigma, self.spec.manoeuvre_rate_per_s,
-                    self.spec.manoeuvre_velocity_sigma_mps,
+                steps[0].append(state_key(previous.index))
+                steps[1].append(state_key(record.index))
+                steps[2].append(
+                    manoeuvre_components(
+                        round(max(record.time_s - previous.time_s, 1e-6), 9), self.context.spec.accel_sigma,
+                        self.spec.manoeuvre_rate_per_s, self.spec.manoeuvre_velocity_sigma_mps,
+                    )
                 )  # fmt: skip
+                motion = None
             for factor in (motion, record.offset_link, *record.bias_factors):
                 if factor is not None:
                     base.add(factor)
+        mixture = MixtureMotion(*steps) if stop_and_go else None
         for factor in self.priors:
             base.add(factor)
         schedule = [(self.spec.robust_loss, self.spec.robust_threshold)]
@@ -1551,7 +1647,7 @@ class GraphFusion:
         sigma = np.concatenate([r.sigma_hz for r in records])
         additive = [extra for r in records for extra in r.additive_keys]
         for loss, threshold in schedule:
-            problem = BatchProblem(base, rows, sigma, additive, loss, threshold)
+            problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)
             values, _ = levenberg_marquardt(problem, values)
         return self._track_from(problem, values, records)
 

@@ -319,7 +319,7 @@ class GraphSpec(Strict):
         0.7, gt=0, description="Std per axis of the velocity change of one manoeuvre [m/s]."
     )
     manoeuvre_nis_threshold: float = Field(
-        9.0,
+        6.0,
         gt=0,
         description="Online: a step takes the manoeuvre component when the largest normalised innovation squared "
         "of the rows without an NLOS bias exceeds this at two epochs in a row [-].",
