@@ -321,8 +321,9 @@ class GraphSpec(Strict):
     manoeuvre_nis_threshold: float = Field(
         6.0,
         gt=0,
-        description="Online: a step takes the manoeuvre component when the largest normalised innovation squared "
-        "of the rows without an NLOS bias exceeds this at two epochs in a row [-].",
+        description="Online: a step is tried as a manoeuvre when the normalised innovation squared of a row "
+        "without an NLOS bias, divided by its UAV's recent level, exceeds this (above 25 only if the next "
+        "epoch alarms too) [-].",
     )
     # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
