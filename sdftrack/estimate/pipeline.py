@@ -12,11 +12,8 @@ from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
 from sdftrack.measure.sensing import PowerSensor
+from sdftrack.methods import UnknownMethodError, method_of, validate_methods
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
-
-
-class UnknownMethodError(ValueError):
-    """A method name that sdftrack does not offer."""
 
 
 def _ekf(context: TrackingContext) -> Estimator:
@@ -56,24 +53,6 @@ STAGES: tuple[Stage, ...] = (
     Stage("graph", _graph, ("windowed", "ekf", "arithmetic", "weighted"), ("graph", "smoother"), ("smoother",)),
 )
 
-#: Every method name a user may ask for, in report order.
-METHODS: tuple[str, ...] = (
-    "windowed", "ekf", "arithmetic", "weighted", "arithmetic_ekf", "weighted_ekf", "graph", "smoother",
-)  # fmt: skip
-
-
-def validate_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
-    """Expand ``all`` and check every name; raise :class:`UnknownMethodError` naming the bad one."""
-    names = [methods] if isinstance(methods, str) else list(methods)
-    if not names or not all(names):
-        raise UnknownMethodError(f"no method given: expected all or one of {', '.join(METHODS)}")
-    if "all" in names:
-        return METHODS
-    for name in names:
-        if name not in METHODS:
-            raise UnknownMethodError(f"unknown method {name!r}: expected one of all, {', '.join(METHODS)}")
-    return tuple(dict.fromkeys(names))
-
 
 def _stages_for(methods: Sequence[str]) -> list[Stage]:
     wanted = {m if m != "smoother" else "graph" for m in methods}
@@ -87,10 +66,6 @@ def _stages_for(methods: Sequence[str]) -> list[Stage]:
                         wanted.add(need)
                         changed = True
     return [stage for stage in STAGES if stage.name in wanted]
-
-
-def _method_of(track_name: str) -> str:
-    return track_name.split(":", 1)[0]
 
 
 class Pipeline:
@@ -131,7 +106,7 @@ class Pipeline:
         windowed = [e.position_m for name, e in upstream.items() if name.startswith("windowed:")]
         if windowed:
             self._reference_xy = np.mean(windowed, axis=0)
-        return {name: e for name, e in upstream.items() if _method_of(name) in self.methods}, sensed
+        return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
 
     def _sense(self, rows: MeasurementSet) -> NDArray[np.int64]:
         ranges = None
@@ -148,7 +123,7 @@ class Pipeline:
         for stage, estimator in self._stages:
             if stage.batch_produces and not set(stage.batch_produces) & set(self.methods):
                 continue
-            out.update({k: v for k, v in estimator.finish().items() if _method_of(k) in self.methods})
+            out.update({k: v for k, v in estimator.finish().items() if method_of(k) in self.methods})
         return out
 
 
