@@ -12,9 +12,11 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
+from sdftrack.scenario.channel_schema import MultipathSpread, Outage
 from sdftrack.scenario.city_schema import CitySpec
 from sdftrack.scenario.guidance_schema import GuidanceSpec
 from sdftrack.scenario.signal_schema import SignalSpec
+from sdftrack.scenario.suite_schema import CHECK_SEED_START, SuiteSpec
 
 XY = Annotated[tuple[float, float], Field(description="(x, y) [m]")]
 PropagationName = Literal["LOS", "OLOS", "NLOS"]
@@ -144,11 +146,32 @@ class GaussianError(Strict):
 class NlosError(Strict):
     sigma_hz: float = Field(3.0, gt=0, description="White DFS noise in NLOS [Hz].")
     bias_sigma_hz: float = Field(
-        4.0, ge=0, description="Std of the slowly varying bias of an NLOS stretch (Gauss-Markov) [Hz]."
+        4.0,
+        ge=0,
+        description="Std of the bias of an NLOS stretch at its start; `gauss_markov` keeps it as its stationary "
+        "std [Hz].",
     )
-    bias_correlation_s: float = Field(30.0, gt=0, description="Correlation time of the NLOS bias [s].")
+    bias_correlation_s: float = Field(
+        30.0, gt=0, description="Correlation time of the NLOS bias (`bias_kind: gauss_markov`) [s]."
+    )
+    bias_kind: Literal["gauss_markov", "constant", "random_walk"] = Field(
+        "gauss_markov",
+        description="How the bias of an NLOS stretch evolves: `gauss_markov` (first-order, `bias_correlation_s`), "
+        "`constant` (one value per stretch), `random_walk` (from its start value with increments of "
+        "`bias_walk_hz_per_sqrt_s`); each stretch starts afresh from N(0, `bias_sigma_hz`^2).",
+    )
+    bias_walk_hz_per_sqrt_s: float = Field(
+        1.0,
+        ge=0,
+        description="Random-walk intensity of the bias (`bias_kind: random_walk`): std of its change over 1 s "
+        "[Hz/sqrt(s)]; 1.0 drifts a few Hz over a 30-60 s stretch, half the 2 Hz/sqrt(s) the graph assumes "
+        "(`estimation.graph.nlos_bias_walk_hz_per_sqrt_s`).",
+    )
     outlier_probability: float = Field(0.05, ge=0, le=1, description="Probability that an NLOS DFS is a gross outlier.")
     outlier_sigma_hz: float = Field(20.0, gt=0, description="Std of a gross outlier's error [Hz].")
+    multipath: MultipathSpread | None = Field(
+        None, description="Doppler spread of NLOS multipath (model `error` only); none: the direct-path DFS."
+    )
 
 
 class PowerModel(Strict):
@@ -177,6 +200,11 @@ class MeasurementSpec(Strict):
     power: PowerModel = Field(default_factory=PowerModel, description="Received-power model.")
     navigation: NavigationError = Field(default_factory=NavigationError, description="UAV navigation errors.")
     signal: SignalSpec = Field(default_factory=SignalSpec, description="Signal-level simulation (model `signal`).")
+    outages: list[Outage] = Field(
+        default_factory=list,
+        description="Windows in which a UAV reports no DFS (its rows are left out of the log; truth and the other "
+        "UAVs unchanged); a DFS interval whose centre lies in [`from_s`, `until_s`) is dropped.",
+    )
 
 
 # --- estimation ------------------------------------------------------------------
@@ -444,6 +472,9 @@ class Scenario(Strict):
         default_factory=GuidanceSpec,
         description="Closed-loop guidance of the UAVs from the fused estimate (off by default: the paper's open loop).",
     )
+    suite: SuiteSpec | None = Field(
+        None, description="Which half of a scenario suite this file belongs to (docs/suite.md); none: not in a suite."
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
@@ -466,4 +497,32 @@ class Scenario(Strict):
             raise ValueError("emitter: give one of `position_m` (stationary), `route` (moving), or a `city.route`")
         if city_route and (self.emitter.position_m is not None or self.emitter.route is not None):
             raise ValueError("emitter: `city.route` drives the emitter; remove `emitter.position_m`/`emitter.route`")
+        self._check_outages()
+        nlos = self.measurement.nlos
+        if nlos.multipath is not None and self.measurement.model != "error":
+            raise ValueError("measurement.nlos.multipath: used by measurement.model 'error' only")
+        if self.guidance.enabled and (nlos.multipath is not None or nlos.bias_kind != "gauss_markov"):
+            raise ValueError("measurement.nlos: closed loop (guidance.enabled) simulates only the gauss_markov bias")
+        self._check_suite_seed()
         return self
+
+    def _check_outages(self) -> None:
+        if not self.measurement.outages:
+            return
+        if isinstance(self.uavs, list):
+            ids = [u.id for u in self.uavs]
+        else:
+            ids = [f"U{i + 1}" for i in range(self.uavs.count)]
+        for i, outage in enumerate(self.measurement.outages):
+            if outage.uav not in ids:
+                raise ValueError(f"measurement.outages[{i}].uav: no UAV {outage.uav!r} (UAVs: {', '.join(ids)})")
+        if self.guidance.enabled:
+            raise ValueError("measurement.outages: not simulated in closed loop (guidance.enabled)")
+
+    def _check_suite_seed(self) -> None:
+        if self.suite is None:
+            return
+        if self.suite.split == "tune" and self.seed >= CHECK_SEED_START:
+            raise ValueError(f"seed: a `suite.split: tune` scenario needs a seed below {CHECK_SEED_START}")
+        if self.suite.split == "check" and self.seed < CHECK_SEED_START:
+            raise ValueError(f"seed: a `suite.split: check` scenario needs a seed of {CHECK_SEED_START} or above")

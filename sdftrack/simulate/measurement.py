@@ -14,6 +14,11 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import doppler_shift_hz, wavelength_m
 from sdftrack.scenario.schema import MeasurementSpec, PowerModel
+from sdftrack.simulate.nlos_error import (
+    constant_stretch_bias_hz,
+    multipath_doppler_error_hz,
+    random_walk_stretch_bias_hz,
+)
 from sdftrack.simulate.trajectory import SampledTrajectory
 from sdftrack.types import PROPAGATION_UNKNOWN, Propagation
 
@@ -108,6 +113,18 @@ def nlos_bias_hz(
     return bias
 
 
+def stretch_bias_hz(spec: MeasurementSpec, propagation: NDArray[np.int64], rng: np.random.Generator):
+    """The NLOS bias of ``spec.nlos.bias_kind`` per epoch, zero outside NLOS [Hz]."""
+    nlos = spec.nlos
+    if nlos.bias_kind == "constant":
+        return constant_stretch_bias_hz(propagation, nlos.bias_sigma_hz, rng)
+    if nlos.bias_kind == "random_walk":
+        return random_walk_stretch_bias_hz(
+            propagation, spec.interval_s, nlos.bias_sigma_hz, nlos.bias_walk_hz_per_sqrt_s, rng
+        )
+    return nlos_bias_hz(propagation, spec.interval_s, nlos.bias_sigma_hz, nlos.bias_correlation_s, rng)
+
+
 class ErrorModelSource:
     """True DFS plus the scenario's error model per propagation state."""
 
@@ -132,7 +149,15 @@ class ErrorModelSource:
             spec.nlos.sigma_hz,
         )
         error = sigma * noise_rng.standard_normal(len(state))
-        error += nlos_bias_hz(state, spec.interval_s, spec.nlos.bias_sigma_hz, spec.nlos.bias_correlation_s, bias_rng)
+        error += stretch_bias_hz(spec, state, bias_rng)
+        if spec.nlos.multipath is not None:
+            # A fifth child stream, so the four above are drawn as without multipath.
+            (multipath_rng,) = rng.spawn(1)
+            spread = multipath_doppler_error_hz(
+                spec.nlos.multipath, kinematics.position_m, kinematics.velocity_mps,
+                kinematics.emitter_position_m, self._carrier_hz, multipath_rng,
+            )  # fmt: skip
+            error += np.where(state == Propagation.NLOS, spread, 0.0)
         is_outlier = (state == Propagation.NLOS) & (outlier_rng.random(len(state)) < spec.nlos.outlier_probability)
         error += np.where(is_outlier, spec.nlos.outlier_sigma_hz * outlier_rng.standard_normal(len(state)), 0.0)
         range_m = np.linalg.norm(kinematics.emitter_position_m - kinematics.position_m, axis=-1)

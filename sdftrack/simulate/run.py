@@ -129,6 +129,26 @@ def measurement_source(scenario: Scenario):
     return ErrorModelSource(scenario.measurement, scenario.carrier_hz)
 
 
+def reporting_mask(scenario: Scenario, uav_id: str, time_s: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """True where UAV ``uav_id`` reports: outside every one of its ``measurement.outages``."""
+    reports = np.ones(len(time_s), dtype=bool)
+    for outage in scenario.measurement.outages:
+        if outage.uav == uav_id:
+            reports &= ~((time_s >= outage.from_s) & (time_s < outage.until_s))
+    return reports
+
+
+def _without_outages(scenario: Scenario, parts, true_doppler, true_state):
+    """Each UAV's rows with its outage windows left out (drawn first, so the other rows are unchanged)."""
+    kept_parts, kept_doppler, kept_state = [], [], []
+    for part, doppler, state in zip(parts, true_doppler, true_state, strict=True):
+        mask = reporting_mask(scenario, str(part.uav[0]), part.time_s) if len(part.uav) else np.ones(0, bool)
+        kept_parts.append(part.take(mask))
+        kept_doppler.append(doppler[mask])
+        kept_state.append(state[mask])
+    return kept_parts, kept_doppler, kept_state
+
+
 def simulate(scenario: Scenario, run: int = 0, geometry: Geometry | None = None) -> Simulation:
     """Simulate Monte Carlo run ``run`` of a scenario.
 
@@ -176,6 +196,8 @@ def simulate(scenario: Scenario, run: int = 0, geometry: Geometry | None = None)
         )
         true_state.append(state)
         uav_position[uav.id], uav_velocity[uav.id], propagation[uav.id] = position, velocity, state
+    if scenario.measurement.outages:
+        parts, true_doppler, true_state = _without_outages(scenario, parts, true_doppler, true_state)
     order = np.lexsort((np.concatenate([p.uav for p in parts]), np.concatenate([p.time_s for p in parts])))
     measurements = MeasurementSet.concatenate(parts).take(order)
     truth = Truth(time_s, emitter_position, emitter_velocity, uav_position, uav_velocity, propagation, offset)
