@@ -5,15 +5,22 @@ from __future__ import annotations
 import copy
 import functools
 import json
+import re
 
 import numpy as np
 import pytest
 from scipy import stats
 
 from sdftrack.doppler import doppler_shift_hz, wavelength_m
+from sdftrack.scenario.channel_schema import MultipathSpread
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.scenario.schema import MarkovPropagation, PowerModel
 from sdftrack.simulate.measurement import received_power_dbm
+from sdftrack.simulate.nlos_error import (
+    constant_stretch_bias_hz,
+    multipath_doppler_error_hz,
+    random_walk_stretch_bias_hz,
+)
 from sdftrack.simulate.propagation import markov_states
 from sdftrack.simulate.run import Geometry, epoch_times, run_seed, scenario_uavs, simulate
 from sdftrack.simulate.trajectory import uav_trajectory
@@ -299,3 +306,146 @@ def test_no_navigation_error_reports_the_truth(small_scenario_dict):
         mine = rows.uav == uav
         np.testing.assert_array_equal(rows.position_m[mine], truth.uav_position_m[uav])
         np.testing.assert_array_equal(rows.velocity_mps[mine], truth.uav_velocity_mps[uav])
+
+
+# --- NLOS bias kinds, multipath spread, outages (scenario suite regimes, docs/suite.md) ----------
+
+
+def _stretches(lengths_on_off: list[tuple[int, int]]) -> np.ndarray:
+    """States: for each (nlos, los) pair that many NLOS epochs then that many LOS epochs."""
+    parts = [np.r_[np.full(n, Propagation.NLOS), np.full(m, Propagation.LOS)] for n, m in lengths_on_off]
+    return np.concatenate(parts).astype(np.int64)
+
+
+def test_constant_stretch_bias_is_one_normal_draw_per_stretch():
+    states = _stretches([(20, 5)] * 2000)
+    bias = constant_stretch_bias_hz(states, 6.0, np.random.default_rng(3))
+    assert np.all(bias[states != Propagation.NLOS] == 0)
+    per_stretch = bias[states == Propagation.NLOS].reshape(2000, 20)
+    assert np.all(per_stretch == per_stretch[:, :1])  # held over the stretch
+    values = per_stretch[:, 0]
+    # The sample variance of 2000 N(0, 36) draws: 36 (n-1)/chi2 bounds.
+    low, high = stats.chi2.ppf([0.0005, 0.9995], 1999) / 1999
+    assert low * 36 < values.var(ddof=1) < high * 36
+    assert abs(values.mean()) < 4 * 6 / np.sqrt(2000)
+    assert abs(stats.pearsonr(values[1:], values[:-1]).statistic) < 0.1  # stretches independent
+
+
+def test_random_walk_bias_starts_at_sigma_and_steps_at_its_intensity():
+    states = _stretches([(30, 3)] * 1500)
+    interval_s, q = 0.5, 1.5
+    bias = random_walk_stretch_bias_hz(states, interval_s, 5.0, q, np.random.default_rng(4))
+    assert np.all(bias[states != Propagation.NLOS] == 0)
+    per_stretch = bias[states == Propagation.NLOS].reshape(1500, 30)
+    assert per_stretch[:, 0].std() == pytest.approx(5.0, rel=0.06)
+    steps = np.diff(per_stretch, axis=1).ravel()
+    assert steps.std() == pytest.approx(q * np.sqrt(interval_s), rel=0.03)
+    assert abs(stats.pearsonr(steps[1:], steps[:-1]).statistic) < 0.05  # independent increments
+    # The spread grows like a walk: var(b_end) = sigma^2 + 29 q^2 dt.
+    assert per_stretch[:, -1].var() == pytest.approx(25 + 29 * q**2 * interval_s, rel=0.1)
+
+
+def test_multipath_spread_shrinks_the_uav_term_by_the_mean_cosine():
+    # Flying straight at the emitter: each path sees v cos(delta) / lambda; the power weights are
+    # independent of the angles, so E[error] = (v / lambda) (E[cos delta] - 1) = (v / lambda) (exp(-s^2/2) - 1).
+    count, speed, spread_deg, carrier = 4000, 30.0, 25.0, 900e6
+    uav = np.zeros((count, 3))
+    velocity = np.tile([speed, 0.0, 0.0], (count, 1))
+    emitter = np.tile([2000.0, 0.0, 0.0], (count, 1))
+    spec = MultipathSpread(paths=8, azimuth_spread_deg=spread_deg)
+    error = multipath_doppler_error_hz(spec, uav, velocity, emitter, carrier, np.random.default_rng(5))
+    s = np.deg2rad(spread_deg)
+    expected = speed / wavelength_m(carrier) * (np.exp(-(s**2) / 2) - 1)
+    assert np.all(error <= 0)  # no path is faster towards the emitter than the direct one
+    assert error.mean() == pytest.approx(expected, rel=0.05)
+    # Flying across the line of sight the sine terms are symmetric: zero mean, spread about v s / lambda.
+    across = multipath_doppler_error_hz(
+        spec, uav, np.tile([0.0, speed, 0.0], (count, 1)), emitter, carrier, np.random.default_rng(6)
+    )
+    assert abs(across.mean()) < 4 * across.std() / np.sqrt(count)
+    assert 0.2 * speed * s / wavelength_m(carrier) < across.std() < speed * s / wavelength_m(carrier)
+
+
+def _nlos_errors(long_simulation, nlos_overrides: dict) -> tuple[np.ndarray, object]:
+    scenario, simulation = long_simulation(json.dumps({"nlos": nlos_overrides}))
+    return errors_by_state(simulation)[Propagation.NLOS].reshape(-1, 3), scenario
+
+
+def test_constant_bias_kind_in_the_simulation(long_simulation):
+    errors, _ = _nlos_errors(
+        long_simulation, {"bias_kind": "constant", "bias_sigma_hz": 8.0, "outlier_probability": 0.0}
+    )
+    # One 1500 s NLOS stretch per UAV: about the stretch's bias the error is the white 3 Hz noise.
+    assert (errors - errors.mean(axis=0)).std() == pytest.approx(3.0, rel=0.06)
+    assert stats.normaltest(errors[:, 0]).pvalue > 1e-3
+
+
+def test_random_walk_bias_kind_in_the_simulation(long_simulation):
+    errors, _ = _nlos_errors(
+        long_simulation,
+        {"bias_kind": "random_walk", "bias_walk_hz_per_sqrt_s": 0.5, "sigma_hz": 0.5, "outlier_probability": 0.0},
+    )
+    # Differences of consecutive errors: walk step (0.5 Hz) plus twice the white variance.
+    steps = np.diff(errors, axis=0)
+    assert steps.std() == pytest.approx(np.sqrt(0.5**2 + 2 * 0.5**2), rel=0.06)
+
+
+def test_default_bias_kind_is_the_gauss_markov_draws(long_simulation):
+    _, default = long_simulation()
+    _, explicit = long_simulation(json.dumps({"nlos": {"bias_kind": "gauss_markov"}}))
+    np.testing.assert_array_equal(default.measurements.doppler_hz, explicit.measurements.doppler_hz)
+
+
+def test_multipath_only_changes_the_nlos_rows(long_simulation):
+    _, plain = long_simulation()
+    _, spread = long_simulation(json.dumps({"nlos": {"multipath": {"paths": 6, "azimuth_spread_deg": 30}}}))
+    nlos = plain.true_propagation == Propagation.NLOS
+    np.testing.assert_array_equal(plain.measurements.doppler_hz[~nlos], spread.measurements.doppler_hz[~nlos])
+    np.testing.assert_array_equal(plain.measurements.power_dbm, spread.measurements.power_dbm)
+    assert not np.allclose(plain.measurements.doppler_hz[nlos], spread.measurements.doppler_hz[nlos])
+
+
+def test_outages_drop_exactly_their_rows(small_moving_scenario_dict):
+    plain = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
+    small_moving_scenario_dict["measurement"]["outages"] = [
+        {"uav": "U2", "from_s": 20, "until_s": 45.5},
+        {"uav": "U3", "until_s": 60},  # a late joiner
+    ]
+    cut = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
+    m, p = cut.measurements, plain.measurements
+    dropped = ((p.uav == "U2") & (p.time_s >= 20) & (p.time_s < 45.5)) | ((p.uav == "U3") & (p.time_s < 60))
+    assert len(m.time_s) == len(p.time_s) - dropped.sum() == 300 - 25 - 60
+    for name in ("time_s", "doppler_hz", "power_dbm", "position_m"):
+        np.testing.assert_array_equal(getattr(m, name), getattr(p, name)[~dropped])
+    np.testing.assert_array_equal(cut.true_propagation, plain.true_propagation[~dropped])
+    np.testing.assert_array_equal(cut.true_doppler_hz, plain.true_doppler_hz[~dropped])
+    assert m.time_s[m.uav == "U3"].min() == 60.5
+    np.testing.assert_array_equal(cut.truth.uav_position_m["U3"], plain.truth.uav_position_m["U3"])
+
+
+@pytest.mark.parametrize(
+    ("outage", "message"),
+    [
+        ({"uav": "U9", "until_s": 10}, "measurement.outages[0].uav"),
+        ({"uav": "U1", "from_s": 30, "until_s": 20}, "until_s"),
+    ],
+)
+def test_bad_outages_are_refused(small_scenario_dict, outage, message):
+    from sdftrack.scenario.load import ScenarioError
+
+    small_scenario_dict["measurement"]["outages"] = [outage]
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        scenario_from_dict(small_scenario_dict)
+
+
+@pytest.mark.parametrize(("split", "seed", "ok"), [("tune", 99, True), ("tune", 100, False), ("check", 100, True),
+                                                   ("check", 7, False)])  # fmt: skip
+def test_suite_split_fixes_the_seed_range(small_scenario_dict, split, seed, ok):
+    from sdftrack.scenario.load import ScenarioError
+
+    small_scenario_dict.update(suite={"split": split}, seed=seed)
+    if ok:
+        assert scenario_from_dict(small_scenario_dict).suite.split == split
+    else:
+        with pytest.raises(ScenarioError, match="seed"):
+            scenario_from_dict(small_scenario_dict)
