@@ -173,7 +173,9 @@ RetriesOption = Annotated[int, typer.Option("--retries", help="Times a run is re
 @app.command()
 @reports_bad_input
 def evaluate(
-    scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO.yaml", help="Scenario file.")],
+    scenario_path: Annotated[
+        Path, typer.Argument(metavar="SCENARIO.yaml", help="Scenario file, or a suite folder (docs/suite.md).")
+    ],
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Folder for metrics, CSVs, figures.")] = None,
     runs: Annotated[int | None, typer.Option("--runs", help="Monte Carlo runs (default: the scenario's).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed (default: the scenario's).")] = None,
@@ -184,6 +186,9 @@ def evaluate(
     retries: RetriesOption = 2,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the PNG figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    split: Annotated[
+        str | None, typer.Option("--split", help="Suite folder only: run the tune or the check half.")
+    ] = None,
 ) -> None:
     """Simulate a scenario, run every estimator, print the error table and write the results.
 
@@ -206,6 +211,11 @@ def evaluate(
         raise OptionError(f"--runs: must be >= 1, got {runs}")
     if seed is not None and seed < 0:
         raise OptionError(f"--seed: must be >= 0, got {seed}")
+    if scenario_path.is_dir():
+        options = dict(runs=runs, seed=seed, methods=methods, resume=resume, figures=figures, quiet=quiet)
+        return _evaluate_suite(scenario_path, output, split, _run_executor(workers, scheduler, retries), **options)
+    if split is not None:
+        raise OptionError("--split: only for a suite folder")
     executor = _run_executor(workers, scheduler, retries)
     scenario = load_scenario(scenario_path)
     if seed is not None:
@@ -232,6 +242,41 @@ def evaluate(
         typer.echo(f"retried after a worker died: run(s) {', '.join(map(str, result.retried_runs))}", err=True)
     written = write_evaluation(result, folder, figures=figures)
     typer.echo(f"wrote {len(written)} files to {folder}")
+
+
+def _evaluate_suite(folder: Path, output, split, executor, *, runs, seed, methods, resume, figures, quiet) -> None:
+    """``evaluate`` of a suite folder: every scenario file (or one half), one row each, suite.json."""
+    from rich.console import Console
+
+    from sdftrack.estimate.pipeline import validate_methods
+    from sdftrack.evaluate.runner import results_key
+    from sdftrack.evaluate.store import RunStore
+    from sdftrack.evaluate.suite import SPLITS, evaluate_suite, load_suite
+    from sdftrack.report.suite import suite_table, write_suite
+
+    if split is not None and split not in SPLITS:
+        raise OptionError(f"--split: must be tune or check, got {split!r}")
+    entries = load_suite(folder, split, seed)
+    method_list = validate_methods([m.strip() for m in methods.split(",") if m.strip()] or [""])
+    target = output or Path("results") / folder.resolve().name
+    store = RunStore.in_output(target)
+    keys = [results_key(entry.scenario, method_list) for entry in entries]
+    with _RunProgress(quiet) as bar:
+        result = _run_guarded(
+            lambda: evaluate_suite(
+                entries, method_list, runs, executor=executor, store=store, resume=resume,
+                progress=bar.update, on_retry=bar.retried,
+            ),
+            store, keys, "evaluate",
+        )  # fmt: skip
+    Console().print(suite_table(result.summary()))
+    if result.resumed_runs:
+        typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
+    if result.retried_runs:
+        retried = ", ".join(f"{name} run {run}" for name, run in result.retried_runs)
+        typer.echo(f"retried after a worker died: {retried}", err=True)
+    written = write_suite(result, target, figure=figures)
+    typer.echo(f"wrote {len(written)} files to {target}")
 
 
 @app.command()
@@ -294,7 +339,9 @@ def sweep(
 @app.command()
 @reports_bad_input
 def simulate(
-    scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO.yaml", help="Scenario file.")],
+    scenario_path: Annotated[
+        Path, typer.Argument(metavar="SCENARIO.yaml", help="Scenario file, or a suite folder (docs/suite.md).")
+    ],
     output: Annotated[Path, typer.Option("-o", "--output", help="Measurement log to write (CSV).")],
     truth: Annotated[Path | None, typer.Option("--truth", help="Also write the emitter's true trajectory.")] = None,
     geodetic: Annotated[bool, typer.Option("--geodetic", help="Write WGS84 lat/lon/alt instead of ENU.")] = False,

@@ -1,0 +1,186 @@
+"""Reporting a scenario suite: one row per scenario, suite.json, suite.csv and the RMSE/bound figure.
+
+Everything here reads the suite summary (:meth:`~sdftrack.evaluate.suite.SuiteResult.summary`,
+the content of suite.json) only, so a stored suite.json can be tabulated again
+(docs/scripts/suite_table.py).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+from rich.markup import escape
+from rich.table import Table
+
+from sdftrack.evaluate.suite import SuiteResult
+
+#: Methods drawn in the figure, in this order (those a suite's scenarios have).
+FIGURE_METHODS: tuple[str, ...] = ("weighted", "weighted_ekf", "graph", "smoother")
+
+#: Columns of a suite row: key, heading, kind (``ratio``, ``share`` or ``metres``).
+COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("graph_rmse_over_bound", "graph RMSE/bound", "ratio"),
+    ("smoother_rmse_over_bound", "smoother RMSE/bound", "ratio"),
+    ("graph_inside_two_sigma", "graph in 2σ", "share"),
+    ("graph_coverage", "graph has estimate", "share"),
+    ("nlos_recall", "NLOS recall", "share"),
+    ("nlos_false_alarm_rate", "NLOS false alarms", "share"),
+    ("graph_over_weighted", "graph / weighted RMSE", "ratio"),
+    ("graph_rmse_m", "graph RMSE [m]", "metres"),
+    ("pcrlb_rms_m", "bound RMS [m]", "metres"),
+)
+
+
+def _number(value) -> float | None:
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def suite_row(metrics: dict) -> dict[str, float | str | None]:
+    """The row of one scenario: its split and every :data:`COLUMNS` value (None where not measured).
+
+    Parameters
+    ----------
+    metrics : dict
+        One scenario's entry of suite.json (its metrics.json fields and ``split``).
+    """
+    methods = metrics.get("methods", {})
+    graph, smoother, weighted = (methods.get(name, {}) for name in ("graph", "smoother", "weighted"))
+    graph_rmse, weighted_rmse = _number(graph.get("rmse_m")), _number(weighted.get("rmse_m"))
+    sensing = metrics.get("nlos_sensing", {})
+    return {
+        "split": metrics["split"],
+        "graph_rmse_over_bound": _number(graph.get("rmse_over_bound")),
+        "smoother_rmse_over_bound": _number(smoother.get("rmse_over_bound")),
+        "graph_inside_two_sigma": _number(graph.get("inside_two_sigma")),
+        "graph_coverage": _number(graph.get("coverage")),
+        "nlos_recall": _number(sensing.get("recall")),
+        "nlos_false_alarm_rate": _number(sensing.get("false_alarm_rate")),
+        "graph_over_weighted": graph_rmse / weighted_rmse if graph_rmse is not None and weighted_rmse else None,
+        "graph_rmse_m": graph_rmse,
+        "pcrlb_rms_m": _number(metrics.get("pcrlb_rms_m")),
+    }
+
+
+def suite_rows(summary: dict) -> dict[str, dict]:
+    """Every scenario's :func:`suite_row`, tune half first, each half in name order."""
+    scenarios = summary["scenarios"]
+    order = sorted(scenarios, key=lambda name: (scenarios[name]["split"] != "tune", name))
+    return {name: suite_row(scenarios[name]) for name in order}
+
+
+def format_value(value: float | None, kind: str) -> str:
+    """A table cell: ``-`` where not measured."""
+    if value is None:
+        return "-"
+    if kind == "share":
+        return f"{100 * value:.1f}%"
+    if kind == "metres":
+        return f"{value:,.1f}"
+    return f"{value:.2f}"
+
+
+def _runs(summary: dict) -> str:
+    counts = sorted({entry["runs"] for entry in summary["scenarios"].values()})
+    return "/".join(map(str, counts))
+
+
+def suite_table(summary: dict, title: str | None = None) -> Table:
+    """The suite's rows as a rich table (scenario names escaped: they are user text)."""
+    table = Table(title=title or f"scenario suite: {len(summary['scenarios'])} scenarios, {_runs(summary)} run(s) each")
+    table.add_column("scenario")
+    table.add_column("split")
+    for _, heading, _ in COLUMNS:
+        table.add_column(heading, justify="right")
+    for name, row in suite_rows(summary).items():
+        table.add_row(escape(name), row["split"], *(format_value(row[key], kind) for key, _, kind in COLUMNS))
+    return table
+
+
+def suite_markdown(summary: dict) -> str:
+    """The suite's rows as a Markdown table (for docs/suite.md)."""
+    lines = [
+        "| scenario | split | " + " | ".join(heading for _, heading, _ in COLUMNS) + " |",
+        "| --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |",
+    ]
+    for name, row in suite_rows(summary).items():
+        cells = [format_value(row[key], kind) for key, _, kind in COLUMNS]
+        lines.append(f"| {name} | {row['split']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _clean(value):
+    """NaN and infinities as JSON null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_suite_csv(summary: dict, path: Path) -> None:
+    """``scenario,split,<columns>``: the rows of the table as numbers (empty where not measured)."""
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["scenario", "split", *(key for key, _, _ in COLUMNS)])
+        for name, row in suite_rows(summary).items():
+            cells = ["" if row[key] is None else f"{row[key]:.6g}" for key, _, _ in COLUMNS]
+            writer.writerow([name, row["split"], *cells])
+
+
+def suite_figure(summary: dict, path: Path) -> None:
+    """RMSE over the PCRLB per scenario and method (log scale), the bound's 1 marked; suite.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    scenarios = summary["scenarios"]
+    names = list(suite_rows(summary))
+    methods = [m for m in FIGURE_METHODS if any(m in scenarios[n]["methods"] for n in names)]
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.55 * len(names) * max(len(methods), 1)), 4.8))
+    width = 0.8 / max(len(methods), 1)
+    x = np.arange(len(names))
+    for i, method in enumerate(methods):
+        values = [_number(scenarios[n]["methods"].get(method, {}).get("rmse_over_bound")) for n in names]
+        heights = [v if v is not None else np.nan for v in values]
+        ax.bar(x + (i - (len(methods) - 1) / 2) * width, heights, width, label=method)
+    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="bound (PCRLB)")
+    ax.set_yscale("log")
+    ax.set_xticks(x, [f"{n}\n({scenarios[n]['split']})" for n in names], rotation=60, ha="right", fontsize=7)
+    ax.set_ylabel("RMSE / PCRLB")
+    ax.set_title(f"Scenario suite: RMSE over the bound, {_runs(summary)} run(s) per scenario")
+    ax.legend(fontsize=8, ncol=len(methods) + 1)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_suite(result: SuiteResult, folder: Path, figure: bool = True) -> list[Path]:
+    """Write suite.json, suite.csv and (with ``figure``) suite.png into ``folder``, all or nothing."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    summary = _clean(result.summary())
+    with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{folder.name}-") as staging_name:
+        staging = Path(staging_name)
+        (staging / "suite.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_suite_csv(summary, staging / "suite.csv")
+        if figure:
+            suite_figure(summary, staging / "suite.png")
+        folder.mkdir(exist_ok=True)
+        written = []
+        for item in sorted(staging.iterdir()):
+            target = folder / item.name
+            shutil.move(str(item), target)
+            written.append(target)
+    return written
