@@ -269,7 +269,9 @@ def _evaluate_suite(folder: Path, output, split, executor, *, runs, seed, method
             ),
             store, keys, "evaluate",
         )  # fmt: skip
-    Console().print(suite_table(result.summary()))
+    # One row per scenario stays one line in a log too (rich wraps at 80 columns without a terminal).
+    console = Console() if sys.stdout.isatty() else Console(width=200)
+    console.print(suite_table(result.summary()))
     if result.resumed_runs:
         typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
     if result.retried_runs:
@@ -277,6 +279,10 @@ def _evaluate_suite(folder: Path, output, split, executor, *, runs, seed, method
         typer.echo(f"retried after a worker died: {retried}", err=True)
     written = write_suite(result, target, figure=figures)
     typer.echo(f"wrote {len(written)} files to {target}")
+    for name, reason in result.failures.items():
+        typer.echo(f"sdftrack evaluate: error: scenario {name} failed: {reason}", err=True)
+    if result.failures:
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -10,7 +10,7 @@ scenario cannot be run on tuning seeds by mistake.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -108,31 +108,44 @@ class SuiteResult:
     Attributes
     ----------
     entries : list[SuiteEntry]
-    results : list[EvaluationResult]
-        One per entry, in the same order.
+    results : list[EvaluationResult or None]
+        One per entry, in the same order; None where the scenario failed.
+    failures : dict[str, str]
+        Scenario name -> what stopped its evaluation (exception type and message).
     """
 
     entries: list[SuiteEntry]
-    results: list[EvaluationResult]
+    results: list[EvaluationResult | None]
+    failures: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict:
-        """The suite.json content: ``{"scenarios": {name: {"split": ..., **metrics.json fields}}}``."""
-        return {
-            "scenarios": {
-                entry.name: {"split": entry.split, **result.summary()}
-                for entry, result in zip(self.entries, self.results, strict=True)
-            }
-        }
+        """The suite.json content: ``{"scenarios": {name: {"split": ..., **metrics.json fields}}}``.
+
+        A scenario whose evaluation failed has ``{"split": ..., "failed": "<reason>"}`` instead.
+        """
+        scenarios = {}
+        for entry, result in zip(self.entries, self.results, strict=True):
+            if result is None:
+                scenarios[entry.name] = {"split": entry.split, "failed": self.failures[entry.name]}
+            else:
+                scenarios[entry.name] = {"split": entry.split, **result.summary()}
+        return {"scenarios": scenarios}
 
     @property
     def resumed_runs(self) -> int:
         """Runs taken from the store instead of computed."""
-        return sum(r.resumed_runs for r in self.results)
+        return sum(r.resumed_runs for r in self.results if r is not None)
 
     @property
     def retried_runs(self) -> list[tuple[str, int]]:
         """(scenario name, run) of the runs executed again after their worker died."""
-        return [(e.name, run) for e, r in zip(self.entries, self.results, strict=True) for run in r.retried_runs]
+        pairs = zip(self.entries, self.results, strict=True)
+        return [(e.name, run) for e, r in pairs if r is not None for run in r.retried_runs]
+
+
+def _reason(error: BaseException) -> str:
+    first_lines = " ".join(line.strip() for line in str(error).strip().splitlines()[:2])
+    return f"{type(error).__name__}: {first_lines}"
 
 
 def evaluate_suite(
@@ -146,7 +159,13 @@ def evaluate_suite(
     progress: ProgressCallback | None = None,
     on_retry: RetryCallback | None = None,
 ) -> SuiteResult:
-    """Evaluate every scenario of a suite, all runs sharing one executor.
+    """Evaluate every scenario of a suite, one scenario after the other, its runs on ``executor``.
+
+    A scenario whose evaluation raises a ``RuntimeError`` (what gtsam's solver exceptions, such as
+    an indeterminate linear system, arrive as) is recorded as failed with the reason, and the
+    other scenarios are still evaluated: a crash is a measured result of the suite, not hidden
+    (:attr:`SuiteResult.failures`, suite.json, and the CLI's exit status). Any other exception
+    propagates.
 
     Parameters
     ----------
@@ -156,17 +175,29 @@ def evaluate_suite(
         Method names or ``"all"``.
     runs : int, optional
         Runs per scenario (default: each scenario's ``runs``).
-    executor, store, resume, progress, on_retry
+    executor, store, resume, on_retry
         As for :func:`~sdftrack.evaluate.runner.evaluate_many`.
+    progress : callable(done, total), optional
+        Called with the runs finished over the whole suite.
     """
-    results = evaluate_many(
-        [entry.scenario for entry in entries],
-        methods,
-        runs,
-        executor=executor,
-        store=store,
-        resume=resume,
-        progress=progress,
-        on_retry=on_retry,
-    )
-    return SuiteResult(list(entries), results)
+    counts = [entry.scenario.runs if runs is None else runs for entry in entries]
+    total = sum(counts)
+    results: list[EvaluationResult | None] = []
+    failures: dict[str, str] = {}
+    for index, entry in enumerate(entries):
+        before = sum(counts[:index])
+
+        def scenario_progress(done: int, _total: int, before: int = before) -> None:
+            if progress:
+                progress(before + done, total)
+
+        try:
+            (result,) = evaluate_many(
+                [entry.scenario], methods, counts[index], executor=executor, store=store, resume=resume,
+                progress=scenario_progress, on_retry=on_retry,
+            )  # fmt: skip
+        except RuntimeError as error:
+            failures[entry.name] = _reason(error)
+            result = None
+        results.append(result)
+    return SuiteResult(list(entries), results, failures)

@@ -24,13 +24,13 @@ FIGURE_METHODS: tuple[str, ...] = ("weighted", "weighted_ekf", "graph", "smoothe
 
 #: Columns of a suite row: key, heading, kind (``ratio``, ``share`` or ``metres``).
 COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("graph_rmse_over_bound", "graph RMSE/bound", "ratio"),
-    ("smoother_rmse_over_bound", "smoother RMSE/bound", "ratio"),
+    ("graph_rmse_over_bound", "graph /bound", "ratio"),
+    ("smoother_rmse_over_bound", "smoother /bound", "ratio"),
     ("graph_inside_two_sigma", "graph in 2σ", "share"),
-    ("graph_coverage", "graph has estimate", "share"),
+    ("graph_coverage", "graph epochs", "share"),
     ("nlos_recall", "NLOS recall", "share"),
     ("nlos_false_alarm_rate", "NLOS false alarms", "share"),
-    ("graph_over_weighted", "graph / weighted RMSE", "ratio"),
+    ("graph_over_weighted", "graph /weighted", "ratio"),
     ("graph_rmse_m", "graph RMSE [m]", "metres"),
     ("pcrlb_rms_m", "bound RMS [m]", "metres"),
 )
@@ -51,6 +51,8 @@ def suite_row(metrics: dict) -> dict[str, float | str | None]:
     metrics : dict
         One scenario's entry of suite.json (its metrics.json fields and ``split``).
     """
+    if "failed" in metrics:
+        return {"split": metrics["split"], "failed": metrics["failed"], **{key: None for key, _, _ in COLUMNS}}
     methods = metrics.get("methods", {})
     graph, smoother, weighted = (methods.get(name, {}) for name in ("graph", "smoother", "weighted"))
     graph_rmse, weighted_rmse = _number(graph.get("rmse_m")), _number(weighted.get("rmse_m"))
@@ -84,11 +86,11 @@ def format_value(value: float | None, kind: str) -> str:
         return f"{100 * value:.1f}%"
     if kind == "metres":
         return f"{value:,.1f}"
-    return f"{value:.2f}"
+    return f"{value:.2f}" if value >= 0.1 else f"{value:.2g}"
 
 
 def _runs(summary: dict) -> str:
-    counts = sorted({entry["runs"] for entry in summary["scenarios"].values()})
+    counts = sorted({entry["runs"] for entry in summary["scenarios"].values() if "runs" in entry})
     return "/".join(map(str, counts))
 
 
@@ -100,6 +102,9 @@ def suite_table(summary: dict, title: str | None = None) -> Table:
     for _, heading, _ in COLUMNS:
         table.add_column(heading, justify="right")
     for name, row in suite_rows(summary).items():
+        if "failed" in row:
+            table.add_row(escape(name), row["split"], "[red]failed[/red]", *("" for _ in COLUMNS[1:]))
+            continue
         table.add_row(escape(name), row["split"], *(format_value(row[key], kind) for key, _, kind in COLUMNS))
     return table
 
@@ -112,6 +117,8 @@ def suite_markdown(summary: dict) -> str:
     ]
     for name, row in suite_rows(summary).items():
         cells = [format_value(row[key], kind) for key, _, kind in COLUMNS]
+        if "failed" in row:
+            cells = [f"failed ({row['failed']})", *("" for _ in COLUMNS[1:])]
         lines.append(f"| {name} | {row['split']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -131,10 +138,10 @@ def write_suite_csv(summary: dict, path: Path) -> None:
     """``scenario,split,<columns>``: the rows of the table as numbers (empty where not measured)."""
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["scenario", "split", *(key for key, _, _ in COLUMNS)])
+        writer.writerow(["scenario", "split", *(key for key, _, _ in COLUMNS), "failed"])
         for name, row in suite_rows(summary).items():
             cells = ["" if row[key] is None else f"{row[key]:.6g}" for key, _, _ in COLUMNS]
-            writer.writerow([name, row["split"], *cells])
+            writer.writerow([name, row["split"], *cells, row.get("failed", "")])
 
 
 def suite_figure(summary: dict, path: Path) -> None:
@@ -147,12 +154,12 @@ def suite_figure(summary: dict, path: Path) -> None:
 
     scenarios = summary["scenarios"]
     names = list(suite_rows(summary))
-    methods = [m for m in FIGURE_METHODS if any(m in scenarios[n]["methods"] for n in names)]
+    methods = [m for m in FIGURE_METHODS if any(m in scenarios[n].get("methods", {}) for n in names)]
     fig, ax = plt.subplots(figsize=(max(8.0, 0.55 * len(names) * max(len(methods), 1)), 4.8))
     width = 0.8 / max(len(methods), 1)
     x = np.arange(len(names))
     for i, method in enumerate(methods):
-        values = [_number(scenarios[n]["methods"].get(method, {}).get("rmse_over_bound")) for n in names]
+        values = [_number(scenarios[n].get("methods", {}).get(method, {}).get("rmse_over_bound")) for n in names]
         heights = [v if v is not None else np.nan for v in values]
         ax.bar(x + (i - (len(methods) - 1) / 2) * width, heights, width, label=method)
     ax.axhline(1.0, color="k", lw=0.8, ls="--", label="bound (PCRLB)")

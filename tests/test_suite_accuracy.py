@@ -1,0 +1,117 @@
+"""Issue #14's targets on the check half of the scenario suite (docs/suite.md), computed here.
+
+The check half (``scenarios/suite/c*.yaml``, seeds 100 and above) is never tuned on: these tests
+only measure it. They run ``TEST_RUNS`` Monte Carlo runs per scenario (docs/suite.md's table has
+10) and assert each target with a stated margin for the Monte Carlo noise of so few runs:
+ratios may exceed their target by ``RATIO_MARGIN``, shares miss theirs by ``SHARE_MARGIN``.
+
+A target the current build misses is marked ``xfail(strict=True)`` with the value measured here,
+so it cannot pass unnoticed: once it is met, the test reports XPASS as a failure and the mark
+must go.
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+import pytest
+
+from sdftrack.evaluate.parallel import local_executor
+from sdftrack.evaluate.runner import evaluate
+from sdftrack.evaluate.suite import evaluate_suite, load_suite
+from sdftrack.report.suite import suite_rows
+from sdftrack.scenario.load import load_scenario
+
+pytestmark = pytest.mark.accuracy
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE_FOLDER = ROOT / "scenarios" / "suite"
+#: Runs per scenario in this test (runs 0 and 1 of each scenario's own seed); the docs table has 10.
+TEST_RUNS = 2
+#: The methods the targets concern (the graph's stages bring windowed, ekf and the mean fusions).
+METHODS = ("weighted", "graph", "smoother")
+#: A ratio target t is asserted as <= t * RATIO_MARGIN (Monte Carlo noise of TEST_RUNS runs).
+RATIO_MARGIN = 1.05
+#: A share target is asserted this much looser [-].
+SHARE_MARGIN = 0.02
+CHECK_NAMES = [entry.name for entry in load_suite(SUITE_FOLDER, "check")]
+
+
+def _runs_note(values: str) -> str:
+    return f"#14 B-F not built yet: measured {values} on runs 0-{TEST_RUNS - 1} of each check scenario"
+
+
+#: Measured misses of the current build (runs 0-1), per target and scenario; see docs/suite.md.
+COVERAGE_MISSES: dict[str, str] = {}
+SENSING_MISSES: dict[str, str] = {}
+
+
+def _per_scenario(misses: dict[str, str]) -> list:
+    return [
+        pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=_runs_note(misses[name])))
+        if name in misses
+        else name
+        for name in CHECK_NAMES
+    ]
+
+
+@pytest.fixture(scope="module")
+def check_rows() -> dict[str, dict]:
+    """The suite rows of the check half, TEST_RUNS runs each, on two worker processes."""
+    entries = load_suite(SUITE_FOLDER, "check")
+    result = evaluate_suite(entries, METHODS, runs=TEST_RUNS, executor=local_executor(2))
+    return suite_rows(result.summary())
+
+
+def _ratio(row: dict, key: str) -> float:
+    """A scenario's ratio; a failed scenario or a method without estimate counts as infinite."""
+    value = None if "failed" in row else row[key]
+    return float("inf") if value is None else value
+
+
+def test_every_check_scenario_evaluates(check_rows):
+    failed = {name: row["failed"] for name, row in check_rows.items() if "failed" in row}
+    assert not failed
+
+
+def test_graph_median_ratio_to_the_bound(check_rows):
+    median = statistics.median(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values())
+    assert median <= 1.2 * RATIO_MARGIN
+
+
+def test_graph_worst_ratio_to_the_bound(check_rows):
+    assert max(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values()) <= 2.0 * RATIO_MARGIN
+
+
+def test_smoother_worst_ratio_to_the_bound(check_rows):
+    assert max(_ratio(row, "smoother_rmse_over_bound") for row in check_rows.values()) <= 0.8 * RATIO_MARGIN
+
+
+@pytest.mark.parametrize("name", _per_scenario(COVERAGE_MISSES))
+def test_graph_two_sigma_coverage(check_rows, name):
+    row = check_rows[name]
+    assert "failed" not in row, row.get("failed")
+    assert 0.85 - SHARE_MARGIN <= row["graph_inside_two_sigma"] <= 0.98 + SHARE_MARGIN
+
+
+@pytest.mark.parametrize("name", _per_scenario(SENSING_MISSES))
+def test_nlos_sensing(check_rows, name):
+    row = check_rows[name]
+    assert "failed" not in row, row.get("failed")
+    assert row["nlos_recall"] >= 0.95 - SHARE_MARGIN
+    assert row["nlos_false_alarm_rate"] <= 0.03 + SHARE_MARGIN
+
+
+@pytest.fixture(scope="module")
+def paper_methods() -> dict[str, dict]:
+    scenario = load_scenario(ROOT / "scenarios" / "paper.yaml")
+    return evaluate(scenario, METHODS, runs=TEST_RUNS, workers=2).summary()["methods"]
+
+
+def test_paper_graph_within_its_bound(paper_methods):
+    assert paper_methods["graph"]["rmse_over_bound"] <= 1.5 * RATIO_MARGIN
+
+
+def test_paper_graph_ten_times_better_than_the_weighted_mean(paper_methods):
+    assert paper_methods["weighted"]["rmse_m"] / paper_methods["graph"]["rmse_m"] >= 10 / RATIO_MARGIN
