@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from sdftrack.cli import app
@@ -27,26 +28,32 @@ def invoke(*args):
     return runner.invoke(app, [str(a) for a in args])
 
 
-@pytest.fixture
-def suite_folder(tmp_path, scenario_dict_factory, write_yaml) -> Path:
+def _make_suite_folder(folder: Path, make_scenario_dict) -> Path:
     """Two tune scenarios and one check scenario (the small 100 s scenario, moving and stationary)."""
-    folder = tmp_path / "suite"
     folder.mkdir()
     for name, split, seed, moving in (("a-tune", "tune", 3, False), ("b-tune", "tune", 99, True),
                                       ("c-check", "check", 100, True)):  # fmt: skip
-        data = scenario_dict_factory(moving=moving)
+        data = make_scenario_dict(moving=moving)
         data.update(name=name, seed=seed, runs=1, suite={"split": split})
-        write_yaml(folder, data, f"{name}.yaml")
+        (folder / f"{name}.yaml").write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     (folder / "notes.txt").write_text("not a scenario\n")
     return folder
 
 
 @pytest.fixture
-def evaluated(tmp_path, suite_folder):
-    output = tmp_path / "out"
-    result = invoke("evaluate", suite_folder, "-o", output, "--methods", METHODS, "--workers", 1, "--quiet")
+def suite_folder(tmp_path, scenario_dict_factory) -> Path:
+    """A fresh suite folder the test may change."""
+    return _make_suite_folder(tmp_path / "suite", scenario_dict_factory)
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory, scenario_dict_factory):
+    """`sdftrack evaluate FOLDER` of the small suite: (suite folder, output folder, printed text)."""
+    base = tmp_path_factory.mktemp("evaluated")
+    folder, output = _make_suite_folder(base / "suite", scenario_dict_factory), base / "out"
+    result = invoke("evaluate", folder, "-o", output, "--methods", METHODS, "--workers", 1, "--quiet")
     assert result.exit_code == 0, result.output
-    return output, result.output
+    return folder, output, result.output
 
 
 def test_load_suite_reads_every_scenario_file_in_name_order(suite_folder):
@@ -65,8 +72,8 @@ def test_a_seed_override_keeps_to_the_half(suite_folder):
         load_suite(suite_folder, seed=CHECK_SEED_START)
 
 
-def test_suite_json_holds_each_scenarios_metrics_and_split(evaluated, suite_folder, tmp_path):
-    output, _ = evaluated
+def test_suite_json_holds_each_scenarios_metrics_and_split(evaluated, tmp_path):
+    suite_folder, output, _ = evaluated
     assert sorted(p.name for p in output.iterdir() if p.is_file()) == ["suite.csv", "suite.json", "suite.png"]
     suite = json.loads((output / "suite.json").read_text())
     assert list(suite) == ["scenarios"]
@@ -82,11 +89,12 @@ def test_suite_json_holds_each_scenarios_metrics_and_split(evaluated, suite_fold
 
 
 def test_suite_csv_and_table_have_one_row_per_scenario(evaluated):
-    output, printed = evaluated
+    _, output, printed = evaluated
     with open(output / "suite.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [r["scenario"] for r in rows] == ["a-tune", "b-tune", "c-check"]
-    assert list(rows[0]) == ["scenario", "split", *(key for key, _, _ in COLUMNS)]
+    assert list(rows[0]) == ["scenario", "split", *(key for key, _, _ in COLUMNS), "failed"]
+    assert all(row["failed"] == "" for row in rows)
     suite = json.loads((output / "suite.json").read_text())
     for row in rows:
         metrics = suite["scenarios"][row["scenario"]]
@@ -99,6 +107,7 @@ def test_suite_csv_and_table_have_one_row_per_scenario(evaluated):
 
 
 def test_split_option_runs_one_half(tmp_path, suite_folder):
+    # Only the check scenario's single run is computed (with the cheapest method).
     output = tmp_path / "check"
     result = invoke("evaluate", suite_folder, "-o", output, "--methods", "weighted", "--split", "check",
                     "--no-figures", "--quiet")  # fmt: skip
