@@ -29,8 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SUITE_FOLDER = ROOT / "scenarios" / "suite"
 #: Runs per scenario in this test (runs 0 and 1 of each scenario's own seed); the docs table has 10.
 TEST_RUNS = 2
-#: The methods the targets concern (the graph's stages bring windowed, ekf and the mean fusions).
-METHODS = ("weighted", "graph", "smoother")
+#: Every method, as docs/suite.md's table runs them (the graph's stages need nearly all anyway), so
+#: these runs are runs 0 and 1 of that table.
+METHODS = "all"
 #: A ratio target t is asserted as <= t * RATIO_MARGIN (Monte Carlo noise of TEST_RUNS runs).
 RATIO_MARGIN = 1.05
 #: A share target is asserted this much looser [-].

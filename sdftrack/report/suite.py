@@ -162,6 +162,9 @@ def suite_figure(summary: dict, path: Path) -> None:
         values = [_number(scenarios[n].get("methods", {}).get(method, {}).get("rmse_over_bound")) for n in names]
         heights = [v if v is not None else np.nan for v in values]
         ax.bar(x + (i - (len(methods) - 1) / 2) * width, heights, width, label=method)
+    for i, name in enumerate(names):
+        if "failed" in scenarios[name]:
+            ax.text(i, 1.0, "failed", ha="center", va="bottom", color="tab:red", fontsize=8, rotation=90)
     ax.axhline(1.0, color="k", lw=0.8, ls="--", label="bound (PCRLB)")
     ax.set_yscale("log")
     ax.set_xticks(x, [f"{n}\n({scenarios[n]['split']})" for n in names], rotation=60, ha="right", fontsize=7)
