@@ -43,9 +43,32 @@ def _runs_note(values: str) -> str:
     return f"#14 B-F not built yet: measured {values} on runs 0-{TEST_RUNS - 1} of each check scenario"
 
 
-#: Measured misses of the current build (runs 0-1), per target and scenario; see docs/suite.md.
-COVERAGE_MISSES: dict[str, str] = {}
-SENSING_MISSES: dict[str, str] = {}
+#: The graph's 2σ coverage target 85-98 %, asserted with the margin (at most 99 %: 100 % is a
+#: covariance too wide to be honest).
+COVERAGE_RANGE = (0.85 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
+#: Why c07 has no numbers: the online graph raises in the far field (#14 D).
+FAR_FIELD_CRASH = "c07-farfield-5uav raises gtsam IndeterminateLinearSystem (RuntimeError)"
+
+# Measured misses of the current build on runs 0-1 (docs/suite.md has runs 0-9), per target and
+# scenario: "graph in 2σ" and "NLOS recall / false alarms" of suite.json.
+COVERAGE_MISSES: dict[str, str] = {
+    "c01-stationary-2uav-unknown-carrier": "100.0% in 2σ",
+    "c02-stopgo-8uav-nlos-heavy": "0.0% in 2σ",
+    "c03-corners-uturn-5uav-spell": "61.9% in 2σ",
+    "c04-fast-3uav-drift": "0.0% in 2σ",
+    "c05-dropouts-4uav": "15.4% in 2σ",
+    "c07-farfield-5uav": FAR_FIELD_CRASH,
+    "c08-signal-5uav-stopgo": "70.1% in 2σ",
+}
+SENSING_MISSES: dict[str, str] = {
+    "c01-stationary-2uav-unknown-carrier": "recall 92.6%, false alarms 1.8%",
+    "c02-stopgo-8uav-nlos-heavy": "recall 7.9%, false alarms 0.8%",
+    "c03-corners-uturn-5uav-spell": "recall 85.8%, false alarms 2.3%",
+    "c04-fast-3uav-drift": "recall 92.4%, false alarms 10.2%",
+    "c05-dropouts-4uav": "recall 83.6%, false alarms 1.5%",
+    "c06-city-5uav": "recall 93.7%, false alarms 13.3%",
+    "c07-farfield-5uav": FAR_FIELD_CRASH,
+}
 
 
 def _per_scenario(misses: dict[str, str]) -> list:
@@ -71,20 +94,24 @@ def _ratio(row: dict, key: str) -> float:
     return float("inf") if value is None else value
 
 
+@pytest.mark.xfail(strict=True, reason=_runs_note(FAR_FIELD_CRASH))
 def test_every_check_scenario_evaluates(check_rows):
     failed = {name: row["failed"] for name, row in check_rows.items() if "failed" in row}
     assert not failed
 
 
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 5.31 (c07 failed, counted infinite)"))
 def test_graph_median_ratio_to_the_bound(check_rows):
     median = statistics.median(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values())
     assert median <= 1.2 * RATIO_MARGIN
 
 
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 45.45 (c04), c07 failed"))
 def test_graph_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values()) <= 2.0 * RATIO_MARGIN
 
 
+@pytest.mark.xfail(strict=True, reason=_runs_note("smoother RMSE/bound worst 11.89 (c04), c07 failed"))
 def test_smoother_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "smoother_rmse_over_bound") for row in check_rows.values()) <= 0.8 * RATIO_MARGIN
 
@@ -93,7 +120,8 @@ def test_smoother_worst_ratio_to_the_bound(check_rows):
 def test_graph_two_sigma_coverage(check_rows, name):
     row = check_rows[name]
     assert "failed" not in row, row.get("failed")
-    assert 0.85 - SHARE_MARGIN <= row["graph_inside_two_sigma"] <= 0.98 + SHARE_MARGIN
+    low, high = COVERAGE_RANGE
+    assert low <= row["graph_inside_two_sigma"] <= high
 
 
 @pytest.mark.parametrize("name", _per_scenario(SENSING_MISSES))
