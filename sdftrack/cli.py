@@ -137,9 +137,21 @@ def _run_executor(workers: int | None, scheduler: str | None, retries: int):
         raise OptionError(f"--scheduler: {error}") from None
 
 
+def _report_no_estimate(command: str, reasons: dict[str, str]) -> None:
+    """Name on stderr every track without a single estimate, with the reason (never silent)."""
+    for name, reason in reasons.items():
+        typer.echo(f"sdftrack {command}: {name}: no estimate: {reason}", err=True)
+
+
+def _check_store_options(resume: bool, fresh: bool) -> None:
+    if resume and fresh:
+        raise OptionError("--resume and --fresh exclude each other: continue from the kept runs, or discard them")
+
+
 def _run_guarded(compute, store, keys: list[str], command: str):
     """Call ``compute()``; on Ctrl-C or a lost worker, say how many runs are stored and how to resume."""
     from sdftrack.evaluate.parallel import SchedulerConnectionError, WorkerLostError
+    from sdftrack.evaluate.runner import StoredRunsError
 
     def stored() -> str:
         count = sum(store.count(key) for key in keys)
@@ -149,6 +161,11 @@ def _run_guarded(compute, store, keys: list[str], command: str):
         return compute()
     except SchedulerConnectionError as error:
         raise OptionError(f"--scheduler: {error}") from None
+    except StoredRunsError as error:
+        raise OptionError(
+            f"{error.folder} holds {error.count} finished run(s) of this {command}: run the same command "
+            "with --resume to continue from them, or with --fresh to discard them"
+        ) from None
     except KeyboardInterrupt:
         typer.echo(f"sdftrack {command}: interrupted; {stored()}", err=True)
         raise typer.Exit(130) from None
@@ -167,6 +184,9 @@ SchedulerOption = Annotated[
 ResumeOption = Annotated[
     bool, typer.Option("--resume", help="Continue an interrupted run: reuse the runs kept in OUTPUT/run-store.")
 ]
+FreshOption = Annotated[
+    bool, typer.Option("--fresh", help="Discard the runs kept in OUTPUT/run-store and compute them again.")
+]
 RetriesOption = Annotated[int, typer.Option("--retries", help="Times a run is restarted after its worker dies.")]
 
 
@@ -181,6 +201,7 @@ def evaluate(
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     resume: ResumeOption = False,
+    fresh: FreshOption = False,
     retries: RetriesOption = 2,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the PNG figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
@@ -189,7 +210,8 @@ def evaluate(
 
     The runs execute in parallel (a local process pool, or a Dask cluster with
     --scheduler); each finished run is kept in OUTPUT/run-store at once, so an
-    interrupted evaluation continues with --resume. Results do not depend on
+    interrupted evaluation continues with --resume (--fresh discards the kept
+    runs; with neither, kept runs stop the command). Results do not depend on
     --workers.
     """
     from rich.console import Console
@@ -206,6 +228,7 @@ def evaluate(
         raise OptionError(f"--runs: must be >= 1, got {runs}")
     if seed is not None and seed < 0:
         raise OptionError(f"--seed: must be >= 0, got {seed}")
+    _check_store_options(resume, fresh)
     executor = _run_executor(workers, scheduler, retries)
     scenario = load_scenario(scenario_path)
     if seed is not None:
@@ -220,12 +243,13 @@ def evaluate(
         result = _run_guarded(
             lambda: run_evaluation(
                 scenario, method_list, runs=runs, progress=bar.update, executor=executor, store=store,
-                resume=resume, on_retry=bar.retried,
+                resume=resume, fresh=fresh, on_retry=bar.retried,
             ),
             store, [results_key(scenario, method_list)], "evaluate",
         )  # fmt: skip
     summary = result.summary()
     Console().print(error_table(summary))
+    _report_no_estimate("evaluate", result.no_estimate)
     if result.resumed_runs:
         typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
     if result.retried_runs:
@@ -246,6 +270,7 @@ def sweep(
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     resume: ResumeOption = False,
+    fresh: FreshOption = False,
     retries: RetriesOption = 2,
     figure: Annotated[bool, typer.Option("--figure/--no-figure", help="Draw sweep.png.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
@@ -253,7 +278,7 @@ def sweep(
     """Evaluate a base scenario over one or two parameters; write the error table, sweep.csv and sweep.png.
 
     Every run of every point is kept in OUTPUT/run-store as it finishes; an
-    interrupted sweep continues with --resume.
+    interrupted sweep continues with --resume (--fresh discards the kept runs).
     """
     from rich.console import Console
 
@@ -265,6 +290,7 @@ def sweep(
 
     if runs is not None and runs < 1:
         raise OptionError(f"--runs: must be >= 1, got {runs}")
+    _check_store_options(resume, fresh)
     executor = _run_executor(workers, scheduler, retries)
     definition = load_sweep(sweep_path)
     names = definition.spec.methods if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
@@ -275,7 +301,7 @@ def sweep(
     with _RunProgress(quiet) as bar:
         result = _run_guarded(
             lambda: run_sweep(
-                definition, runs, method_list, executor=executor, store=store, resume=resume,
+                definition, runs, method_list, executor=executor, store=store, resume=resume, fresh=fresh,
                 progress=bar.update, on_retry=bar.retried,
             ),
             store, keys, "sweep",
@@ -368,6 +394,7 @@ def track(
     )
     tracker.add(log.measurements)
     write_estimates(output, tracker.finish(), origin=log.origin)
+    _report_no_estimate("track", tracker.no_estimate())
 
 
 def main() -> None:

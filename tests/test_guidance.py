@@ -9,12 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from sdftrack.estimate.pipeline import run_methods
-from sdftrack.evaluate.closed_loop import (
-    ErrorModelEpochs,
-    evaluate_closed_loop,
-    simulate_closed_loop,
-    steering_methods,
-)
+from sdftrack.evaluate.closed_loop import simulate_closed_loop, steering_methods
 from sdftrack.evaluate.runner import evaluate, tracking_context
 from sdftrack.scenario.guidance_schema import GuidanceSpec
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
@@ -254,7 +249,7 @@ def test_error_model_one_epoch_at_a_time_draws_what_the_batch_source_draws():
         UavKinematics(time_s, uav, uav_velocity, emitter, still, offset, states, dummy, dummy),
         np.random.default_rng(11),
     )
-    epochs = ErrorModelEpochs(spec_, 900e6, n, np.random.default_rng(11))
+    epochs = ErrorModelSource(spec_, 900e6).run(n, np.random.default_rng(11))
     one_by_one = []
     for k in range(n):
         epoch = slice(k, k + 1)
@@ -262,7 +257,7 @@ def test_error_model_one_epoch_at_a_time_draws_what_the_batch_source_draws():
             time_s[epoch], uav[epoch], uav_velocity[epoch], emitter[epoch], still[epoch], offset[epoch], states[epoch],
             dummy, dummy,
         )  # fmt: skip
-        one_by_one.append(epochs.measure(k, kinematics))
+        one_by_one.append(epochs.measure(kinematics))
     np.testing.assert_array_equal(np.concatenate([o.doppler_hz for o in one_by_one]), batch.doppler_hz)
     np.testing.assert_array_equal(np.concatenate([o.power_dbm for o in one_by_one]), batch.power_dbm)
     assert np.sum(states == Propagation.NLOS) > 50
@@ -299,7 +294,7 @@ def test_closed_loop_steers_and_reports_like_the_open_loop(small_scenario, tmp_p
     from sdftrack.report.figures import write_figures
 
     guided = small_scenario.model_copy(update={"guidance": spec(engage_position_std_m=2000.0, start_s=20.0)})
-    result = evaluate_closed_loop(guided, FAST_METHODS, runs=2)
+    result = evaluate(guided, FAST_METHODS, runs=2)
     baseline = evaluate(small_scenario, FAST_METHODS, runs=2)
     assert result.track_names == baseline.track_names
     assert set(result.summary()["methods"]) == set(baseline.summary()["methods"])
@@ -338,6 +333,6 @@ def test_closed_loop_beats_open_loop_in_the_city():
     open_loop = scenario.model_copy(update={"guidance": guidance.model_copy(update={"enabled": False})})
     closed_loop = scenario.model_copy(update={"guidance": guidance.model_copy(update={"enabled": True})})
     open_summary = evaluate(open_loop, FAST_METHODS, runs=2).summary()["methods"]
-    closed_summary = evaluate_closed_loop(closed_loop, FAST_METHODS, runs=2).summary()["methods"]
+    closed_summary = evaluate(closed_loop, FAST_METHODS, runs=2).summary()["methods"]
     for name in ("arithmetic", "weighted"):
         assert closed_summary[name]["mean_error_m"] < open_summary[name]["mean_error_m"], name

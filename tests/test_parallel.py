@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from pathlib import Path
@@ -21,7 +22,8 @@ from sdftrack.evaluate.parallel import (
     WorkerLostError,
     make_executor,
 )
-from sdftrack.evaluate.runner import EvaluationResult, RunResult, evaluate, results_key, scenario_digest
+from sdftrack.evaluate.results import EvaluationResult, RunResult
+from sdftrack.evaluate.runner import StoredRunsError, evaluate, results_key, scenario_digest
 from sdftrack.evaluate.store import RunStore, run_result_arrays, run_result_from_arrays
 from sdftrack.scenario.load import scenario_from_dict
 
@@ -119,7 +121,8 @@ def test_results_identical_for_any_worker_count(tiny_scenario, serial_result):
     pooled = evaluate(tiny_scenario, METHODS, runs=RUNS, workers=2)
     assert_runs_identical(serial_result.runs, pooled.runs)
     assert pooled.example is not None and pooled.retried_runs == ()
-    assert pooled.summary()["methods"] == serial_result.summary()["methods"]
+    # Through JSON: a method without an estimate has NaN errors, and NaN != NaN.
+    assert json.dumps(pooled.summary()["methods"]) == json.dumps(serial_result.summary()["methods"])
 
 
 def test_dask_cluster_gives_the_pool_results(tiny_scenario, serial_result):
@@ -199,12 +202,18 @@ def test_interrupted_evaluation_resumes_to_the_same_result(tiny_scenario, serial
     assert store.count(key) == RUNS
 
 
-def test_without_resume_the_store_starts_again(tiny_scenario, tmp_path):
+def test_stored_runs_are_kept_unless_fresh_is_asked_for(tiny_scenario, tmp_path):
     store = RunStore(tmp_path)
+    key = results_key(tiny_scenario, METHODS)
     evaluate(tiny_scenario, METHODS, runs=2, store=store)
-    again = evaluate(tiny_scenario, METHODS, runs=1, store=store)
+    with pytest.raises(StoredRunsError, match="2 finished run"):
+        evaluate(tiny_scenario, METHODS, runs=1, store=store)
+    assert store.count(key) == 2
+    again = evaluate(tiny_scenario, METHODS, runs=1, store=store, fresh=True)
     assert again.resumed_runs == 0
-    assert store.count(results_key(tiny_scenario, METHODS)) == 1
+    assert store.count(key) == 1
+    with pytest.raises(ValueError, match="exclude"):
+        evaluate(tiny_scenario, METHODS, runs=1, store=store, fresh=True, resume=True)
 
 
 def test_cli_evaluate_resume(tmp_path, write_yaml):

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.evaluate.closed_loop import evaluate_closed_loop
-from sdftrack.evaluate.runner import EvaluationResult, evaluate
+from sdftrack.evaluate.results import EvaluationResult
+from sdftrack.evaluate.runner import evaluate
 from sdftrack.scenario.load import load_scenario
 from sdftrack.types import Propagation
 
@@ -59,7 +59,7 @@ def main() -> None:
     started = time.perf_counter()
     results = {
         "open loop": evaluate(open_loop, methods, runs=args.runs, workers=args.workers),
-        "closed loop": evaluate_closed_loop(closed_loop, methods, runs=args.runs, workers=args.workers),
+        "closed loop": evaluate(closed_loop, methods, runs=args.runs, workers=args.workers),
     }
     print(f"{scenario.name}: {args.runs} runs of {scenario.duration_s:g} s, seed {scenario.seed}, methods {methods}")
     header = f"{'':12s}" + "".join(f"{m:>16s}" for m in FUSED if m in results["open loop"].track_names)

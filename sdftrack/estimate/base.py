@@ -81,7 +81,11 @@ class EpochInput:
 
 
 class Estimator(Protocol):
-    """One verb per stage: ``step`` an epoch in, estimates out."""
+    """One verb per stage: ``step`` an epoch in, estimates out.
+
+    An estimator may also say why it has produced nothing for a track
+    (:meth:`no_estimate_reason`); for one that does not, the pipeline gives a generic reason.
+    """
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         """Process one epoch; return the estimates available at ``epoch.time_s``."""
@@ -90,3 +94,17 @@ class Estimator(Protocol):
     def finish(self) -> dict[str, Track]:
         """After the last epoch: tracks that need the whole record (may be empty)."""
         ...
+
+    def no_estimate_reason(self, track: str) -> str | None:
+        """Why no estimate of ``track`` (``graph``, ``windowed:U1``) has been produced so far.
+
+        Asked only of a track without a single estimate, after the last epoch. None: no
+        particular reason known.
+        """
+        return None
+
+
+def no_estimate_reason(estimator: object, track: str) -> str | None:
+    """The estimator's own reason for producing nothing for ``track``, if it has the hook and a reason."""
+    hook = getattr(estimator, "no_estimate_reason", None)
+    return hook(track) if callable(hook) else None

@@ -42,5 +42,9 @@ class MeanFusion:
             chosen = los or chosen
         return {self._name: mean_estimate(epoch.time_s, chosen)}
 
+    def no_estimate_reason(self, track: str) -> str | None:
+        """A mean has nothing only when no UAV ever had an estimate to average."""
+        return f"no {self._source} estimate of any UAV to average"
+
     def finish(self) -> dict[str, Track]:
         return {}

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext
+from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, no_estimate_reason
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
 from sdftrack.measure.sensing import PowerSensor
-from sdftrack.methods import UnknownMethodError, method_of, validate_methods
+from sdftrack.methods import PER_UAV_METHODS, UnknownMethodError, method_of, track_name, validate_methods
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
 
 
@@ -91,9 +91,14 @@ class Pipeline:
         self._sensor = PowerSensor(context.spec.sensing)
         self._reference_xy: NDArray[np.float64] | None = None
         self._noise = context.spec.noise
+        self._epochs_heard: dict[str, int] = {}  # epochs with a row, per UAV id
+        self._epochs = 0
 
     def step(self, time_s: float, rows: MeasurementSet) -> tuple[dict[str, Estimate], NDArray[np.int64]]:
         """Run one epoch; return the estimates of the requested methods and the sensed state per row."""
+        self._epochs += 1
+        for uav in dict.fromkeys(map(str, rows.uav)):
+            self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
         sensed = self._sense(rows)
         sigma = np.where(
             np.isfinite(rows.doppler_sigma_hz),
@@ -117,6 +122,28 @@ class Pipeline:
         # A receiver's own signal-based cue, where it reports one, takes precedence over power.
         return np.where(rows.propagation_cue != PROPAGATION_UNKNOWN, rows.propagation_cue, sensed)
 
+    def no_estimate(self, produced: Iterable[str], methods: Sequence[str] | None = None) -> dict[str, str]:
+        """The tracks of ``methods`` (default: the requested ones) not in ``produced``, with the reason.
+
+        A per-UAV method has one track per UAV heard. The reason is the estimator's own
+        (:meth:`~sdftrack.estimate.base.Estimator.no_estimate_reason`), else a generic one.
+        """
+        produced = set(produced)
+        estimators = {method: estimator for stage, estimator in self._stages for method in stage.produces}
+        missing: dict[str, str] = {}
+        for method in self.methods if methods is None else methods:
+            if method in PER_UAV_METHODS:
+                heard = self._epochs_heard
+                tracks = {track_name(method, uav): f"UAV {uav}'s {count}" for uav, count in heard.items()}
+            else:
+                tracks = {method: f"the {self._epochs}"}
+            for track, epochs in tracks.items():
+                if track in produced:
+                    continue
+                reason = no_estimate_reason(estimators[method], track) if method in estimators else None
+                missing[track] = reason or f"no estimate at any of {epochs} epoch(s) with measurements"
+        return missing
+
     def finish(self) -> dict[str, Track]:
         """Tracks that need the whole record (the batch smoother)."""
         out: dict[str, Track] = {}
@@ -139,11 +166,14 @@ class TrackingResult:
         The measurements in the order they were processed (time order).
     sensed_state : ndarray (N,)
         Sensed propagation state per processed measurement row.
+    no_estimate : dict[str, str]
+        Tracks of the requested methods without a single estimate, with the reason.
     """
 
     tracks: dict[str, Track]
     measurements: MeasurementSet
     sensed_state: NDArray[np.int64]
+    no_estimate: dict[str, str] = field(default_factory=dict)
 
 
 def run_methods(measurements: MeasurementSet, context: TrackingContext, methods: str | Sequence[str]) -> TrackingResult:
@@ -161,7 +191,7 @@ def run_methods(measurements: MeasurementSet, context: TrackingContext, methods:
     tracks.update(pipeline.finish())
     processed = MeasurementSet.concatenate(row_parts) if row_parts else measurements
     sensed = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
-    return TrackingResult(tracks, processed, sensed)
+    return TrackingResult(tracks, processed, sensed, pipeline.no_estimate(tracks))
 
 
 class _InputRecorder:

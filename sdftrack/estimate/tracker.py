@@ -148,3 +148,7 @@ class Tracker:
             tracks.update(self._pipeline.finish())
             self._finished = tracks
         return self._finished
+
+    def no_estimate(self) -> dict[str, str]:
+        """After :meth:`finish`: the tracks of the requested methods without a single estimate, with the reason."""
+        return self._pipeline.no_estimate(self.finish())

@@ -257,6 +257,7 @@ class WindowedSolver:
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
         self.last_heard_s = -np.inf
+        self._solves = 0  # windows with a start point [-]
 
     def add(self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float) -> list[NDArray]:
         """Buffer one DFS; return the start points of this epoch's solve (empty: no solve)."""
@@ -278,6 +279,7 @@ class WindowedSolver:
             # A turn inside the window leaves no straight pair: start from the last fix and its
             # mirrors about the tracks at both ends of the window.
             starts = [self._previous, _mirror(self._previous, window, 0), _mirror(self._previous, window, -1)]
+        self._solves += bool(starts)
         return starts
 
     def conclude(self, time_s: float, solutions: list[Solution | None]) -> Estimate | None:
@@ -302,6 +304,23 @@ class WindowedSolver:
                 time_s, last.state, last.covariance, last.carrier_offset_hz, last.carrier_offset_std_hz
             )
         return self.last
+
+    def no_fix_reason(self) -> str | None:
+        """Why this UAV has no fix yet (None once it has one)."""
+        spec = self._spec
+        if self.last is not None:
+            return None
+        if self._count < spec.window:
+            return f"fewer DFSs ({self._count}) than one window holds ({spec.window})"
+        if self._solves == 0:
+            return (
+                f"no window of {spec.window} DFSs had a well-conditioned pair for the closed form "
+                "(a straight leg and enough curvature in the Doppler curve)"
+            )
+        return (
+            f"none of the {self._solves} windowed fits was plausible (position std below "
+            f"{spec.max_position_std_m:g} m, range below {spec.max_range_m:g} m)"
+        )
 
     def window(self) -> Window:
         """The buffered DFSs, oldest first (once the buffer is full)."""
@@ -369,6 +388,11 @@ class WindowedSolverBank:
             if last is not None and epoch.time_s - solver.last_heard_s <= horizon_s:
                 out[f"windowed:{uav}"] = last if last.time_s == epoch.time_s else replace(last, time_s=epoch.time_s)
         return out
+
+    def no_estimate_reason(self, track: str) -> str | None:
+        """Why ``windowed:<uav>`` has no estimate (see :meth:`WindowedSolver.no_fix_reason`)."""
+        solver = self._solvers.get(track.split(":", 1)[-1])
+        return "no DFS from this UAV" if solver is None else solver.no_fix_reason()
 
     def _refine(self, batch: list[tuple[Window, NDArray]]) -> list[Solution | None]:
         context = self._context

@@ -9,130 +9,57 @@ what follows: from the end of the interval, each UAV turns towards the heading o
 engages (``guidance.start_s`` passed and an estimate within ``guidance.engage_position_std_m``)
 the UAVs fly their scenario paths.
 
-The results are the open-loop runner's objects (:class:`~sdftrack.simulate.run.Simulation`,
-:class:`~sdftrack.estimate.pipeline.TrackingResult`, :class:`~sdftrack.evaluate.runner.RunResult`,
-:class:`~sdftrack.evaluate.runner.EvaluationResult`), so metrics, files and figures work unchanged.
+Simulation only: the results are the open-loop objects (:class:`~sdftrack.simulate.run.Simulation`,
+:class:`~sdftrack.estimate.pipeline.TrackingResult`), and the runner
+(:func:`sdftrack.evaluate.runner.evaluate_many`) runs a scenario whose ``guidance.enabled`` is set
+through :func:`simulate_closed_loop`, so scoring, the run store, resuming, retries, files and
+figures are those of the open loop.
 
 Random streams are those of :func:`sdftrack.simulate.run.simulate` (same spawning from the run
 seed, same draws): with the measurement model ``error``, a run in which guidance never engages
 (``enabled: false``) reproduces the open-loop run exactly, and the closed loop differs from it
-only through the UAVs' paths. The error model is therefore evaluated here one epoch at a time
-(:class:`ErrorModelEpochs`: the same noise, NLOS bias, outlier and power draws as
-:class:`~sdftrack.simulate.measurement.ErrorModelSource`, which needs the whole state sequence
-at once); any other source (``signal``) is called with one-epoch arrays and a stream spawned per
-epoch (statistically the same, not draw for draw).
+only through the UAVs' paths. The error model is therefore measured one epoch at a time
+(:meth:`ErrorModelSource.run <sdftrack.simulate.measurement.ErrorModelSource.run>`: the same
+noise, NLOS bias, outlier and power draws as the whole run at once); any other source
+(``signal``) is called with one-epoch arrays and a stream spawned per epoch (statistically the
+same, not draw for draw).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.doppler import doppler_shift_hz
-from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.pipeline import Pipeline, TrackingResult, validate_methods
-from sdftrack.evaluate.runner import EvaluationResult, RunResult, score_run, tracking_context
+from sdftrack.evaluate.scoring import tracking_context
 from sdftrack.scenario.guidance_schema import GuidanceSpec
-from sdftrack.scenario.schema import MeasurementSpec, Scenario
+from sdftrack.scenario.schema import Scenario
 from sdftrack.simulate.guidance import bearing_rad, fly_toward, guidance_command, worst_position_std_m
-from sdftrack.simulate.measurement import (
-    ErrorModelSource,
-    SourceOutput,
-    UavKinematics,
-    received_power_dbm,
-)
+from sdftrack.simulate.measurement import ErrorModelSource, SourceOutput, UavKinematics
 from sdftrack.simulate.propagation import markov_states, scheduled_states
 from sdftrack.simulate.run import Geometry, Simulation, carrier_offset_hz, measurement_source, run_seed
 from sdftrack.simulate.trajectory import GRID_STEP_S, SampledTrajectory
-from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track, Truth
-
-ProgressCallback = Callable[[int, int], None]
-
+from sdftrack.types import Estimate, MeasurementSet, Track, Truth
 
 # --- measurements one epoch at a time ----------------------------------------------------------
 
 
-class ErrorModelEpochs:
-    """The measurement-level error model of one UAV, one epoch at a time.
-
-    Same model and same random draws as :meth:`ErrorModelSource.measure
-    <sdftrack.simulate.measurement.ErrorModelSource.measure>` over the whole run: the white
-    noise, outlier and shadowing draws do not depend on the states and are drawn up front; the
-    Gauss-Markov NLOS bias is drawn as the states come in, restarting at every NLOS stretch.
-
-    Parameters
-    ----------
-    spec : MeasurementSpec
-        Error model and power model.
-    carrier_hz : float
-        Nominal carrier f0 [Hz].
-    n_epochs : int
-        Epochs of the run [-].
-    rng : numpy.random.Generator
-        This UAV's source stream (the one ``ErrorModelSource.measure`` would get).
-    """
-
-    def __init__(self, spec: MeasurementSpec, carrier_hz: float, n_epochs: int, rng: np.random.Generator) -> None:
-        self._spec, self._carrier_hz = spec, carrier_hz
-        self._bias_rng, noise_rng, outlier_rng, self._power_rng = rng.spawn(4)
-        self._noise = noise_rng.standard_normal(n_epochs)
-        self._outlier_draw = outlier_rng.random(n_epochs)
-        self._outlier_noise = outlier_rng.standard_normal(n_epochs)
-        self._phi = np.exp(-spec.interval_s / spec.nlos.bias_correlation_s)
-        self._bias_innovation_hz = spec.nlos.bias_sigma_hz * np.sqrt(1 - self._phi**2)
-        self._bias_hz = 0.0
-        self._previous_state: int | None = None
-
-    def measure(self, epoch: int, kinematics: UavKinematics) -> SourceOutput:
-        """DFS and power of epoch ``epoch`` (``kinematics`` holds that one epoch, arrays of length 1)."""
-        spec = self._spec
-        state = int(kinematics.propagation[0])
-        true_doppler = doppler_shift_hz(
-            kinematics.emitter_position_m,
-            kinematics.emitter_velocity_mps,
-            kinematics.position_m,
-            kinematics.velocity_mps,
-            self._carrier_hz,
-            kinematics.carrier_offset_hz,
-        )
-        sigma_hz = {Propagation.LOS: spec.los.sigma_hz, Propagation.OLOS: spec.olos.sigma_hz}.get(
-            Propagation(state), spec.nlos.sigma_hz
-        )
-        error = sigma_hz * self._noise[epoch : epoch + 1]
-        bias_hz = 0.0
-        if state == Propagation.NLOS:
-            if self._previous_state != Propagation.NLOS:
-                self._bias_hz = spec.nlos.bias_sigma_hz * self._bias_rng.standard_normal()
-            else:
-                self._bias_hz = self._phi * self._bias_hz + self._bias_innovation_hz * self._bias_rng.standard_normal()
-            bias_hz = self._bias_hz
-        self._previous_state = state
-        error = error + bias_hz
-        is_outlier = state == Propagation.NLOS and self._outlier_draw[epoch] < spec.nlos.outlier_probability
-        error = error + (spec.nlos.outlier_sigma_hz * self._outlier_noise[epoch] if is_outlier else 0.0)
-        range_m = np.linalg.norm(kinematics.emitter_position_m - kinematics.position_m, axis=-1)
-        # One shadowing draw per epoch: the same stream values as one draw of all epochs at once.
-        power = received_power_dbm(spec.power, range_m, kinematics.propagation, self._carrier_hz, self._power_rng)
-        return SourceOutput(
-            doppler_hz=true_doppler + error,
-            power_dbm=power,
-            doppler_sigma_hz=np.full(1, np.nan),
-            propagation_cue=np.full(1, PROPAGATION_UNKNOWN, dtype=np.int64),
-        )
-
-
 class _SourceEpochs:
-    """Any measurement source called with one-epoch arrays, one spawned stream per epoch."""
+    """Any other measurement source called with one-epoch arrays, one spawned stream per epoch."""
 
     def __init__(self, source, n_epochs: int, rng: np.random.Generator) -> None:
         self._source = source
         self._rngs = rng.spawn(n_epochs)
+        self._next_epoch = 0
 
-    def measure(self, epoch: int, kinematics: UavKinematics) -> SourceOutput:
-        return self._source.measure(kinematics, self._rngs[epoch])
+    def measure(self, kinematics: UavKinematics) -> SourceOutput:
+        """DFS and power of the next epoch (``kinematics`` holds that one epoch)."""
+        rng = self._rngs[self._next_epoch]
+        self._next_epoch += 1
+        return self._source.measure(kinematics, rng)
 
 
 # --- the UAVs' flight -------------------------------------------------------------------------------
@@ -309,9 +236,7 @@ def simulate_closed_loop(
     scheduled = _propagation_schedule(geometry, list(propagation_rngs))
     source = measurement_source(scenario)
     sources = [
-        ErrorModelEpochs(scenario.measurement, scenario.carrier_hz, n_epochs, rng)
-        if isinstance(source, ErrorModelSource)
-        else _SourceEpochs(source, n_epochs, rng)
+        source.run(n_epochs, rng) if isinstance(source, ErrorModelSource) else _SourceEpochs(source, n_epochs, rng)
         for rng in source_rngs
     ]
     navigation = scenario.measurement.navigation
@@ -343,7 +268,6 @@ def simulate_closed_loop(
             )
         outputs = [
             sources[u].measure(
-                k,
                 UavKinematics(
                     time_s=epoch_time,
                     position_m=uav_position[u : u + 1],
@@ -412,78 +336,4 @@ def simulate_closed_loop(
         np.concatenate(true_doppler_parts) if true_doppler_parts else np.zeros(0),
         np.concatenate(true_state_parts) if true_state_parts else np.zeros(0, dtype=np.int64),
     )
-    return simulation, TrackingResult(tracks, measurements, sensed_state)
-
-
-def evaluate_closed_loop_run(
-    scenario: Scenario,
-    run: int,
-    methods: Sequence[str],
-    geometry: Geometry | None = None,
-    context: TrackingContext | None = None,
-) -> RunResult:
-    """Simulate, track and score closed-loop Monte Carlo run ``run``."""
-    simulation, tracking = simulate_closed_loop(scenario, run, methods, geometry)
-    return score_run(run, simulation, tracking, context or tracking_context(scenario))
-
-
-def _closed_loop_runs(scenario: Scenario, runs: Sequence[int], methods: tuple[str, ...]) -> list[RunResult]:
-    geometry = Geometry(scenario)
-    return [evaluate_closed_loop_run(scenario, run, methods, geometry) for run in runs]
-
-
-def evaluate_closed_loop(
-    scenario: Scenario,
-    methods: str | Sequence[str] = "all",
-    runs: int | None = None,
-    workers: int = 1,
-    progress: ProgressCallback | None = None,
-) -> EvaluationResult:
-    """Monte Carlo evaluation of a scenario in closed loop (the arguments of :func:`runner.evaluate
-    <sdftrack.evaluate.runner.evaluate>`).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        With ``guidance.enabled`` the UAVs are steered; without, the runs are the open-loop ones.
-    methods : str or sequence of str
-        Method names or ``"all"``.
-    runs : int, optional
-        Number of runs (default ``scenario.runs``); run i uses the i-th seed spawned from
-        ``scenario.seed``, as in the open loop, so open and closed loop see the same draws.
-    workers : int
-        Processes for runs 1.. (1: in this process).
-    progress : callable(done, total), optional
-        Called as runs finish.
-
-    Returns
-    -------
-    EvaluationResult
-        Run 0 in full as ``example``.
-    """
-    methods = validate_methods(methods)
-    count = scenario.runs if runs is None else runs
-    if count < 1:
-        raise ValueError("runs must be >= 1")
-    geometry = Geometry(scenario)
-    context = tracking_context(scenario)
-    example = simulate_closed_loop(scenario, 0, methods, geometry)
-    results = [score_run(0, *example, context)]
-    if progress:
-        progress(1, count)
-    remaining = list(range(1, count))
-    if workers <= 1 or not remaining:
-        for run in remaining:
-            results.append(evaluate_closed_loop_run(scenario, run, methods, geometry, context))
-            if progress:
-                progress(len(results), count)
-    else:
-        chunk = max(1, min(8, len(remaining) // (4 * workers)))
-        chunks = [remaining[i : i + chunk] for i in range(0, len(remaining), chunk)]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for finished in pool.map(_closed_loop_runs, [scenario] * len(chunks), chunks, [methods] * len(chunks)):
-                results.extend(finished)
-                if progress:
-                    progress(len(results), count)
-    results.sort(key=lambda r: r.run)
-    return EvaluationResult(scenario, methods, geometry.time_s, results, example)
+    return simulation, TrackingResult(tracks, measurements, sensed_state, pipeline.no_estimate(tracks, requested))

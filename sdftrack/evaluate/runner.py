@@ -15,23 +15,21 @@ import hashlib
 import json
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import numpy as np
-from numpy.typing import NDArray
-
 from sdftrack import __version__
-from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.pipeline import TrackingResult, run_methods, validate_methods
-from sdftrack.evaluate.metrics import (
-    confusion_counts,
-    errors_on_grid,
-    inside_two_sigma_on_grid,
-    rms_over_runs,
-    summarise_errors,
+from sdftrack.evaluate.closed_loop import simulate_closed_loop
+from sdftrack.evaluate.results import (
+    EvaluationResult,
+    ProgressCallback,
+    RetriedRuns,
+    RetryCallback,
+    RunResult,
 )
+from sdftrack.evaluate.scoring import score_run, tracking_context
 from sdftrack.scenario.schema import Scenario
 from sdftrack.simulate.run import Geometry, Simulation, epoch_times, simulate
 
@@ -39,69 +37,23 @@ if TYPE_CHECKING:
     from sdftrack.evaluate.parallel import Executor, Retry
     from sdftrack.evaluate.store import RunStore
 
-
-def tracking_context(scenario: Scenario) -> TrackingContext:
-    """What the trackers are told of a scenario: carrier, emitter plane, interval and settings."""
-    altitude = scenario.estimation.emitter_altitude_m
-    return TrackingContext(
-        carrier_hz=scenario.carrier_hz,
-        emitter_altitude_m=scenario.emitter.altitude_m if altitude is None else altitude,
-        interval_s=scenario.measurement.interval_s,
-        spec=scenario.estimation,
-    )
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """What one Monte Carlo run contributes (small, picklable).
-
-    Attributes
-    ----------
-    run : int
-        Run index.
-    errors_m : dict[str, ndarray (K,)]
-        Position error per track name on the epoch grid [m], NaN where none.
-    inside_two_sigma : dict[str, ndarray (K,)]
-        1/0 where the truth is inside/outside the reported 2-sigma ellipse, NaN unknown.
-    offset_error_hz : dict[str, ndarray (K,)]
-        Carrier-offset error of the methods that estimate it [Hz].
-    bound_m : ndarray (K,)
-        PCRLB on the position RMSE along this run's truth [m].
-    confusion : dict[str, int]
-        NLOS-sensing confusion counts of this run.
-    """
-
-    run: int
-    errors_m: dict[str, NDArray[np.float64]]
-    inside_two_sigma: dict[str, NDArray[np.float64]]
-    offset_error_hz: dict[str, NDArray[np.float64]]
-    bound_m: NDArray[np.float64]
-    confusion: dict[str, int]
-
-
-def position_bound_m(simulation: Simulation, context: TrackingContext) -> NDArray[np.float64]:
-    """PCRLB of the emitter position along the run's true trajectory [m]."""
-    from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
-
-    sigma = measurement_sigma_for_bound(simulation)
-    return pcrlb_position_m(simulation.truth, simulation.measurements, sigma, context)
-
-
-def score_run(run: int, simulation: Simulation, tracking: TrackingResult, context: TrackingContext) -> RunResult:
-    """Compare one run's tracks with its truth."""
-    truth = simulation.truth
-    errors = {name: errors_on_grid(track, truth) for name, track in tracking.tracks.items()}
-    inside = {name: inside_two_sigma_on_grid(track, truth) for name, track in tracking.tracks.items()}
-    offsets = {}
-    for name, track in tracking.tracks.items():
-        if np.isfinite(track.carrier_offset_hz).any():
-            grid = np.full(len(truth.time_s), np.nan)
-            index = np.clip(np.searchsorted(truth.time_s, track.time_s - 1e-6), 0, len(truth.time_s) - 1)
-            grid[index] = track.carrier_offset_hz - truth.carrier_offset_hz[index]
-            offsets[name] = grid
-    # Rows of the tracking result are in processing order; the simulation's are too (time, then UAV).
-    confusion = confusion_counts(simulation.true_propagation, tracking.sensed_state)
-    return RunResult(run, errors, inside, offsets, position_bound_m(simulation, context), confusion)
+__all__ = [
+    "EvaluationResult",
+    "ProgressCallback",
+    "RetriedRuns",
+    "RetryCallback",
+    "RunResult",
+    "RunTask",
+    "StoredRunsError",
+    "evaluate",
+    "evaluate_many",
+    "evaluate_run",
+    "results_key",
+    "scenario_digest",
+    "score_run",
+    "simulate_and_track",
+    "tracking_context",
+]
 
 
 def evaluate_run(scenario: Scenario, run: int, methods: Sequence[str], geometry: Geometry | None = None) -> RunResult:
@@ -116,8 +68,6 @@ def simulate_and_track(
 ) -> tuple[Simulation, TrackingResult]:
     """One run's simulation and tracks: open loop, or closed loop when the scenario's guidance is on."""
     if scenario.guidance.enabled:
-        from sdftrack.evaluate.closed_loop import simulate_closed_loop
-
         return simulate_closed_loop(scenario, run, methods, geometry)
     simulation = simulate(scenario, run, geometry)
     return simulation, run_methods(simulation.measurements, tracking_context(scenario), methods)
@@ -207,121 +157,25 @@ def run_task(task: RunTask) -> RunOutput:
     return RunOutput(result, (simulation, tracking) if task.keep_example else None)
 
 
-# --- the result of many runs -------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class EvaluationResult:
-    """Monte Carlo results of one scenario.
-
-    Attributes
-    ----------
-    scenario : Scenario
-    methods : tuple[str, ...]
-        Requested method names.
-    time_s : ndarray (K,)
-        Epoch grid [s].
-    runs : list[RunResult]
-        Per-run results, in run order.
-    example : tuple[Simulation, TrackingResult] or None
-        Run 0 in full, for figures (None when not asked for, as in a sweep).
-    retried_runs : tuple[int, ...]
-        Runs whose worker died and that were executed again.
-    resumed_runs : int
-        Runs taken from the results store instead of computed.
-    """
-
-    scenario: Scenario
-    methods: tuple[str, ...]
-    time_s: NDArray[np.float64]
-    runs: list[RunResult]
-    example: tuple[Simulation, TrackingResult] | None = field(default=None, repr=False)
-    retried_runs: tuple[int, ...] = ()
-    resumed_runs: int = 0
-
-    @property
-    def track_names(self) -> list[str]:
-        names = {name for r in self.runs for name in r.errors_m}
-        order = {m: i for i, m in enumerate(("windowed", "ekf", "arithmetic", "weighted", "arithmetic_ekf",
-                                             "weighted_ekf", "graph", "smoother"))}  # fmt: skip
-        return sorted(names, key=lambda n: (order.get(n.split(":")[0], 99), n))
-
-    def errors(self, name: str) -> NDArray[np.float64]:
-        """Errors of one track name, (runs, K) [m]."""
-        k = len(self.time_s)
-        return np.array([r.errors_m.get(name, np.full(k, np.nan)) for r in self.runs])
-
-    def rms_error_m(self, name: str) -> NDArray[np.float64]:
-        """RMS error over runs at each epoch [m]."""
-        return rms_over_runs(self.errors(name))
-
-    @property
-    def bound_m(self) -> NDArray[np.float64]:
-        """PCRLB on the position RMSE at each epoch, averaged over runs in the square [m]."""
-        return np.sqrt(np.mean(np.array([r.bound_m for r in self.runs]) ** 2, axis=0))
-
-    def summary(self) -> dict:
-        """The metrics.json content."""
-        bound = self.bound_m
-        methods: dict[str, dict] = {}
-        for name in self.track_names:
-            errors = self.errors(name)
-            entry = summarise_errors(errors)
-            # The ratio to the bound over the epochs the method covers.
-            covered = np.isfinite(errors)
-            bound_rms = (
-                float(np.sqrt(np.mean(np.broadcast_to(bound**2, errors.shape)[covered]))) if covered.any() else 0
-            )
-            entry["rmse_over_bound"] = entry["rmse_m"] / bound_rms if bound_rms > 0 else float("nan")
-            inside = np.array([r.inside_two_sigma.get(name, np.full(len(self.time_s), np.nan)) for r in self.runs])
-            entry["inside_two_sigma"] = float(np.nanmean(inside)) if np.isfinite(inside).any() else None
-            offsets = [r.offset_error_hz[name] for r in self.runs if name in r.offset_error_hz]
-            if offsets:
-                entry["carrier_offset_rmse_hz"] = float(np.sqrt(np.nanmean(np.array(offsets) ** 2)))
-            methods[name] = entry
-        confusion = {key: sum(r.confusion[key] for r in self.runs) for key in self.runs[0].confusion}
-        true_nlos = confusion["nlos_sensed_nlos"] + confusion["nlos_sensed_los"]
-        true_los = confusion["los_sensed_nlos"] + confusion["los_sensed_los"]
-        return {
-            "sdftrack_version": __version__,
-            "scenario": self.scenario.model_dump(mode="json"),
-            "runs": len(self.runs),
-            "pcrlb_mean_m": float(np.mean(bound)),
-            "pcrlb_rms_m": float(np.sqrt(np.mean(bound**2))),
-            "methods": methods,
-            "nlos_sensing": {
-                **confusion,
-                "recall": confusion["nlos_sensed_nlos"] / true_nlos if true_nlos else None,
-                "false_alarm_rate": confusion["los_sensed_nlos"] / true_los if true_los else None,
-            },
-        }
-
-
 # --- running many runs -------------------------------------------------------------------------------
 
-ProgressCallback = Callable[[int, int], None]
 
-
-@dataclass(frozen=True)
-class RetriedRuns:
-    """Runs executed again because the worker running them died.
+class StoredRunsError(ValueError):
+    """Runs of this evaluation are already stored, and neither resuming nor discarding them was asked for.
 
     Attributes
     ----------
-    runs : tuple[tuple[str, int], ...]
-        (scenario name, run index) of each run that was in flight on the lost worker(s).
-    attempt : int
-        The attempt now starting (2 = first retry).
-    reason : str
-        What happened, e.g. ``"a worker process died (BrokenProcessPool)"``.
+    folder : Path
+        The run store's folder.
+    count : int
+        Stored runs of the evaluation's scenarios and methods [-].
     """
 
-    runs: tuple[tuple[str, int], ...]
-    attempt: int
-    reason: str
-
-
-RetryCallback = Callable[[RetriedRuns], None]
+    def __init__(self, folder, count: int) -> None:
+        self.folder, self.count = folder, count
+        super().__init__(
+            f"{folder} holds {count} finished run(s) of this evaluation: resume from them, or discard them"
+        )
 
 
 def evaluate_many(
@@ -332,6 +186,7 @@ def evaluate_many(
     executor: Executor | None = None,
     store: RunStore | None = None,
     resume: bool = False,
+    fresh: bool = False,
     keep_example: bool = False,
     progress: ProgressCallback | None = None,
     on_retry: RetryCallback | None = None,
@@ -350,8 +205,11 @@ def evaluate_many(
     store : RunStore, optional
         Each finished run is saved to it at once, so an interruption loses no finished run.
     resume : bool
-        Take the runs already in ``store`` instead of computing them again; without it
-        the stored runs of these scenarios are discarded first.
+        Take the runs already in ``store`` instead of computing them again.
+    fresh : bool
+        Discard the runs of these scenarios already in ``store`` first. With neither
+        ``resume`` nor ``fresh``, stored runs raise :class:`StoredRunsError` before any
+        work (so they are never deleted unasked).
     keep_example : bool
         Keep run 0 of each scenario in full (simulation and tracks), for figures.
     progress : callable(done, total), optional
@@ -374,7 +232,12 @@ def evaluate_many(
     digests = [scenario_digest(s) for s in scenarios]
     keys = [results_key(s, methods) for s in scenarios]
     finished: list[dict[int, RunResult]] = [{} for _ in scenarios]
+    if resume and fresh:
+        raise ValueError("resume and fresh exclude each other")
     if store is not None:
+        stored_count = sum(store.count(key) for key in dict.fromkeys(keys))
+        if stored_count and not (resume or fresh):
+            raise StoredRunsError(store.folder, stored_count)
         for point, key in enumerate(keys):
             if resume:
                 stored = store.load(key)
@@ -443,6 +306,7 @@ def evaluate(
     executor: Executor | None = None,
     store: RunStore | None = None,
     resume: bool = False,
+    fresh: bool = False,
     on_retry: RetryCallback | None = None,
 ) -> EvaluationResult:
     """Monte Carlo evaluation of every requested method on a scenario.
@@ -466,6 +330,8 @@ def evaluate(
         Saves each run as it finishes (see :func:`evaluate_many`).
     resume : bool
         Take the runs already in ``store``.
+    fresh : bool
+        Discard the runs already in ``store`` (see :func:`evaluate_many`).
     on_retry : callable(RetriedRuns), optional
         Told of runs executed again after their worker died.
 
@@ -484,6 +350,7 @@ def evaluate(
         executor=executor,
         store=store,
         resume=resume,
+        fresh=fresh,
         keep_example=True,
         progress=progress,
         on_retry=on_retry,

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from sdftrack import __version__
-from sdftrack.evaluate.runner import RunResult
+from sdftrack.evaluate.results import RunResult
 from sdftrack.io.atomic import atomic_open, atomic_write_text
 from sdftrack.scenario.schema import Scenario
 
@@ -44,7 +44,7 @@ _GROUPS = {"errors_m": "e", "inside_two_sigma": "i", "offset_error_hz": "o"}
 
 def run_result_arrays(result: RunResult) -> dict[str, np.ndarray]:
     """A run's result as named arrays (the track names listed in a JSON header)."""
-    header = {"run": result.run, "confusion": result.confusion}
+    header = {"run": result.run, "confusion": result.confusion, "no_estimate": result.no_estimate}
     arrays: dict[str, np.ndarray] = {"bound_m": np.asarray(result.bound_m, dtype=np.float64)}
     for group, prefix in _GROUPS.items():
         names = list(getattr(result, group))
@@ -63,11 +63,14 @@ def run_result_from_arrays(arrays) -> RunResult:
         for group, prefix in _GROUPS.items()
     }
     confusion = {key: int(value) for key, value in header["confusion"].items()}
-    return RunResult(int(header["run"]), **groups, bound_m=arrays["bound_m"], confusion=confusion)
+    no_estimate = {str(name): str(reason) for name, reason in header.get("no_estimate", {}).items()}
+    return RunResult(
+        int(header["run"]), **groups, bound_m=arrays["bound_m"], confusion=confusion, no_estimate=no_estimate
+    )
 
 
 class RunStore:
-    """Finished runs on disk, one file per run, keyed by :func:`~sdftrack.evaluate.runner.results_key`.
+    """Finished runs on disk, one file per run, keyed by ``results_key`` (:mod:`~sdftrack.evaluate.runner`).
 
     Parameters
     ----------

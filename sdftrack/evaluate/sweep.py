@@ -33,12 +33,8 @@ import yaml
 from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from sdftrack.evaluate.runner import (
-    EvaluationResult,
-    ProgressCallback,
-    RetryCallback,
-    evaluate_many,
-)
+from sdftrack.evaluate.results import EvaluationResult, ProgressCallback, RetryCallback
+from sdftrack.evaluate.runner import evaluate_many
 from sdftrack.scenario.load import ScenarioError, format_validation_error, scenario_from_dict
 from sdftrack.scenario.schema import Scenario
 
@@ -372,6 +368,7 @@ def run_sweep(
     executor: Executor | None = None,
     store: RunStore | None = None,
     resume: bool = False,
+    fresh: bool = False,
     progress: ProgressCallback | None = None,
     on_retry: RetryCallback | None = None,
 ) -> SweepResult:
@@ -384,7 +381,7 @@ def run_sweep(
         Runs per point (default: the sweep's ``runs``, else each scenario's).
     methods : str or sequence of str, optional
         Method names (default: the sweep's ``methods``).
-    executor, store, resume, progress, on_retry
+    executor, store, resume, fresh, progress, on_retry
         As for :func:`~sdftrack.evaluate.runner.evaluate_many`.
     """
     results = evaluate_many(
@@ -394,6 +391,7 @@ def run_sweep(
         executor=executor,
         store=store,
         resume=resume,
+        fresh=fresh,
         progress=progress,
         on_retry=on_retry,
     )

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.types import Propagation
 
 #: Colours of the propagation states, as in the propagation timeline of :mod:`sdftrack.report.figures`.

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.types import Propagation
 
 _STATE_COLOURS = {Propagation.LOS: "tab:green", Propagation.OLOS: "tab:olive", Propagation.NLOS: "tab:red"}

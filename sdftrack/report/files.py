@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.report.figures import write_figures
 
 

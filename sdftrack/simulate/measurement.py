@@ -89,35 +89,92 @@ def received_power_dbm(
     return 10 * np.log10(10 ** (signal_dbm / 10) + 10 ** (power.noise_floor_dbm / 10))
 
 
+class NlosBias:
+    """Gauss-Markov bias of one UAV, drawn afresh at the start of every NLOS stretch, zero outside NLOS.
+
+    Stateful, so a run can be drawn whole or one epoch at a time with the same draws.
+
+    Parameters
+    ----------
+    interval_s : float
+        Epoch spacing [s].
+    sigma_hz : float
+        Stationary std of the bias [Hz].
+    correlation_s : float
+        Correlation time of the bias [s].
+    rng : numpy.random.Generator
+        The bias stream (one normal draw per NLOS epoch).
+    """
+
+    def __init__(self, interval_s: float, sigma_hz: float, correlation_s: float, rng: np.random.Generator) -> None:
+        self._sigma_hz = sigma_hz
+        self._phi = np.exp(-interval_s / correlation_s)
+        self._innovation_hz = sigma_hz * np.sqrt(1 - self._phi**2)
+        self._rng = rng
+        self._current_hz = 0.0
+        self._previous_state: int | None = None
+
+    def next(self, propagation: NDArray[np.int64]) -> NDArray[np.float64]:
+        """The bias on the next ``len(propagation)`` epochs, whose true states these are [Hz]."""
+        bias = np.zeros(len(propagation))
+        for k, state in enumerate(propagation):
+            starts_stretch = self._previous_state != Propagation.NLOS
+            self._previous_state = int(state)
+            if state != Propagation.NLOS:
+                continue
+            if starts_stretch:
+                self._current_hz = self._sigma_hz * self._rng.standard_normal()
+            else:
+                self._current_hz = self._phi * self._current_hz + self._innovation_hz * self._rng.standard_normal()
+            bias[k] = self._current_hz
+        return bias
+
+
 def nlos_bias_hz(
     propagation: NDArray[np.int64], interval_s: float, sigma_hz: float, correlation_s: float, rng: np.random.Generator
 ) -> NDArray[np.float64]:
-    """Gauss-Markov bias, drawn afresh at the start of every NLOS stretch, zero outside NLOS."""
-    bias = np.zeros(len(propagation))
-    phi = np.exp(-interval_s / correlation_s)
-    innovation = sigma_hz * np.sqrt(1 - phi**2)
-    current = 0.0
-    for k, state in enumerate(propagation):
-        if state != Propagation.NLOS:
-            continue
-        starts_stretch = k == 0 or propagation[k - 1] != Propagation.NLOS
-        current = (
-            sigma_hz * rng.standard_normal() if starts_stretch else phi * current + innovation * rng.standard_normal()
-        )
-        bias[k] = current
-    return bias
+    """Gauss-Markov bias of a whole run, drawn afresh at the start of every NLOS stretch, zero outside NLOS."""
+    return NlosBias(interval_s, sigma_hz, correlation_s, rng).next(propagation)
 
 
-class ErrorModelSource:
-    """True DFS plus the scenario's error model per propagation state."""
+class ErrorModelRun:
+    """The measurement-level error model of one UAV over one run, measured in order.
 
-    def __init__(self, spec: MeasurementSpec, carrier_hz: float) -> None:
-        self._spec = spec
-        self._carrier_hz = carrier_hz
+    The run can be measured whole (:class:`ErrorModelSource`) or an epoch at a time (the
+    closed loop, whose UAV paths are only known epoch by epoch): the draws are the same.
+    The white-noise and outlier draws do not depend on the states and are drawn up front;
+    the Gauss-Markov NLOS bias is drawn as the states come in; the shadowing is drawn per
+    epoch from its own stream.
 
-    def measure(self, kinematics: UavKinematics, rng: np.random.Generator) -> SourceOutput:
+    Parameters
+    ----------
+    spec : MeasurementSpec
+        Error model and power model.
+    carrier_hz : float
+        Nominal carrier f0 [Hz].
+    n_epochs : int
+        Epochs of the run [-].
+    rng : numpy.random.Generator
+        This UAV's source stream.
+    """
+
+    def __init__(self, spec: MeasurementSpec, carrier_hz: float, n_epochs: int, rng: np.random.Generator) -> None:
+        self._spec, self._carrier_hz = spec, carrier_hz
+        bias_rng, noise_rng, outlier_rng, self._power_rng = rng.spawn(4)
+        self._bias = NlosBias(spec.interval_s, spec.nlos.bias_sigma_hz, spec.nlos.bias_correlation_s, bias_rng)
+        self._noise = noise_rng.standard_normal(n_epochs)
+        self._outlier_draw = outlier_rng.random(n_epochs)
+        self._outlier_noise = outlier_rng.standard_normal(n_epochs)
+        self._next_epoch = 0
+
+    def measure(self, kinematics: UavKinematics) -> SourceOutput:
+        """DFS and power of the next ``len(kinematics.time_s)`` epochs of the run."""
         spec, state = self._spec, kinematics.propagation
-        bias_rng, noise_rng, outlier_rng, power_rng = rng.spawn(4)
+        n = len(state)
+        epochs = slice(self._next_epoch, self._next_epoch + n)
+        if epochs.stop > len(self._noise):
+            raise ValueError(f"the run has {len(self._noise)} epochs; epoch {epochs.stop - 1} asked for")
+        self._next_epoch = epochs.stop
         true_doppler = doppler_shift_hz(
             kinematics.emitter_position_m,
             kinematics.emitter_velocity_mps,
@@ -131,16 +188,31 @@ class ErrorModelSource:
             [spec.los.sigma_hz, spec.olos.sigma_hz],
             spec.nlos.sigma_hz,
         )
-        error = sigma * noise_rng.standard_normal(len(state))
-        error += nlos_bias_hz(state, spec.interval_s, spec.nlos.bias_sigma_hz, spec.nlos.bias_correlation_s, bias_rng)
-        is_outlier = (state == Propagation.NLOS) & (outlier_rng.random(len(state)) < spec.nlos.outlier_probability)
-        error += np.where(is_outlier, spec.nlos.outlier_sigma_hz * outlier_rng.standard_normal(len(state)), 0.0)
+        error = sigma * self._noise[epochs]
+        error += self._bias.next(state)
+        is_outlier = (state == Propagation.NLOS) & (self._outlier_draw[epochs] < spec.nlos.outlier_probability)
+        error += np.where(is_outlier, spec.nlos.outlier_sigma_hz * self._outlier_noise[epochs], 0.0)
         range_m = np.linalg.norm(kinematics.emitter_position_m - kinematics.position_m, axis=-1)
-        power = received_power_dbm(spec.power, range_m, state, self._carrier_hz, power_rng)
-        n = len(state)
+        power = received_power_dbm(spec.power, range_m, state, self._carrier_hz, self._power_rng)
         return SourceOutput(
             doppler_hz=true_doppler + error,
             power_dbm=power,
             doppler_sigma_hz=np.full(n, np.nan),
             propagation_cue=np.full(n, PROPAGATION_UNKNOWN, dtype=np.int64),
         )
+
+
+class ErrorModelSource:
+    """True DFS plus the scenario's error model per propagation state."""
+
+    def __init__(self, spec: MeasurementSpec, carrier_hz: float) -> None:
+        self._spec = spec
+        self._carrier_hz = carrier_hz
+
+    def run(self, n_epochs: int, rng: np.random.Generator) -> ErrorModelRun:
+        """One UAV's run of ``n_epochs``, to measure in order (whole or epoch by epoch)."""
+        return ErrorModelRun(self._spec, self._carrier_hz, n_epochs, rng)
+
+    def measure(self, kinematics: UavKinematics, rng: np.random.Generator) -> SourceOutput:
+        """The whole run of one UAV at once."""
+        return self.run(len(kinematics.propagation), rng).measure(kinematics)
