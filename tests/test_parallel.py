@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -228,3 +232,72 @@ def test_cli_evaluate_resume(tmp_path, write_yaml):
     assert second.exit_code == 0, second.output
     assert "resumed: 3 run(s)" in second.output
     assert (output / "metrics.json").read_text() == metrics
+
+
+# --- workers die with the evaluation -----------------------------------------------------------------------
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (its children, theirs, ...), read from /proc or psutil."""
+    try:
+        import psutil
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        try:
+            return {p.pid for p in psutil.Process(pid).children(recursive=True)}
+        except psutil.NoSuchProcess:
+            return set()
+    parents: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """A process that exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
+def test_workers_exit_when_the_evaluation_is_killed(tmp_path, write_yaml):
+    """SIGKILL to the sdftrack process alone: its fork server, resource tracker and workers follow."""
+    data = tiny_scenario_dict()
+    data["duration_s"] = 100  # long enough runs that the kill lands mid-evaluation
+    path = write_yaml(tmp_path, data)
+    command = [sys.executable, "-m", "sdftrack.cli", "evaluate", str(path), "-o", str(tmp_path / "out")]
+    command += ["--runs", "40", "--workers", "2", "--methods", ",".join(METHODS), "--quiet", "--no-figures"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        # The fork server, the resource tracker and two workers (children of the fork server).
+        while len(_descendants(process.pid)) < 4 and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        children = _descendants(process.pid)
+        assert process.poll() is None, "the evaluation finished before it could be killed"
+        assert len(children) >= 4, children
+    finally:
+        process.kill()  # SIGKILL to the main process only: nothing can clean up in it
+        process.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [pid for pid in children if _alive(pid)]
+    for pid in left:  # do not leave them running if the test fails
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    assert not left, f"still running 10 s after the evaluation was killed: {left}"

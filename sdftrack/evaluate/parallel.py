@@ -22,12 +22,15 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
+import time
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 #: Times a task may be started before a worker death on it is fatal [-].
@@ -111,10 +114,73 @@ class SerialExecutor:
             yield index, function(task)
 
 
-def _ignore_interrupts() -> None:
+#: How often a worker checks that the process that started its pool is alive [s].
+_PARENT_POLL_S = 0.5
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+
+
+def _process_start_ticks(pid: int) -> str | None:
+    """Start time of a live, non-zombie process (Linux /proc), else None; ``""`` where /proc is absent."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except FileNotFoundError:
+        return None if Path("/proc/self/stat").exists() else ""
+    except OSError:
+        return ""
+    # fields[0] is the state, fields[19] the start time in clock ticks (proc(5), counted after the name).
+    return None if fields[0] in ("Z", "X") else fields[19]
+
+
+def _owner_alive(pid: int, start_ticks: str | None) -> bool:
+    """Whether the process ``pid`` that started at ``start_ticks`` still runs (a reused pid does not count)."""
+    ticks = _process_start_ticks(pid)
+    if ticks == "" or start_ticks == "":
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+    return ticks is not None and ticks == start_ticks
+
+
+def _watch_owner(owner_pid: int, start_ticks: str | None, parent_pid: int) -> None:
+    while _owner_alive(owner_pid, start_ticks) and os.getppid() == parent_pid:
+        time.sleep(_PARENT_POLL_S)
+    # The evaluation that started this pool is gone (killed, even with SIGKILL): nobody will
+    # read this worker's results, so end at once rather than wait on the task queue forever.
+    os._exit(1)
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to kill this process when its parent (the fork server or the owner) dies."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+def _prepare_worker(owner_pid: int, owner_start_ticks: str | None) -> None:
+    """Initialiser of every pool worker: ignore Ctrl-C, and exit when the owning process dies.
+
+    A worker's parent is the fork server, which outlives a killed owner (its workers hold it
+    alive), so the parent-death signal alone would not fire: a watchdog thread also polls
+    the owner itself.
+    """
     # Ctrl-C is the parent's to handle: it stops the pool. Workers ignore it, so they
     # do not print a traceback each.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent_pid = os.getppid()
+    _die_with_parent()
+    if not _owner_alive(owner_pid, owner_start_ticks) or os.getppid() != parent_pid:
+        os._exit(1)
+    threading.Thread(
+        target=_watch_owner, args=(owner_pid, owner_start_ticks, parent_pid), name="owner-watchdog", daemon=True
+    ).start()
 
 
 def _pool_context() -> multiprocessing.context.BaseContext:
@@ -175,7 +241,8 @@ class ProcessExecutor:
         context = _pool_context()
         answered = False
         while pending:
-            pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupts)
+            owner = (os.getpid(), _process_start_ticks(os.getpid()))
+            pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_prepare_worker, initargs=owner)
             in_flight: dict[Future, int] = {}
             lost: list[int] = []
             completed = False
