@@ -17,7 +17,7 @@ def error_table(summary: dict, title: str | None = None) -> Table:
     ----------
     summary : dict
         :meth:`~sdftrack.evaluate.results.EvaluationResult.summary` output. A method without
-        an estimate over a whole run gets a ``note`` column with the reason.
+        an estimate over a whole run has the reason under the table (coverage ``none`` when no run has one).
     """
     table = Table(title=title or f"{summary['scenario']['name']}: {summary['runs']} run(s)")
     table.add_column("method")
@@ -26,22 +26,21 @@ def error_table(summary: dict, title: str | None = None) -> Table:
     table.add_column("RMSE / bound", justify="right")
     table.add_column("in 2σ", justify="right")
     table.add_column("coverage", justify="right")
-    notes = any("no_estimate" in entry for entry in summary["methods"].values())
-    if notes:
-        table.add_column("note")
+    reasons = {name: entry["no_estimate"] for name, entry in summary["methods"].items() if "no_estimate" in entry}
+    if reasons:
+        # The reasons can be long: under the table, one line per track, not squeezed into a column.
+        table.caption = "\n".join(escape(f"{name}: no estimate: {reason}") for name, reason in reasons.items())
+        table.caption_justify = "left"
     for name, entry in summary["methods"].items():
         ratio = entry.get("rmse_over_bound")
         inside = entry.get("inside_two_sigma")
-        note = escape(f"no estimate: {entry['no_estimate']}") if "no_estimate" in entry else ""
         table.add_row(
             escape(name),
             _metres(entry["mean_error_m"]),
             _metres(entry["rmse_m"]),
             "-" if ratio is None or ratio != ratio else f"{ratio:.2f}",
             "-" if inside is None else f"{100 * inside:.0f}%",
-            f"{100 * entry['coverage']:.0f}%",
-            *([note] if notes else []),
+            f"{100 * entry['coverage']:.0f}%" if entry["coverage"] > 0 else "none",
         )
-    bound_row = ["bound (PCRLB)", _metres(summary["pcrlb_mean_m"]), _metres(summary["pcrlb_rms_m"]), "1.00", "", ""]
-    table.add_row(*bound_row, *([""] if notes else []))
+    table.add_row("bound (PCRLB)", _metres(summary["pcrlb_mean_m"]), _metres(summary["pcrlb_rms_m"]), "1.00", "", "")
     return table
