@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from pydantic import ValidationError
 from sdftrack.estimate.pipeline import run_methods
 from sdftrack.evaluate.closed_loop import simulate_closed_loop, steering_methods
 from sdftrack.evaluate.runner import evaluate, tracking_context
+from sdftrack.evaluate.store import RunStore
 from sdftrack.scenario.guidance_schema import GuidanceSpec
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
 from sdftrack.scenario.schema import MeasurementSpec
@@ -306,6 +308,28 @@ def test_closed_loop_steers_and_reports_like_the_open_loop(small_scenario, tmp_p
         moved |= not np.allclose(position[~before], open_truth.uav_position_m[uav][~before])
     assert moved
     assert len(write_figures(result, tmp_path)) >= 1
+
+
+def test_closed_loop_runs_through_the_runner_store_resume_and_workers(small_scenario, tmp_path):
+    """A guided scenario interrupted and resumed, on two workers, gives the uninterrupted serial result."""
+    guided = small_scenario.model_copy(update={"guidance": spec(engage_position_std_m=2000.0, start_s=20.0)})
+    serial = evaluate(guided, FAST_METHODS, runs=3)
+    store = RunStore(tmp_path / "run-store")
+
+    def interrupt_after_one(done: int, total: int) -> None:
+        if done >= 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(guided, FAST_METHODS, runs=3, store=store, progress=interrupt_after_one)
+    resumed = evaluate(guided, FAST_METHODS, runs=3, workers=2, store=store, resume=True)
+    assert resumed.resumed_runs >= 1
+    assert json.dumps(resumed.summary()) == json.dumps(serial.summary())
+    moved = any(
+        not np.array_equal(position, serial.example[0].truth.uav_position_m[uav])
+        for uav, position in evaluate(small_scenario, FAST_METHODS, runs=1).example[0].truth.uav_position_m.items()
+    )
+    assert moved  # the runs were closed loop: the steered paths differ from the scenario paths
 
 
 def test_closed_loop_takes_the_signal_level_source(small_scenario_dict):
