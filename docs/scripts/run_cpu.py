@@ -15,8 +15,8 @@ import argparse
 import time
 from pathlib import Path
 
-from sdftrack.estimate.pipeline import METHODS
 from sdftrack.evaluate.runner import evaluate_run
+from sdftrack.methods import METHODS
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import Geometry
 

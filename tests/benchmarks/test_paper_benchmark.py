@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdftrack.estimate.pipeline import METHODS
 from sdftrack.evaluate.runner import evaluate_run
+from sdftrack.methods import METHODS
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import Geometry
 
