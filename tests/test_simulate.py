@@ -449,3 +449,37 @@ def test_suite_split_fixes_the_seed_range(small_scenario_dict, split, seed, ok):
     else:
         with pytest.raises(ScenarioError, match="seed"):
             scenario_from_dict(small_scenario_dict)
+
+
+@pytest.mark.parametrize(
+    "nlos",
+    [
+        {"bias_kind": "constant"},
+        {"bias_kind": "random_walk", "bias_walk_hz_per_sqrt_s": 0.7},
+        {"multipath": {"paths": 5, "azimuth_spread_deg": 25}},
+    ],
+)
+def test_new_nlos_errors_draw_alike_whole_or_epoch_by_epoch(small_moving_scenario_dict, nlos):
+    # The closed loop measures one epoch at a time; the open loop the whole run at once.
+    from sdftrack.simulate.measurement import ErrorModelSource, UavKinematics
+
+    small_moving_scenario_dict["measurement"]["nlos"].update(nlos)
+    scenario = scenario_from_dict(small_moving_scenario_dict)
+    geometry = Geometry(scenario)
+    time_s = geometry.time_s
+    emitter_position, emitter_velocity = geometry.emitter.state_at(time_s)
+    uav = geometry.uavs[0]
+    position, velocity = geometry.uav_trajectories[uav.id].state_at(time_s)
+    states = np.where((time_s > 20) & (time_s < 70), Propagation.NLOS, Propagation.LOS).astype(np.int64)
+
+    def kinematics(rows):
+        return UavKinematics(
+            time_s[rows], position[rows], velocity[rows], emitter_position[rows], emitter_velocity[rows],
+            np.zeros(len(time_s))[rows], states[rows], geometry.uav_trajectories[uav.id], geometry.emitter,
+        )  # fmt: skip
+
+    source = ErrorModelSource(scenario.measurement, scenario.carrier_hz)
+    whole = source.measure(kinematics(slice(None)), np.random.default_rng(11))
+    run = source.run(len(time_s), np.random.default_rng(11))
+    stepped = np.concatenate([run.measure(kinematics(slice(k, k + 1))).doppler_hz for k in range(len(time_s))])
+    np.testing.assert_allclose(stepped, whole.doppler_hz, rtol=0, atol=1e-9)

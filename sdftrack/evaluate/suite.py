@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from sdftrack.evaluate.runner import EvaluationResult, ProgressCallback, RetryCallback, evaluate_many
+from sdftrack.evaluate.results import EvaluationResult, ProgressCallback, RetryCallback
+from sdftrack.evaluate.runner import StoredRunsError, evaluate_many, results_key
+from sdftrack.methods import validate_methods
 from sdftrack.scenario.load import ScenarioError, load_scenario, scenario_from_dict
 from sdftrack.scenario.schema import Scenario
 
@@ -156,6 +158,7 @@ def evaluate_suite(
     executor: Executor | None = None,
     store: RunStore | None = None,
     resume: bool = False,
+    fresh: bool = False,
     progress: ProgressCallback | None = None,
     on_retry: RetryCallback | None = None,
 ) -> SuiteResult:
@@ -175,12 +178,19 @@ def evaluate_suite(
         Method names or ``"all"``.
     runs : int, optional
         Runs per scenario (default: each scenario's ``runs``).
-    executor, store, resume, on_retry
-        As for :func:`~sdftrack.evaluate.runner.evaluate_many`.
+    executor, store, resume, fresh, on_retry
+        As for :func:`~sdftrack.evaluate.runner.evaluate_many`; runs of any scenario of the suite
+        already in ``store`` raise :class:`~sdftrack.evaluate.runner.StoredRunsError` before any
+        work unless ``resume`` or ``fresh``.
     progress : callable(done, total), optional
         Called with the runs finished over the whole suite.
     """
     counts = [entry.scenario.runs if runs is None else runs for entry in entries]
+    if store is not None and not (resume or fresh):
+        # Checked for the whole suite first: a later scenario's stored runs must not stop it halfway.
+        stored = sum(store.count(results_key(entry.scenario, validate_methods(methods))) for entry in entries)
+        if stored:
+            raise StoredRunsError(store.folder, stored)
     total = sum(counts)
     results: list[EvaluationResult | None] = []
     failures: dict[str, str] = {}
@@ -194,7 +204,7 @@ def evaluate_suite(
         try:
             (result,) = evaluate_many(
                 [entry.scenario], methods, counts[index], executor=executor, store=store, resume=resume,
-                progress=scenario_progress, on_retry=on_retry,
+                fresh=fresh, progress=scenario_progress, on_retry=on_retry,
             )  # fmt: skip
         except RuntimeError as error:
             failures[entry.name] = _reason(error)

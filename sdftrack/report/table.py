@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rich.markup import escape
 from rich.table import Table
 
 
@@ -15,7 +16,8 @@ def error_table(summary: dict, title: str | None = None) -> Table:
     Parameters
     ----------
     summary : dict
-        :meth:`~sdftrack.evaluate.runner.EvaluationResult.summary` output.
+        :meth:`~sdftrack.evaluate.results.EvaluationResult.summary` output. A method without
+        an estimate over a whole run has the reason under the table (coverage ``none`` when no run has one).
     """
     table = Table(title=title or f"{summary['scenario']['name']}: {summary['runs']} run(s)")
     table.add_column("method")
@@ -24,16 +26,21 @@ def error_table(summary: dict, title: str | None = None) -> Table:
     table.add_column("RMSE / bound", justify="right")
     table.add_column("in 2σ", justify="right")
     table.add_column("coverage", justify="right")
+    reasons = {name: entry["no_estimate"] for name, entry in summary["methods"].items() if "no_estimate" in entry}
+    if reasons:
+        # The reasons can be long: under the table, one line per track, not squeezed into a column.
+        table.caption = "\n".join(escape(f"{name}: no estimate: {reason}") for name, reason in reasons.items())
+        table.caption_justify = "left"
     for name, entry in summary["methods"].items():
         ratio = entry.get("rmse_over_bound")
         inside = entry.get("inside_two_sigma")
         table.add_row(
-            name,
+            escape(name),
             _metres(entry["mean_error_m"]),
             _metres(entry["rmse_m"]),
             "-" if ratio is None or ratio != ratio else f"{ratio:.2f}",
             "-" if inside is None else f"{100 * inside:.0f}%",
-            f"{100 * entry['coverage']:.0f}%",
+            f"{100 * entry['coverage']:.0f}%" if entry["coverage"] > 0 else "none",
         )
     table.add_row("bound (PCRLB)", _metres(summary["pcrlb_mean_m"]), _metres(summary["pcrlb_rms_m"]), "1.00", "", "")
     return table

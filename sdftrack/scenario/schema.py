@@ -501,8 +501,6 @@ class Scenario(Strict):
         nlos = self.measurement.nlos
         if nlos.multipath is not None and self.measurement.model != "error":
             raise ValueError("measurement.nlos.multipath: used by measurement.model 'error' only")
-        if self.guidance.enabled and (nlos.multipath is not None or nlos.bias_kind != "gauss_markov"):
-            raise ValueError("measurement.nlos: closed loop (guidance.enabled) simulates only the gauss_markov bias")
         self._check_suite_seed()
         return self
 
