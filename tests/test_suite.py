@@ -206,3 +206,15 @@ def test_each_half_spans_the_regimes(halves, split):
     far = [s for s in far if np.hypot(*np.subtract(s.emitter.position_m, scenario_uavs(s)[0].start_m)) > 30e3]
     assert far and all(0.9e9 <= s.carrier_hz <= 1.3e9 for s in far)
     assert min(u.speed_mps for u in scenario_uavs(far[0])) >= 100
+
+
+def test_kept_runs_stop_a_suite_before_any_work(evaluated):
+    folder, output, _ = evaluated
+    before = (output / "suite.json").read_text()
+    result = invoke("evaluate", folder, "-o", output, "--methods", METHODS, "--workers", 1, "--quiet")
+    assert result.exit_code == 2, result.output
+    assert "--resume" in result.output and "--fresh" in result.output
+    assert (output / "suite.json").read_text() == before
+    resumed = invoke("evaluate", folder, "-o", output, "--methods", METHODS, "--resume", "--no-figures", "--quiet")
+    assert resumed.exit_code == 0, resumed.output
+    assert json.loads((output / "suite.json").read_text()) == json.loads(before)
