@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from sdftrack.evaluate.parallel import WorkerLostError
 from sdftrack.evaluate.results import EvaluationResult, ProgressCallback, RetryCallback
 from sdftrack.evaluate.runner import StoredRunsError, evaluate_many, results_key
 from sdftrack.methods import validate_methods
@@ -167,8 +168,8 @@ def evaluate_suite(
     A scenario whose evaluation raises a ``RuntimeError`` (what gtsam's solver exceptions, such as
     an indeterminate linear system, arrive as) is recorded as failed with the reason, and the
     other scenarios are still evaluated: a crash is a measured result of the suite, not hidden
-    (:attr:`SuiteResult.failures`, suite.json, and the CLI's exit status). Any other exception
-    propagates.
+    (:attr:`SuiteResult.failures`, suite.json, and the CLI's exit status). Lost workers
+    (:class:`~sdftrack.evaluate.parallel.WorkerLostError`) and any other exception propagate.
 
     Parameters
     ----------
@@ -206,6 +207,8 @@ def evaluate_suite(
                 [entry.scenario], methods, counts[index], executor=executor, store=store, resume=resume,
                 fresh=fresh, progress=scenario_progress, on_retry=on_retry,
             )  # fmt: skip
+        except WorkerLostError:
+            raise  # the machinery failed, not the scenario: the caller reports it and how to resume
         except RuntimeError as error:
             failures[entry.name] = _reason(error)
             result = None
