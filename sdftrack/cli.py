@@ -376,9 +376,7 @@ def sweep(
 @app.command()
 @reports_bad_input
 def simulate(
-    scenario_path: Annotated[
-        Path, typer.Argument(metavar="SCENARIO.yaml", help="Scenario file, or a suite folder (docs/suite.md).")
-    ],
+    scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO.yaml", help="Scenario file.")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Measurement log to write (CSV).")],
     truth: Annotated[Path | None, typer.Option("--truth", help="Also write the emitter's true trajectory.")] = None,
     geodetic: Annotated[bool, typer.Option("--geodetic", help="Write WGS84 lat/lon/alt instead of ENU.")] = False,
