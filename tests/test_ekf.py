@@ -19,7 +19,7 @@ from sdftrack.estimate.ekf import (
     FilterConfig,
     MotionModel,
     StateLayout,
-    _close_pairs,
+    close_pairs,
     mirror_about_track,
     normalized_estimation_error_squared,
     normalized_innovation_squared,
@@ -190,7 +190,7 @@ def test_close_pairs_are_the_pairs_within_the_merge_distance(count: int):
             if difference @ np.linalg.solve(covariances[j] + covariances[i], difference) < 4.0:
                 expected.add((i, j))
     assert expected
-    assert _close_pairs(states, covariances, 4.0) == expected
+    assert close_pairs(states, covariances, 4.0) == expected
 
 
 def test_mirror_about_track_reflects_across_the_uav_line():
@@ -313,12 +313,12 @@ def test_bank_updates_every_hypothesis_as_its_filter_alone_would(tiny_simulation
     compared = 0
     for k, (time_s, rows) in enumerate(epochs[1:8], start=1):
         nlos = k >= 4  # sensed NLOS from the fourth DFS: the NLOS bias state enters, reset at the stretch's start
-        hypotheses = list(bank._trackers["A"].hypotheses)
+        hypotheses = list(bank.hypotheses("A"))
         alone = [copy.deepcopy(h.filter) for h in hypotheses]
         log_likelihoods = [h.log_likelihood for h in hypotheses]
         sensed = np.full(1, int(Propagation.NLOS if nlos else Propagation.LOS))
         bank.step(EpochInput(time_s, rows, sensed, sigma, {}))
-        kept = {id(h) for h in bank._trackers["A"].hypotheses}
+        kept = {id(h) for h in bank.hypotheses("A")}
         for hypothesis, filter_alone, log_likelihood in zip(hypotheses, alone, log_likelihoods, strict=True):
             if k == 4:
                 filter_alone.reset_nlos_bias()

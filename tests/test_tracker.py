@@ -175,7 +175,7 @@ def test_estimate_queries(simulation):
     assert "arithmetic" in tracker.method_names and "windowed:U1" in tracker.method_names
     assert tracker.estimate("no-such-method") is None
     # Between epochs: the estimate of the epoch before, moved to the asked time (no velocity: same place).
-    history = {e.time_s: e for e in tracker._estimates["arithmetic"]}
+    history = {e.time_s: e for e in tracker.history("arithmetic")}
     between = tracker.estimate("arithmetic", 40.2)
     assert between.time_s == 40.2
     np.testing.assert_allclose(between.position_m, history[39.5].position_m)

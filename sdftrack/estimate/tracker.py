@@ -135,6 +135,10 @@ class Tracker:
             return None
         return predict_constant_velocity(history[index], time_s, self.context.spec.accel_sigma)
 
+    def history(self, method: str) -> tuple[Estimate, ...]:
+        """Every estimate the method has produced so far, one per processed epoch, in time order."""
+        return tuple(self._estimates.get(method, ()))
+
     @property
     def method_names(self) -> list[str]:
         """Track names that have produced estimates so far (``windowed:U1``, ``graph``, ...)."""

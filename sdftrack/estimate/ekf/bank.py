@@ -1,0 +1,188 @@
+"""The bank of per-UAV filters: the pipeline's method ``ekf``, its DFSs assimilated in batched model calls."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.ekf.hypotheses import Hypothesis
+from sdftrack.estimate.ekf.model import FilterConfig
+from sdftrack.estimate.ekf.uav_tracker import METHOD_PREFIX, UavTracker
+from sdftrack.types import Estimate, Propagation, Track
+
+#: ``Propagation.NLOS`` as a plain int: numpy compares an int array with it 3x faster than with the IntEnum.
+_NLOS = int(Propagation.NLOS)
+
+
+class EkfBank:
+    """Per-UAV Kalman filters producing ``ekf:<uav>`` estimates (the pipeline's method ``ekf``).
+
+    Each UAV's filter starts at the first epoch with a usable ``windowed:<uav>``
+    estimate upstream, as hypotheses: that estimate and its mirror about the UAV's
+    track, each with ``velocity_hypotheses`` components of the zero-mean velocity
+    prior (std ``initial_speed_sigma_mps``). Per DFS: predict with the
+    nearly-constant-velocity model over the actual step, gate (``R = sigma_hz^2``,
+    inflated by ``outlier_inflation`` beyond the ``gate_probability`` chi-square
+    gate), update. Hypotheses more than ``mirror_llr_threshold`` below the best in
+    accumulated log-likelihood are dropped, duplicates merged; the most likely is
+    reported. A UAV is re-initialised from the current windowed estimate when its
+    reported hypothesis diverges: mean clipped NIS over the last
+    ``divergence_window`` DFSs above ``divergence_nis``, or its position outside the
+    windowed fix (``windowed_disagreement_sigma``) for ``divergence_window`` LOS
+    epochs running.
+
+    Parameters
+    ----------
+    context : TrackingContext
+
+    Attributes
+    ----------
+    nis_history : dict str -> list of (time [s], nis [-], dof [-])
+        NIS of every DFS update of each UAV's reported hypothesis (chosen before
+        the update, nominal R), for consistency checks.
+    reinitialisation_times_s : dict str -> list of float
+        Times each UAV's filter was re-initialised after a divergence [s].
+    """
+
+    def __init__(self, context: TrackingContext) -> None:
+        self.context = context
+        self.spec = context.spec.ekf
+        self.config = FilterConfig.from_context(context)
+        self._fallback_sigma_hz = context.spec.noise.nlos_sigma_hz
+        self._trackers: dict[str, UavTracker] = {}
+        self.nis_history: dict[str, list[tuple[float, float, int]]] = {}
+        self.reinitialisation_times_s: dict[str, list[float]] = {}
+
+    @staticmethod
+    def method_name(uav: str) -> str:
+        return f"{METHOD_PREFIX}:{uav}"
+
+    def hypothesis_count(self, uav: str) -> int:
+        """How many hypotheses the UAV's filter currently runs (0 before initialisation)."""
+        return len(self.hypotheses(uav))
+
+    def hypotheses(self, uav: str) -> tuple[Hypothesis, ...]:
+        """The hypotheses the UAV's filter currently runs, most likely first after a pruning (none before start)."""
+        tracker = self._trackers.get(uav)
+        return tuple(tracker.hypotheses) if tracker else ()
+
+    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        """Assimilate this epoch's DFSs; answer ``ekf:<uav>`` for every UAV with an initialised filter."""
+        rows = epoch.measurements
+        # Rows as Python values once per epoch: on a handful of rows, numpy's per-call overhead dominates.
+        uavs = [str(uav) for uav in rows.uav.tolist()]
+        doppler_hz, positions_m = rows.doppler_hz.tolist(), rows.position_m.tolist()
+        nlos_mask = np.asarray(epoch.sensed_state) == _NLOS
+        nlos_rows = nlos_mask.tolist()
+        pending: list[tuple[UavTracker, int]] = []
+        started_now: set[str] = set()
+        for row, uav in enumerate(uavs):
+            if not (math.isfinite(doppler_hz[row]) and all(map(math.isfinite, positions_m[row]))):
+                continue
+            if uav in started_now:
+                continue
+            tracker = self._trackers.get(uav)
+            if tracker is not None:
+                pending.append((tracker, row))
+                continue
+            windowed = epoch.upstream.get(f"windowed:{uav}")
+            if windowed is None:
+                continue
+            candidate = UavTracker(uav, self.config, self.spec, self.context)
+            if candidate.initialise(epoch.time_s, windowed, rows.position_m[row], rows.velocity_mps[row]):
+                # The windowed estimate already holds this epoch's DFS: the filter starts after it.
+                self._trackers[uav] = candidate
+                self.nis_history[uav] = []
+                self.reinitialisation_times_s[uav] = []
+                started_now.add(uav)
+        if pending:
+            self._assimilate(epoch, pending, nlos_mask)
+        sensed_nlos = {uav for uav, nlos in zip(uavs, nlos_rows, strict=True) if nlos}
+        for uav, tracker in self._trackers.items():
+            windowed = epoch.upstream.get(tracker.windowed_name)
+            if windowed is not None and uav not in started_now and uav not in sensed_nlos:
+                tracker.compare_with_windowed(windowed)
+            if tracker.diverged:
+                self._reinitialise(tracker, epoch)
+        return {tracker.method_name: tracker.best.filter.estimate(epoch.time_s) for tracker in self._trackers.values()}
+
+    def finish(self) -> dict[str, Track]:
+        """The filters answer online only: nothing more at the end."""
+        return {}
+
+    def _assimilate(
+        self, epoch: EpochInput, pending: list[tuple[UavTracker, int]], nlos_mask: NDArray[np.bool_]
+    ) -> None:
+        """Predict and update every hypothesis, the Doppler model evaluated in one call per round.
+
+        A round holds at most one DFS per UAV; a UAV with several DFSs in one epoch takes several rounds.
+        ``nlos_mask`` tells per row whether sensing called it NLOS.
+        """
+        rows = epoch.measurements
+        times_s, doppler_hz = rows.time_s.tolist(), rows.doppler_hz.tolist()
+        sigmas_hz = np.asarray(epoch.sigma_hz, float).tolist()
+        nlos_rows = nlos_mask.tolist()
+        while pending:
+            round_rows, later, in_round = [], [], set()
+            for tracker, row in pending:
+                (later if tracker.uav in in_round else round_rows).append((tracker, row))
+                in_round.add(tracker.uav)
+            pending = later
+            # Every hypothesis's filter of the round, predicted, with its DFS row and sigma.
+            filters, filter_rows, filter_sigmas = [], [], []
+            for tracker, row in round_rows:
+                sigma = sigmas_hz[row]
+                if not (math.isfinite(sigma) and sigma > 0):
+                    sigma = self._fallback_sigma_hz
+                filters += tracker.predict(times_s[row], nlos_rows[row])
+                count = len(tracker.hypotheses)
+                filter_rows += [row] * count
+                filter_sigmas += [sigma] * count
+            if not filters:
+                return
+            if self.spec.variant == "ekf":
+                # One point per hypothesis, its prior mean: stacked directly (no concatenate, no np.repeat).
+                points, row_of_point = np.array([f.state for f in filters]), np.array(filter_rows)
+            else:
+                point_sets = [f.measurement_points() for f in filters]
+                counts = [len(points) for points in point_sets]
+                points, row_of_point = np.concatenate(point_sets), np.repeat(filter_rows, counts)
+            uav_position, uav_velocity = rows.position_m[row_of_point], rows.velocity_mps[row_of_point]
+            nlos = nlos_mask[row_of_point]
+            if self.spec.variant == "ekf":
+                values, jacobians = self.config.doppler_and_jacobian(points, uav_position, uav_velocity, nlos)
+                # H P H^T of every hypothesis in one call, for the gates.
+                covariances = np.array([f.covariance for f in filters])
+                variances = np.einsum("ij,ijk,ik->i", jacobians, covariances, jacobians).tolist()
+                # Per hypothesis: h as a float, and the (1, dim) Jacobian row filterpy takes as its H.
+                predictions = zip(values.tolist(), jacobians[:, None, :], variances, strict=True)
+            else:
+                values = self.config.doppler_hz(points, uav_position, uav_velocity, nlos)
+                predictions = ((part, None, None) for part in np.split(values, np.cumsum(counts)[:-1]))
+            updates = [
+                f.update(doppler_hz[row], sigma, predicted, jacobian, variance)
+                for f, row, sigma, (predicted, jacobian, variance) in zip(
+                    filters, filter_rows, filter_sigmas, predictions, strict=True
+                )
+            ]
+            # Each tracker's hypotheses are consecutive in the round, in their order.
+            start = 0
+            for tracker, _ in round_rows:
+                stop = start + len(tracker.hypotheses)
+                reported = tracker.assimilated(updates[start:stop])
+                self.nis_history[tracker.uav].append((reported.time_s, reported.nis, 1))
+                start = stop
+
+    def _reinitialise(self, tracker: UavTracker, epoch: EpochInput) -> None:
+        """Restart a diverged UAV from this epoch's windowed estimate (kept diverged until one exists)."""
+        windowed = epoch.upstream.get(f"windowed:{tracker.uav}")
+        rows = epoch.measurements
+        index = np.flatnonzero(rows.uav == tracker.uav)
+        if windowed is None or len(index) == 0:
+            return
+        row = index[-1]
+        if tracker.initialise(epoch.time_s, windowed, rows.position_m[row], rows.velocity_mps[row]):
+            self.reinitialisation_times_s[tracker.uav].append(epoch.time_s)

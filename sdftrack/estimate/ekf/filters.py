@@ -1,0 +1,288 @@
+"""One gated Kalman filter (one hypothesis) on one UAV's DFSs: the EKF and the UKF variant, wrapping filterpy."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from numpy.typing import ArrayLike, NDArray
+
+from sdftrack.estimate.ekf.model import FilterConfig
+from sdftrack.types import Estimate
+
+_LOG_TWO_PI = math.log(2.0 * math.pi)
+
+
+class UpdateRecord(NamedTuple):
+    """What one DFS update did (immutable).
+
+    A named tuple rather than a frozen dataclass: one is built per hypothesis and DFS, and a
+    frozen dataclass takes four times as long to build.
+
+    Attributes
+    ----------
+    time_s : float
+        DFS time [s].
+    innovation_hz : float
+        Measured minus predicted DFS [Hz].
+    innovation_variance_hz2 : float
+        ``H P H^T + R`` with the nominal ``R = sigma^2`` [Hz^2].
+    nis : float
+        ``innovation^2 / innovation_variance`` with the nominal R [-].
+    gated : bool
+        The DFS fell outside the chi-square gate and was down-weighted.
+    log_likelihood : float
+        Log density of the innovation under the R actually used [-].
+    """
+
+    time_s: float
+    innovation_hz: float
+    innovation_variance_hz2: float
+    nis: float
+    gated: bool
+    log_likelihood: float
+
+
+def _return_precomputed(_state, value):
+    """``HJacobian``/``Hx`` for filterpy that hands back what the bank computed in one batched call."""
+    return value
+
+
+def _next_precomputed(_sigma_point, values):
+    """UKF ``hx``: filterpy visits the sigma points in order, so hand back the batched values in turn."""
+    return next(values)
+
+
+def _linear_transition(state, _dt, transition_matrix):
+    return transition_matrix @ state
+
+
+class GatedFilter:
+    """Shared parts of the EKF and UKF hypotheses: time, prediction bookkeeping and the gate."""
+
+    def __init__(self, config: FilterConfig, time_s: float) -> None:
+        self.config = config
+        self.time_s = float(time_s)
+
+    def _gate(self, innovation_hz: float, predicted_variance_hz2: float, sigma_hz: float) -> tuple[float, UpdateRecord]:
+        """Nominal ``R = sigma^2``; inflated by ``outlier_inflation`` when the NIS is beyond the gate."""
+        nominal_r = sigma_hz * sigma_hz
+        nominal_s = predicted_variance_hz2 + nominal_r
+        nis = innovation_hz * innovation_hz / nominal_s
+        gated = nis > self.config.gate_nis
+        used_r = nominal_r * self.config.outlier_inflation if gated else nominal_r
+        used_s = predicted_variance_hz2 + used_r
+        log_likelihood = -0.5 * (_LOG_TWO_PI + math.log(used_s) + innovation_hz * innovation_hz / used_s)
+        return used_r, UpdateRecord(self.time_s, innovation_hz, nominal_s, nis, gated, log_likelihood)
+
+    def predicted(self, time_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State and covariance predicted to ``time_s`` without changing the filter."""
+        transition, noise = self.config.motion.matrices(max(time_s - self.time_s, 0.0))
+        return transition @ self.state, transition @ self.covariance @ transition.T + noise
+
+    def estimate(self, time_s: float | None = None) -> Estimate:
+        """The filter's :class:`Estimate` now, or predicted to ``time_s``."""
+        if time_s is None or time_s <= self.time_s:
+            return self.config.layout.estimate(self.time_s, self.state, self.covariance)
+        state, covariance = self.predicted(time_s)
+        return self.config.layout.estimate(time_s, state, covariance)
+
+    def assimilate(
+        self,
+        time_s: float,
+        doppler_hz: float,
+        sigma_hz: float,
+        uav_position_m: ArrayLike,
+        uav_velocity_mps: ArrayLike,
+        nlos: bool = False,
+    ) -> UpdateRecord:
+        """Predict to ``time_s`` and update with one DFS (the model evaluated for this filter alone).
+
+        Parameters
+        ----------
+        time_s : float
+            DFS time [s], not before the filter's time.
+        doppler_hz, sigma_hz : float
+            Measured DFS and its assumed standard deviation [Hz].
+        uav_position_m, uav_velocity_mps : array_like (3,)
+            UAV position [m] and velocity [m/s].
+        nlos : bool
+            The DFS was sensed NLOS: it carries the NLOS bias state (when the layout has one).
+        """
+        self.predict(time_s)
+        if self.needs_jacobian:
+            # One filter alone: the EKF's single point as a 1-D state (cheaper in numpy than a 1-row batch).
+            value, jacobian = self.config.doppler_and_jacobian(self.state, uav_position_m, uav_velocity_mps, nlos)
+            return self.update(float(doppler_hz), sigma_hz, float(value), jacobian[None, :])
+        values = self.config.doppler_hz(self.measurement_points(), uav_position_m, uav_velocity_mps, nlos)
+        return self.update(doppler_hz, sigma_hz, values)
+
+    def reset_nlos_bias(self) -> None:
+        """A new NLOS stretch starts: its bias is a fresh draw, independent of the rest of the state."""
+        i = self.config.layout.nlos_bias_index
+        if i is None:
+            return
+        covariance = self.covariance.copy()
+        covariance[i, :] = covariance[:, i] = 0.0
+        covariance[i, i] = self.config.nlos_bias_sigma_hz**2
+        state = self.state.copy()
+        state[i] = 0.0
+        self._set(state, covariance)
+
+
+class DopplerEkf(GatedFilter):
+    """One extended Kalman filter (one hypothesis) on one UAV's DFSs, wrapping filterpy.
+
+    filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` does the predict and the
+    Joseph-form update; this class owns it, sets all of it here and per step
+    (``F``, ``Q`` from the cached :class:`MotionModel`), and gates each DFS first.
+
+    Parameters
+    ----------
+    config : FilterConfig
+    state : array_like (dim,)
+        Initial filter state (layout ``config.layout``) [m, m, m/s, m/s, Hz].
+    covariance : array_like (dim, dim)
+        Initial covariance.
+    time_s : float
+        Time of the initial state [s].
+    """
+
+    needs_jacobian = True
+
+    def __init__(self, config: FilterConfig, state: ArrayLike, covariance: ArrayLike, time_s: float) -> None:
+        super().__init__(config, time_s)
+        n = config.layout.dim
+        kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
+        kf.x = np.array(state, float).reshape(n)
+        kf.P = np.array(covariance, float).reshape(n, n)
+        kf.F, kf.Q = config.motion.matrices(0.0)
+        self._kf = kf
+        # Reused for filterpy's R (it does not keep R): one array build per DFS saved.
+        self._r = np.zeros((1, 1))
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        return self._kf.x
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        return self._kf.P
+
+    def predict(self, time_s: float) -> None:
+        """Propagate to ``time_s`` [s] with the step's cached ``F`` and ``Q``."""
+        dt = time_s - self.time_s
+        if dt > 0:
+            kf = self._kf
+            kf.F, kf.Q = self.config.motion.matrices(dt)
+            kf.predict()
+            self.time_s = float(time_s)
+
+    def measurement_points(self) -> NDArray[np.float64]:
+        """Where ``h`` and its Jacobian are needed: the prior mean, shape (1, dim)."""
+        return self._kf.x[None, :]
+
+    def update(
+        self,
+        doppler_hz: float,
+        sigma_hz: float,
+        predicted_hz: float,
+        jacobian: NDArray[np.float64],
+        predicted_variance_hz2: float | None = None,
+    ) -> UpdateRecord:
+        """Gate and assimilate one DFS.
+
+        Parameters
+        ----------
+        doppler_hz, sigma_hz : float
+            Measured DFS and its standard deviation [Hz].
+        predicted_hz : float
+            ``h`` at :meth:`measurement_points` [Hz].
+        jacobian : ndarray (1, dim)
+            ``dh/dx`` there, handed to filterpy as its ``H`` as it is.
+        predicted_variance_hz2 : float, optional
+            ``H P H^T`` [Hz^2] when the caller has it (the bank computes it for all hypotheses in one call).
+        """
+        kf = self._kf
+        if predicted_variance_hz2 is None:
+            h = jacobian[0]
+            predicted_variance_hz2 = float(h.dot(kf.P.dot(h)))  # .dot: less call overhead than @
+        used_r, record = self._gate(doppler_hz - predicted_hz, predicted_variance_hz2, sigma_hz)
+        r = self._r
+        r[0, 0] = used_r
+        # z as a float: filterpy's scalar path for dim_z = 1 costs less than its test of an array.
+        kf.update(doppler_hz, _return_precomputed, _return_precomputed, R=r, args=(jacobian,), hx_args=(predicted_hz,))
+        return record
+
+    def _set(self, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
+        self._kf.x, self._kf.P = state, covariance
+
+
+class DopplerUkf(GatedFilter):
+    """One unscented Kalman filter (one hypothesis), wrapping filterpy's UKF.
+
+    Same interface as :class:`DopplerEkf`; the measurement is evaluated at the
+    Merwe scaled sigma points (alpha ``config.ukf_alpha``, beta 2, kappa 0).
+    """
+
+    needs_jacobian = False
+
+    def __init__(self, config: FilterConfig, state: ArrayLike, covariance: ArrayLike, time_s: float) -> None:
+        super().__init__(config, time_s)
+        n = config.layout.dim
+        points = MerweScaledSigmaPoints(n, alpha=config.ukf_alpha, beta=2.0, kappa=0.0)
+        kf = UnscentedKalmanFilter(dim_x=n, dim_z=1, dt=1.0, hx=_next_precomputed, fx=_linear_transition, points=points)
+        kf.x = np.array(state, float).reshape(n)
+        kf.P = np.array(covariance, float).reshape(n, n)
+        self._kf = kf
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        return self._kf.x
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        return self._kf.P
+
+    def predict(self, time_s: float) -> None:
+        """Propagate the sigma points to ``time_s`` [s] (also redraws them when ``dt = 0``)."""
+        dt = max(time_s - self.time_s, 0.0)
+        transition, noise = self.config.motion.matrices(dt)
+        self._kf.Q = noise
+        self._kf.predict(dt=dt, transition_matrix=transition)
+        self.time_s = max(float(time_s), self.time_s)
+
+    def measurement_points(self) -> NDArray[np.float64]:
+        """The prior's sigma points, shape (2 dim + 1, dim)."""
+        return self._kf.sigmas_f
+
+    def update(
+        self,
+        doppler_hz: float,
+        sigma_hz: float,
+        predicted_hz: NDArray[np.float64],
+        jacobian: NDArray[np.float64] | None = None,
+        predicted_variance_hz2: float | None = None,
+    ) -> UpdateRecord:
+        """Gate and assimilate one DFS; ``predicted_hz`` is ``h`` at each sigma point [Hz].
+
+        ``jacobian`` and ``predicted_variance_hz2`` are not used (the spread of the sigma points gives the variance).
+        """
+        kf = self._kf
+        values = np.asarray(predicted_hz, float).reshape(-1)
+        predicted_mean = float(kf.Wm @ values)
+        spread = values - predicted_mean
+        used_r, record = self._gate(float(doppler_hz) - predicted_mean, float(kf.Wc @ (spread * spread)), sigma_hz)
+        kf.update(np.array([doppler_hz], float), R=np.array([[used_r]]), values=iter(values.reshape(-1, 1)))
+        # filterpy's UKF does not re-symmetrise; keep P symmetric so the next Cholesky holds.
+        kf.P = 0.5 * (kf.P + kf.P.T)
+        return record
+
+    def _set(self, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
+        # The next predict draws the sigma points afresh from x and P.
+        self._kf.x, self._kf.P = state, covariance
+
+
+FILTER_CLASSES = {"ekf": DopplerEkf, "ukf": DopplerUkf}

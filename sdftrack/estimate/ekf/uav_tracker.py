@@ -1,0 +1,212 @@
+"""The filter of one UAV: its hypotheses, their pruning, and the two divergence tests."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.ekf.filters import FILTER_CLASSES, GatedFilter, UpdateRecord
+from sdftrack.estimate.ekf.hypotheses import (
+    Hypothesis,
+    close_pairs,
+    mirror_about_track,
+    tangential_velocity_components,
+)
+from sdftrack.estimate.ekf.model import FilterConfig
+from sdftrack.scenario.schema import EkfSpec
+from sdftrack.types import Estimate
+
+#: Prefix of the method names this package produces (``ekf:<uav id>``).
+METHOD_PREFIX = "ekf"
+#: Log-likelihood margin below which hypotheses count as tied (the windowed side is reported) [nats].
+_TIE_BREAK_NATS = 1e-6
+
+
+class UavTracker:
+    """The hypotheses of one UAV: windowed solution and mirror, each split over the tangential velocity."""
+
+    def __init__(self, uav: str, config: FilterConfig, spec: EkfSpec, context: TrackingContext) -> None:
+        self.uav = uav
+        self.config = config
+        self.spec = spec
+        self.context = context
+        self.hypotheses: list[Hypothesis] = []
+        self.diverged = False
+        self.in_nlos = False
+        self.disagreeing_epochs = 0
+        self.method_name = f"{METHOD_PREFIX}:{uav}"
+        self.windowed_name = f"windowed:{uav}"
+        self._windowed_floor_m2 = spec.windowed_position_floor_m**2
+        # The most likely hypothesis, kept until a log-likelihood or the set of hypotheses changes.
+        self._best: Hypothesis | None = None
+
+    @property
+    def best(self) -> Hypothesis:
+        """The most likely hypothesis; on a tie (a straight flight: exact symmetry) the windowed solver's side."""
+        if self._best is None:
+            self._best = max(
+                self.hypotheses, key=lambda h: h.log_likelihood + (_TIE_BREAK_NATS if h.label == "windowed" else 0)
+            )
+        return self._best
+
+    def initialise(self, time_s: float, windowed: Estimate, uav_position_m, uav_velocity_mps) -> bool:
+        """Start the hypotheses from a windowed estimate; False when it has no usable position."""
+        position = np.asarray(windowed.state[:2], float)
+        if not np.all(np.isfinite(position)):
+            return False
+        position_covariance = np.asarray(windowed.covariance, float)[:2, :2]
+        if not (np.all(np.isfinite(position_covariance)) and np.all(np.linalg.eigvalsh(position_covariance) > 0)):
+            position_covariance = np.eye(2) * self.spec.initial_position_sigma_m**2
+        # The windowed fit assumes a stationary emitter and white DFS errors: its covariance is
+        # often optimistic by an order of magnitude, so it is floored before the filter trusts it.
+        position_covariance = position_covariance + np.eye(2) * self.spec.windowed_position_floor_m**2
+        starts = [("windowed", position, position_covariance, 0.0)]
+        mirrored = mirror_about_track(position, position_covariance, uav_position_m, uav_velocity_mps)
+        if mirrored is not None:
+            starts.append(("mirror", *mirrored, -self.spec.mirror_prior_log_odds))
+        filter_class = FILTER_CLASSES[self.spec.variant]
+        self.hypotheses = []
+        for label, start_position, start_covariance, start_log_weight in starts:
+            for state, covariance, log_weight in self._initial_states(
+                start_position, start_covariance, windowed, np.asarray(uav_position_m, float)
+            ):
+                hypothesis = Hypothesis(
+                    label, filter_class(self.config, state, covariance, time_s), self.spec.divergence_window
+                )
+                hypothesis.log_likelihood = start_log_weight + log_weight
+                self.hypotheses.append(hypothesis)
+        self._best = None
+        self.diverged = False
+        self.disagreeing_epochs = 0
+        return True
+
+    def _initial_states(self, position, position_covariance, windowed: Estimate, uav_position_m):
+        """Initial (state, covariance, log weight) of each velocity component at one start position.
+
+        The velocity prior (zero mean, ``initial_speed_sigma_mps``) is split along the
+        horizontal direction across the line of sight: the DFS fixes the radial velocity at
+        once, but the position information hinges on the tangential one, and a single wide
+        Gaussian there is far too curved for a linearised update.
+        """
+        layout = self.config.layout
+        state, covariance = np.zeros(layout.dim), np.zeros((layout.dim, layout.dim))
+        state[:2], covariance[:2, :2] = position, position_covariance
+        if layout.has_offset:
+            i = layout.offset_index
+            offset, offset_std = windowed.carrier_offset_hz, windowed.carrier_offset_std_hz
+            if np.isfinite(offset) and np.isfinite(offset_std) and offset_std > 0:
+                state[i], covariance[i, i] = offset, offset_std**2
+            else:
+                state[i], covariance[i, i] = 0.0, self.context.spec.carrier_offset_sigma_hz**2
+        if layout.has_nlos_bias:
+            i = layout.nlos_bias_index
+            covariance[i, i] = self.config.nlos_bias_sigma_hz**2
+        if not layout.moving:
+            return [(state, covariance, 0.0)]
+        sigma_v = self.spec.initial_speed_sigma_mps
+        line_of_sight = position - uav_position_m[:2]
+        radial = line_of_sight / max(float(np.hypot(*line_of_sight)), 1e-9)
+        tangential = np.array([-radial[1], radial[0]])
+        means, sigma_t, log_weights = tangential_velocity_components(sigma_v, self.spec.velocity_hypotheses)
+        velocity_covariance = sigma_v**2 * np.outer(radial, radial) + sigma_t**2 * np.outer(tangential, tangential)
+        components = []
+        for mean, log_weight in zip(means, log_weights, strict=True):
+            component_state, component_covariance = state.copy(), covariance.copy()
+            component_state[2:4] = mean * tangential
+            component_covariance[2:4, 2:4] = velocity_covariance
+            components.append((component_state, component_covariance, float(log_weight)))
+        return components
+
+    def predict(self, time_s: float, nlos: bool) -> list[GatedFilter]:
+        """Predict every hypothesis's filter to a DFS at ``time_s`` [s], in order, and return the filters.
+
+        ``nlos``: sensing called this DFS NLOS; the first of a stretch resets the NLOS bias state first.
+        """
+        starts_nlos = nlos and not self.in_nlos
+        self.in_nlos = nlos
+        filters = []
+        for hypothesis in self.hypotheses:
+            if starts_nlos:
+                hypothesis.filter.reset_nlos_bias()
+            hypothesis.filter.predict(time_s)
+            filters.append(hypothesis.filter)
+        return filters
+
+    def assimilated(self, updates: list[UpdateRecord]) -> UpdateRecord:
+        """Book one DFS's updates (one per hypothesis, in order), prune, and run divergence test 1.
+
+        Returns the update of the reported hypothesis (the most likely one before this DFS).
+        """
+        reported = updates[self.hypotheses.index(self.best)]
+        clip = self.spec.divergence_nis_clip
+        for hypothesis, update in zip(self.hypotheses, updates, strict=True):
+            hypothesis.log_likelihood += update.log_likelihood
+            # Clipped so a single gross outlier cannot trip the divergence test on its own (min()'s rule, inline).
+            hypothesis.recent_nis.append(clip if clip < update.nis else update.nis)
+        if len(self.hypotheses) > 1:  # a lone hypothesis stays the best one
+            self._best = None
+            self.prune()
+        self.check_divergence()
+        return reported
+
+    def prune(self) -> None:
+        """Drop hypotheses ruled out by the log-likelihood ratio, and duplicates of a more likely one."""
+        if len(self.hypotheses) < 2:
+            self._best = self.hypotheses[0] if self.hypotheses else None
+            return
+        best = self.best
+        floor = best.log_likelihood - self.spec.mirror_llr_threshold
+        ranked = sorted(
+            (h for h in self.hypotheses if h is not best and h.log_likelihood >= floor),
+            key=lambda h: -h.log_likelihood,
+        )
+        kept = [best]
+        if ranked:
+            candidates = [best, *ranked]
+            # Full state: positions alone can look close along a long range-uncertainty axis.
+            close = close_pairs(
+                [h.filter.state for h in candidates],
+                [h.filter.covariance for h in candidates],
+                self.spec.hypothesis_merge_sigma**2,
+            )
+            kept_index = [0]
+            for j in range(1, len(candidates)):
+                if not any((i, j) in close for i in kept_index):
+                    kept_index.append(j)
+            kept = [candidates[i] for i in kept_index]
+        self.hypotheses = kept
+        # Still the most likely: it heads the list, so max() finds it first on a tie too.
+        self._best = best
+
+    def check_divergence(self) -> None:
+        """Test 1: the mean clipped NIS of the reported hypothesis over a full window exceeds ``divergence_nis``."""
+        recent = self.best.recent_nis
+        if len(recent) == recent.maxlen and sum(recent) / len(recent) > self.spec.divergence_nis:
+            self.diverged = True
+
+    def compare_with_windowed(self, windowed: Estimate) -> None:
+        """Test 2: the reported position sits outside the windowed fix for ``divergence_window`` LOS epochs running.
+
+        A Doppler-only filter far off can still fit every DFS (the rotation and mirror families of
+        SDF geometry), so its NIS stays small: this test catches it. The distance is the Mahalanobis
+        distance under both position covariances, the windowed one floored by
+        ``windowed_position_floor_m``; only epochs the caller judged LOS/OLOS count.
+        """
+        # In Python floats: on 2x2 blocks numpy's per-call overhead is ten times the arithmetic.
+        x, y = np.asarray(windowed.state)[:2].tolist()
+        (w00, w01), (w10, w11) = np.asarray(windowed.covariance)[:2, :2].tolist()
+        if not all(map(math.isfinite, (x, y, w00, w01, w10, w11))):
+            return
+        best = self.best.filter
+        (p00, p01), (p10, p11) = best.covariance[:2, :2].tolist()
+        best_x, best_y = best.state[:2].tolist()
+        floor = self._windowed_floor_m2
+        a, b, c, d = p00 + w00 + floor, p01 + w01, p10 + w10, p11 + w11 + floor
+        dx, dy = best_x - x, best_y - y
+        distance2 = (d * dx * dx - (b + c) * dx * dy + a * dy * dy) / (a * d - b * c)
+        apart = distance2 > self.spec.windowed_disagreement_sigma**2
+        self.disagreeing_epochs = self.disagreeing_epochs + 1 if apart else 0
+        if self.disagreeing_epochs >= self.spec.divergence_window:
+            self.diverged = True
