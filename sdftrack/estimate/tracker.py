@@ -8,12 +8,15 @@ import numpy as np
 
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.pipeline import Pipeline, validate_methods
+from sdftrack.motion import constant_velocity_model
 from sdftrack.scenario.schema import EstimationSpec
 from sdftrack.types import Estimate, Measurement, MeasurementSet, Track
 
 
 def predict_constant_velocity(estimate: Estimate, time_s: float, accel_sigma: float) -> Estimate:
-    """An estimate moved to ``time_s`` under the nearly-constant-velocity model.
+    """An estimate moved to ``time_s`` [s] under the nearly-constant-velocity model of :mod:`sdftrack.motion`.
+
+    ``accel_sigma`` is the sqrt of the white-acceleration spectral density [m/s^1.5].
 
     Estimates without a velocity (the windowed solver, the mean fusions) are
     returned unchanged apart from their time.
@@ -23,13 +26,7 @@ def predict_constant_velocity(estimate: Estimate, time_s: float, accel_sigma: fl
         return estimate
     state, covariance = estimate.state.copy(), estimate.covariance.copy()
     if np.all(np.isfinite(state[2:])) and np.all(np.isfinite(covariance)):
-        transition = np.eye(4)
-        transition[0, 2] = transition[1, 3] = dt
-        q = accel_sigma**2
-        block = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-        process = np.zeros((4, 4))
-        process[np.ix_([0, 2], [0, 2])] = block
-        process[np.ix_([1, 3], [1, 3])] = block
+        transition, process = constant_velocity_model(dt, accel_sigma)
         state = transition @ state
         covariance = transition @ covariance @ transition.T + process
     return Estimate(time_s, state, covariance, estimate.carrier_offset_hz, estimate.carrier_offset_std_hz)

@@ -13,7 +13,7 @@ RMSE at epoch k is ``sqrt(trace of the 2x2 position block of J_k^-1)``.
 
 Choices (see docs/graph.md):
 
-- state: ``[x, y, vx, vy]`` with the constant-velocity model of the trackers (``accel_sigma``),
+- state: ``[x, y, vx, vy]`` with the trackers' constant-velocity model, :mod:`sdftrack.motion` (``accel_sigma``),
   ``[x, y]`` with no process noise for a stationary emitter; the carrier offset is a further
   random-walk state when the trackers estimate it (prior ``carrier_offset_sigma_hz``);
 - initial information ``J_0``: a diffuse prior of 1 km position std and the trackers' velocity
@@ -32,34 +32,13 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import planar_doppler_jacobian
 from sdftrack.estimate.base import TrackingContext
+from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.types import MeasurementSet, Propagation, Truth
 
 #: Default position std of the diffuse initial prior [m].
 DEFAULT_INITIAL_POSITION_STD_M = 1000.0
 #: Rows are matched to truth epochs closer than this [s].
 TIME_MATCH_TOLERANCE_S = 1e-3
-
-
-def constant_velocity_model(dt_s: float, accel_sigma: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Transition ``F`` and process covariance ``Q`` of the planar CV model for ``[x, y, vx, vy]``.
-
-    ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]`` with ``q = accel_sigma^2`` [m^2/s^3]. Written
-    here, apart from the estimators' copies, so that the bound checks them rather than shares them.
-    """
-    eye = np.eye(2)
-    transition = np.block([[eye, dt_s * eye], [np.zeros((2, 2)), eye]])
-    q = accel_sigma**2
-    process = q * np.block([[dt_s**3 / 3 * eye, dt_s**2 / 2 * eye], [dt_s**2 / 2 * eye, dt_s * eye]])
-    return transition, process
-
-
-def velocity_jump_covariance(dt_s: float, jump_sigma_mps: float) -> NDArray[np.float64]:
-    """Covariance an abrupt velocity change at a uniform time inside a step adds to ``[x, y, vx, vy]``.
-
-    ``jump_sigma^2 [[dt^2/3 I, dt/2 I], [dt/2 I, I]]`` (the graph's stop-and-go manoeuvre component).
-    """
-    eye = np.eye(2)
-    return jump_sigma_mps**2 * np.block([[dt_s**2 / 3 * eye, dt_s / 2 * eye], [dt_s / 2 * eye, eye]])
 
 
 def true_manoeuvre_epochs(truth: Truth, threshold_mps: float = 0.1) -> NDArray[np.bool_]:
@@ -172,7 +151,7 @@ def pcrlb_position_m(
     manoeuvres : (ndarray (K,) of bool, float), optional
         ``(epochs, jump_sigma_mps)``: the bound conditioned on the true manoeuvre sequence of a
         stop-and-go model (Bessell et al. 2003): the steps into the flagged epochs (e.g.
-        :func:`true_manoeuvre_epochs`) add :func:`velocity_jump_covariance` to ``Q``. Default: CV only.
+        :func:`true_manoeuvre_epochs`) add :func:`sdftrack.motion.velocity_jump_covariance` to ``Q``. Default: CV only.
 
     Returns
     -------

@@ -21,6 +21,7 @@ from sdftrack.doppler import (
     planar_doppler_jacobian,
 )
 from sdftrack.estimate.base import TrackingContext
+from sdftrack.motion import STATE_DIM, constant_velocity_model
 from sdftrack.types import Estimate
 
 
@@ -101,9 +102,9 @@ class StateLayout:
 class MotionModel:
     """Transition ``F`` and process noise ``Q`` of the filter state, cached per time step.
 
-    Nearly-constant velocity: white acceleration of spectral density
-    ``q = accel_sigma^2`` per axis, discretised exactly over the step ``dt``:
-    ``Q_axis = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``. A stationary emitter has
+    Nearly-constant velocity: :func:`sdftrack.motion.constant_velocity_model` (white
+    acceleration of spectral density ``q = accel_sigma^2`` per axis, discretised exactly
+    over the step ``dt``) on the kinematic block. A stationary emitter has
     ``F = I`` and no process noise on its position. The carrier offset is a
     random walk: variance ``offset_walk^2 dt`` per step. The NLOS DFS bias (when
     carried) is a first-order Gauss-Markov process of correlation time
@@ -131,6 +132,7 @@ class MotionModel:
         nlos_bias_correlation_s: float = 30.0,
     ) -> None:
         self.layout = layout
+        self.accel_sigma = accel_sigma
         self.spectral_density = accel_sigma**2
         self.offset_walk_variance = offset_walk_hz_per_sqrt_s**2
         self.nlos_bias_variance = nlos_bias_sigma_hz**2
@@ -157,12 +159,8 @@ class MotionModel:
         n = self.layout.dim
         transition, noise = np.eye(n), np.zeros((n, n))
         if self.layout.moving:
-            q = self.spectral_density
-            for position, velocity in ((0, 2), (1, 3)):
-                transition[position, velocity] = dt
-                noise[position, position] = q * dt**3 / 3
-                noise[position, velocity] = noise[velocity, position] = q * dt**2 / 2
-                noise[velocity, velocity] = q * dt
+            cv = slice(0, STATE_DIM)
+            transition[cv, cv], noise[cv, cv] = constant_velocity_model(dt, self.accel_sigma)
         if self.layout.has_offset:
             i = self.layout.offset_index
             noise[i, i] = self.offset_walk_variance * dt
