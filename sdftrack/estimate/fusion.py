@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.methods import method_of, track_name
 from sdftrack.types import Estimate, Propagation, Track
 
 
@@ -19,6 +20,8 @@ def mean_estimate(time_s: float, estimates: list[Estimate]) -> Estimate:
 class MeanFusion:
     """Arithmetic mean of the current per-UAV positions of one source (``windowed`` or ``ekf``).
 
+    ``source`` is a per-UAV method of :mod:`sdftrack.methods`, ``name`` the fused track's name.
+
     With ``los_only`` it is the paper's weighted mean: only the UAVs that sensing
     judges LOS/OLOS at this epoch (or that report no power) take part; when every
     UAV is judged NLOS it falls back to the arithmetic mean of all.
@@ -29,16 +32,19 @@ class MeanFusion:
         self._last_state: dict[str, int] = {}
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
-        prefix = f"{self._source}:"
-        current = {name[len(prefix) :]: e for name, e in epoch.upstream.items() if name.startswith(prefix)}
+        current = {name: e for name, e in epoch.upstream.items() if method_of(name) == self._source}
         if not current:
             return {}
         chosen = list(current.values())
         if self._los_only:
-            sensed = dict(zip(map(str, epoch.measurements.uav), epoch.sensed_state, strict=True))
+            # Keyed by the source's track name of each UAV, as ``current`` is.
+            sensed = {
+                track_name(self._source, str(uav)): state
+                for uav, state in zip(epoch.measurements.uav, epoch.sensed_state, strict=True)
+            }
             # A UAV not heard this epoch keeps the state it was last sensed in.
             self._last_state.update(sensed)
-            los = [e for uav, e in current.items() if self._last_state.get(uav, Propagation.LOS) != Propagation.NLOS]
+            los = [e for name, e in current.items() if self._last_state.get(name, Propagation.LOS) != Propagation.NLOS]
             chosen = los or chosen
         return {self._name: mean_estimate(epoch.time_s, chosen)}
 

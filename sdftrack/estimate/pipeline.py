@@ -12,7 +12,19 @@ from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
 from sdftrack.measure.sensing import PowerSensor
-from sdftrack.methods import UnknownMethodError, method_of, validate_methods
+from sdftrack.methods import (
+    ARITHMETIC,
+    ARITHMETIC_EKF,
+    EKF,
+    GRAPH,
+    SMOOTHER,
+    WEIGHTED,
+    WEIGHTED_EKF,
+    WINDOWED,
+    UnknownMethodError,
+    method_of,
+    validate_methods,
+)
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
 
 
@@ -43,19 +55,27 @@ class Stage:
     batch_produces: tuple[str, ...] = ()
 
 
+def _mean(source: str, name: str, los_only: bool) -> Callable[[TrackingContext], Estimator]:
+    """Builder of the mean fusion ``name`` of the per-UAV method ``source``."""
+    return lambda context: MeanFusion(context, source, name, los_only)
+
+
+#: Every stage, in dependency order; each stage is named after the first method it produces.
 STAGES: tuple[Stage, ...] = (
-    Stage("windowed", WindowedSolverBank, (), ("windowed",)),
-    Stage("ekf", _ekf, ("windowed",), ("ekf",)),
-    Stage("arithmetic", lambda c: MeanFusion(c, "windowed", "arithmetic", False), ("windowed",), ("arithmetic",)),
-    Stage("weighted", lambda c: MeanFusion(c, "windowed", "weighted", True), ("windowed",), ("weighted",)),
-    Stage("arithmetic_ekf", lambda c: MeanFusion(c, "ekf", "arithmetic_ekf", False), ("ekf",), ("arithmetic_ekf",)),
-    Stage("weighted_ekf", lambda c: MeanFusion(c, "ekf", "weighted_ekf", True), ("ekf",), ("weighted_ekf",)),
-    Stage("graph", _graph, ("windowed", "ekf", "arithmetic", "weighted"), ("graph", "smoother"), ("smoother",)),
+    Stage(WINDOWED, WindowedSolverBank, (), (WINDOWED,)),
+    Stage(EKF, _ekf, (WINDOWED,), (EKF,)),
+    Stage(ARITHMETIC, _mean(WINDOWED, ARITHMETIC, False), (WINDOWED,), (ARITHMETIC,)),
+    Stage(WEIGHTED, _mean(WINDOWED, WEIGHTED, True), (WINDOWED,), (WEIGHTED,)),
+    Stage(ARITHMETIC_EKF, _mean(EKF, ARITHMETIC_EKF, False), (EKF,), (ARITHMETIC_EKF,)),
+    Stage(WEIGHTED_EKF, _mean(EKF, WEIGHTED_EKF, True), (EKF,), (WEIGHTED_EKF,)),
+    Stage(GRAPH, _graph, (WINDOWED, EKF, ARITHMETIC, WEIGHTED), (GRAPH, SMOOTHER), (SMOOTHER,)),
 )
+#: The stage that produces each method.
+_STAGE_OF_METHOD: dict[str, str] = {method: stage.name for stage in STAGES for method in stage.produces}
 
 
 def _stages_for(methods: Sequence[str]) -> list[Stage]:
-    wanted = {m if m != "smoother" else "graph" for m in methods}
+    wanted = {_STAGE_OF_METHOD[m] for m in methods}
     changed = True
     while changed:
         changed = False
@@ -103,7 +123,7 @@ class Pipeline:
         upstream: dict[str, Estimate] = {}
         for _, estimator in self._stages:
             upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream))))
-        windowed = [e.position_m for name, e in upstream.items() if name.startswith("windowed:")]
+        windowed = [e.position_m for name, e in upstream.items() if method_of(name) == WINDOWED]
         if windowed:
             self._reference_xy = np.mean(windowed, axis=0)
         return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed

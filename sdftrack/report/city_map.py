@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED
 from sdftrack.types import Propagation
 
 #: Colours of the propagation states, as in the propagation timeline of :mod:`sdftrack.report.figures`.
 STATE_COLOURS = {Propagation.LOS: "tab:green", Propagation.OLOS: "tab:olive", Propagation.NLOS: "tab:red"}
 #: Fused tracks drawn as estimates, when they were run.
-ESTIMATE_TRACKS = ("weighted", "graph", "smoother")
-_ESTIMATE_COLOURS = {"weighted": "tab:blue", "graph": "tab:purple", "smoother": "tab:cyan"}
+ESTIMATE_TRACKS = (WEIGHTED, GRAPH, SMOOTHER)
+_ESTIMATE_COLOURS = {WEIGHTED: "tab:blue", GRAPH: "tab:purple", SMOOTHER: "tab:cyan"}
 
 
 def _pyplot():

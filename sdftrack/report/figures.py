@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.methods import GRAPH, PER_UAV_METHODS, SMOOTHER, WEIGHTED, WINDOWED, method_of
 from sdftrack.types import Propagation
 
 _STATE_COLOURS = {Propagation.LOS: "tab:green", Propagation.OLOS: "tab:olive", Propagation.NLOS: "tab:red"}
@@ -71,10 +72,10 @@ def doppler_curves(result: EvaluationResult, path: Path, uavs: list[str] | None 
 def single_uav_errors(result: EvaluationResult, path: Path) -> None:
     """RMS error over runs of each UAV's own estimates (windowed and, if run, EKF) against time."""
     plt = _pyplot()
-    names = [n for n in result.track_names if ":" in n]
+    names = [n for n in result.track_names if method_of(n) in PER_UAV_METHODS]
     fig, ax = plt.subplots(figsize=(9, 4.5))
     for name in names:
-        style = "-" if name.startswith("windowed") else "--"
+        style = "-" if method_of(name) == WINDOWED else "--"
         ax.plot(result.time_s, result.rms_error_m(name), style, lw=1, label=name)
     ax.set_yscale("log")
     ax.set_xlabel("time [s]")
@@ -89,7 +90,7 @@ def single_uav_errors(result: EvaluationResult, path: Path) -> None:
 def fusion_errors(result: EvaluationResult, path: Path) -> None:
     """Fused errors against time with the band of the per-UAV windowed errors (the paper's Fig. 6)."""
     plt = _pyplot()
-    windowed = [n for n in result.track_names if n.startswith("windowed:")]
+    windowed = [n for n in result.track_names if method_of(n) == WINDOWED]
     fig, ax = plt.subplots(figsize=(9, 4.5))
     if windowed:
         per_uav = np.array([result.rms_error_m(n) for n in windowed])
@@ -99,7 +100,7 @@ def fusion_errors(result: EvaluationResult, path: Path) -> None:
         low = np.where(covered, np.where(finite, per_uav, np.inf).min(axis=0), np.nan)
         high = np.where(covered, np.where(finite, per_uav, -np.inf).max(axis=0), np.nan)
         ax.fill_between(result.time_s, low, high, where=covered, color="0.85", label="single UAVs (min-max)")
-    for name in (n for n in result.track_names if ":" not in n):
+    for name in (n for n in result.track_names if method_of(n) not in PER_UAV_METHODS):
         ax.plot(result.time_s, result.rms_error_m(name), lw=1.2, label=name)
     bound = result.bound_m
     if np.isfinite(bound).any():
@@ -123,7 +124,7 @@ def trajectory_map(result: EvaluationResult, path: Path) -> None:
     for uav, position in truth.uav_position_m.items():
         ax.plot(position[:, 0], position[:, 1], lw=0.8, label=f"{uav} flight")
     ax.plot(truth.emitter_position_m[:, 0], truth.emitter_position_m[:, 1], "k-", lw=2.5, label="emitter (truth)")
-    for name in ("weighted", "graph", "smoother"):
+    for name in (WEIGHTED, GRAPH, SMOOTHER):
         if name in tracking.tracks:
             track = tracking.tracks[name]
             ax.plot(track.position_m[:, 0], track.position_m[:, 1], ".", ms=2, label=name)

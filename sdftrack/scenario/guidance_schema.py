@@ -13,6 +13,15 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from sdftrack.methods import ARITHMETIC, ARITHMETIC_EKF, GRAPH, WEIGHTED, WEIGHTED_EKF
+
+#: The word that lets the closed loop choose the fused estimate to steer by.
+AUTO_STEERING = "auto"
+#: What ``steering_method`` accepts: the online fused methods of :mod:`sdftrack.methods` (the batch
+#: smoother answers only at the end), or ``auto``.
+STEERING_METHODS: tuple[str, ...] = (AUTO_STEERING, GRAPH, WEIGHTED, WEIGHTED_EKF, ARITHMETIC, ARITHMETIC_EKF)
+SteeringMethod = Literal[STEERING_METHODS]  # built from the registry at import: same values, same pydantic message
+
 
 class GuidanceSpec(BaseModel):
     """Closed-loop guidance: each UAV's heading commanded from the fused estimate and its covariance."""
@@ -25,8 +34,8 @@ class GuidanceSpec(BaseModel):
         description="Steer the UAVs from the fused estimate (closed loop); false: every UAV flies its scenario path "
         "(the founding paper's open loop) [-].",
     )
-    steering_method: Literal["auto", "graph", "weighted", "weighted_ekf", "arithmetic", "arithmetic_ekf"] = Field(
-        "auto",
+    steering_method: SteeringMethod = Field(
+        AUTO_STEERING,
         description="Fused estimate the UAVs steer by; `auto`: `graph` when it is among the evaluated methods and "
         "has an estimate at the epoch, else `weighted` [-].",
     )

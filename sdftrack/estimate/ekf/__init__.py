@@ -33,11 +33,10 @@ from sdftrack.estimate.ekf.hypotheses import (
     tangential_velocity_components,
 )
 from sdftrack.estimate.ekf.model import FilterConfig, MotionModel, StateLayout
-from sdftrack.estimate.ekf.uav_tracker import METHOD_PREFIX, UavTracker
+from sdftrack.estimate.ekf.uav_tracker import UavTracker
 
 __all__ = [
     "FILTER_CLASSES",
-    "METHOD_PREFIX",
     "DopplerEkf",
     "DopplerUkf",
     "EkfBank",

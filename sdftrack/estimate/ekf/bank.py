@@ -10,7 +10,8 @@ from numpy.typing import NDArray
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.ekf.hypotheses import Hypothesis
 from sdftrack.estimate.ekf.model import FilterConfig
-from sdftrack.estimate.ekf.uav_tracker import METHOD_PREFIX, UavTracker
+from sdftrack.estimate.ekf.uav_tracker import UavTracker
+from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.types import Estimate, Propagation, Track
 
 #: ``Propagation.NLOS`` as a plain int: numpy compares an int array with it 3x faster than with the IntEnum.
@@ -58,7 +59,8 @@ class EkfBank:
 
     @staticmethod
     def method_name(uav: str) -> str:
-        return f"{METHOD_PREFIX}:{uav}"
+        """Track name of one UAV's filter (``ekf:<uav>``, :func:`sdftrack.methods.ekf_name`)."""
+        return ekf_name(uav)
 
     def hypothesis_count(self, uav: str) -> int:
         """How many hypotheses the UAV's filter currently runs (0 before initialisation)."""
@@ -88,7 +90,7 @@ class EkfBank:
             if tracker is not None:
                 pending.append((tracker, row))
                 continue
-            windowed = epoch.upstream.get(f"windowed:{uav}")
+            windowed = epoch.upstream.get(windowed_name(uav))
             if windowed is None:
                 continue
             candidate = UavTracker(uav, self.config, self.spec, self.context)
@@ -178,7 +180,7 @@ class EkfBank:
 
     def _reinitialise(self, tracker: UavTracker, epoch: EpochInput) -> None:
         """Restart a diverged UAV from this epoch's windowed estimate (kept diverged until one exists)."""
-        windowed = epoch.upstream.get(f"windowed:{tracker.uav}")
+        windowed = epoch.upstream.get(tracker.windowed_name)
         rows = epoch.measurements
         index = np.flatnonzero(rows.uav == tracker.uav)
         if windowed is None or len(index) == 0:

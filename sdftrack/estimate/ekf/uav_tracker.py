@@ -15,11 +15,10 @@ from sdftrack.estimate.ekf.hypotheses import (
     tangential_velocity_components,
 )
 from sdftrack.estimate.ekf.model import FilterConfig
+from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.scenario.schema import EkfSpec
 from sdftrack.types import Estimate
 
-#: Prefix of the method names this package produces (``ekf:<uav id>``).
-METHOD_PREFIX = "ekf"
 #: Log-likelihood margin below which hypotheses count as tied (the windowed side is reported) [nats].
 _TIE_BREAK_NATS = 1e-6
 
@@ -36,8 +35,8 @@ class UavTracker:
         self.diverged = False
         self.in_nlos = False
         self.disagreeing_epochs = 0
-        self.method_name = f"{METHOD_PREFIX}:{uav}"
-        self.windowed_name = f"windowed:{uav}"
+        self.method_name = ekf_name(uav)
+        self.windowed_name = windowed_name(uav)
         self._windowed_floor_m2 = spec.windowed_position_floor_m**2
         # The most likely hypothesis, kept until a log-likelihood or the set of hypotheses changes.
         self._best: Hypothesis | None = None
