@@ -27,7 +27,7 @@ from sdftrack.estimate.ekf import (
 )
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
-from sdftrack.scenario.schema import Scenario
+from sdftrack.scenario.schema import EkfSpec, Scenario
 from sdftrack.simulate.run import Geometry, Simulation, simulate
 from sdftrack.types import Estimate, Propagation
 
@@ -190,7 +190,7 @@ def test_close_pairs_are_the_pairs_within_the_merge_distance(count: int):
             if difference @ np.linalg.solve(covariances[j] + covariances[i], difference) < 4.0:
                 expected.add((i, j))
     assert expected
-    assert close_pairs(states, covariances, 4.0) == expected
+    assert close_pairs(states, covariances, 4.0, EkfSpec().merge_bound_margin) == expected
 
 
 def test_mirror_about_track_reflects_across_the_uav_line():
@@ -205,14 +205,14 @@ def test_mirror_about_track_reflects_across_the_uav_line():
 
 
 def test_tangential_velocity_components_keep_the_prior_variance():
-    means, sigma, log_weights = tangential_velocity_components(8.0, 15)
+    means, sigma, log_weights = tangential_velocity_components(8.0, 15, 2.0)
     weights = np.exp(log_weights)
     assert weights.sum() == pytest.approx(1.0)
     assert np.sum(weights * means) == pytest.approx(0.0, abs=1e-9)
     # Truncated at +-2 sigma: the mixture keeps most of the prior's variance.
     assert 0.8 * 64.0 < np.sum(weights * means**2) + sigma**2 < 64.0
-    assert np.all(np.isfinite(tangential_velocity_components(8.0, 3)[2]))
-    assert tangential_velocity_components(8.0, 1) == (pytest.approx([0.0]), 8.0, pytest.approx([0.0]))
+    assert np.all(np.isfinite(tangential_velocity_components(8.0, 3, 2.0)[2]))
+    assert tangential_velocity_components(8.0, 1, 2.0) == (pytest.approx([0.0]), 8.0, pytest.approx([0.0]))
 
 
 def test_nees_and_nis_helpers():

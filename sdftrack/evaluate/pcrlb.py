@@ -16,8 +16,8 @@ Choices (see docs/graph.md):
 - state: ``[x, y, vx, vy]`` with the trackers' constant-velocity model, :mod:`sdftrack.motion` (``accel_sigma``),
   ``[x, y]`` with no process noise for a stationary emitter; the carrier offset is a further
   random-walk state when the trackers estimate it (prior ``carrier_offset_sigma_hz``);
-- initial information ``J_0``: a diffuse prior of 1 km position std and the trackers' velocity
-  prior (``ekf.initial_speed_sigma_mps``), plus the first epoch's DFSs;
+- initial information ``J_0``: a diffuse prior of ``bound.initial_position_sigma_m`` (1 km) position
+  std and the trackers' velocity prior (``ekf.initial_speed_sigma_mps``), plus the first epoch's DFSs;
 - NLOS: by default ``sigma^2 = noise^2 + bias^2`` of the error model, the bias taken as white
   (optimistic where the bias is correlated over a stretch); optionally (``nlos_bias``) the bias
   of every UAV is a Gauss-Markov state, drawn afresh at the start of each true NLOS stretch as the
@@ -35,9 +35,8 @@ from sdftrack.estimate.base import TrackingContext
 from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.types import MeasurementSet, Propagation, Truth
 
-#: Default position std of the diffuse initial prior [m].
-DEFAULT_INITIAL_POSITION_STD_M = 1000.0
-#: Rows are matched to truth epochs closer than this [s].
+#: Rows are matched to truth epochs closer than this [s]. Not a model constant: rows and truth
+#: share their epoch times, this only absorbs the rounding of times written to a log.
 TIME_MATCH_TOLERANCE_S = 1e-3
 
 
@@ -117,7 +116,7 @@ def pcrlb_position_m(
     measurement_sigma_hz: NDArray[np.float64],
     context: TrackingContext,
     *,
-    initial_position_std_m: float = DEFAULT_INITIAL_POSITION_STD_M,
+    initial_position_std_m: float | None = None,
     initial_speed_std_mps: float | None = None,
     accel_sigma: float | None = None,
     nlos_bias: tuple[float, float] | None = None,
@@ -137,8 +136,8 @@ def pcrlb_position_m(
         or non-positive std add no information.
     context : TrackingContext
         Motion model (``cv``/``stationary``), ``accel_sigma``, carrier-offset settings, carrier.
-    initial_position_std_m : float
-        Position std of the diffuse prior [m].
+    initial_position_std_m : float, optional
+        Position std of the diffuse prior [m]; default ``context.spec.bound.initial_position_sigma_m``.
     initial_speed_std_mps : float, optional
         Velocity std of the prior [m/s]; default ``context.spec.ekf.initial_speed_sigma_mps``.
     accel_sigma : float, optional
@@ -163,6 +162,7 @@ def pcrlb_position_m(
     with_offset = context.estimates_offset
     accel = spec.accel_sigma if accel_sigma is None else accel_sigma
     speed_std = spec.ekf.initial_speed_sigma_mps if initial_speed_std_mps is None else initial_speed_std_mps
+    position_std = spec.bound.initial_position_sigma_m if initial_position_std_m is None else initial_position_std_m
     # Columns of the Doppler Jacobian kept in the bound's state, then one bias state per UAV.
     columns = [0, 1] if stationary else [0, 1, 2, 3]
     if with_offset:
@@ -177,7 +177,7 @@ def pcrlb_position_m(
     uav = np.asarray(measurements.uav)
 
     prior = np.zeros(n)
-    prior[:2] = initial_position_std_m**-2
+    prior[:2] = position_std**-2
     if not stationary:
         prior[2:4] = speed_std**-2
     if with_offset:

@@ -204,6 +204,17 @@ class NoiseSpec(Strict):
     nlos_sigma_hz: float = Field(5.0, gt=0, description="Assumed DFS std when sensed NLOS [Hz].")
 
 
+class BoundSpec(Strict):
+    """Prior of the PCRLB (:mod:`sdftrack.evaluate.pcrlb`); its velocity prior is ``ekf.initial_speed_sigma_mps``."""
+
+    initial_position_sigma_m: float = Field(
+        1000.0,
+        gt=0,
+        description="Position std per axis of the bound's diffuse initial prior J_0: wider than the search area "
+        "about the emitter, so the first epochs' DFSs, not the prior, set the bound (docs/graph.md) [m].",
+    )
+
+
 class WindowedSpec(Strict):
     window: int = Field(20, ge=4, description="Number of most recent DFSs per solve [-].")
     min_pair_separation: int = Field(5, ge=1, description="Smallest index gap of a closed-form pair [-].")
@@ -269,6 +280,26 @@ class EkfSpec(Strict):
         ge=1,
         description="Components the zero-mean velocity prior is split into along the direction across the line "
         "of sight, at each start position (a Gaussian sum; 1: one wide Gaussian) [-].",
+    )
+    velocity_span_sigmas: float = Field(
+        2.0,
+        gt=0,
+        description="The velocity components' means span the prior over +- this many of its stds (at 2, the "
+        "truncated mixture keeps about 0.85 of the prior's variance; docs/ekf.md) [-].",
+    )
+    tie_break_nats: float = Field(
+        1e-6,
+        ge=0,
+        description="Hypotheses whose log-likelihoods differ by less than this count as tied, and the windowed "
+        "solver's side is reported: far below what one DFS changes, it decides only the exact ties of a straight "
+        "flight's mirror symmetry [nats].",
+    )
+    merge_bound_margin: float = Field(
+        1e-6,
+        ge=0,
+        description="Relative margin on the per-component bound that skips the Mahalanobis solve of a hypothesis "
+        "pair when merging: keeps every pair the solve, with its rounding, could place inside "
+        "`hypothesis_merge_sigma` (a numerical safeguard, not a model choice) [-].",
     )
     initial_position_sigma_m: float = Field(
         500.0,
@@ -422,6 +453,7 @@ class EstimationSpec(Strict):
     windowed: WindowedSpec = Field(default_factory=WindowedSpec, description="Classic windowed SDF solver.")
     ekf: EkfSpec = Field(default_factory=EkfSpec, description="Per-UAV Kalman filter.")
     graph: GraphSpec = Field(default_factory=GraphSpec, description="Factor-graph fusion.")
+    bound: BoundSpec = Field(default_factory=BoundSpec, description="Posterior Cramér-Rao lower bound (PCRLB).")
 
 
 class Scenario(Strict):

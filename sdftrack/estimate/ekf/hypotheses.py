@@ -11,9 +11,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from sdftrack.estimate.ekf.filters import GatedFilter
 
-#: The velocity components span the prior over +- this many sigmas [-].
-_VELOCITY_SPAN_SIGMAS = 2.0
-
 
 class Hypothesis:
     """One filter with its accumulated log-likelihood and its recent NIS (for the divergence test)."""
@@ -26,9 +23,8 @@ class Hypothesis:
 
 
 #: Up to this many hypotheses the pair bound of :func:`close_pairs` is cheaper in Python floats than in numpy [-].
+#: Not a model constant: it picks between two exact implementations of the same test, for speed only.
 _PYTHON_PAIRS_MAX = 4
-#: Relative margin on that bound: keeps every pair the solve, with its rounding, could place below the threshold [-].
-_BOUND_MARGIN = 1e-6
 
 
 @functools.lru_cache(maxsize=64)
@@ -40,7 +36,10 @@ def _upper_triangle(count: int) -> NDArray[np.bool_]:
 
 
 def close_pairs(
-    states: list[NDArray[np.float64]], covariances: list[NDArray[np.float64]], distance2: float
+    states: list[NDArray[np.float64]],
+    covariances: list[NDArray[np.float64]],
+    distance2: float,
+    bound_margin: float,
 ) -> set[tuple[int, int]]:
     """Pairs ``(i, j)``, ``i < j``, whose squared Mahalanobis distance under ``P_i + P_j`` is below ``distance2``.
 
@@ -58,6 +57,8 @@ def close_pairs(
         Their covariances.
     distance2 : float
         Squared Mahalanobis threshold [-].
+    bound_margin : float
+        Relative margin on the bound (``EkfSpec.merge_bound_margin``): a pair within it is solved [-].
 
     Returns
     -------
@@ -65,7 +66,7 @@ def close_pairs(
         The close pairs: ``d^T (P_j + P_i)^-1 d < distance2`` with ``d = x_j - x_i``.
     """
     count = len(states)
-    limit = distance2 * (1.0 + _BOUND_MARGIN)
+    limit = distance2 * (1.0 + bound_margin)
     if count <= _PYTHON_PAIRS_MAX:
         rows = [state.tolist() for state in states]
         variances = [covariance.diagonal().tolist() for covariance in covariances]
@@ -126,7 +127,7 @@ def mirror_about_track(
     """
     velocity = np.asarray(uav_velocity_mps, float)[:2]
     speed = float(np.hypot(*velocity))
-    if speed < 1e-6:
+    if speed < 1e-6:  # a hovering UAV has no track to mirror about (a degenerate case, not a tuning choice)
         return None
     direction = velocity / speed
     reflection = 2.0 * np.outer(direction, direction) - np.eye(2)
@@ -136,7 +137,7 @@ def mirror_about_track(
 
 
 def tangential_velocity_components(
-    speed_sigma_mps: float, count: int
+    speed_sigma_mps: float, count: int, span_sigmas: float
 ) -> tuple[NDArray[np.float64], float, NDArray[np.float64]]:
     """A Gaussian sum for the zero-mean velocity prior along one axis.
 
@@ -146,19 +147,21 @@ def tangential_velocity_components(
         Std of the prior being split [m/s].
     count : int
         Number of components (odd; 1: no split).
+    span_sigmas : float
+        The means span +- this many prior stds (``EkfSpec.velocity_span_sigmas``) [-].
 
     Returns
     -------
     means_mps : ndarray (count,)
-        Component means, evenly spaced over +-2 sigma [m/s].
+        Component means, evenly spaced over +-``span_sigmas`` sigma [m/s].
     sigma_mps : float
         Std of each component [m/s].
     log_weights : ndarray (count,)
-        Normalised log weights; truncated at +-2 sigma, the mixture keeps about 0.85 of the prior's variance.
+        Normalised log weights; truncated at +-2 sigma the mixture keeps about 0.85 of the prior's variance.
     """
     if count <= 1:
         return np.zeros(1), speed_sigma_mps, np.zeros(1)
-    spacing = 2 * _VELOCITY_SPAN_SIGMAS * speed_sigma_mps / (count - 1)
+    spacing = 2 * span_sigmas * speed_sigma_mps / (count - 1)
     # Neighbours overlap at one sigma; never as wide as the prior itself (few components).
     sigma = min(0.5 * spacing, speed_sigma_mps / math.sqrt(2.0))
     means = (np.arange(count) - (count - 1) / 2) * spacing

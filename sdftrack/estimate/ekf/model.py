@@ -121,6 +121,7 @@ class MotionModel:
         Stationary std [Hz] and correlation time [s] of the NLOS DFS bias.
     """
 
+    #: Distinct steps kept (an implementation bound on memory, not a model constant) [-].
     _CACHE_SIZE = 64
 
     def __init__(

@@ -19,9 +19,6 @@ from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.scenario.schema import EkfSpec
 from sdftrack.types import Estimate
 
-#: Log-likelihood margin below which hypotheses count as tied (the windowed side is reported) [nats].
-_TIE_BREAK_NATS = 1e-6
-
 
 class UavTracker:
     """The hypotheses of one UAV: windowed solution and mirror, each split over the tangential velocity."""
@@ -45,8 +42,9 @@ class UavTracker:
     def best(self) -> Hypothesis:
         """The most likely hypothesis; on a tie (a straight flight: exact symmetry) the windowed solver's side."""
         if self._best is None:
+            tie_break = self.spec.tie_break_nats
             self._best = max(
-                self.hypotheses, key=lambda h: h.log_likelihood + (_TIE_BREAK_NATS if h.label == "windowed" else 0)
+                self.hypotheses, key=lambda h: h.log_likelihood + (tie_break if h.label == "windowed" else 0)
             )
         return self._best
 
@@ -108,7 +106,9 @@ class UavTracker:
         line_of_sight = position - uav_position_m[:2]
         radial = line_of_sight / max(float(np.hypot(*line_of_sight)), 1e-9)
         tangential = np.array([-radial[1], radial[0]])
-        means, sigma_t, log_weights = tangential_velocity_components(sigma_v, self.spec.velocity_hypotheses)
+        means, sigma_t, log_weights = tangential_velocity_components(
+            sigma_v, self.spec.velocity_hypotheses, self.spec.velocity_span_sigmas
+        )
         velocity_covariance = sigma_v**2 * np.outer(radial, radial) + sigma_t**2 * np.outer(tangential, tangential)
         components = []
         for mean, log_weight in zip(means, log_weights, strict=True):
@@ -169,6 +169,7 @@ class UavTracker:
                 [h.filter.state for h in candidates],
                 [h.filter.covariance for h in candidates],
                 self.spec.hypothesis_merge_sigma**2,
+                self.spec.merge_bound_margin,
             )
             kept_index = [0]
             for j in range(1, len(candidates)):
