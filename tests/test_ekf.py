@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -293,7 +294,7 @@ def test_gate_down_weights_a_gross_outlier():
     record = outlier.assimilate(1.0, clean + 40.0, 0.3, uav_position, uav_velocity)
     assert record.gated and record.nis > config.gate_nis
     # The same outlier through a filter without the gate moves the state much further.
-    ungated_config = FilterConfig(**{**config.__dict__, "gate_nis": np.inf})
+    ungated_config = dataclasses.replace(config, gate_nis=np.inf)
     ungated = DopplerEkf(ungated_config, state, covariance, 0.0)
     assert not ungated.assimilate(1.0, clean + 40.0, 0.3, uav_position, uav_velocity).gated
     moved, moved_ungated = (np.linalg.norm(f.state[2:4] - normal.state[2:4]) for f in (outlier, ungated))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -229,5 +231,5 @@ def test_true_manoeuvres_of_a_stop_and_go_route():
     assert not true_manoeuvre_epochs(truth).any()
     velocity = truth.emitter_velocity_mps.copy()
     velocity[:4] = 0.0  # waits, then drives off between epochs 3 and 4
-    stop_and_go = Truth(**{**truth.__dict__, "emitter_velocity_mps": velocity})
+    stop_and_go = dataclasses.replace(truth, emitter_velocity_mps=velocity)
     np.testing.assert_array_equal(np.flatnonzero(true_manoeuvre_epochs(stop_and_go)), [4])
