@@ -8,6 +8,7 @@ import numpy as np
 
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.pipeline import Pipeline, validate_methods
+from sdftrack.methods import ALL, GRAPH
 from sdftrack.motion import constant_velocity_model
 from sdftrack.scenario.schema import EstimationSpec
 from sdftrack.types import Estimate, Measurement, MeasurementSet, Track
@@ -45,7 +46,7 @@ class Tracker:
     carrier_hz : float
         Nominal carrier f0 [Hz].
     methods : str or sequence of str
-        Methods to run (``"all"`` or names from :data:`~sdftrack.estimate.pipeline.METHODS`).
+        Methods to run (``"all"`` or names from :data:`sdftrack.methods.METHODS`).
     emitter_altitude_m : float
         Height of the plane the emitter moves on [m].
     settings : EstimationSpec, optional
@@ -60,7 +61,7 @@ class Tracker:
         self,
         carrier_hz: float,
         *,
-        methods: str | Sequence[str] = "all",
+        methods: str | Sequence[str] = ALL,
         emitter_altitude_m: float = 0.0,
         settings: EstimationSpec | None = None,
         interval_s: float = 1.0,
@@ -112,7 +113,7 @@ class Tracker:
         """Process every buffered measurement now (no more are expected for those epochs)."""
         self._process_until(np.inf)
 
-    def estimate(self, method: str = "graph", time_s: float | None = None) -> Estimate | None:
+    def estimate(self, method: str = GRAPH, time_s: float | None = None) -> Estimate | None:
         """The method's estimate at ``time_s`` (default: the latest processed epoch).
 
         Measurements up to ``time_s`` are processed first. A request between
