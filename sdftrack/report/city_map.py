@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED
 from sdftrack.types import Propagation
 

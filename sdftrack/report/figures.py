@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.evaluate.runner import EvaluationResult
+from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.methods import GRAPH, PER_UAV_METHODS, SMOOTHER, WEIGHTED, WINDOWED, method_of
 from sdftrack.types import Propagation
 
