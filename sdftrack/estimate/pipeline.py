@@ -27,7 +27,6 @@ from sdftrack.methods import (
     track_name,
     validate_methods,
 )
-from sdftrack.methods import METHODS as METHODS  # re-exported: scripts and the paper benchmark read it here
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
 
 
