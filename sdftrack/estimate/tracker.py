@@ -8,12 +8,16 @@ import numpy as np
 
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.pipeline import Pipeline, validate_methods
+from sdftrack.methods import ALL, GRAPH
+from sdftrack.motion import constant_velocity_model
 from sdftrack.scenario.schema import EstimationSpec
 from sdftrack.types import Estimate, Measurement, MeasurementSet, Track
 
 
 def predict_constant_velocity(estimate: Estimate, time_s: float, accel_sigma: float) -> Estimate:
-    """An estimate moved to ``time_s`` under the nearly-constant-velocity model.
+    """An estimate moved to ``time_s`` [s] under the nearly-constant-velocity model of :mod:`sdftrack.motion`.
+
+    ``accel_sigma`` is the sqrt of the white-acceleration spectral density [m/s^1.5].
 
     Estimates without a velocity (the windowed solver, the mean fusions) are
     returned unchanged apart from their time.
@@ -23,13 +27,7 @@ def predict_constant_velocity(estimate: Estimate, time_s: float, accel_sigma: fl
         return estimate
     state, covariance = estimate.state.copy(), estimate.covariance.copy()
     if np.all(np.isfinite(state[2:])) and np.all(np.isfinite(covariance)):
-        transition = np.eye(4)
-        transition[0, 2] = transition[1, 3] = dt
-        q = accel_sigma**2
-        block = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-        process = np.zeros((4, 4))
-        process[np.ix_([0, 2], [0, 2])] = block
-        process[np.ix_([1, 3], [1, 3])] = block
+        transition, process = constant_velocity_model(dt, accel_sigma)
         state = transition @ state
         covariance = transition @ covariance @ transition.T + process
     return Estimate(time_s, state, covariance, estimate.carrier_offset_hz, estimate.carrier_offset_std_hz)
@@ -48,7 +46,7 @@ class Tracker:
     carrier_hz : float
         Nominal carrier f0 [Hz].
     methods : str or sequence of str
-        Methods to run (``"all"`` or names from :data:`~sdftrack.estimate.pipeline.METHODS`).
+        Methods to run (``"all"`` or names from :data:`sdftrack.methods.METHODS`).
     emitter_altitude_m : float
         Height of the plane the emitter moves on [m].
     settings : EstimationSpec, optional
@@ -63,7 +61,7 @@ class Tracker:
         self,
         carrier_hz: float,
         *,
-        methods: str | Sequence[str] = "all",
+        methods: str | Sequence[str] = ALL,
         emitter_altitude_m: float = 0.0,
         settings: EstimationSpec | None = None,
         interval_s: float = 1.0,
@@ -115,7 +113,7 @@ class Tracker:
         """Process every buffered measurement now (no more are expected for those epochs)."""
         self._process_until(np.inf)
 
-    def estimate(self, method: str = "graph", time_s: float | None = None) -> Estimate | None:
+    def estimate(self, method: str = GRAPH, time_s: float | None = None) -> Estimate | None:
         """The method's estimate at ``time_s`` (default: the latest processed epoch).
 
         Measurements up to ``time_s`` are processed first. A request between
@@ -134,6 +132,10 @@ class Tracker:
         if index < 0:
             return None
         return predict_constant_velocity(history[index], time_s, self.context.spec.accel_sigma)
+
+    def history(self, method: str) -> tuple[Estimate, ...]:
+        """Every estimate the method has produced so far, one per processed epoch, in time order."""
+        return tuple(self._estimates.get(method, ()))
 
     @property
     def method_names(self) -> list[str]:

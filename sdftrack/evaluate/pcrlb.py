@@ -13,11 +13,11 @@ RMSE at epoch k is ``sqrt(trace of the 2x2 position block of J_k^-1)``.
 
 Choices (see docs/graph.md):
 
-- state: ``[x, y, vx, vy]`` with the constant-velocity model of the trackers (``accel_sigma``),
+- state: ``[x, y, vx, vy]`` with the trackers' constant-velocity model, :mod:`sdftrack.motion` (``accel_sigma``),
   ``[x, y]`` with no process noise for a stationary emitter; the carrier offset is a further
   random-walk state when the trackers estimate it (prior ``carrier_offset_sigma_hz``);
-- initial information ``J_0``: a diffuse prior of 1 km position std and the trackers' velocity
-  prior (``ekf.initial_speed_sigma_mps``), plus the first epoch's DFSs;
+- initial information ``J_0``: a diffuse prior of ``bound.initial_position_sigma_m`` (1 km) position
+  std and the trackers' velocity prior (``ekf.initial_speed_sigma_mps``), plus the first epoch's DFSs;
 - NLOS: by default ``sigma^2 = noise^2 + bias^2`` of the error model, the bias taken as white
   (optimistic where the bias is correlated over a stretch); optionally (``nlos_bias``) the bias
   of every UAV is a Gauss-Markov state, drawn afresh at the start of each true NLOS stretch as the
@@ -32,34 +32,12 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import planar_doppler_jacobian
 from sdftrack.estimate.base import TrackingContext
+from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.types import MeasurementSet, Propagation, Truth
 
-#: Default position std of the diffuse initial prior [m].
-DEFAULT_INITIAL_POSITION_STD_M = 1000.0
-#: Rows are matched to truth epochs closer than this [s].
+#: Rows are matched to truth epochs closer than this [s]. Not a model constant: rows and truth
+#: share their epoch times, this only absorbs the rounding of times written to a log.
 TIME_MATCH_TOLERANCE_S = 1e-3
-
-
-def constant_velocity_model(dt_s: float, accel_sigma: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Transition ``F`` and process covariance ``Q`` of the planar CV model for ``[x, y, vx, vy]``.
-
-    ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]`` with ``q = accel_sigma^2`` [m^2/s^3]. Written
-    here, apart from the estimators' copies, so that the bound checks them rather than shares them.
-    """
-    eye = np.eye(2)
-    transition = np.block([[eye, dt_s * eye], [np.zeros((2, 2)), eye]])
-    q = accel_sigma**2
-    process = q * np.block([[dt_s**3 / 3 * eye, dt_s**2 / 2 * eye], [dt_s**2 / 2 * eye, dt_s * eye]])
-    return transition, process
-
-
-def velocity_jump_covariance(dt_s: float, jump_sigma_mps: float) -> NDArray[np.float64]:
-    """Covariance an abrupt velocity change at a uniform time inside a step adds to ``[x, y, vx, vy]``.
-
-    ``jump_sigma^2 [[dt^2/3 I, dt/2 I], [dt/2 I, I]]`` (the graph's stop-and-go manoeuvre component).
-    """
-    eye = np.eye(2)
-    return jump_sigma_mps**2 * np.block([[dt_s**2 / 3 * eye, dt_s / 2 * eye], [dt_s / 2 * eye, eye]])
 
 
 def true_manoeuvre_epochs(truth: Truth, threshold_mps: float = 0.1) -> NDArray[np.bool_]:
@@ -138,7 +116,7 @@ def pcrlb_position_m(
     measurement_sigma_hz: NDArray[np.float64],
     context: TrackingContext,
     *,
-    initial_position_std_m: float = DEFAULT_INITIAL_POSITION_STD_M,
+    initial_position_std_m: float | None = None,
     initial_speed_std_mps: float | None = None,
     accel_sigma: float | None = None,
     nlos_bias: tuple[float, float] | None = None,
@@ -158,8 +136,8 @@ def pcrlb_position_m(
         or non-positive std add no information.
     context : TrackingContext
         Motion model (``cv``/``stationary``), ``accel_sigma``, carrier-offset settings, carrier.
-    initial_position_std_m : float
-        Position std of the diffuse prior [m].
+    initial_position_std_m : float, optional
+        Position std of the diffuse prior [m]; default ``context.spec.bound.initial_position_sigma_m``.
     initial_speed_std_mps : float, optional
         Velocity std of the prior [m/s]; default ``context.spec.ekf.initial_speed_sigma_mps``.
     accel_sigma : float, optional
@@ -172,7 +150,7 @@ def pcrlb_position_m(
     manoeuvres : (ndarray (K,) of bool, float), optional
         ``(epochs, jump_sigma_mps)``: the bound conditioned on the true manoeuvre sequence of a
         stop-and-go model (Bessell et al. 2003): the steps into the flagged epochs (e.g.
-        :func:`true_manoeuvre_epochs`) add :func:`velocity_jump_covariance` to ``Q``. Default: CV only.
+        :func:`true_manoeuvre_epochs`) add :func:`sdftrack.motion.velocity_jump_covariance` to ``Q``. Default: CV only.
 
     Returns
     -------
@@ -184,6 +162,7 @@ def pcrlb_position_m(
     with_offset = context.estimates_offset
     accel = spec.accel_sigma if accel_sigma is None else accel_sigma
     speed_std = spec.ekf.initial_speed_sigma_mps if initial_speed_std_mps is None else initial_speed_std_mps
+    position_std = spec.bound.initial_position_sigma_m if initial_position_std_m is None else initial_position_std_m
     # Columns of the Doppler Jacobian kept in the bound's state, then one bias state per UAV.
     columns = [0, 1] if stationary else [0, 1, 2, 3]
     if with_offset:
@@ -198,7 +177,7 @@ def pcrlb_position_m(
     uav = np.asarray(measurements.uav)
 
     prior = np.zeros(n)
-    prior[:2] = initial_position_std_m**-2
+    prior[:2] = position_std**-2
     if not stationary:
         prior[2:4] = speed_std**-2
     if with_offset:
