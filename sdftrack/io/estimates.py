@@ -23,8 +23,8 @@ from typing import TextIO
 
 import numpy as np
 
+from sdftrack.io.csv_table import format_floats, read_csv_table, write_csv_file, write_csv_rows
 from sdftrack.io.geodetic import geodetic_from_enu
-from sdftrack.io.log import format_floats, read_csv_table, write_csv_file, write_csv_rows
 from sdftrack.types import Track
 
 __all__ = ["ESTIMATE_COLUMNS", "ESTIMATE_GEODETIC_COLUMNS", "read_estimates", "write_estimates"]

@@ -25,20 +25,33 @@ problems, the one on the earliest line is reported.
 
 from __future__ import annotations
 
-import csv
 import os
-import re
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from itertools import repeat
-from typing import TextIO
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from sdftrack.io.atomic import atomic_open
+from sdftrack.io.columns import (
+    ENU_COLUMNS,
+    GEODETIC_COLUMNS,
+    MEASUREMENT_COLUMNS_ENU,
+    MEASUREMENT_COLUMNS_GEODETIC,
+    TRUTH_COLUMNS,
+    VELOCITY_COLUMNS,
+)
+from sdftrack.io.csv_table import (
+    CsvTable,
+    FirstError,
+    check_written_values,
+    format_floats,
+    read_csv_table,
+    write_csv_file,
+    write_csv_rows,
+)
 from sdftrack.io.errors import InputError
 from sdftrack.io.geodetic import Origin, check_origin, enu_from_geodetic, geodetic_from_enu
+from sdftrack.io.truth import read_truth, write_truth
 from sdftrack.types import MeasurementSet
 
 __all__ = [
@@ -46,369 +59,18 @@ __all__ = [
     "MEASUREMENT_COLUMNS_ENU",
     "MEASUREMENT_COLUMNS_GEODETIC",
     "TRUTH_COLUMNS",
+    "CsvTable",
+    "FirstError",
     "MeasurementLog",
+    "format_floats",
+    "read_csv_table",
     "read_measurements",
     "read_truth",
+    "write_csv_file",
+    "write_csv_rows",
     "write_measurements",
     "write_truth",
 ]
-
-ENU_COLUMNS = ("x_m", "y_m", "z_m")
-GEODETIC_COLUMNS = ("lat_deg", "lon_deg", "alt_m")
-VELOCITY_COLUMNS = ("vx_mps", "vy_mps", "vz_mps")
-OPTIONAL_COLUMNS = ("power_dbm", "doppler_sigma_hz")
-MEASUREMENT_COLUMNS_ENU = ("time_s", "uav", *ENU_COLUMNS, *VELOCITY_COLUMNS, "doppler_hz", *OPTIONAL_COLUMNS)
-MEASUREMENT_COLUMNS_GEODETIC = ("time_s", "uav", *GEODETIC_COLUMNS, *VELOCITY_COLUMNS, "doppler_hz", *OPTIONAL_COLUMNS)
-TRUTH_COLUMNS = ("time_s", *ENU_COLUMNS, *VELOCITY_COLUMNS)
-
-
-# --------------------------------------------------------------------------------------------
-# Shared CSV machinery (also used by sdftrack.io.estimates)
-# --------------------------------------------------------------------------------------------
-
-
-class FirstError:
-    """Keeps the input problem that comes first in the file (by row, then by column position)."""
-
-    def __init__(self) -> None:
-        self._key: tuple[int, int] | None = None
-        self.error: InputError | None = None
-
-    def offer(self, row_index: int, column_position: int, error: InputError) -> None:
-        key = (row_index, column_position)
-        if self._key is None or key < self._key:
-            self._key, self.error = key, error
-
-    @property
-    def row_index(self) -> int | None:
-        """Data row index of the kept problem (None if there is none)."""
-        return None if self._key is None else self._key[0]
-
-    def raise_if_any(self) -> None:
-        if self.error is not None:
-            raise self.error
-
-
-@dataclass
-class CsvTable:
-    """A CSV file split into a header and column-wise data fields, with physical line numbers.
-
-    The data stop before the first row with the wrong number of fields (or a quoted field
-    spanning lines); that problem, if any, is already in ``errors``, so every kept row has one
-    field per header column and any problem found in them comes earlier in the file.
-
-    Attributes
-    ----------
-    path : str
-        The file, as named by the caller.
-    header : list of str
-        Column names (surrounding spaces stripped).
-    header_line : int
-        Physical line number of the header.
-    columns : list of list of str
-        Raw fields of each header column, one per kept data row.
-    line_numbers : list of int
-        Physical line number of each kept data row.
-    errors : FirstError
-        The earliest problem found so far.
-    has_more_rows : bool
-        True when rows were cut at a malformed row.
-    """
-
-    path: str
-    header: list[str]
-    header_line: int
-    columns: list[list[str]]
-    line_numbers: list[int]
-    errors: FirstError = field(default_factory=FirstError)
-    has_more_rows: bool = False
-
-    def __contains__(self, name: str) -> bool:
-        return name in self.header
-
-    def __len__(self) -> int:
-        return len(self.line_numbers)
-
-    def position(self, name: str) -> int:
-        return self.header.index(name)
-
-    def error(self, message: str, row_index: int | None = None, column: str | None = None) -> InputError:
-        """An InputError located at a data row (or at the header when ``row_index`` is None)."""
-        line = self.header_line if row_index is None else self.line_numbers[row_index]
-        return InputError(message, path=self.path, line=line, column=column)
-
-    def require(self, names: Sequence[str]) -> None:
-        """Raise InputError for the first of ``names`` missing from the header."""
-        for name in names:
-            if name not in self.header:
-                shown = ",".join(self.header)
-                raise self.error(f"missing required column {name} (header is: {shown})", column=name)
-
-    def strings(self, name: str) -> list[str]:
-        """The raw fields of column ``name``."""
-        return self.columns[self.position(name)]
-
-    def text_column(self, name: str, allow_empty: bool = False) -> NDArray[np.str_]:
-        """Column ``name`` as stripped strings; an empty field is recorded as a problem unless allowed."""
-        if not len(self):
-            return np.array([], dtype=str)
-        values = np.char.strip(np.array(self.strings(name), dtype=str))
-        if not allow_empty:
-            empty = np.flatnonzero(values == "")
-            if len(empty):
-                row_index = int(empty[0])
-                self.errors.offer(row_index, self.position(name), self.error("empty field", row_index, name))
-        return values
-
-    def float_column(
-        self,
-        name: str,
-        required: bool = True,
-        valid: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
-        valid_text: str = "",
-    ) -> NDArray[np.float64]:
-        """Column ``name`` as floats; problems are recorded in ``errors``.
-
-        Parameters
-        ----------
-        name : str
-            Column name. A column absent from the header reads as all NaN.
-        required : bool
-            If True every field must be a finite number; if False an empty field reads as NaN
-            (but a non-empty field must still be a finite number).
-        valid : callable, optional
-            Extra check on the finite values, returning a mask of the acceptable ones.
-        valid_text : str
-            What ``valid`` requires, for the message (e.g. ``"a latitude in [-90, 90] degrees"``).
-
-        Returns
-        -------
-        ndarray (N,)
-            The values; NaN where empty or bad.
-        """
-        n = len(self)
-        if name not in self.header:
-            return np.full(n, np.nan)
-        strings = self.strings(name)
-        values, empty, unparsable = _parse_floats(strings, allow_empty=not required)
-        finite = np.isfinite(values)
-        bad = unparsable | (~finite & ~empty) | (empty & required)
-        if valid is not None:
-            bad |= finite & ~valid(np.where(finite, values, 0.0))
-        if bad.any():
-            row_index = int(np.argmax(bad))
-            got = "an empty field" if empty[row_index] else repr(strings[row_index])
-            if finite[row_index] and valid_text:
-                expected = valid_text
-            else:
-                expected = "a finite number" if required else "a finite number or an empty field"
-            self.errors.offer(
-                row_index, self.position(name), self.error(f"expected {expected}, got {got}", row_index, name)
-            )
-            values = np.where(bad, np.nan, values)
-        return values
-
-    def clean_row_count(self) -> int:
-        """Number of leading rows in which no problem has been found so far."""
-        first = self.errors.row_index
-        return len(self) if first is None else first
-
-
-def _parse_floats(strings: list[str], allow_empty: bool) -> tuple[NDArray, NDArray[np.bool_], NDArray[np.bool_]]:
-    """Parse fields as floats.
-
-    Returns the values (NaN where empty or unparsable), the empty-field mask and the
-    unparsable mask. Empty means blank after stripping spaces.
-    """
-    n = len(strings)
-    nan = float("nan")
-    try:
-        # Fast path: Python's float() in C loops; the usual file has no bad field.
-        if allow_empty:
-            values = np.fromiter((float(s) if s else nan for s in strings), float, count=n)
-            empty = np.fromiter((not s for s in strings), bool, count=n)
-        else:
-            values, empty = np.fromiter(map(float, strings), float, count=n), np.zeros(n, dtype=bool)
-        return values, empty, np.zeros(n, dtype=bool)
-    except ValueError:
-        pass
-    # Slow path, only for a file with a bad (or blank-but-spaced) field: find which ones.
-    values = np.full(n, np.nan)
-    empty = np.zeros(n, dtype=bool)
-    unparsable = np.zeros(n, dtype=bool)
-    for index, item in enumerate(strings):
-        if not item.strip():
-            empty[index] = True
-            continue
-        try:
-            values[index] = float(item)
-        except ValueError:
-            unparsable[index] = True
-    return values, empty, unparsable
-
-
-def _is_data_line(line: str) -> bool:
-    stripped = line.strip()
-    return bool(stripped) and stripped[0] != "#"
-
-
-def read_csv_table(path: str | os.PathLike[str]) -> CsvTable:
-    """Split a CSV file into header and column-wise fields, skipping comments and blank lines.
-
-    Parameters
-    ----------
-    path : str or path-like
-        The file.
-
-    Returns
-    -------
-    CsvTable
-        With any wrong-field-count problem already recorded in its ``errors``.
-
-    Raises
-    ------
-    InputError
-        If the file cannot be read, is not UTF-8 text, has no header row or repeats a column.
-    """
-    shown_path = os.fspath(path)
-    try:
-        with open(path, "rb") as stream:
-            data = stream.read()
-    except OSError as exc:
-        raise InputError(f"cannot read the file: {exc.strerror or exc}", path=shown_path) from exc
-    try:
-        # utf-8-sig: tolerate the byte-order mark spreadsheet programs write.
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise InputError(f"not UTF-8 text (byte {data[exc.start]:#04x}: {exc.reason})", shown_path, line) from exc
-
-    lines = text.replace("\r\n", "\n").split("\n")
-    # Most lines are data: test the first character and only look closer when it is a space.
-    kept_index = [
-        index
-        for index, line in enumerate(lines)
-        if line and line[0] != "#" and (not line[0].isspace() or _is_data_line(line))
-    ]
-    if not kept_index:
-        raise InputError("empty file: no header row", path=shown_path)
-    kept_lines = [lines[index] for index in kept_index]
-    line_numbers = [index + 1 for index in kept_index]
-
-    if '"' in text:
-        header, columns, cut_at, cut_message = _split_quoted(shown_path, kept_lines, line_numbers)
-    else:
-        header, columns, cut_at, cut_message = _split_plain(kept_lines)
-    header = [name.strip() for name in header]
-    n_rows = len(kept_lines) - 1 if cut_at is None else cut_at
-    table = CsvTable(
-        path=shown_path,
-        header=header,
-        header_line=line_numbers[0],
-        columns=columns,
-        line_numbers=line_numbers[1 : n_rows + 1],
-    )
-    seen: set[str] = set()
-    for name in header:
-        if name and name in seen:
-            raise table.error("column appears more than once in the header", column=name)
-        seen.add(name)
-    if cut_at is not None:
-        cut_error = InputError(cut_message, path=shown_path, line=line_numbers[1 + cut_at])
-        table.errors.offer(cut_at, -1, cut_error)
-        table.has_more_rows = True
-    return table
-
-
-def _field_count_message(n_header: int, n_fields: int) -> str:
-    return f"expected {n_header} fields as in the header, got {n_fields}"
-
-
-def _split_plain(lines: list[str]) -> tuple[list[str], list[list[str]], int | None, str]:
-    """Split unquoted CSV lines (header first) into columns; fast: no per-row lists."""
-    header = lines[0].split(",")
-    n_columns = len(header)
-    body = lines[1:]
-    comma_counts = np.fromiter(map(str.count, body, repeat(",")), dtype=np.int64, count=len(body))
-    wrong = np.flatnonzero(comma_counts != n_columns - 1)
-    cut_at = int(wrong[0]) if len(wrong) else None
-    n_rows = len(body) if cut_at is None else cut_at
-    fields = ",".join(body[:n_rows]).split(",") if n_rows else []
-    columns = [fields[position::n_columns] for position in range(n_columns)]
-    message = "" if cut_at is None else _field_count_message(n_columns, int(comma_counts[cut_at]) + 1)
-    return header, columns, cut_at, message
-
-
-def _split_quoted(
-    path: str, lines: list[str], line_numbers: list[int]
-) -> tuple[list[str], list[list[str]], int | None, str]:
-    """Split CSV lines that use quoting with the csv module, one record per line."""
-    reader = csv.reader(lines)
-    rows: list[list[str]] = []
-    cut_at, message = None, ""
-    try:
-        for row in reader:
-            if reader.line_num != len(rows) + 1:
-                message = "quoted field is not closed on this line (a field cannot span lines)"
-            elif rows and len(row) != len(rows[0]):
-                message = _field_count_message(len(rows[0]), len(row))
-            else:
-                rows.append(row)
-                continue
-            if not rows:
-                raise InputError(f"header: {message}", path=path, line=line_numbers[0])
-            cut_at = len(rows) - 1  # a data row index
-            break
-    except csv.Error as exc:
-        raise InputError(f"not readable as CSV: {exc}", path=path, line=line_numbers[len(rows)]) from exc
-    header, body = rows[0], rows[1:]
-    columns = [list(column) for column in zip(*body, strict=True)] if body else [[] for _ in header]
-    return header, columns, cut_at, message
-
-
-def format_floats(values: ArrayLike) -> list[str]:
-    """Fields for floats at full precision (the shortest repr that round-trips); NaN -> empty field."""
-    array = np.asarray(values, float).ravel()
-    fields = list(map(repr, array.tolist()))
-    for index in np.flatnonzero(np.isnan(array)).tolist():
-        fields[index] = ""
-    return fields
-
-
-def _check_written_values(name: str, values: NDArray, allow_nan: bool) -> None:
-    """Refuse to write a value the readers would reject (before any output is made)."""
-    ok = np.isfinite(values) | (np.isnan(values) if allow_nan else False)
-    if not np.all(ok):
-        index = np.unravel_index(int(np.argmax(~ok.ravel())), values.shape)
-        allowed = "finite or NaN" if allow_nan else "finite"
-        raise ValueError(f"{name} must be {allowed}; element {tuple(map(int, index))} is {values[index]!r}")
-
-
-_NEEDS_QUOTING = re.compile(r'[",\r\n]')
-
-
-def write_csv_rows(stream: TextIO, header: Sequence[str], columns: Sequence[Sequence[str]]) -> None:
-    """Write a header and column-wise fields as CSV to an open text stream."""
-    if any(_NEEDS_QUOTING.search("".join(fields)) for fields in (header, *columns)):
-        writer = csv.writer(stream, lineterminator="\n")
-        writer.writerow(header)
-        writer.writerows(zip(*columns, strict=True))
-        return
-    # Nothing to quote (the usual case): join directly, several times faster than csv.writer.
-    stream.write(",".join(header) + "\n")
-    if columns and len(columns[0]):
-        stream.write("\n".join(map(",".join, zip(*columns, strict=True))) + "\n")
-
-
-def write_csv_file(path: str | os.PathLike[str], header: Sequence[str], columns: Sequence[Sequence[str]]) -> None:
-    """Write a header and column-wise fields as a CSV file, atomically."""
-    with atomic_open(path, "w", newline="") as stream:
-        write_csv_rows(stream, header, columns)
-
-
-# --------------------------------------------------------------------------------------------
-# Measurement logs
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -564,10 +226,10 @@ def write_measurements(
     power_dbm = np.asarray(measurements.power_dbm, float)
     doppler_sigma_hz = np.asarray(measurements.doppler_sigma_hz, float)
     for name, values in (("time_s", time_s), ("position_m", position_m), ("velocity_mps", velocity_mps)):
-        _check_written_values(name, values, allow_nan=False)
-    _check_written_values("doppler_hz", doppler_hz, allow_nan=False)
-    _check_written_values("power_dbm", power_dbm, allow_nan=True)
-    _check_written_values("doppler_sigma_hz", doppler_sigma_hz, allow_nan=True)
+        check_written_values(name, values, allow_nan=False)
+    check_written_values("doppler_hz", doppler_hz, allow_nan=False)
+    check_written_values("power_dbm", power_dbm, allow_nan=True)
+    check_written_values("doppler_sigma_hz", doppler_sigma_hz, allow_nan=True)
     uav = [str(u) for u in np.asarray(measurements.uav).tolist()]
     if any(not u.strip() for u in uav):
         raise ValueError("uav ids must not be empty")
@@ -587,83 +249,3 @@ def write_measurements(
         format_floats(doppler_sigma_hz),
     ]
     write_csv_file(path, header, columns)
-
-
-# --------------------------------------------------------------------------------------------
-# Truth files
-# --------------------------------------------------------------------------------------------
-
-
-def write_truth(
-    path: str | os.PathLike[str],
-    time_s: ArrayLike,
-    position_m: ArrayLike,
-    velocity_mps: ArrayLike,
-    origin: Sequence[float] | None = None,
-) -> None:
-    """Write the true emitter trajectory as CSV, atomically.
-
-    Columns ``time_s,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps`` (ENU), followed by
-    ``lat_deg,lon_deg,alt_m`` (WGS84 of the ENU position about ``origin``) when ``origin`` is given.
-
-    Parameters
-    ----------
-    path : str or path-like
-        Destination file.
-    time_s : array_like (K,)
-        Times [s].
-    position_m, velocity_mps : array_like (K, 3)
-        ENU position [m] and velocity [m/s].
-    origin : sequence of 3 floats, optional
-        ENU origin: lat [deg], lon [deg], alt [m].
-
-    Raises
-    ------
-    ValueError
-        If the shapes disagree or a value is not finite.
-    """
-    time_s = np.asarray(time_s, float).ravel()
-    k = len(time_s)
-    position_m, velocity_mps = np.asarray(position_m, float), np.asarray(velocity_mps, float)
-    for name, values in (("position_m", position_m), ("velocity_mps", velocity_mps)):
-        if values.shape != (k, 3):
-            raise ValueError(f"{name} must have shape ({k}, 3) to match time_s, got {values.shape}")
-        _check_written_values(name, values, allow_nan=False)
-    _check_written_values("time_s", time_s, allow_nan=False)
-    header = list(TRUTH_COLUMNS)
-    columns = [format_floats(time_s)]
-    columns += [format_floats(position_m[:, i]) for i in range(3)]
-    columns += [format_floats(velocity_mps[:, i]) for i in range(3)]
-    if origin is not None:
-        header += GEODETIC_COLUMNS
-        columns += [format_floats(v) for v in geodetic_from_enu(position_m, origin)]
-    write_csv_file(path, header, columns)
-
-
-def read_truth(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Read a truth CSV written by :func:`write_truth` (geodetic columns, if any, are ignored).
-
-    Parameters
-    ----------
-    path : str or path-like
-        The CSV file.
-
-    Returns
-    -------
-    time_s : ndarray (K,)
-        Times [s].
-    position_m, velocity_mps : ndarray (K, 3)
-        ENU position [m] and velocity [m/s].
-
-    Raises
-    ------
-    InputError
-        For a missing column, a value that is not a finite number or a malformed row.
-    """
-    table = read_csv_table(path)
-    table.require(TRUTH_COLUMNS)
-    time_s = table.float_column("time_s")
-    position_m = np.column_stack([table.float_column(name) for name in ENU_COLUMNS]).reshape(-1, 3)
-    velocity_mps = np.column_stack([table.float_column(name) for name in VELOCITY_COLUMNS]).reshape(-1, 3)
-    table.errors.raise_if_any()
-    return time_s, position_m, velocity_mps
