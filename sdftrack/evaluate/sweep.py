@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -39,7 +38,8 @@ from sdftrack.evaluate.runner import (
     RetryCallback,
     evaluate_many,
 )
-from sdftrack.scenario.load import ScenarioError, format_validation_error, scenario_from_dict
+from sdftrack.scenario.limits import MAX_RUNS
+from sdftrack.scenario.load import ScenarioError, format_validation_error, read_yaml_file, scenario_from_dict
 from sdftrack.scenario.schema import Scenario
 
 if TYPE_CHECKING:
@@ -85,7 +85,9 @@ class SweepSpec(BaseModel):
     parameters: list[SweepParameter] = Field(
         min_length=1, max_length=2, description="One or two scenario fields and their values."
     )
-    runs: int | None = Field(None, ge=1, description="Monte Carlo runs per point (default: the scenario's `runs`).")
+    runs: int | None = Field(
+        None, ge=1, le=MAX_RUNS, strict=True, description="Monte Carlo runs per point (default: the scenario's `runs`)."
+    )
     methods: str | list[str] = Field("all", description="Method names, or `all`.")
 
 
@@ -227,14 +229,7 @@ def sweep_from_dict(data: Any, source: str = "<sweep>", base_folder: Path | None
 
 
 def _read_yaml(path: Path) -> Any:
-    try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise SweepError(str(path), [f"cannot read the file ({error.strerror})"]) from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise SweepError(str(path), [f"{where}not valid YAML ({getattr(error, 'problem', error)})"]) from None
+    return read_yaml_file(path, SweepError)
 
 
 def load_sweep(path: str | Path) -> Sweep:

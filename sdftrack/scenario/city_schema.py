@@ -12,14 +12,15 @@ from __future__ import annotations
 from typing import Annotated
 
 import shapely
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from sdftrack.scenario.limits import StrictModel
 
 XY = Annotated[tuple[float, float], Field(description="(x, y) [m]")]
 
 
-class _CityModel(BaseModel):
-    # Same config as `schema.Strict` (not imported from there: schema imports this module).
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _CityModel(StrictModel):
+    """A section of the city model (the schema's strict base)."""
 
 
 def lot_grid(buildings_per_block: int) -> tuple[int, int]:

@@ -76,6 +76,22 @@ def field_rows(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str,
     return rows
 
 
+def _limits_text() -> list[str]:
+    """The limits of `sdftrack/scenario/limits.py`, as a paragraph."""
+    from sdftrack.scenario import limits
+
+    return [
+        "The file must be UTF-8 text and may not give a key twice in one mapping. Limits (refused",
+        "beyond them, with the field's path): every number is finite, `true`/`false` is not a number, and",
+        f"no value exceeds {limits.MAX_MAGNITUDE:g} in magnitude (seeds excepted); `runs` <= {limits.MAX_RUNS};",
+        f"the flight holds 1 to {limits.MAX_EPOCHS} epochs (`duration_s / measurement.interval_s`);",
+        f"`carrier_hz` <= {limits.MAX_CARRIER_HZ:g}; altitudes within +-{limits.MAX_ALTITUDE_M:g} m;",
+        f"`estimation.accel_sigma` <= {limits.MAX_ACCEL_SIGMA:g} m/s^1.5; the signal model takes at most",
+        f"{limits.MAX_SAMPLES_PER_INTERVAL:g} samples per interval (`sample_rate_hz * interval_s`); a pause's",
+        "`at_waypoint` names a waypoint of its route; a UAV's `schedule` entries come in increasing `until_s`.",
+    ]
+
+
 def render() -> str:
     lines = [
         "# Scenario files",
@@ -87,6 +103,8 @@ def render() -> str:
         "",
         "`uavs` is either a list of UAVs (paths `uavs[i].…`) or a fleet launched from one point",
         "(paths `uavs.…`, e.g. `uavs.count`). This page is generated: `python -m sdftrack.scenario.docs`.",
+        "",
+        *_limits_text(),
         "",
         "| field | type | default | meaning [unit] |",
         "| --- | --- | --- | --- |",

@@ -1,4 +1,4 @@
-"""Loading scenario files: YAML through ``yaml.safe_load``, validated by the schema."""
+"""Loading scenario files: YAML by a `yaml.safe_load` loader that refuses duplicate keys, checked by the schema."""
 
 from __future__ import annotations
 
@@ -62,6 +62,9 @@ _MESSAGES = {
 }
 
 
+_TOP_LEVEL = "(top level)"
+
+
 def format_validation_error(error: ValidationError) -> list[str]:
     """One ``path: what was expected`` line per problem (union alternatives folded)."""
     problems: dict[str, str] = {}
@@ -78,8 +81,9 @@ def format_validation_error(error: ValidationError) -> list[str]:
         ):
             message += f", got {item['input']!r}"
         # A union reports every alternative; the first problem at a path is the useful one.
-        problems.setdefault(path or "(top level)", message)
-    return [f"{path}: {message}" for path, message in problems.items()]
+        problems.setdefault(path or _TOP_LEVEL, message)
+    # A check of the whole scenario names its fields in its message.
+    return [message if path == _TOP_LEVEL else f"{path}: {message}" for path, message in problems.items()]
 
 
 def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
@@ -92,23 +96,72 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
         raise ScenarioError(source, format_validation_error(error)) from None
 
 
+class UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.safe_load``'s loader, refusing a key given twice in one mapping.
+
+    Plain YAML keeps the last of two equal keys silently; in a scenario that hides a typo
+    (``duration_s`` given twice). Keys merged in with ``<<`` may still be overridden.
+    """
+
+
+def _construct_unique_mapping(loader: UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            first_line = seen.get(key)
+        except TypeError:  # an unhashable key: construct_mapping reports it
+            continue
+        if first_line is not None:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (first given on line {first_line})", key_node.start_mark
+            )
+        seen[key] = key_node.start_mark.line + 1
+    return loader.construct_mapping(node, deep=deep)
+
+
+UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
+
+
+def read_yaml_file(path: str | Path, error: type[ScenarioError] = ScenarioError) -> Any:
+    """Parse a YAML file (UTF-8, safe loader, no duplicate keys); raise ``error`` naming the file and line.
+
+    Raises
+    ------
+    ScenarioError
+        (or the ``error`` subclass given) when the file cannot be read, is not UTF-8 text, is not
+        YAML or repeats a key.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as problem:
+        raise error(str(path), [f"cannot read the file ({problem.strerror})"]) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as problem:
+        line = data.count(b"\n", 0, problem.start) + 1
+        byte = data[problem.start]
+        raise error(str(path), [f"line {line}: not UTF-8 text (byte {byte:#04x}: {problem.reason})"]) from None
+    try:
+        return yaml.load(text, Loader=UniqueKeyLoader)
+    except yaml.YAMLError as problem:
+        mark = getattr(problem, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        what = getattr(problem, "problem", None) or problem
+        if isinstance(problem, yaml.constructor.ConstructorError):
+            raise error(str(path), [f"{where}{what}"]) from None
+        raise error(str(path), [f"{where}not valid YAML ({what})"]) from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file.
 
     Raises
     ------
     ScenarioError
-        When the file is missing, not YAML, or a field is wrong or missing.
+        When the file is missing, not UTF-8 YAML, repeats a key, or a field is wrong or missing.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ScenarioError(str(path), [f"cannot read the file ({error.strerror})"]) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise ScenarioError(str(path), [f"{where}not valid YAML ({getattr(error, 'problem', error)})"]) from None
-    return scenario_from_dict(data, str(path))
+    return scenario_from_dict(read_yaml_file(path), str(Path(path)))

@@ -8,20 +8,35 @@ north (0 = north, 90 = east).
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
 from sdftrack.scenario.city_schema import CitySpec
 from sdftrack.scenario.guidance_schema import GuidanceSpec
+from sdftrack.scenario.limits import (
+    MAX_ACCEL_SIGMA,
+    MAX_ALTITUDE_M,
+    MAX_CARRIER_HZ,
+    MAX_EPOCHS,
+    MAX_RUNS,
+    MAX_SAMPLES_PER_INTERVAL,
+    StrictModel,
+)
 from sdftrack.scenario.signal_schema import SignalSpec
 
 XY = Annotated[tuple[float, float], Field(description="(x, y) [m]")]
 PropagationName = Literal["LOS", "OLOS", "NLOS"]
 
 
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+class Strict(StrictModel):
+    """A section of the scenario: unknown fields, inf/NaN and out-of-limit values are refused (limits.py)."""
+
+
+def epoch_count(duration_s: float, interval_s: float) -> int:
+    """Number of whole DFS integration intervals in a flight [-] (the tolerance absorbs float rounding)."""
+    return math.floor(duration_s / interval_s + 1e-9)
 
 
 # --- emitter -------------------------------------------------------------------
@@ -38,6 +53,16 @@ class Route(Strict):
     pauses: list[Pause] = Field(default_factory=list, description="Stops at waypoints (traffic lights, parking).")
     loop: bool = Field(False, description="Drive the route again from the first waypoint when it ends.")
 
+    @model_validator(mode="after")
+    def _pauses_on_route(self) -> Route:
+        for i, pause in enumerate(self.pauses):
+            if pause.at_waypoint >= len(self.waypoints_m):
+                raise ValueError(
+                    f"pauses[{i}].at_waypoint is {pause.at_waypoint}, but the route's waypoints are numbered "
+                    f"0 to {len(self.waypoints_m) - 1}"
+                )
+        return self
+
 
 class CarrierOffset(Strict):
     offset_hz: float = Field(0.0, description="Transmitter carrier offset from the nominal carrier at t = 0 [Hz].")
@@ -48,7 +73,12 @@ class CarrierOffset(Strict):
 
 
 class Emitter(Strict):
-    altitude_m: float = Field(1.5, description="Antenna height of the emitter above the ground plane z = 0 [m].")
+    altitude_m: float = Field(
+        1.5,
+        ge=-MAX_ALTITUDE_M,
+        le=MAX_ALTITUDE_M,
+        description="Antenna height of the emitter above the ground plane z = 0 [m].",
+    )
     position_m: XY | None = Field(
         None, description="Position of a stationary emitter [m]; give this, `route`, or a `city.route`."
     )
@@ -80,7 +110,7 @@ class ScheduleEntry(Strict):
 class UAV(Strict):
     id: str = Field(min_length=1, description="Receiver id, as written in logs and method names.")
     start_m: XY = Field(description="Launch point (x, y) [m].")
-    altitude_m: float = Field(gt=0, description="Flight altitude above the ground plane [m].")
+    altitude_m: float = Field(gt=0, le=MAX_ALTITUDE_M, description="Flight altitude above the ground plane [m].")
     speed_mps: float = Field(gt=0, description="Ground speed [m/s].")
     legs: list[Leg] | None = Field(
         None, description="Path as headings flown for durations; give this or `waypoints_m`."
@@ -97,6 +127,12 @@ class UAV(Strict):
             raise ValueError("give exactly one of `legs` or `waypoints_m`")
         if self.waypoints_m is not None and len(self.waypoints_m) < 1:
             raise ValueError("`waypoints_m` needs at least one point")
+        for i, (before, after) in enumerate(zip(self.schedule or [], (self.schedule or [])[1:], strict=False)):
+            if after.until_s <= before.until_s:
+                raise ValueError(
+                    f"schedule[{i + 1}].until_s is {after.until_s!r}, not after schedule[{i}].until_s "
+                    f"({before.until_s!r}): the entries must be in time order"
+                )
         return self
 
 
@@ -110,7 +146,7 @@ class UAVFleet(Strict):
 
     count: int = Field(ge=1, le=64, description="Number of UAVs [-]; ids are U1..Un.")
     start_m: XY = Field(description="Common launch point (x, y) [m].")
-    altitude_m: float = Field(gt=0, description="Flight altitude [m].")
+    altitude_m: float = Field(gt=0, le=MAX_ALTITUDE_M, description="Flight altitude [m].")
     speed_mps: float = Field(gt=0, description="Ground speed [m/s].")
     first_heading_deg: float = Field(description="Initial heading of U1 [deg clockwise from north].")
     sector_deg: float = Field(90.0, ge=0, le=360, description="Initial headings spread evenly over this sector [deg].")
@@ -177,6 +213,15 @@ class MeasurementSpec(Strict):
     power: PowerModel = Field(default_factory=PowerModel, description="Received-power model.")
     navigation: NavigationError = Field(default_factory=NavigationError, description="UAV navigation errors.")
     signal: SignalSpec = Field(default_factory=SignalSpec, description="Signal-level simulation (model `signal`).")
+
+    @model_validator(mode="after")
+    def _samples_fit(self) -> MeasurementSpec:
+        if self.model == "signal" and self.signal.sample_rate_hz * self.interval_s > MAX_SAMPLES_PER_INTERVAL:
+            raise ValueError(
+                f"signal.sample_rate_hz x interval_s is {self.signal.sample_rate_hz * self.interval_s:g} samples "
+                f"per interval; at most {MAX_SAMPLES_PER_INTERVAL:g}"
+            )
+        return self
 
 
 # --- estimation ------------------------------------------------------------------
@@ -405,11 +450,17 @@ class GraphSpec(Strict):
 
 class EstimationSpec(Strict):
     emitter_altitude_m: float | None = Field(
-        None, description="Emitter height the trackers assume [m]; default: the emitter's true altitude."
+        None,
+        ge=-MAX_ALTITUDE_M,
+        le=MAX_ALTITUDE_M,
+        description="Emitter height the trackers assume [m]; default: the emitter's true altitude.",
     )
     motion: Literal["cv", "stationary"] = Field("cv", description="Emitter motion model the trackers assume.")
     accel_sigma: float = Field(
-        0.5, gt=0, description="sqrt of the CV model's white-acceleration spectral density q [m/s^1.5]."
+        0.5,
+        gt=0,
+        le=MAX_ACCEL_SIGMA,
+        description="sqrt of the CV model's white-acceleration spectral density q [m/s^1.5].",
     )
     carrier_offset_sigma_hz: float = Field(
         0.0, ge=0, description="Prior std of an unknown carrier offset [Hz]; 0: carrier known exactly."
@@ -427,9 +478,12 @@ class EstimationSpec(Strict):
 class Scenario(Strict):
     name: str = Field("scenario", description="Name used in reports.")
     seed: int = Field(0, ge=0, description="Seed of the first Monte Carlo run; runs use seeds spawned from it.")
-    runs: int = Field(1, ge=1, description="Number of Monte Carlo runs [-].")
-    carrier_hz: float = Field(gt=0, description="Nominal carrier frequency f0 [Hz].")
-    duration_s: float = Field(gt=0, description="Length of the simulated flight [s].")
+    runs: int = Field(1, ge=1, le=MAX_RUNS, description="Number of Monte Carlo runs [-].")
+    carrier_hz: float = Field(gt=0, le=MAX_CARRIER_HZ, description="Nominal carrier frequency f0 [Hz].")
+    duration_s: float = Field(
+        gt=0,
+        description="Length of the simulated flight [s]; it must hold at least one `measurement.interval_s`.",
+    )
     emitter: Emitter = Field(description="The emitter and its motion.")
     uavs: Annotated[
         Annotated[list[UAV], Tag("List")] | Annotated[UAVFleet, Tag("Fleet")],
@@ -447,6 +501,17 @@ class Scenario(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
+        epochs = epoch_count(self.duration_s, self.measurement.interval_s)
+        if epochs < 1:
+            raise ValueError(
+                f"duration_s ({self.duration_s!r} s) is shorter than one measurement.interval_s "
+                f"({self.measurement.interval_s!r} s): the flight would have no DFS epoch"
+            )
+        if epochs > MAX_EPOCHS:
+            raise ValueError(
+                f"duration_s / measurement.interval_s is {epochs} epochs; at most {MAX_EPOCHS} "
+                "(a longer interval or a shorter flight)"
+            )
         if isinstance(self.uavs, list):
             if not self.uavs:
                 raise ValueError("`uavs` needs at least one UAV")

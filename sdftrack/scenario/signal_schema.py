@@ -14,15 +14,14 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from sdftrack.scenario.limits import StrictModel
 
 WindowName = Literal["boxcar", "hann", "hamming", "blackman"]
 
 
-class SignalSpec(BaseModel):
-    # Same config as `schema.Strict` (not imported from there: schema imports this module).
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+class SignalSpec(StrictModel):
     # --- receiver and waveform --------------------------------------------------
     sample_rate_hz: float = Field(
         1000.0,

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.doppler import doppler_shift_hz
-from sdftrack.scenario.schema import UAV, Emitter, Route, Scenario
+from sdftrack.scenario.schema import UAV, Emitter, Route, Scenario, epoch_count
 from sdftrack.simulate.measurement import ErrorModelSource, UavKinematics
 from sdftrack.simulate.propagation import markov_states, scheduled_states
 from sdftrack.simulate.trajectory import SampledTrajectory, emitter_trajectory, expand_fleet, uav_trajectory
@@ -24,8 +24,7 @@ def scenario_uavs(scenario: Scenario) -> list[UAV]:
 def epoch_times(scenario: Scenario) -> NDArray[np.float64]:
     """Centres of the DFS integration intervals over the flight [s]."""
     interval = scenario.measurement.interval_s
-    count = int(np.floor(scenario.duration_s / interval + 1e-9))
-    return (np.arange(count) + 0.5) * interval
+    return (np.arange(epoch_count(scenario.duration_s, interval)) + 0.5) * interval
 
 
 class Geometry:
