@@ -12,6 +12,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
+
+from sdftrack.methods import METHODS, methods_help
 
 app = typer.Typer(
     add_completion=False,
@@ -36,8 +39,8 @@ def reports_bad_input(command):
 
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
-        from sdftrack.estimate.pipeline import UnknownMethodError
         from sdftrack.io.errors import InputError
+        from sdftrack.methods import UnknownMethodError
         from sdftrack.scenario.load import ScenarioError
 
         try:
@@ -46,6 +49,23 @@ def reports_bad_input(command):
             _fail(str(error))
 
     return wrapper
+
+
+def _check_option(option: str, model, field: str, value):
+    """An option's value checked against the schema field it sets (same limits as in a scenario file)."""
+    from sdftrack.scenario.load import check_field_value
+
+    try:
+        return check_field_value(model, field, value)
+    except ValueError as error:
+        raise OptionError(f"{option}: {error}") from None
+
+
+def _check_runs(runs: int | None) -> None:
+    from sdftrack.scenario.schema import Scenario
+
+    if runs is not None:
+        _check_option("--runs", Scenario, "runs", runs)
 
 
 def _parse_origin(text: str | None) -> tuple[float, float, float] | None:
@@ -157,6 +177,8 @@ def _run_guarded(compute, store, keys: list[str], command: str):
         raise typer.Exit(1) from None
 
 
+METHODS_LIST_HELP = f"Comma-separated method names, or all: {', '.join(METHODS)}."
+
 WorkersOption = Annotated[
     int | None, typer.Option("--workers", help="Local worker processes (default: every available core).")
 ]
@@ -177,7 +199,7 @@ def evaluate(
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Folder for metrics, CSVs, figures.")] = None,
     runs: Annotated[int | None, typer.Option("--runs", help="Monte Carlo runs (default: the scenario's).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed (default: the scenario's).")] = None,
-    methods: Annotated[str, typer.Option("--methods", help="Comma-separated method names, or all.")] = "all",
+    methods: Annotated[str, typer.Option("--methods", help=METHODS_LIST_HELP)] = "all",
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     resume: ResumeOption = False,
@@ -194,16 +216,16 @@ def evaluate(
     """
     from rich.console import Console
 
-    from sdftrack.estimate.pipeline import validate_methods
     from sdftrack.evaluate.runner import evaluate as run_evaluation
     from sdftrack.evaluate.runner import results_key
     from sdftrack.evaluate.store import RunStore
+    from sdftrack.io.paths import check_output_folder, safe_name
+    from sdftrack.methods import validate_methods
     from sdftrack.report.files import write_evaluation
     from sdftrack.report.table import error_table
     from sdftrack.scenario.load import load_scenario
 
-    if runs is not None and runs < 1:
-        raise OptionError(f"--runs: must be >= 1, got {runs}")
+    _check_runs(runs)
     if seed is not None and seed < 0:
         raise OptionError(f"--seed: must be >= 0, got {seed}")
     executor = _run_executor(workers, scheduler, retries)
@@ -214,7 +236,7 @@ def evaluate(
     if not requested:
         raise OptionError("--methods: no method given (all, or names separated by commas)")
     method_list = validate_methods(requested)
-    folder = output or Path("results") / scenario.name
+    folder = check_output_folder(output or Path("results") / safe_name(scenario.name))
     store = RunStore.in_output(folder)
     with _RunProgress(quiet) as bar:
         result = _run_guarded(
@@ -240,9 +262,7 @@ def sweep(
     sweep_path: Annotated[Path, typer.Argument(metavar="SWEEP.yaml", help="Sweep file.")],
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Folder for sweep.csv, sweep.png.")] = None,
     runs: Annotated[int | None, typer.Option("--runs", help="Runs per point (default: the sweep's).")] = None,
-    methods: Annotated[
-        str | None, typer.Option("--methods", help="Comma-separated method names, or all (default: the sweep's).")
-    ] = None,
+    methods: Annotated[str | None, typer.Option("--methods", help=f"{METHODS_LIST_HELP} Default: the sweep's.")] = None,
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     resume: ResumeOption = False,
@@ -257,19 +277,19 @@ def sweep(
     """
     from rich.console import Console
 
-    from sdftrack.estimate.pipeline import validate_methods
     from sdftrack.evaluate.runner import results_key
     from sdftrack.evaluate.store import RunStore
     from sdftrack.evaluate.sweep import load_sweep, run_sweep
+    from sdftrack.io.paths import check_output_folder, safe_name
+    from sdftrack.methods import validate_methods
     from sdftrack.report.sweep import sweep_table, write_sweep
 
-    if runs is not None and runs < 1:
-        raise OptionError(f"--runs: must be >= 1, got {runs}")
+    _check_runs(runs)
     executor = _run_executor(workers, scheduler, retries)
     definition = load_sweep(sweep_path)
     names = definition.spec.methods if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
     method_list = validate_methods(names)
-    folder = output or Path("results") / definition.spec.name
+    folder = check_output_folder(output or Path("results") / safe_name(definition.spec.name, fallback="sweep"))
     store = RunStore.in_output(folder)
     keys = [results_key(point.scenario, method_list) for point in definition.points]
     with _RunProgress(quiet) as bar:
@@ -303,6 +323,7 @@ def simulate(
 ) -> None:
     """Simulate a scenario and write its measurements in the log format `track` reads."""
     from sdftrack.io.log import write_measurements, write_truth
+    from sdftrack.io.paths import check_distinct, check_output_file
     from sdftrack.scenario.load import load_scenario
     from sdftrack.simulate.run import simulate as run_simulation
 
@@ -313,7 +334,12 @@ def simulate(
         raise OptionError("--origin is only used with --geodetic")
     if run < 0:
         raise OptionError(f"--run: must be >= 0, got {run}")
-    simulation = run_simulation(load_scenario(scenario_path), run)
+    scenario = load_scenario(scenario_path)
+    check_distinct({"--output": output, "--truth": truth})
+    for path in (output, truth):
+        if path is not None:
+            check_output_file(path, inputs=[scenario_path])
+    simulation = run_simulation(scenario, run)
     write_measurements(output, simulation.measurements, origin=geo_origin)
     if truth is not None:
         t = simulation.truth
@@ -325,17 +351,17 @@ def simulate(
 @reports_bad_input
 def track(
     log_path: Annotated[Path, typer.Argument(metavar="LOG.csv", help="DFS measurement log.")],
-    carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],
-    method: Annotated[
-        str, typer.Option("--method", help="all|windowed|ekf|arithmetic|weighted|graph|smoother")
-    ] = "all",
-    emitter_altitude_m: Annotated[float, typer.Option("--emitter-altitude-m", help="Emitter plane height [m].")] = 0.0,
+    carrier_hz: Annotated[float, typer.Option("--carrier-hz", help=escape("Nominal carrier f0 [Hz]."))],
+    method: Annotated[str, typer.Option("--method", help=methods_help() + ".")] = "all",
+    emitter_altitude_m: Annotated[
+        float, typer.Option("--emitter-altitude-m", help=escape("Emitter plane height [m]."))
+    ] = 0.0,
     carrier_offset_sigma_hz: Annotated[
-        float, typer.Option("--carrier-offset-sigma-hz", help="Prior std of an unknown carrier offset [Hz].")
+        float, typer.Option("--carrier-offset-sigma-hz", help=escape("Prior std of an unknown carrier offset [Hz]."))
     ] = 0.0,
     motion: Annotated[str, typer.Option("--motion", help="cv (nearly constant velocity) or stationary.")] = "cv",
     accel_sigma: Annotated[
-        float | None, typer.Option("--accel-sigma", help="sqrt of the cv white-acceleration density [m/s^1.5].")
+        float | None, typer.Option("--accel-sigma", help=escape("sqrt of the cv white-acceleration density [m/s^1.5]."))
     ] = None,
     origin: Annotated[
         str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin (geodetic logs).")
@@ -343,23 +369,26 @@ def track(
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Estimates CSV (default: stdout).")] = None,
 ) -> None:
     """Run the trackers on a measurement log and write their estimates."""
-    from sdftrack.estimate.pipeline import validate_methods
     from sdftrack.estimate.tracker import Tracker
     from sdftrack.io.estimates import write_estimates
     from sdftrack.io.log import read_measurements
-    from sdftrack.scenario.schema import EstimationSpec
+    from sdftrack.io.paths import check_output_file
+    from sdftrack.methods import validate_methods
+    from sdftrack.scenario.schema import EstimationSpec, Scenario
 
-    if not carrier_hz > 0:
-        raise OptionError(f"--carrier-hz: must be > 0, got {carrier_hz}")
-    if not carrier_offset_sigma_hz >= 0:
-        raise OptionError(f"--carrier-offset-sigma-hz: must be >= 0, got {carrier_offset_sigma_hz}")
-    if motion not in ("cv", "stationary"):
-        raise OptionError(f"--motion: must be cv or stationary, got {motion!r}")
-    if accel_sigma is not None and not accel_sigma > 0:
-        raise OptionError(f"--accel-sigma: must be > 0, got {accel_sigma}")
+    _check_option("--carrier-hz", Scenario, "carrier_hz", carrier_hz)
+    _check_option("--emitter-altitude-m", EstimationSpec, "emitter_altitude_m", emitter_altitude_m)
+    _check_option("--carrier-offset-sigma-hz", EstimationSpec, "carrier_offset_sigma_hz", carrier_offset_sigma_hz)
+    _check_option("--motion", EstimationSpec, "motion", motion)
+    if accel_sigma is not None:
+        _check_option("--accel-sigma", EstimationSpec, "accel_sigma", accel_sigma)
     methods = validate_methods(method)
     geo_origin = _parse_origin(origin)
+    if output is not None:
+        check_output_file(output, inputs=[log_path])
     log = read_measurements(log_path, origin=geo_origin)
+    for warning in log.warnings:
+        typer.echo(f"sdftrack: warning: {warning}", err=True)
     settings = {"motion": motion, "carrier_offset_sigma_hz": carrier_offset_sigma_hz}
     if accel_sigma is not None:
         settings["accel_sigma"] = accel_sigma

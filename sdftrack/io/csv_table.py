@@ -239,7 +239,8 @@ def read_csv_table(path: str | os.PathLike[str]) -> CsvTable:
         line = data.count(b"\n", 0, exc.start) + 1
         raise InputError(f"not UTF-8 text (byte {data[exc.start]:#04x}: {exc.reason})", shown_path, line) from exc
 
-    lines = text.replace("\r\n", "\n").split("\n")
+    # LF, CRLF and CR-only (old Mac spreadsheet exports) all end a line.
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     # Most lines are data: test the first character and only look closer when it is a space.
     kept_index = [
         index

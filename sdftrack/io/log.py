@@ -15,8 +15,9 @@ Required columns (any order; unknown columns are ignored):
 - ``vx_mps, vy_mps, vz_mps`` -- velocity, ENU [m/s]
 - ``doppler_hz`` -- measured received frequency minus the nominal carrier [Hz]
 
-Optional columns: ``power_dbm`` [dBm] and ``doppler_sigma_hz`` [Hz]; a missing column or an
-empty field reads as NaN. Every other numeric value must be a finite number. Rows of
+Optional columns: ``power_dbm`` [dBm] and ``doppler_sigma_hz`` [Hz, > 0]; a missing column or an
+empty field reads as NaN. Every other numeric value must be a finite number, and a UAV's speed
+at most :data:`~sdftrack.io.plausibility.MAX_UAV_SPEED_MPS`. Lines may end in LF, CRLF or CR. Rows of
 different UAVs may come in any order, but within one UAV time must strictly increase.
 
 Any violation raises :class:`~sdftrack.io.errors.InputError`; when a file has several
@@ -51,6 +52,7 @@ from sdftrack.io.csv_table import (
 )
 from sdftrack.io.errors import InputError
 from sdftrack.io.geodetic import Origin, check_origin, enu_from_geodetic, geodetic_from_enu
+from sdftrack.io.plausibility import check_speeds, time_step_warnings
 from sdftrack.io.truth import read_truth, write_truth
 from sdftrack.types import MeasurementSet
 
@@ -86,11 +88,15 @@ class MeasurementLog:
         geodetic; None when it was already ENU.
     path : str
         The file read.
+    warnings : tuple of str
+        Doubts about the file that do not stop it being read (e.g. times that look like
+        milliseconds), each naming the file and line; the CLI prints them on stderr.
     """
 
     measurements: MeasurementSet
     origin: Origin | None
     path: str
+    warnings: tuple[str, ...] = ()
 
 
 def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | None = None) -> MeasurementLog:
@@ -147,9 +153,13 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
     velocity_mps = np.column_stack([table.float_column(name) for name in VELOCITY_COLUMNS])
     doppler_hz = table.float_column("doppler_hz")
     power_dbm = table.float_column("power_dbm", required=False)
-    doppler_sigma_hz = table.float_column("doppler_sigma_hz", required=False)
+    doppler_sigma_hz = table.float_column(
+        "doppler_sigma_hz", required=False, valid=lambda v: v > 0, valid_text="a standard deviation > 0 [Hz]"
+    )
     _check_time_order(table, time_s, uav)
+    check_speeds(table, velocity_mps)
     table.errors.raise_if_any()
+    warnings = time_step_warnings(table, time_s, uav)
 
     log_origin = None
     if has_geodetic:
@@ -164,7 +174,7 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
         power_dbm=power_dbm,
         doppler_sigma_hz=doppler_sigma_hz,
     )
-    return MeasurementLog(measurements=measurements, origin=log_origin, path=table.path)
+    return MeasurementLog(measurements=measurements, origin=log_origin, path=table.path, warnings=tuple(warnings))
 
 
 def _check_time_order(table: CsvTable, time_s: NDArray[np.float64], uav: NDArray[np.str_]) -> None:

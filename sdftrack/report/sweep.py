@@ -120,7 +120,7 @@ def sweep_table(result: SweepResult) -> Table:
     table.add_column("method", no_wrap=True)
     cells: dict[tuple[str, int], dict] = {}
     for index, point in enumerate(result.sweep.points):
-        table.add_column(", ".join(str(point.values[p]) for p in paths), justify="right", no_wrap=True)
+        table.add_column(escape(", ".join(str(point.values[p]) for p in paths)), justify="right", no_wrap=True)
         for row in rows:
             if all(row[p] == point.values[p] for p in paths):
                 cells[row["method"], index] = row
@@ -131,7 +131,8 @@ def sweep_table(result: SweepResult) -> Table:
 
     for method in methods:
         table.add_row(
-            method, *(metres(cells[method, i]["mean_error_m"]) if (method, i) in cells else "-" for i in columns)
+            escape(method),
+            *(metres(cells[method, i]["mean_error_m"]) if (method, i) in cells else "-" for i in columns),
         )
     bounds = []
     for i in columns:

@@ -1,7 +1,12 @@
-"""The error table of an evaluation, as rich renders it in the terminal."""
+"""The error table of an evaluation, as rich renders it in the terminal.
+
+Every text is escaped before rich sees it: scenario names and UAV ids come from users, and the
+units in the headers (``[m]``) would otherwise be read as markup tags.
+"""
 
 from __future__ import annotations
 
+from rich.markup import escape
 from rich.table import Table
 
 
@@ -17,18 +22,15 @@ def error_table(summary: dict, title: str | None = None) -> Table:
     summary : dict
         :meth:`~sdftrack.evaluate.runner.EvaluationResult.summary` output.
     """
-    table = Table(title=title or f"{summary['scenario']['name']}: {summary['runs']} run(s)")
+    table = Table(title=escape(title or f"{summary['scenario']['name']}: {summary['runs']} run(s)"))
     table.add_column("method")
-    table.add_column("mean error [m]", justify="right")
-    table.add_column("RMSE [m]", justify="right")
-    table.add_column("RMSE / bound", justify="right")
-    table.add_column("in 2σ", justify="right")
-    table.add_column("coverage", justify="right")
+    for header in ("mean error [m]", "RMSE [m]", "RMSE / bound", "in 2σ", "coverage"):
+        table.add_column(escape(header), justify="right")
     for name, entry in summary["methods"].items():
         ratio = entry.get("rmse_over_bound")
         inside = entry.get("inside_two_sigma")
         table.add_row(
-            name,
+            escape(name),
             _metres(entry["mean_error_m"]),
             _metres(entry["rmse_m"]),
             "-" if ratio is None or ratio != ratio else f"{ratio:.2f}",

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
+from sdftrack.scenario.limits import check_magnitude
 from sdftrack.scenario.schema import Scenario
 
 
@@ -84,6 +85,30 @@ def format_validation_error(error: ValidationError) -> list[str]:
         problems.setdefault(path or _TOP_LEVEL, message)
     # A check of the whole scenario names its fields in its message.
     return [message if path == _TOP_LEVEL else f"{path}: {message}" for path, message in problems.items()]
+
+
+def check_field_value(model: type[BaseModel], name: str, value: Any) -> Any:
+    """Check one value (e.g. a command-line option) against a schema field's declaration and limits.
+
+    Returns
+    -------
+    The validated value.
+
+    Raises
+    ------
+    ValueError
+        With what was expected, e.g. ``"must be > 0, got inf"``.
+    """
+    field = model.model_fields[name]
+    adapter = TypeAdapter(Annotated[field.annotation, field], config=ConfigDict(allow_inf_nan=False))
+    try:
+        checked = adapter.validate_python(value)
+        check_magnitude(checked)
+    except ValidationError as error:
+        raise ValueError(format_validation_error(error)[0]) from None
+    except ValueError as error:
+        raise ValueError(f"{error}, got {value!r}") from None
+    return checked
 
 
 def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
