@@ -375,8 +375,8 @@ def test_track_bad_logs(tmp_path, simulated, kind):
     [
         (("--carrier-hz", "-1"), "--carrier-hz: must be > 0, got -1.0"),
         (("--carrier-hz", "0"), "--carrier-hz: must be > 0"),
-        (("--carrier-hz", "nan"), "--carrier-hz: must be > 0"),
-        (("--carrier-hz", "900e6", "--motion", "fast"), "--motion: must be cv or stationary, got 'fast'"),
+        (("--carrier-hz", "nan"), "--carrier-hz: must be a finite number, got nan"),
+        (("--carrier-hz", "900e6", "--motion", "fast"), "--motion: must be one of 'cv' or 'stationary', got 'fast'"),
         (("--carrier-hz", "900e6", "--origin", "100,0,0"), "--origin: origin latitude must be in [-90, 90]"),
         (("--carrier-hz", "900e6", "--origin", "a,b,c"), "--origin: origin must be"),
         (("--carrier-hz", "900e6", "--method", "bogus"), "unknown method 'bogus'"),

@@ -66,13 +66,21 @@ _MESSAGES = {
 _TOP_LEVEL = "(top level)"
 
 
+def _shown_bounds(context: dict[str, Any]) -> dict[str, Any]:
+    """Bounds as written in the schema: a whole float such as 0.0 or 3e11 shown as 0 or 300000000000."""
+    return {
+        key: int(value) if isinstance(value, float) and value.is_integer() and abs(value) < 1e15 else value
+        for key, value in context.items()
+    }
+
+
 def format_validation_error(error: ValidationError) -> list[str]:
     """One ``path: what was expected`` line per problem (union alternatives folded)."""
     problems: dict[str, str] = {}
     for item in error.errors(include_url=False):
         path = _field_path(tuple(item["loc"]))
         template = _MESSAGES.get(item["type"])
-        message = template.format(**item.get("ctx", {})) if template else item["msg"]
+        message = template.format(**_shown_bounds(item.get("ctx", {}))) if template else item["msg"]
         if item["type"] == "value_error":
             message = str(item.get("ctx", {}).get("error", item["msg"]))
         if (
