@@ -268,6 +268,15 @@ def test_markup_in_names_is_printed_verbatim(work):
     assert (work / "out" / "metrics.json").is_file()
 
 
+def test_mathtext_in_names_does_not_break_the_figures(work):
+    data = tiny(name="a$\\frac$ b")
+    data["uavs"][1]["id"] = "U$\\x$"  # not a formula matplotlib can parse
+    path = write_yaml(work / "dollar.yaml", data)
+    result = invoke("evaluate", path, "-o", "out", "--quiet", "--workers", "1", "--methods", "windowed")
+    assert result.exit_code == 0, result.output
+    assert {"map.png", "single_uav_errors.png", "metrics.json"} <= {p.name for p in (work / "out").iterdir()}
+
+
 # --- outputs ---------------------------------------------------------------------------------------
 
 

@@ -145,15 +145,24 @@ FIGURES = {
 }
 
 
+def plain_text_figures():
+    """A context in which matplotlib draws every text as given: UAV ids and scenario names come from
+    users, and a ``$`` in one would otherwise start a mathtext formula that may not parse."""
+    import matplotlib
+
+    return matplotlib.rc_context({"text.parse_math": False})
+
+
 def write_figures(result: EvaluationResult, folder: Path) -> list[Path]:
     """Draw every figure into ``folder``; return the paths."""
     paths = []
-    for name, draw in FIGURES.items():
-        draw(result, folder / name)
-        paths.append(folder / name)
-    if result.scenario.city is not None:
-        from sdftrack.report.city_map import city_map
+    with plain_text_figures():
+        for name, draw in FIGURES.items():
+            draw(result, folder / name)
+            paths.append(folder / name)
+        if result.scenario.city is not None:
+            from sdftrack.report.city_map import city_map
 
-        city_map(result, folder / "city_map.png")
-        paths.append(folder / "city_map.png")
+            city_map(result, folder / "city_map.png")
+            paths.append(folder / "city_map.png")
     return paths

@@ -14,6 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sdftrack.evaluate.sweep import SweepResult
+from sdftrack.report.figures import plain_text_figures
 
 #: Columns after the parameter paths.
 COLUMNS = ("method", "runs", "mean_error_m", "ci95_low_m", "ci95_high_m", "rmse_m", "coverage", "pcrlb_rms_m")
@@ -150,7 +151,8 @@ def write_sweep(result: SweepResult, folder: Path, figure: bool = True) -> list[
         staging = Path(staging_name)
         write_sweep_csv(result, staging / "sweep.csv")
         if figure:
-            sweep_figure(result, staging / "sweep.png")
+            with plain_text_figures():
+                sweep_figure(result, staging / "sweep.png")
         written = []
         for item in sorted(staging.iterdir()):
             target = folder / item.name
