@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import pickle
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +14,8 @@ from sdftrack.io.errors import InputError
 from sdftrack.io.estimates import read_estimates, write_estimates
 from sdftrack.io.geodetic import enu_from_geodetic, geodetic_from_enu, parse_origin
 from sdftrack.io.log import MeasurementLog, read_measurements, read_truth, write_measurements, write_truth
+from sdftrack.io.paths import check_distinct, check_output_file, check_output_folder, safe_name
+from sdftrack.io.plausibility import MAX_UAV_SPEED_MPS
 from sdftrack.types import MeasurementSet, Track
 
 ORIGIN = (47.3769, 8.5417, 408.0)  # Zurich, metres above the ellipsoid
@@ -656,3 +659,98 @@ def test_read_estimates_reports_bad_values(tmp_path):
     with pytest.raises(InputError) as caught:
         read_estimates(path)
     assert (caught.value.line, caught.value.column) == (4, "y_m")
+
+
+# --- output paths (sdftrack/io/paths.py) ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "name"),
+    [("paper", "paper"), ("/tmp/x", "tmp-x"), ("../", "scenario"), ("..", "scenario"), ("a/../b", "a-..-b"),
+     (".hidden", "hidden"), ("run [v2]", "run-v2"), ("caf\u00e9", "caf"), ("", "scenario")],
+)  # fmt: skip
+def test_safe_name(text, name):
+    assert safe_name(text) == name
+    assert "/" not in safe_name(text) and not safe_name(text).startswith(".")
+
+
+def test_output_file_checks(tmp_path):
+    log = tmp_path / "log.csv"
+    log.write_text("x")
+    link = tmp_path / "link.csv"
+    link.symlink_to(log)
+    assert check_output_file(tmp_path / "new.csv", inputs=[log]) == tmp_path / "new.csv"
+    with pytest.raises(InputError, match="is the input file"):
+        check_output_file(link, inputs=[log])
+    with pytest.raises(InputError, match="is a folder"):
+        check_output_file(tmp_path, inputs=[log])
+    with pytest.raises(InputError, match="does not exist"):
+        check_output_file(tmp_path / "no" / "x.csv")
+    with pytest.raises(InputError, match="is a file, not a folder"):
+        check_output_file(log / "x.csv")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.csv", "log.csv"]  # the probes are gone
+
+
+def test_output_folder_checks(tmp_path):
+    assert check_output_folder(tmp_path / "a" / "b") == tmp_path / "a" / "b"
+    assert not (tmp_path / "a").exists()  # made later, by the writer
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(InputError, match=r"is inside .*file, which is a file"):
+        check_output_folder(tmp_path / "file" / "b")
+
+
+def test_two_outputs_may_not_be_one_file(tmp_path):
+    check_distinct({"-o": tmp_path / "a.csv", "--truth": tmp_path / "b.csv", "--other": None})
+    with pytest.raises(InputError, match="--truth and -o name the same file"):
+        check_distinct({"-o": tmp_path / "a.csv", "--truth": tmp_path / "." / "a.csv"})
+
+
+# --- plausibility (sdftrack/io/plausibility.py) ---------------------------------------------
+
+
+def test_speed_at_the_limit_is_accepted_and_above_it_refused(tmp_path):
+    flight = make_flight(n_epochs=5)
+    path = tmp_path / "log.csv"
+    velocity = np.zeros_like(flight.velocity_mps)
+    velocity[:, 0] = MAX_UAV_SPEED_MPS
+    write_measurements(path, replace(flight, velocity_mps=velocity))
+    assert len(read_measurements(path).measurements) == len(flight)
+    velocity[7] = [MAX_UAV_SPEED_MPS, 1.0, 0.0]
+    write_measurements(path, replace(flight, velocity_mps=velocity))
+    with pytest.raises(InputError) as caught:
+        read_measurements(path)
+    assert (caught.value.line, caught.value.column) == (9, "vx_mps")
+
+
+def test_millisecond_times_give_one_warning_per_uav(tmp_path):
+    flight = make_flight(n_epochs=5)
+    path = tmp_path / "log.csv"
+    write_measurements(path, flight)
+    assert read_measurements(path).warnings == ()
+    write_measurements(path, replace(flight, time_s=flight.time_s * 1000))
+    warnings = read_measurements(path).warnings
+    assert len(warnings) == 3
+    assert warnings[0].startswith(f"{path}, line 5, column time_s: uav 'U1' has a median time step of 500 s")
+
+
+@pytest.mark.parametrize("ending", ["\r", "\r\n", "\n"])
+def test_every_line_ending_reads_the_same(tmp_path, ending):
+    flight = make_flight(n_epochs=4)
+    path = tmp_path / "log.csv"
+    write_measurements(path, flight)
+    path.write_bytes(path.read_bytes().replace(b"\n", ending.encode()))
+    read = read_measurements(path).measurements
+    np.testing.assert_array_equal(read.doppler_hz, flight.doppler_hz)
+    np.testing.assert_array_equal(read.time_s, flight.time_s)
+
+
+def test_doppler_sigma_must_be_positive(tmp_path):
+    flight = make_flight(n_epochs=3)
+    sigma = np.asarray(flight.doppler_sigma_hz, float).copy()
+    sigma[4] = 0.0
+    path = tmp_path / "log.csv"
+    write_measurements(path, replace(flight, doppler_sigma_hz=sigma))
+    with pytest.raises(InputError) as caught:
+        read_measurements(path)
+    assert (caught.value.line, caught.value.column) == (6, "doppler_sigma_hz")
+    assert "expected a standard deviation > 0 [Hz], got '0.0'" in str(caught.value)

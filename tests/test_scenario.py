@@ -7,10 +7,18 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from sdftrack.cli import app
-from sdftrack.scenario.load import ScenarioError, load_scenario, scenario_from_dict
+from sdftrack.scenario.limits import MAX_EPOCHS, MAX_RUNS
+from sdftrack.scenario.load import (
+    ScenarioError,
+    UniqueKeyLoader,
+    check_field_value,
+    load_scenario,
+    scenario_from_dict,
+)
 from sdftrack.scenario.schema import Scenario
 
 FLEET = {
@@ -334,3 +342,88 @@ def test_cli_infinite_duration_is_a_clean_error(tmp_path, small_scenario_dict, w
     assert result.exit_code == 2
     assert "duration_s" in result.stderr
     assert not output.exists()
+
+
+# --- limits (sdftrack/scenario/limits.py) -------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "expected"),
+    [
+        (("runs",), MAX_RUNS + 1, f"runs: must be <= {MAX_RUNS}"),
+        (("runs",), True, "runs: expected a number, not true/false, got True"),
+        (("duration_s",), True, "duration_s: expected a number, not true/false"),
+        (("uavs", 0, "start_m"), [True, 0], "uavs[0].start_m: expected a number, not true/false"),
+        (("uavs", 0, "start_m"), [0, 2e12], "uavs[0].start_m: each number must be at most 1e+12 in magnitude"),
+        (("measurement", "nlos", "outlier_sigma_hz"), 1e13, "measurement.nlos.outlier_sigma_hz: must be at most 1e+12"),
+        (("estimation", "windowed", "window"), 10**13, "estimation.windowed.window: must be at most 1e+12"),
+        (("carrier_hz",), 1e12, "carrier_hz: must be <= 300000000000"),
+        (("uavs", 0, "altitude_m"), 2e5, "uavs[0].altitude_m: must be <= 100000"),
+        (("estimation", "accel_sigma"), 101, "estimation.accel_sigma: must be <= 100"),
+    ],
+)
+def test_values_beyond_the_limits(small_scenario_dict, path, value, expected):
+    set_path(small_scenario_dict, path, value)
+    message, _ = problems_of(small_scenario_dict)
+    assert expected in message
+
+
+def test_a_seed_may_be_any_whole_number(small_scenario_dict):
+    small_scenario_dict["seed"] = 2**80
+    assert scenario_from_dict(small_scenario_dict).seed == 2**80
+
+
+def test_epoch_count_limits(small_scenario_dict):
+    small_scenario_dict["duration_s"] = 0.5
+    message, _ = problems_of(small_scenario_dict)
+    assert "no DFS epoch" in message
+    small_scenario_dict["duration_s"] = 1.0  # exactly one interval: one epoch
+    assert scenario_from_dict(small_scenario_dict).duration_s == 1.0
+    small_scenario_dict["duration_s"] = MAX_EPOCHS + 1.0
+    message, _ = problems_of(small_scenario_dict)
+    assert f"{MAX_EPOCHS + 1} epochs; at most {MAX_EPOCHS}" in message
+
+
+def test_signal_samples_per_interval_limit(small_scenario_dict):
+    small_scenario_dict["measurement"]["model"] = "signal"
+    small_scenario_dict["measurement"]["signal"] = {"sample_rate_hz": 1e8}
+    message, _ = problems_of(small_scenario_dict)
+    assert "at most 1e+07" in message
+
+
+def test_pause_on_the_last_waypoint_is_allowed(small_moving_scenario_dict):
+    route = small_moving_scenario_dict["emitter"]["route"]
+    last = len(route["waypoints_m"]) - 1
+    route["pauses"] = [{"at_waypoint": last, "duration_s": 5}]
+    assert scenario_from_dict(small_moving_scenario_dict).emitter.route.pauses[0].at_waypoint == last
+    route["pauses"] = [{"at_waypoint": last + 1, "duration_s": 5}]
+    message, _ = problems_of(small_moving_scenario_dict)
+    assert f"pauses[0].at_waypoint is {last + 1}" in message
+
+
+def test_schedule_entries_must_increase(small_scenario_dict):
+    schedule = small_scenario_dict["uavs"][0]["schedule"]
+    schedule[1]["until_s"] = schedule[0]["until_s"]  # equal: a state that holds for no time
+    message, _ = problems_of(small_scenario_dict)
+    assert "uavs[0]: schedule[1].until_s" in message and "must be in time order" in message
+
+
+def test_duplicate_keys_are_refused_at_any_depth(tmp_path):
+    path = tmp_path / "dup.yaml"
+    path.write_text("name: a\nemitter:\n  altitude_m: 1\n  altitude_m: 2\n")
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(path)
+    assert str(caught.value) == f"{path}: line 4, column 3: duplicate key 'altitude_m' (first given on line 3)"
+
+
+def test_merge_keys_may_still_be_overridden():
+    text = "base: &b {speed_mps: 25, altitude_m: 300}\nuav:\n  <<: *b\n  speed_mps: 30\n"
+    assert yaml.load(text, Loader=UniqueKeyLoader)["uav"] == {"speed_mps": 30, "altitude_m": 300}
+
+
+def test_check_field_value_uses_the_schema_declaration():
+    assert check_field_value(Scenario, "carrier_hz", 900e6) == 900e6
+    with pytest.raises(ValueError, match="must be a finite number, got inf"):
+        check_field_value(Scenario, "carrier_hz", float("inf"))
+    with pytest.raises(ValueError, match="must be > 0, got -1"):
+        check_field_value(Scenario, "carrier_hz", -1.0)
