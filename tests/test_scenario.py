@@ -197,7 +197,7 @@ def test_a_bad_uav_in_a_list_is_not_also_reported_as_a_bad_fleet(small_scenario_
     """`uavs` is a list *or* a fleet; a problem inside a list of UAVs must not add a fleet complaint."""
     small_scenario_dict["uavs"][2]["speed_mps"] = 0
     _, problems = problems_of(small_scenario_dict)
-    assert problems == ["uavs[2].speed_mps: must be > 0.0, got 0"]
+    assert problems == ["uavs[2].speed_mps: must be > 0, got 0"]
 
 
 def test_a_bad_fleet_is_not_also_reported_as_a_bad_list(small_scenario_dict):
