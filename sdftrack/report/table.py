@@ -20,12 +20,18 @@ def error_table(summary: dict, title: str | None = None) -> Table:
     Parameters
     ----------
     summary : dict
-        :meth:`~sdftrack.evaluate.runner.EvaluationResult.summary` output.
+        :meth:`~sdftrack.evaluate.results.EvaluationResult.summary` output. A method without
+        an estimate over a whole run has the reason under the table (coverage ``none`` when no run has one).
     """
     table = Table(title=escape(title or f"{summary['scenario']['name']}: {summary['runs']} run(s)"))
     table.add_column("method")
     for header in ("mean error [m]", "RMSE [m]", "RMSE / bound", "in 2σ", "coverage"):
         table.add_column(escape(header), justify="right")
+    reasons = {name: entry["no_estimate"] for name, entry in summary["methods"].items() if "no_estimate" in entry}
+    if reasons:
+        # The reasons can be long: under the table, one line per track, not squeezed into a column.
+        table.caption = "\n".join(escape(f"{name}: no estimate: {reason}") for name, reason in reasons.items())
+        table.caption_justify = "left"
     for name, entry in summary["methods"].items():
         ratio = entry.get("rmse_over_bound")
         inside = entry.get("inside_two_sigma")
@@ -35,7 +41,7 @@ def error_table(summary: dict, title: str | None = None) -> Table:
             _metres(entry["rmse_m"]),
             "-" if ratio is None or ratio != ratio else f"{ratio:.2f}",
             "-" if inside is None else f"{100 * inside:.0f}%",
-            f"{100 * entry['coverage']:.0f}%",
+            f"{100 * entry['coverage']:.0f}%" if entry["coverage"] > 0 else "none",
         )
     table.add_row("bound (PCRLB)", _metres(summary["pcrlb_mean_m"]), _metres(summary["pcrlb_rms_m"]), "1.00", "", "")
     return table
