@@ -13,6 +13,7 @@ from sdftrack.doppler import planar_doppler_hz
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph import (
     M_ESTIMATORS,
+    BackdatedBias,
     BatchProblem,
     DopplerRows,
     FactorBook,
@@ -30,10 +31,10 @@ from sdftrack.estimate.graph import (
     offset_key,
     robust_loss_and_weight,
     state_key,
-    velocity_jump_covariance,
 )
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.scenario.schema import EstimationSpec, GraphSpec
 from sdftrack.simulate.run import simulate
@@ -279,8 +280,6 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     np.testing.assert_allclose(plain.linearize(values).jacobian()[0][:, 4:], steady.current_block, atol=1e-12)
     # The manoeuvre whitening inverts Q + J, and the costs carry log det and the prior probability.
     covariance = np.linalg.inv(manoeuvre.current_block.T @ manoeuvre.current_block)
-    from sdftrack.estimate.graph import constant_velocity_model
-
     _, process = constant_velocity_model(dt, accel)
     np.testing.assert_allclose(covariance, process + velocity_jump_covariance(dt, jump), rtol=1e-9, atol=1e-12)
     probability = -np.expm1(-rate * dt)
@@ -355,7 +354,7 @@ def test_nlos_stretches_get_one_bias_each_kept_alive_while_open():
     n, los = Propagation.NLOS, Propagation.LOS
     pattern = [(n, los), (n, los), (n, n), (los, n), (n, n)]
     records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate(pattern)]
-    bias_of = [[k for extra in r.additive_keys for k in extra] for r in records]
+    bias_of = [[k for extra in book.assignment(r).additive_keys for k in extra] for r in records]
     # U1: one stretch over epochs 0-2, a new one at 4; U2: one stretch over 2-4.
     assert bias_of[0] == bias_of[1] == [bias_key(0)]
     assert bias_of[2] == [bias_key(0), bias_key(1)]
@@ -364,9 +363,10 @@ def test_nlos_stretches_get_one_bias_each_kept_alive_while_open():
     assert bias_key(1) in records[3].stamp_keys and bias_key(1) in records[4].stamp_keys
     assert bias_key(0) not in records[3].stamp_keys  # closed: free to be marginalised
     # Bias rows keep the sensed NLOS std unless a white std is configured.
-    assert records[0].sigma_hz[0] == pytest.approx(5.0) and records[0].sigma_hz[1] == pytest.approx(0.4)
+    sigma = book.assignment(records[0]).sigma_hz
+    assert sigma[0] == pytest.approx(5.0) and sigma[1] == pytest.approx(0.4)
     white = FactorBook(_context(nlos_white_sigma_hz=3.0, nlos_lookback_s=0.0)).add(_epoch(0.5, pattern[2]))
-    np.testing.assert_allclose(white.sigma_hz, [3.0, 3.0])
+    np.testing.assert_allclose(white.arrival.sigma_hz, [3.0, 3.0])
 
 
 def test_a_new_stretch_looks_back_at_late_sensed_rows():
@@ -374,9 +374,14 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
     n, los = Propagation.NLOS, Propagation.LOS
     records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate([(los, los)] * 4 + [(n, los)])]
     # U1's stretch opens at epoch 4 and also covers its rows of epochs 2 and 3 (2 s back), not 0-1 nor U2.
-    assert [r.additive_keys[0] for r in records] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
-    assert all(r.additive_keys[1] == () for r in records)
-    assert records[2].sigma_hz[0] == pytest.approx(5.0) and records[1].sigma_hz[0] == pytest.approx(0.4)
+    current = [book.assignment(r) for r in records]
+    assert [a.additive_keys[0] for a in current] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
+    assert all(a.additive_keys[1] == () for a in current)
+    assert current[2].sigma_hz[0] == pytest.approx(5.0) and current[1].sigma_hz[0] == pytest.approx(0.4)
+    assert current[2].biased.tolist() == [True, False]
+    # Events, not edits: the earlier records stay as they arrived.
+    assert book.events == [BackdatedBias(3, (0,), bias_key(0), 5.0), BackdatedBias(2, (0,), bias_key(0), 5.0)]
+    assert records[2].arrival.additive_keys == ((), ()) and records[2].arrival.sigma_hz[0] == pytest.approx(0.4)
     assert [r.index for r in book.pop_revised()] == [3, 2]
     assert book.pop_revised() == []
 
@@ -384,7 +389,7 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
 def test_random_walk_bias_opens_linked_blocks():
     book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0))
     records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(7)]
-    keys = [r.additive_keys[0][-1] for r in records]
+    keys = [book.assignment(r).additive_keys[0][-1] for r in records]
     assert keys == [bias_key(0)] * 3 + [bias_key(1)] * 3 + [bias_key(2)]
     assert records[3].bias_previous == {bias_key(1): bias_key(0)}
     assert isinstance(records[3].bias_factors[0], gtsam.BetweenFactorDouble)
@@ -472,7 +477,7 @@ def test_mixture_motion_arrays_are_the_graph_of_max_mixture_factors():
     graph = gtsam.NonlinearFactorGraph()
     for previous, current, dt in zip(keys[:-1], keys[1:], dts, strict=True):
         graph.add(manoeuvre_motion_factor(previous, current, dt, 0.1, 0.005, 0.7))
-    choice, _, _ = mixture._chosen(values)
+    choice, _, _ = mixture.chosen(values)
     assert set(choice.tolist()) == {0, 1}
     assert mixture.error(values) == pytest.approx(graph.error(values), rel=1e-12)
     ours = gtsam.GaussianFactorGraph()
@@ -546,10 +551,10 @@ def test_non_convex_first_system_ends_its_warm_start_at_once():
     inputs = epoch_inputs(simulation)
     step = next(i for i, epoch in enumerate(inputs) if fusion.step(epoch))
     # Solved under Huber, then under Geman-McClure before the first estimate: nothing left to switch.
-    assert not fusion.online._pending_switch
-    assert all(final for _, final in fusion.online._doppler_indices.values())
+    assert not fusion.online.warm_start_epochs
+    assert all(fusion.online.final_loss_epochs.values())
     fusion.step(inputs[step + 1])
-    assert len(fusion.online._pending_switch) == 1  # a new epoch's factors still enter under Huber
+    assert fusion.online.warm_start_epochs == [step + 1]  # a new epoch's factors still enter under Huber
 
 
 def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
@@ -570,7 +575,7 @@ def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
     assert fusion.restarts == 1 and fusion.online is not broken
     # A new smoother started from the buffered epochs at once, and goes on.
     assert "graph" in restarted and all("graph" in fusion.step(epoch) for epoch in inputs[41:])
-    errors = errors_on_grid(Track.from_estimates("graph", list(fusion._online_estimates.values())), simulation.truth)
+    errors = errors_on_grid(Track.from_estimates("graph", list(fusion.online_estimates.values())), simulation.truth)
     assert np.nanmax(errors[simulation.truth.time_s > 30]) < 10.0  # 7.2 m (6.9 m without the restart)
     assert "smoother" in fusion.finish()
 

@@ -1,0 +1,209 @@
+"""Factor-graph fusion of every UAV's DFSs (GTSAM): an online fixed-lag smoother and a batch smoother.
+
+:class:`GraphFusion` is the one entry (methods ``graph`` and ``smoother``); the concerns live in:
+
+``keys``
+    the variables: ``x<k>`` the emitter state ``[x, y, vx, vy]`` at epoch ``k`` [m, m, m/s, m/s];
+    ``o<k>`` the carrier offset [Hz] when the carrier is not known (one per epoch as a random
+    walk, or one for the whole run when its walk intensity is zero); ``b<j>`` the DFS bias [Hz]
+    of one UAV over one sensed NLOS stretch (constant over the stretch, or piecewise constant over
+    blocks linked by a random walk).
+``factors``
+    a Doppler factor per DFS (a :class:`gtsam.CustomFactor` on the project's one Doppler model,
+    :func:`sdftrack.doppler.planar_doppler_and_jacobian`: value and analytic Jacobian), its sigma
+    from sensing, wrapped in a robust M-estimator (Huber by default; non-convex ones warm-started
+    from Huber).
+``motion_factors``
+    linear constant-velocity motion factors between consecutive epochs (:mod:`sdftrack.motion`), and
+    the stop-and-go max-mixture of CV and a velocity jump.
+``book``
+    each epoch's variables and factors (random walks of the offset and the biases, bias priors), and
+    the NLOS stretches' back-dated biases as events.
+``initialise``
+    a multi-start fit from the upstream estimates, the prior on the first online state and on the offset.
+``online``, ``manoeuvre``
+    :class:`gtsam.IncrementalFixedLagSmoother` (iSAM2 over the last ``lag_s``), whose estimate at ``t``
+    uses only the DFSs up to ``t`` (restarted from the buffered epochs if an update is ill-posed), and
+    its manoeuvre search.
+``batch``
+    Levenberg-Marquardt (driven from Python) over every factor of the whole record, from the online
+    estimates, with the DFSs evaluated and linearised as arrays.
+
+Both solvers report marginal covariances. Design, measurements and the defaults' reasons: docs/graph.md.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.graph.batch import BatchProblem, levenberg_marquardt, smooth
+from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
+from sdftrack.estimate.graph.factors import (
+    M_ESTIMATORS,
+    NON_CONVEX_LOSSES,
+    DopplerRows,
+    doppler_error,
+    doppler_factor,
+    doppler_factors,
+    doppler_noise_model,
+    robust_loss_and_weight,
+)
+from sdftrack.estimate.graph.initialise import (
+    InitialFit,
+    fit_constant_velocity_track,
+    initial_priors,
+    multi_start_fit,
+    track_values,
+    upstream_candidates,
+)
+from sdftrack.estimate.graph.keys import STATE_DIM, bias_key, offset_key, state_key
+from sdftrack.estimate.graph.manoeuvre import ManoeuvreDecision, ManoeuvreSearch, MotionStep
+from sdftrack.estimate.graph.motion_factors import (
+    MixtureMotion,
+    MotionComponent,
+    component_costs,
+    manoeuvre_components,
+    manoeuvre_motion_factor,
+    mixture_motion_error,
+    motion_factor,
+)
+from sdftrack.estimate.graph.online import OnlineGraph, relinearize_thresholds
+from sdftrack.types import Estimate, Track
+
+__all__ = [
+    "M_ESTIMATORS",
+    "NON_CONVEX_LOSSES",
+    "STATE_DIM",
+    "BackdatedBias",
+    "BatchProblem",
+    "DopplerRows",
+    "EpochRecord",
+    "FactorBook",
+    "GraphFusion",
+    "InitialFit",
+    "ManoeuvreDecision",
+    "ManoeuvreSearch",
+    "MixtureMotion",
+    "MotionComponent",
+    "MotionStep",
+    "OnlineGraph",
+    "RowAssignment",
+    "bias_key",
+    "component_costs",
+    "doppler_error",
+    "doppler_factor",
+    "doppler_factors",
+    "doppler_noise_model",
+    "fit_constant_velocity_track",
+    "levenberg_marquardt",
+    "manoeuvre_components",
+    "manoeuvre_motion_factor",
+    "mixture_motion_error",
+    "motion_factor",
+    "offset_key",
+    "relinearize_thresholds",
+    "robust_loss_and_weight",
+    "state_key",
+]
+
+
+class GraphFusion:
+    """Factor-graph fusion of all UAVs: method ``graph`` (online) and ``smoother`` (batch).
+
+    Parameters
+    ----------
+    context : TrackingContext
+        Carrier, emitter altitude and the estimator settings (``context.spec.graph``).
+    """
+
+    def __init__(self, context: TrackingContext) -> None:
+        self.context = context
+        self.spec = context.spec.graph
+        self.book = FactorBook(context)
+        self.online = OnlineGraph(context, self.book)
+        self.priors: list[gtsam.NonlinearFactor] = []
+        self.init_fit: InitialFit | None = None
+        self.init_record: EpochRecord | None = None
+        self._online_estimates: dict[int, Estimate] = {}
+        #: Times the online smoother was restarted after an ill-posed update [-].
+        self.restarts = 0
+
+    @property
+    def online_estimates(self) -> dict[int, Estimate]:
+        """The online estimate of every epoch answered so far, by epoch index (a copy)."""
+        return dict(self._online_estimates)
+
+    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        """Add one epoch; answer the online estimate ``{"graph": Estimate}`` once initialised."""
+        record = self.book.add(epoch)
+        if not self.online.initialised:
+            if not self._try_initialise(epoch, record):
+                return {}
+        else:
+            try:
+                self.online.add(record, self.book.pop_revised())
+            except RuntimeError:
+                # iSAM2 found the system ill-posed (seen with the Gaussian loss and gross outliers): start
+                # afresh from the buffered epochs rather than end the run.
+                self.restarts += 1
+                self.online = OnlineGraph(self.context, self.book)
+                if not self._try_initialise(epoch, record):
+                    return {}
+        estimate = self.online.estimate(record)
+        self._online_estimates[record.index] = estimate
+        return {"graph": estimate}
+
+    def _buffer(self, now_s: float) -> list[EpochRecord]:
+        return [r for r in self.book.records if now_s - r.time_s < self.spec.lag_s]
+
+    def _try_initialise(self, epoch: EpochInput, record: EpochRecord) -> bool:
+        """Initialise the online smoother on the buffered epochs once a multi-start fit is well determined."""
+        candidates = upstream_candidates(epoch.upstream)
+        buffered = self._buffer(record.time_s)
+        if len(buffered) < self.spec.init_min_epochs:
+            return False
+        region = None
+        if not candidates:
+            # No upstream fix at all (e.g. every per-UAV solver defeated by a carrier offset): after a
+            # while, search blind on a grid round the UAVs.
+            if len(self.book.records) < self.spec.init_blind_after_epochs:
+                return False
+            centre = np.mean([r.rows.uav_position_m[:, :2].mean(axis=0) for r in buffered if len(r.rows)], axis=0)
+            radius = self.spec.init_search_radius_m
+            region = centre + radius * np.array([[-1.0, -1.0], [1.0, 1.0]])
+        fit = multi_start_fit(self.context, self.book, candidates, buffered, record.time_s, region)
+        if fit is None or fit.position_std_m > self.spec.init_max_position_std_m:
+            return False
+        previous = self.init_fit, self.init_record, self.priors
+        self.init_fit = fit
+        self.init_record = record
+        self.priors = initial_priors(self.context, candidates, record, fit, blind=region is not None)
+        values = track_values(fit, buffered, record.time_s)
+        try:
+            self.online.initialise(buffered, values, self.priors)
+        except RuntimeError:
+            # An ill-posed first system (iSAM2's IndeterminateLinearSystem): wait for more data.
+            self.online = OnlineGraph(self.context, self.book)
+            self.init_fit, self.init_record, self.priors = previous
+            return False
+        self.book.pop_revised()  # the first system already holds the revised rows
+        return True
+
+    def finish(self) -> dict[str, Track]:
+        """Batch smoothing over the whole record: ``{"smoother": Track}`` (empty if never initialised)."""
+        if self.init_fit is None:
+            return {}
+        return {"smoother": self.smooth()}
+
+    def smooth(self) -> Track:
+        """Levenberg-Marquardt over every factor, from the online estimates; marginals at every epoch."""
+        records = self.book.records
+        values = track_values(self.init_fit, records, self.init_record.time_s)
+        for index, estimate in self._online_estimates.items():
+            values.update(state_key(index), estimate.state)
+            record = records[index]
+            if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
+                values.update(record.offset_key, estimate.carrier_offset_hz)
+        return smooth(self.context, self.book, self.priors, values)

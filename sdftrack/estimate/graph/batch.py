@@ -1,0 +1,241 @@
+"""The batch smoother: Levenberg-Marquardt over every factor of the whole record, with marginals at every epoch.
+
+Driven from Python, from the online estimates, with the DFSs evaluated and linearised as arrays
+(:class:`BatchProblem`) and the stop-and-go motion steps as arrays too
+(:class:`~sdftrack.estimate.graph.motion_factors.MixtureMotion`).
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.doppler import planar_doppler_and_jacobian
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.graph.book import EpochRecord, FactorBook
+from sdftrack.estimate.graph.factors import (
+    NON_CONVEX_LOSSES,
+    WARM_START_HUBER_K,
+    DopplerRows,
+    robust_loss_and_weight,
+)
+from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, state_key, unit_noise
+from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components
+from sdftrack.types import Estimate, Track
+
+_EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
+_ZEROS = {1: np.zeros(1), STATE_DIM: np.zeros(STATE_DIM)}
+#: Levenberg-Marquardt stopping rule of the batch smoother: robust losses converge linearly (IRLS), and
+#: stopping at a 0.1 % error decrease was as accurate on paper.yaml as 1e-5 at a third of the time.
+BATCH_MAX_ITERATIONS = 50
+BATCH_RELATIVE_TOLERANCE = 1e-3
+
+
+class BatchProblem:
+    """The batch smoother's problem: the factors of ``base`` plus every DFS of a record, the DFSs in numpy.
+
+    It answers ``error(values)`` and ``linearize(values)`` as a :class:`gtsam.NonlinearFactorGraph` with one
+    :func:`~sdftrack.estimate.graph.factors.doppler_factor` per row would, but evaluates the model once for all
+    rows and builds the linear Doppler factors from arrays, with no Python callback per row: the batch
+    smoother's time was those callbacks. The rows that observe the same variables share one
+    :class:`gtsam.JacobianFactor`.
+
+    Parameters
+    ----------
+    base : gtsam.NonlinearFactorGraph
+        Motion, offset, bias and prior factors.
+    rows : DopplerRows
+        Every DFS row of the record.
+    sigma_hz : ndarray (n,)
+        Assumed DFS std per row [Hz].
+    additive_keys : list of tuple of int
+        Offset and bias keys of each row (at most two).
+    loss : str
+        Robust loss (``none`` or a key of :data:`~sdftrack.estimate.graph.factors.M_ESTIMATORS`).
+    threshold : float
+        Its threshold [sigmas].
+    motion : MixtureMotion, optional
+        Stop-and-go motion factors kept as arrays (then not in ``base``).
+    """
+
+    def __init__(
+        self, base, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float, motion=None
+    ) -> None:
+        self.base, self.rows, self.loss, self.threshold = base, rows, loss, threshold
+        self.motion = motion
+        self.sigma_hz = np.asarray(sigma_hz, float)
+        self.extra_keys = sorted({k for keys in additive_keys for k in keys})
+        slot = {k: i for i, k in enumerate(self.extra_keys)}
+        # Index of each row's offset / bias value; the extra last slot holds zero.
+        self.slots = np.full((len(rows), 2), len(self.extra_keys))
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for row, keys in enumerate(additive_keys):
+            self.slots[row, : len(keys)] = [slot[k] for k in keys]
+            groups.setdefault((rows.state_keys[rows.row_state[row]], *keys), []).append(row)
+        # Rows reordered group by group, so that each group is a slice of the reordered arrays.
+        self.order = np.array([row for members in groups.values() for row in members], np.int64)
+        bounds = np.cumsum([0] + [len(members) for members in groups.values()])
+        self.groups = [(keys, slice(a, b)) for keys, a, b in zip(groups, bounds[:-1], bounds[1:], strict=True)]
+
+    def _whitened(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Whitened residuals (n,) and the model's Jacobian (n, 4) at ``values``."""
+        rows = self.rows
+        states = np.array([values.atVector(k) for k in rows.state_keys])
+        extra = np.array([values.atDouble(k) for k in self.extra_keys] + [0.0])
+        predicted, jacobian = planar_doppler_and_jacobian(
+            states[rows.row_state], rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
+        )
+        # Summed in the order of doppler_error: model minus measurement, then offset, then bias.
+        error = predicted - rows.doppler_hz + extra[self.slots[:, 0]] + extra[self.slots[:, 1]]
+        return error / self.sigma_hz, jacobian
+
+    def error(self, values: gtsam.Values) -> float:
+        """Total cost: the base graph's error plus ``sum rho(u)`` of the DFSs [-]."""
+        whitened, _ = self._whitened(values)
+        rho, _ = robust_loss_and_weight(np.abs(whitened), self.loss, self.threshold)
+        motion = self.motion.error(values) if self.motion is not None else 0.0
+        return self.base.error(values) + motion + float(np.sum(rho))
+
+    def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The linearised system at ``values``: rows whitened by sigma and scaled by the root of the robust weight."""
+        whitened, jacobian = self._whitened(values)
+        _, weight = robust_loss_and_weight(np.abs(whitened), self.loss, self.threshold)
+        root = np.sqrt(weight)[self.order]
+        scale = (root / self.sigma_hz[self.order])[:, None]
+        state_block = jacobian[self.order] * scale
+        rhs = -root * whitened[self.order]
+        linear = self.base.linearize(values)
+        if self.motion is not None:
+            self.motion.add_linear(linear, values)
+        for keys, rows in self.groups:
+            blocks: list = [keys[0], state_block[rows]]
+            for key in keys[1:]:
+                blocks += [key, scale[rows]]
+            linear.add(gtsam.JacobianFactor(*blocks, rhs[rows], unit_noise(rows.stop - rows.start)))
+        return linear
+
+
+def levenberg_marquardt(
+    graph: gtsam.NonlinearFactorGraph | BatchProblem,
+    values: gtsam.Values,
+    max_iterations: int = BATCH_MAX_ITERATIONS,
+    relative_tolerance: float = BATCH_RELATIVE_TOLERANCE,
+    initial_damping: float = 1e-5,
+) -> tuple[gtsam.Values, int]:
+    """Levenberg-Marquardt with ``lambda I`` damping, driven from Python.
+
+    GTSAM's own ``LevenbergMarquardtOptimizer`` costs time super-linear in the number of Python
+    custom factors in this wheel (2.2 s for one iteration over 2 400 of them, against 50 ms for
+    the same linearise-solve-retract-evaluate steps called from here), so the loop is ours.
+
+    Parameters
+    ----------
+    graph : gtsam.NonlinearFactorGraph or BatchProblem
+        Anything with ``error(values)`` and ``linearize(values)``.
+    values : gtsam.Values
+        Initial values.
+    max_iterations : int
+        Most accepted steps [-].
+    relative_tolerance : float
+        Stop when an accepted step lowers the error by less than this fraction [-].
+    initial_damping : float
+        Starting lambda [-].
+
+    Returns
+    -------
+    values : gtsam.Values
+        The optimised values.
+    iterations : int
+        Accepted steps taken.
+    """
+    error = graph.error(values)
+    damping = initial_damping
+    keys = [(key, key_dimension(key)) for key in values.keys()]  # noqa: SIM118 (Values is not iterable)
+    iterations = 0
+    for _ in range(max_iterations):
+        linear = graph.linearize(values)
+        while True:
+            damped = linear.clone()
+            root = np.sqrt(damping)
+            for key, dim in keys:
+                damped.add(gtsam.JacobianFactor(key, root * _EYE[dim], _ZEROS[dim], unit_noise(dim)))
+            trial = values.retract(damped.optimize())
+            trial_error = graph.error(trial)
+            if trial_error <= error:
+                break
+            damping *= 10.0
+            if damping > 1e10:
+                return values, iterations
+        decrease = error - trial_error
+        values, error = trial, trial_error
+        damping = max(damping / 10.0, 1e-12)
+        iterations += 1
+        if decrease <= relative_tolerance * max(error, 1e-12):
+            break
+    return values, iterations
+
+
+def smooth(
+    context: TrackingContext, book: FactorBook, priors: list[gtsam.NonlinearFactor], values: gtsam.Values
+) -> Track:
+    """Levenberg-Marquardt over every factor of ``book``'s records and ``priors``, from ``values``.
+
+    Non-convex losses are solved under Huber first. Returns the ``smoother`` track with the marginal
+    covariance at every epoch.
+    """
+    spec = context.spec.graph
+    records = book.records
+    base = gtsam.NonlinearFactorGraph()
+    stop_and_go = spec.manoeuvre_rate_per_s > 0 and not context.stationary
+    steps: tuple[list, list, list] = ([], [], [])
+    for previous, record in zip([None, *records[:-1]], records, strict=True):
+        motion = record.motion
+        if stop_and_go and previous is not None:
+            # Max-mixture motion: the batch relinearises every factor at every iteration, so the
+            # choice of component is always made at the current estimate.
+            steps[0].append(state_key(previous.index))
+            steps[1].append(state_key(record.index))
+            steps[2].append(
+                manoeuvre_components(
+                    round(max(record.time_s - previous.time_s, 1e-6), 9), context.spec.accel_sigma,
+                    spec.manoeuvre_rate_per_s, spec.manoeuvre_velocity_sigma_mps,
+                )
+            )  # fmt: skip
+            motion = None
+        for factor in (motion, record.offset_link, *record.bias_factors):
+            if factor is not None:
+                base.add(factor)
+    mixture = MixtureMotion(*steps) if stop_and_go else None
+    for factor in priors:
+        base.add(factor)
+    schedule = [(spec.robust_loss, spec.robust_threshold)]
+    if spec.robust_loss in NON_CONVEX_LOSSES:
+        schedule.insert(0, ("huber", WARM_START_HUBER_K))
+    # One model evaluation over every row of the record per pass, and no Python callback per DFS.
+    rows = DopplerRows.concatenate([r.rows for r in records])
+    assignments = [book.assignment(r) for r in records]
+    sigma = np.concatenate([a.sigma_hz for a in assignments])
+    additive = [extra for a in assignments for extra in a.additive_keys]
+    for loss, threshold in schedule:
+        problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)
+        values, _ = levenberg_marquardt(problem, values)
+    return _track_from(problem, values, records)
+
+
+def _track_from(problem: BatchProblem, values: gtsam.Values, records: list[EpochRecord]) -> Track:
+    try:
+        marginals = gtsam.Marginals(problem.linearize(values), values)
+    except RuntimeError:
+        marginals = None
+    estimates = []
+    for record in records:
+        key = state_key(record.index)
+        covariance = marginals.marginalCovariance(key) if marginals is not None else np.full((4, 4), np.nan)
+        offset, offset_std = float("nan"), float("nan")
+        if record.offset_key is not None:
+            offset = values.atDouble(record.offset_key)
+            if marginals is not None:
+                offset_std = float(np.sqrt(marginals.marginalCovariance(record.offset_key)[0, 0]))
+        estimates.append(Estimate(record.time_s, values.atVector(key), covariance, offset, offset_std))
+    return Track.from_estimates("smoother", estimates)

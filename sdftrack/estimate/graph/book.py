@@ -1,0 +1,310 @@
+"""Bookkeeping of epochs: each epoch's variables and factors, and the NLOS stretches' biases as events.
+
+A record is written once, when its epoch arrives. Sensing reacts late, so a new NLOS stretch's
+bias is also given to the UAV's LOS-sensed DFSs of the last ``nlos_lookback_s``: that is an event
+(:class:`BackdatedBias`) the book keeps, not an edit of the earlier record. The rows' assignment in
+force (which offset and bias each DFS carries, and its std) is the record's own with the events
+applied, :meth:`FactorBook.assignment`; both solvers build their Doppler factors from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors
+from sdftrack.estimate.graph.keys import bias_key, offset_key, state_key
+from sdftrack.estimate.graph.motion_factors import motion_factor
+from sdftrack.types import Propagation
+
+#: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
+_NLOS = int(Propagation.NLOS)
+#: A UAV silent for longer than this many DFS intervals starts a new NLOS stretch when heard again.
+STRETCH_GAP_INTERVALS = 5.0
+
+
+@dataclass(frozen=True)
+class RowAssignment:
+    """What each DFS row of an epoch carries besides the model: its std and its additive variables.
+
+    Attributes
+    ----------
+    sigma_hz : ndarray (n,)
+        Assumed DFS std per row [Hz].
+    additive_keys : tuple of tuple of int
+        Offset and bias keys added to each row's DFS.
+    biased : ndarray (n,) of bool
+        Rows that carry an NLOS bias variable.
+    """
+
+    sigma_hz: NDArray[np.float64]
+    additive_keys: tuple[tuple[int, ...], ...]
+    biased: NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class BackdatedBias:
+    """Event: a new NLOS stretch's bias given to a UAV's rows of an earlier epoch (sensing reacts late).
+
+    Attributes
+    ----------
+    record_index : int
+        Epoch whose rows are re-assigned.
+    rows : tuple of int
+        The rows (the UAV's LOS-sensed DFSs of that epoch).
+    bias_key : int
+        The stretch's bias variable.
+    sigma_hz : float
+        Least DFS std of those rows from now on [Hz].
+    """
+
+    record_index: int
+    rows: tuple[int, ...]
+    bias_key: int
+    sigma_hz: float
+
+
+@dataclass(frozen=True)
+class EpochRecord:
+    """One epoch's variables and factors as created when it arrived, kept for both solvers.
+
+    Attributes
+    ----------
+    index : int
+        Epoch number (the state key is ``x<index>``).
+    time_s : float
+        Epoch time [s].
+    rows : DopplerRows
+        The epoch's usable DFS rows.
+    arrival : RowAssignment
+        The rows' std and additive keys when the epoch arrived (later events: :meth:`FactorBook.assignment`).
+    uav : ndarray (n,) of str
+        UAV of each row.
+    offset_key : int or None
+        Carrier-offset key in use at this epoch.
+    motion : gtsam factor or None
+        Motion factor from the previous epoch (None at the first epoch).
+    offset_link : gtsam factor or None
+        Offset random-walk factor from the previous epoch.
+    bias_factors : list
+        Priors of the NLOS stretches opened here and random-walk factors of new bias blocks.
+    new_keys : dict int -> str
+        Variables created here and their kind (``state``, ``offset``, ``bias``).
+    stamp_keys : list of int
+        Keys to (re)stamp with this epoch's time in the fixed-lag smoother.
+    bias_previous : dict int -> int
+        New bias block -> the block before it in the same stretch.
+    """
+
+    index: int
+    time_s: float
+    rows: DopplerRows
+    arrival: RowAssignment
+    uav: NDArray[np.str_]
+    offset_key: int | None
+    motion: gtsam.NonlinearFactor | None
+    offset_link: gtsam.NonlinearFactor | None
+    bias_factors: list[gtsam.NonlinearFactor] = field(default_factory=list)
+    new_keys: dict[int, str] = field(default_factory=dict)
+    stamp_keys: list[int] = field(default_factory=list)
+    bias_previous: dict[int, int] = field(default_factory=dict)
+
+
+@dataclass
+class _Stretch:
+    key: int
+    block_start_s: float
+    last_time_s: float
+
+
+class FactorBook:
+    """Creates the variables and factors of every epoch as it arrives, for both solvers.
+
+    Parameters
+    ----------
+    context : TrackingContext
+    """
+
+    def __init__(self, context: TrackingContext) -> None:
+        self.context = context
+        self.spec = context.spec.graph
+        self.records: list[EpochRecord] = []
+        #: Every :class:`BackdatedBias` so far, in order.
+        self.events: list[BackdatedBias] = []
+        self._events_of: dict[int, list[BackdatedBias]] = {}
+        self._assignments: dict[int, tuple[int, RowAssignment]] = {}
+        self._stretches: dict[str, _Stretch] = {}
+        self._bias_count = 0
+        self._stretch_gap_s = STRETCH_GAP_INTERVALS * context.interval_s
+        self._revised: list[EpochRecord] = []
+
+    def assignment(self, record: EpochRecord) -> RowAssignment:
+        """The rows' std and additive keys in force: the record's own with its events applied in order."""
+        events = self._events_of.get(record.index)
+        if not events:
+            return record.arrival
+        cached = self._assignments.get(record.index)
+        if cached is not None and cached[0] == len(events):
+            return cached[1]
+        additive_keys = list(record.arrival.additive_keys)
+        sigma_hz = record.arrival.sigma_hz.copy()
+        biased = record.arrival.biased.copy()
+        for event in events:
+            for row in event.rows:
+                additive_keys[row] = (*additive_keys[row], event.bias_key)
+                sigma_hz[row] = max(sigma_hz[row], event.sigma_hz)
+                biased[row] = True
+        current = RowAssignment(sigma_hz, tuple(additive_keys), biased)
+        self._assignments[record.index] = (len(events), current)
+        return current
+
+    def doppler_factors(self, record: EpochRecord, loss: str, threshold: float) -> list[gtsam.CustomFactor]:
+        """One Doppler factor per row of ``record`` (its assignment in force) with the given robust loss."""
+        assignment = self.assignment(record)
+        return doppler_factors(record.rows, assignment.sigma_hz, assignment.additive_keys, loss, threshold)
+
+    def add(self, epoch: EpochInput) -> EpochRecord:
+        """Create the record of a new epoch (keys, link factors, bias stretches)."""
+        context, spec = self.context, self.spec
+        measurements = epoch.measurements
+        usable = np.isfinite(measurements.doppler_hz) & np.isfinite(epoch.sigma_hz) & (epoch.sigma_hz > 0)
+        usable &= np.all(np.isfinite(measurements.position_m), axis=1)
+        usable &= np.all(np.isfinite(measurements.velocity_mps), axis=1)
+        index = len(self.records)
+        time_s = float(epoch.time_s)
+        previous = self.records[-1] if self.records else None
+        dt_s = time_s - previous.time_s if previous is not None else 0.0
+        key = state_key(index)
+        new_keys = {key: "state"}
+        stamp_keys = [key]
+        motion = None
+        if previous is not None:
+            motion = motion_factor(
+                state_key(previous.index), key, max(dt_s, 1e-6), context.spec.accel_sigma, context.stationary
+            )
+        # Carrier offset: a per-epoch random walk, or one variable kept alive for the whole run.
+        the_offset_key, offset_link = None, None
+        if context.estimates_offset:
+            walk = context.spec.carrier_offset_walk_hz_per_sqrt_s
+            if walk > 0:
+                the_offset_key = offset_key(index)
+                new_keys[the_offset_key] = "offset"
+                if previous is not None:
+                    noise = gtsam.noiseModel.Isotropic.Sigma(1, walk * np.sqrt(max(dt_s, 1e-6)))
+                    offset_link = gtsam.BetweenFactorDouble(previous.offset_key, the_offset_key, 0.0, noise)
+            else:
+                the_offset_key = offset_key(0)
+                if previous is None:
+                    new_keys[the_offset_key] = "offset"
+            stamp_keys.append(the_offset_key)
+        bias_factors: list[gtsam.NonlinearFactor] = []
+        bias_previous: dict[int, int] = {}
+        additive_keys: list[tuple[int, ...]] = []
+        uav_ids = measurements.uav[usable]
+        sensed = np.asarray(epoch.sensed_state)[usable]
+        sigma_hz = np.asarray(epoch.sigma_hz, float)[usable].copy()
+        for row, (uav, state) in enumerate(zip(uav_ids, sensed, strict=True)):
+            extra = () if the_offset_key is None else (the_offset_key,)
+            uav = str(uav)
+            if spec.nlos_bias and state == _NLOS:
+                stretch = self._stretch_for(uav, time_s, bias_factors, new_keys, bias_previous)
+                extra = (*extra, stretch.key)
+                sigma_hz[row] = self._white_sigma(sigma_hz[row])
+            else:
+                self._stretches.pop(uav, None)
+            additive_keys.append(extra)
+        # Stretches of silent UAVs close after a gap; open ones stay alive in the smoother.
+        for uav in [u for u, s in self._stretches.items() if time_s - s.last_time_s > self._stretch_gap_s]:
+            del self._stretches[uav]
+        stamp_keys.extend(s.key for s in self._stretches.values())
+        record = EpochRecord(
+            index=index,
+            time_s=time_s,
+            rows=DopplerRows(
+                [key],
+                np.zeros(int(usable.sum()), np.int64),
+                measurements.position_m[usable],
+                measurements.velocity_mps[usable],
+                measurements.doppler_hz[usable],
+                context.carrier_hz,
+                context.emitter_altitude_m,
+            ),
+            arrival=RowAssignment(
+                sigma_hz,
+                tuple(additive_keys),
+                np.array([len(extra) > (the_offset_key is not None) for extra in additive_keys], bool),
+            ),
+            uav=uav_ids,
+            offset_key=the_offset_key,
+            motion=motion,
+            offset_link=offset_link,
+            bias_factors=bias_factors,
+            new_keys=new_keys,
+            stamp_keys=list(dict.fromkeys(stamp_keys)),
+            bias_previous=bias_previous,
+        )
+        self.records.append(record)
+        return record
+
+    def _stretch_for(self, uav, time_s, bias_factors, new_keys, bias_previous) -> _Stretch:
+        spec = self.spec
+        stretch = self._stretches.get(uav)
+        if stretch is None or time_s - stretch.last_time_s > self._stretch_gap_s:
+            stretch = _Stretch(self._new_bias_key(), time_s, time_s)
+            new_keys[stretch.key] = "bias"
+            prior = gtsam.noiseModel.Isotropic.Sigma(1, spec.nlos_bias_prior_hz)
+            bias_factors.append(gtsam.PriorFactorDouble(stretch.key, 0.0, prior))
+            self._stretches[uav] = stretch
+            self._look_back(uav, stretch.key, time_s)
+        elif spec.nlos_bias_walk_hz_per_sqrt_s > 0 and time_s - stretch.block_start_s >= spec.nlos_bias_block_s:
+            # A new block of a slowly varying bias, tied to the previous block by a random walk.
+            key = self._new_bias_key()
+            sigma = spec.nlos_bias_walk_hz_per_sqrt_s * np.sqrt(time_s - stretch.block_start_s)
+            noise = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
+            bias_factors.append(gtsam.BetweenFactorDouble(stretch.key, key, 0.0, noise))
+            new_keys[key] = "bias"
+            bias_previous[key] = stretch.key
+            stretch = _Stretch(key, time_s, time_s)
+            self._stretches[uav] = stretch
+        stretch.last_time_s = time_s
+        return stretch
+
+    def _look_back(self, uav: str, key: int, time_s: float) -> None:
+        """Give a new stretch's bias to the UAV's LOS-sensed DFSs of the last ``nlos_lookback_s`` (as events).
+
+        Sensing reacts late (a median over past epochs, hysteresis, and no LOS reference at
+        start-up), so the DFSs just before a stretch was sensed are likely NLOS already.
+        """
+        sigma = self._white_sigma(self.context.spec.noise.nlos_sigma_hz)
+        for record in reversed(self.records):
+            if time_s - record.time_s > self.spec.nlos_lookback_s:
+                break
+            rows = np.flatnonzero(record.uav == uav)
+            if self.assignment(record).biased[rows].any():
+                break  # the UAV's previous stretch
+            if len(rows):
+                event = BackdatedBias(record.index, tuple(int(r) for r in rows), key, sigma)
+                self.events.append(event)
+                self._events_of.setdefault(record.index, []).append(event)
+                self._revised.append(record)
+
+    def _white_sigma(self, sensed_sigma_hz: float) -> float:
+        """DFS std of a row whose bias is a variable [Hz]: the configured one, else the sensed std.
+
+        The sensed NLOS std is kept whole rather than split into bias and noise: when the biases are
+        larger than sensing assumes, a split leaves the factors overconfident (measured in docs/graph.md).
+        """
+        return sensed_sigma_hz if self.spec.nlos_white_sigma_hz is None else self.spec.nlos_white_sigma_hz
+
+    def pop_revised(self) -> list[EpochRecord]:
+        """Records given a :class:`BackdatedBias` since the last call (each once, in the order first revised)."""
+        revised, self._revised = self._revised, []
+        return list({id(r): r for r in revised}.values())
+
+    def _new_bias_key(self) -> int:
+        self._bias_count += 1
+        return bias_key(self._bias_count - 1)

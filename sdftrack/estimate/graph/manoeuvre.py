@@ -1,0 +1,243 @@
+"""The online graph's manoeuvre search: which motion steps take the stop-and-go model's manoeuvre component.
+
+Max-mixture needs the choice of component made at the estimate, but iSAM2 linearises a factor where
+its variables were when last relinearised (metres off), so the online graph makes the choice itself,
+at the current estimate, and swaps a step's motion factor (removes it and adds it again) when the
+choice changes. :class:`ManoeuvreSearch` owns every piece of that state: the alarm, the tries, their
+probation and the keep-or-drop decision; the online graph only carries out the swaps it returns.
+
+* *alarm*: each UAV's normalised innovation squared (NIS) divided by its own recent level
+  (:meth:`ManoeuvreSearch.scaled_nis`), the largest over the rows without an NLOS bias, above
+  ``manoeuvre_nis_threshold`` (and, above :data:`MANOEUVRE_OUTLIER_NIS`, again at the next epoch:
+  a gross outlier looks like a manoeuvre seen by one row for one epoch);
+* *try*: the step into the first alarm takes the manoeuvre component. At the first bias-free rows
+  after :data:`MANOEUVRE_BLIND_EPOCHS` without any, a jump inside the blind stretch would have gone
+  unseen: its steps (and the one into the last quiet epoch) are tried as a group whatever the NIS,
+  at most :data:`MANOEUVRE_SEARCH_STEPS`;
+* *keep or drop*: once a tried step is :data:`MANOEUVRE_PROBATION_S` old, it keeps the manoeuvre
+  component while max-mixture prefers it at the current estimate (``0.5 |r|^2 + cost`` lower); of a
+  group, only the likeliest step stays a candidate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.estimate.graph.motion_factors import component_costs, manoeuvre_components
+
+#: Above this scaled NIS the largest bias-free row may be a gross outlier: a manoeuvre is then tried only
+#: when the next epoch alarms too (below it, at once) [-].
+MANOEUVRE_OUTLIER_NIS = 25.0
+#: A tried step keeps the manoeuvre component at least this long before the estimate decides [s].
+MANOEUVRE_PROBATION_S = 3.0
+#: Epochs without a bias-free DFS after which the steps of the stretch are tried as a manoeuvre [-].
+MANOEUVRE_BLIND_EPOCHS = 3
+#: Time constant of each UAV's running NIS level that scales its NIS for the manoeuvre alarm [s].
+NIS_LEVEL_S = 10.0
+#: A manoeuvre detected after a stretch with no bias-free DFS is looked for this many steps back at most [-].
+MANOEUVRE_SEARCH_STEPS = 15
+
+
+@dataclass
+class MotionStep:
+    """One live motion step, into epoch ``index``.
+
+    Attributes
+    ----------
+    time_s : float
+        Time of the epoch the step leads into [s].
+    dt_s : float
+        Length of the step [s].
+    manoeuvre : bool
+        Whether its factor is the manoeuvre component (else the steady CV one).
+    """
+
+    time_s: float
+    dt_s: float
+    manoeuvre: bool
+
+
+@dataclass(frozen=True)
+class ManoeuvreDecision:
+    """What the online graph is to do at one epoch.
+
+    Attributes
+    ----------
+    swaps : list of (int, bool)
+        Steps (by the index of the epoch they lead into) whose factor is to be replaced, and whether the
+        new one is the manoeuvre component; in this order.
+    current : bool
+        Whether the new epoch's own step takes the manoeuvre component.
+    """
+
+    swaps: list[tuple[int, bool]]
+    current: bool
+
+
+class ManoeuvreSearch:
+    """The alarm / try / probation / keep state of the online stop-and-go model (module docstring).
+
+    Parameters
+    ----------
+    accel_sigma : float
+        CV process noise [m/s^1.5].
+    rate_per_s : float
+        Rate of manoeuvres of the stop-and-go model [1/s].
+    jump_sigma_mps : float
+        Std per axis of one manoeuvre's velocity change [m/s].
+    nis_threshold : float
+        Scaled NIS above which an epoch alarms [-].
+    interval_s : float
+        Nominal DFS interval [s] (the step of the running NIS levels).
+    """
+
+    def __init__(
+        self, accel_sigma: float, rate_per_s: float, jump_sigma_mps: float, nis_threshold: float, interval_s: float
+    ) -> None:
+        self.accel_sigma = accel_sigma
+        self.rate_per_s = rate_per_s
+        self.jump_sigma_mps = jump_sigma_mps
+        self.nis_threshold = nis_threshold
+        self.interval_s = interval_s
+        #: The live steps by the index of the epoch they lead into, in the order they arrived.
+        self.steps: dict[int, MotionStep] = {}
+        #: Times [s] of the epochs whose step into them was tried as a manoeuvre (kept or not).
+        self.tried_times_s: list[float] = []
+        self._alarm_record: int | None = None
+        self._quiet_record = -1
+        self._alarm_tried = False
+        self._blind_epochs = 0
+        self._nis_level: dict[str, float] = {}
+        self._group: list[int] = []
+
+    @property
+    def alarm_epoch(self) -> int | None:
+        """First epoch of the current run of alarms (None when the last epoch did not alarm)."""
+        return self._alarm_record
+
+    @property
+    def pending_group(self) -> tuple[int, ...]:
+        """Steps tried together after a blind stretch and not decided yet (by the epoch they lead into)."""
+        return tuple(self._group)
+
+    def scaled_nis(self, uav: NDArray[np.str_], nis: NDArray[np.float64], clipped: NDArray[np.float64]) -> float:
+        """The largest NIS of the rows, each divided by its UAV's running level; the levels then move on [-].
+
+        An OLOS UAV sensed LOS (true std 0.8 Hz against the 0.4 Hz assumed) sits at about 4 and raised most
+        false alarms before the scaling.
+
+        Parameters
+        ----------
+        uav : ndarray (m,) of str
+            UAV of each bias-free row.
+        nis, clipped : ndarray (m,)
+            Its NIS, and the NIS clipped as it enters the level [-].
+        """
+        scaled = 0.0
+        level_weight = self.interval_s / NIS_LEVEL_S
+        for name, value, bounded in zip(uav, nis, clipped, strict=True):
+            level = self._nis_level.get(name, 1.0)
+            scaled = max(scaled, float(value) / max(level, 1.0))
+            self._nis_level[name] = (1 - level_weight) * level + level_weight * float(bounded)
+        return scaled
+
+    def advantage(self, index: int, state_of: Callable[[int], NDArray[np.float64]]) -> float:
+        """How much lower the manoeuvre component's cost is than the steady one's for the step into epoch
+        ``index`` at the states ``state_of(epoch)`` (``0.5 |r|^2 + cost`` of each) [-]."""
+        components = manoeuvre_components(
+            round(self.steps[index].dt_s, 9), self.accel_sigma, self.rate_per_s, self.jump_sigma_mps
+        )
+        costs, _ = component_costs(components, state_of(index - 1), state_of(index))
+        return costs[0] - costs[1]
+
+    def decide(
+        self,
+        index: int,
+        time_s: float,
+        largest_nis: float,
+        seen: bool,
+        live_after_s: float,
+        state_of: Callable[[int], NDArray[np.float64]],
+    ) -> ManoeuvreDecision:
+        """Decide the steps to swap at the new epoch ``index`` (module docstring), and update the state.
+
+        Parameters
+        ----------
+        index : int
+            The new epoch.
+        time_s : float
+            Its time [s].
+        largest_nis : float
+            Largest scaled NIS of its bias-free rows (:meth:`scaled_nis`; 0 if none) [-].
+        seen : bool
+            Whether it has any row without an NLOS bias.
+        live_after_s : float
+            Steps into epochs at or before this time are being marginalised and left alone [s].
+        state_of : callable
+            The current state estimate of an epoch, ``[x, y, vx, vy]``.
+        """
+        swaps: list[tuple[int, bool]] = []
+        steps = self.steps
+        decide_before_s = time_s - MANOEUVRE_PROBATION_S
+        live = {
+            i for i, step in steps.items()
+            if step.manoeuvre and live_after_s < step.time_s <= decide_before_s
+        }  # fmt: skip
+        advantage = {i: self.advantage(i, state_of) for i in live}
+        # A group is decided at once, when its last step has had its probation.
+        group = [i for i in self._group if i in steps and steps[i].time_s > live_after_s]
+        best = None
+        if group and all(i in live for i in group):
+            best, self._group = max(group, key=advantage.get), []
+        for step_index in live:
+            if step_index in self._group:
+                continue
+            if (step_index in group and step_index != best) or advantage[step_index] <= 0:
+                swaps.append((step_index, False))
+        alarm = largest_nis > self.nis_threshold
+        blind_end = seen and self._blind_epochs >= MANOEUVRE_BLIND_EPOCHS
+        self._blind_epochs = 0 if seen else self._blind_epochs + 1
+        first = (index if self._alarm_record is None else self._alarm_record) if alarm or blind_end else None
+        current = False
+        # A gross outlier looks like a manoeuvre seen by one row for one epoch: only a repeat counts then.
+        needed = 1 if largest_nis <= MANOEUVRE_OUTLIER_NIS or blind_end else 2
+        if first is not None and not self._alarm_tried and index - first + 1 >= needed:
+            self._alarm_tried = True
+            # The jump happened after the last epoch whose bias-free rows were quiet: with such rows
+            # all along that is the step into the first alarm; after a blind stretch, any step in it or
+            # the step into the quiet epoch (one epoch barely shows a jump).
+            start = self._quiet_record + (0 if blind_end else 1)
+            onset = [
+                i for i in range(max(start, first - MANOEUVRE_SEARCH_STEPS), first + 1)
+                if i == index or (i in steps and not steps[i].manoeuvre and steps[i].time_s > live_after_s)
+            ]  # fmt: skip
+            for step_index in onset:
+                if step_index == index:
+                    current = True
+                    self.tried_times_s.append(time_s)
+                else:
+                    swaps.append((step_index, True))
+                    self.tried_times_s.append(steps[step_index].time_s)
+            self._group = onset if len(onset) > 1 else []
+        # The first epoch of the current run of alarms, and the last quiet one.
+        self._alarm_record = first
+        self._alarm_tried = self._alarm_tried and first is not None
+        if largest_nis > 0 and not alarm:
+            self._quiet_record = index
+        # The swaps take effect now (decided above on the components before them).
+        for step_index, manoeuvre in swaps:
+            steps[step_index].manoeuvre = manoeuvre
+        return ManoeuvreDecision(swaps, current)
+
+    def add_step(self, index: int, time_s: float, dt_s: float, manoeuvre: bool) -> None:
+        """Record the new step into epoch ``index`` (``time_s`` [s], ``dt_s`` [s]) and its component."""
+        self.steps[index] = MotionStep(time_s, dt_s, manoeuvre)
+
+    def forget_before(self, index: int) -> None:
+        """Drop the steps into epochs before ``index`` (marginalised)."""
+        for old in [i for i in self.steps if i < index]:
+            del self.steps[old]
