@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import SPEED_OF_LIGHT_MPS, planar_doppler_and_jacobian
 from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.least_squares import huber_weights
 from sdftrack.types import Estimate, Track
 
 #: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
@@ -167,8 +168,10 @@ def refine(
         return (doppler_hz - predicted) * inverse_sigma, jacobian[..., parameters] * inverse_sigma[..., None]
 
     residual, jacobian = linearise()
+    # Not least_squares.robust_levenberg_marquardt: undamped steps capped at half the range, a prior, and a
+    # per-window early stop, whose numbers the windowed results are; an accept/reject rule would change them.
     for iteration in range(iterations):
-        weights = huber_weights(residual)
+        weights = huber_weights(residual, HUBER_K)
         weighted_t = (jacobian * weights[..., None]).transpose(0, 2, 1)
         normal = weighted_t @ jacobian
         gradient = (weighted_t @ residual[..., None])[..., 0]
@@ -192,7 +195,7 @@ def refine(
         if converged.all():
             break
     # The covariance is that of the last step's normal equations (the step is then below 5 cm).
-    weights = huber_weights(residual)
+    weights = huber_weights(residual, HUBER_K)
     magnitude = np.abs(residual)
     cost = 2 * np.sum(np.where(magnitude <= HUBER_K, 0.5 * residual**2, HUBER_K * magnitude - 0.5 * HUBER_K**2), 1)
     # The emitter moves during the window: inflate by the misfit so the covariance is not optimistic.
@@ -227,12 +230,6 @@ def _inverse(matrices: NDArray[np.float64]) -> NDArray[np.float64]:
     inverse[:, 1, 1] = a * inverse_determinant
     inverse[:, 0, 1] = inverse[:, 1, 0] = -b * inverse_determinant
     return inverse
-
-
-def huber_weights(residual: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Iteratively-reweighted least-squares weights of the Huber loss at ``HUBER_K`` [-]."""
-    magnitude = np.abs(residual)
-    return np.where(magnitude <= HUBER_K, 1.0, HUBER_K / np.maximum(magnitude, 1e-12))
 
 
 class WindowedSolver:

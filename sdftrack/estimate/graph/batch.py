@@ -149,6 +149,8 @@ def levenberg_marquardt(
     iterations : int
         Accepted steps taken.
     """
+    # Not least_squares.robust_levenberg_marquardt: this one steps on GTSAM graphs (sparse elimination,
+    # Values.retract), not on dense arrays of independent problems.
     error = graph.error(values)
     damping = initial_damping
     keys = [(key, key_dimension(key)) for key in values.keys()]  # noqa: SIM118 (Values is not iterable)

@@ -18,6 +18,7 @@ from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
 from sdftrack.estimate.graph.keys import state_key
 from sdftrack.estimate.graph.motion_factors import STATIONARY_TIE_SIGMA
+from sdftrack.estimate.least_squares import huber_weights, robust_levenberg_marquardt, weighted_normal
 from sdftrack.types import Estimate
 
 #: How many times more grid starts a blind search (no upstream estimate) uses [-].
@@ -62,9 +63,10 @@ def fit_constant_velocity_track(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Robust Levenberg-Marquardt fit of a straight constant-velocity track from several starts at once.
 
-    The track is ``p(t) = p + v t`` (``v = 0`` for a stationary emitter) around the reference
-    time, plus a constant carrier offset when the context estimates one; it is fitted to DFS rows
-    of several epochs with Huber weights, vectorised over the starts.
+    The track is ``p(t) = p + v t`` (``v = 0`` for a stationary emitter) around the reference time,
+    plus a constant carrier offset when the context estimates one; it is fitted to DFS rows of
+    several epochs with Huber weights, vectorised over the starts, by
+    :func:`~sdftrack.estimate.least_squares.robust_levenberg_marquardt`.
 
     Parameters
     ----------
@@ -118,40 +120,14 @@ def fit_constant_velocity_track(
             columns.append(np.ones(r.shape + (1,)))
         return np.concatenate(columns, axis=-1)[..., free] / sigma_hz[None, :, None]
 
-    def huber_cost(r):
-        a = np.abs(r)
-        return np.sum(np.where(a <= huber_k, 0.5 * r**2, huber_k * (a - 0.5 * huber_k)), axis=-1)
-
-    r, jacobian = residuals(params)
-    cost = huber_cost(r)
-    damping = np.full(n_start, 1e-3)
-    for _ in range(iterations):
-        design = design_of(jacobian, r)
-        weight = np.minimum(1.0, huber_k / np.maximum(np.abs(r), 1e-12))
-        normal = np.einsum("cni,cn,cnj->cij", design, weight, design)
-        gradient = np.einsum("cni,cn,cn->ci", design, weight, r)
-        diagonal = np.einsum("cii->ci", normal)
-        lhs = normal + (damping[:, None] * (diagonal + 1e-9))[:, :, None] * np.eye(free.sum())
-        step = np.linalg.solve(lhs, gradient[..., None])[..., 0]
-        trial = params.copy()
-        trial[:, free] += step
-        trial_r, trial_jacobian = residuals(trial)
-        trial_cost = huber_cost(trial_r)
-        better = trial_cost < cost
-        params[better], jacobian[better], r[better], cost[better] = (
-            trial[better],
-            trial_jacobian[better],
-            trial_r[better],
-            trial_cost[better],
-        )
-        damping = np.where(better, damping * 0.3, damping * 10.0)
+    fit = robust_levenberg_marquardt(residuals, design_of, params, free, iterations, huber_k)
     # Spread of the fit: the worst-direction position std from the final normal matrix.
-    design = design_of(jacobian, r)
-    weight = np.minimum(1.0, huber_k / np.maximum(np.abs(r), 1e-12))
-    normal = np.einsum("cni,cn,cnj->cij", design, weight, design) + 1e-12 * np.eye(free.sum())
+    design = design_of(fit.model, fit.residual)
+    weight = huber_weights(fit.residual, huber_k)
+    normal = weighted_normal(design, weight) + 1e-12 * np.eye(free.sum())
     position_covariance = np.linalg.inv(normal)[:, 0:2, 0:2]
     position_std = np.sqrt(np.linalg.eigvalsh(position_covariance)[:, -1])
-    return params, cost, position_std
+    return fit.params, fit.cost, position_std
 
 
 def start_grid(points: NDArray[np.float64], count: int) -> NDArray[np.float64]:
