@@ -32,6 +32,7 @@ from sdftrack.estimate.graph import (
     robust_loss_and_weight,
     state_key,
 )
+from sdftrack.estimate.graph.errors import INDETERMINATE_MESSAGE, is_indeterminate
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
@@ -578,6 +579,66 @@ def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
     errors = errors_on_grid(Track.from_estimates("graph", list(fusion.online_estimates.values())), simulation.truth)
     assert np.nanmax(errors[simulation.truth.time_s > 30]) < 10.0  # 7.2 m (6.9 m without the restart)
     assert "smoother" in fusion.finish()
+
+
+def test_a_bug_is_not_taken_for_an_ill_posed_update(monkeypatch):
+    """Only GTSAM's IndeterminateLinearSystem restarts the smoother; any other error surfaces."""
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=60))
+    fusion = GraphFusion(context_of(scenario))
+    inputs = epoch_inputs(simulate(scenario, 2))
+    assert [fusion.step(epoch) for epoch in inputs[:30]][-1]
+
+    def buggy(self, record, revised=()):
+        raise RuntimeError("index out of range")
+
+    monkeypatch.setattr(type(fusion.online), "add", buggy)
+    with pytest.raises(RuntimeError, match="index out of range"):
+        fusion.step(inputs[30])
+    assert fusion.restarts == 0
+
+
+def test_gtsams_indeterminate_system_is_recognised():
+    """The message check is made on the error the real binding raises, and only on that one."""
+    key = state_key(0)
+    linear = gtsam.GaussianFactorGraph()
+    linear.add(gtsam.JacobianFactor(key, np.zeros((1, 4)), np.zeros(1), gtsam.noiseModel.Unit.Create(1)))
+    with pytest.raises(RuntimeError) as raised:
+        linear.optimize()
+    assert is_indeterminate(raised.value)
+    assert not is_indeterminate(RuntimeError("Requested variable 'x0' is not in this VectorValues"))
+    assert not is_indeterminate(ValueError(INDETERMINATE_MESSAGE))
+
+
+def test_smoother_says_so_when_its_covariances_are_nan(los_run, monkeypatch):
+    _, _, fusion, _, _ = los_run
+
+    def indeterminate(*args):
+        raise RuntimeError("\nIndeterminate linear system detected while working near variable\n0 (Symbol: x0).")
+
+    monkeypatch.setattr(gtsam, "Marginals", indeterminate)
+    with pytest.warns(RuntimeWarning, match="indeterminate.*NaN"):
+        smoothed = fusion.smooth()
+    assert np.isnan(smoothed.covariance).all() and np.isfinite(smoothed.state).all()
+
+
+def test_several_online_iterations_per_epoch():
+    """``online_iterations > 1`` (it raised an IndexError: the extra updates' results hold no new factors)."""
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=60))
+    simulation = simulate(scenario, 1)
+    context = context_of(scenario)
+    assert context.spec.graph.manoeuvre_rate_per_s > 0  # the stop-and-go bookkeeping reads those indices
+    inputs = epoch_inputs(simulation)
+    _, once = run_graph(context, inputs)
+    spec = context.spec.model_copy(update={"graph": context.spec.graph.model_copy(update={"online_iterations": 3})})
+    _, thrice = run_graph(TrackingContext(context.carrier_hz, context.emitter_altitude_m, 1.0, spec), inputs)
+    assert len(thrice) == len(once)
+    errors = errors_on_grid(thrice, simulation.truth)
+    settled = simulation.truth.time_s >= 30.0
+    # More iterations per epoch converge at least as well as one.
+    assert np.sqrt(np.nanmean(errors[settled] ** 2)) <= 1.1 * np.sqrt(
+        np.nanmean(errors_on_grid(once, simulation.truth)[settled] ** 2)
+    )
+    assert not np.array_equal(thrice.state, once.state)
 
 
 def test_smoother_covers_every_epoch(los_run):

@@ -40,6 +40,7 @@ import numpy as np
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph.batch import BatchProblem, levenberg_marquardt, smooth
 from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
+from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
     M_ESTIMATORS,
     NON_CONVEX_LOSSES,
@@ -144,7 +145,9 @@ class GraphFusion:
         else:
             try:
                 self.online.add(record, self.book.pop_revised())
-            except RuntimeError:
+            except RuntimeError as error:
+                if not is_indeterminate(error):
+                    raise
                 # iSAM2 found the system ill-posed (seen with the Gaussian loss and gross outliers): start
                 # afresh from the buffered epochs rather than end the run.
                 self.restarts += 1
@@ -183,7 +186,9 @@ class GraphFusion:
         values = track_values(fit, buffered, record.time_s)
         try:
             self.online.initialise(buffered, values, self.priors)
-        except RuntimeError:
+        except RuntimeError as error:
+            if not is_indeterminate(error):
+                raise
             # An ill-posed first system (iSAM2's IndeterminateLinearSystem): wait for more data.
             self.online = OnlineGraph(self.context, self.book)
             self.init_fit, self.init_record, self.priors = previous

@@ -7,6 +7,8 @@ Driven from Python, from the online estimates, with the DFSs evaluated and linea
 
 from __future__ import annotations
 
+import warnings
+
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
@@ -14,6 +16,7 @@ from numpy.typing import NDArray
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
+from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
     NON_CONVEX_LOSSES,
     WARM_START_HUBER_K,
@@ -228,8 +231,16 @@ def smooth(
 def _track_from(problem: BatchProblem, values: gtsam.Values, records: list[EpochRecord]) -> Track:
     try:
         marginals = gtsam.Marginals(problem.linearize(values), values)
-    except RuntimeError:
+    except RuntimeError as error:
+        if not is_indeterminate(error):
+            raise
         marginals = None
+        warnings.warn(
+            "smoother: no marginal covariances, the smoothed system is indeterminate (GTSAM "
+            "IndeterminateLinearSystemException); its covariances and offset stds are NaN",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     estimates = []
     for record in records:
         key = state_key(record.index)
