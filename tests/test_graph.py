@@ -228,7 +228,7 @@ def test_constant_velocity_factor_matches_independent_formula():
     values = gtsam.Values()
     values.insert(state_key(0), previous)
     values.insert(state_key(1), current)
-    factor = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False)
+    factor = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None)
     # Independent CV model: x_k = F x_{k-1} + w, w ~ N(0, Q) with white acceleration of density q.
     transition = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], float)
     q = accel**2
@@ -254,7 +254,7 @@ def test_stationary_motion_ties_position_and_velocity():
     values = gtsam.Values()
     values.insert(state_key(0), np.array([10.0, 20.0, 0.0, 0.0]))
     values.insert(state_key(1), np.array([10.0, 20.0, 0.0, 0.0]))
-    factor = motion_factor(state_key(0), state_key(1), 1.0, 0.5, stationary=True)
+    factor = motion_factor(state_key(0), state_key(1), 1.0, 0.5, stationary_tie_sigma=1e-3)
     assert factor.error(values) == pytest.approx(0.0)
     values.update(state_key(1), np.array([10.1, 20.0, 0.0, 0.0]))
     assert factor.error(values) > 1e3  # 0.1 m is 100 tie sigmas
@@ -274,7 +274,7 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     dt, accel, rate, jump = 1.0, 0.1, 0.005, 0.7
     steady, manoeuvre = manoeuvre_components(dt, accel, rate, jump)
     # The steady component is the plain CV factor's whitening.
-    plain = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False)
+    plain = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None)
     values = gtsam.Values()
     values.insert(state_key(0), np.zeros(4))
     values.insert(state_key(1), np.zeros(4))
@@ -289,7 +289,7 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     )
     assert manoeuvre.cost - steady.cost == pytest.approx(expected, rel=1e-9)
     # Manoeuvre step factor of the online graph = the manoeuvre component.
-    swapped = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False, jump_sigma_mps=jump)
+    swapped = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None, jump_sigma_mps=jump)
     np.testing.assert_allclose(swapped.linearize(values).jacobian()[0][:, 4:], manoeuvre.current_block, atol=1e-12)
 
 
@@ -506,7 +506,9 @@ def test_levenberg_marquardt_agrees_with_gtsam():
     for row in range(len(rows)):
         graph.add(doppler_factor(rows, row, (), doppler_noise_model(0.3, "huber", 1.345)))
     start = _values(truth + np.array([60.0, -40.0, 1.0, -1.0]))
-    ours, iterations = levenberg_marquardt(graph, start, relative_tolerance=1e-10)
+    ours, iterations = levenberg_marquardt(
+        graph, start, max_iterations=50, relative_tolerance=1e-10, initial_damping=1e-5
+    )
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(1e-10)
     theirs = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()

@@ -308,6 +308,12 @@ class GraphSpec(Strict):
         description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
         "switches to the chosen loss this long after it entered (the first system: once solved under Huber) [s].",
     )
+    warm_start_huber_threshold: float = Field(
+        1.345,
+        gt=0,
+        description="Huber threshold of that warm start (online entry, and the batch smoother's first pass) "
+        "[sigmas]; 1.345, Huber's 95 %-efficiency constant, as `robust_threshold`'s default.",
+    )
     # Stop-and-go motion.
     manoeuvre_rate_per_s: float = Field(
         0.005,
@@ -324,6 +330,46 @@ class GraphSpec(Strict):
         description="Online: a step is tried as a manoeuvre when the normalised innovation squared of a row "
         "without an NLOS bias, divided by its UAV's recent level, exceeds this (above 25 only if the next "
         "epoch alarms too) [-].",
+    )
+    manoeuvre_outlier_nis: float = Field(
+        25.0,
+        gt=0,
+        description="Above this scaled NIS the alarm may be one gross outlier: a manoeuvre is then tried only when "
+        "the next epoch alarms too [-]. Chosen on paper.yaml runs 0-9 against 100 (online RMSE/PCRLB 1.456, "
+        "outlier growth +16.2 % against +19.4 %; docs/graph.md, how the online rule was arrived at).",
+    )
+    manoeuvre_probation_s: float = Field(
+        3.0,
+        ge=0,
+        description="A tried manoeuvre step keeps the manoeuvre component at least this long before the estimate "
+        "decides to keep or drop it (the data after it must speak first) [s]. Part of the rule chosen on "
+        "paper.yaml runs 0-9 (docs/graph.md, same table).",
+    )
+    manoeuvre_blind_epochs: int = Field(
+        3,
+        ge=1,
+        description="At the first bias-free DFS after this many epochs without any, the steps of that blind stretch "
+        "are tried as a manoeuvre group [-]. Set with that group, which took paper.yaml runs 0-9 from 1.490 to "
+        "1.455 online RMSE/PCRLB (docs/graph.md's table; the 3 itself was not swept there).",
+    )
+    manoeuvre_search_steps: int = Field(
+        15,
+        ge=1,
+        description="A blind-stretch group reaches at most this many steps back [-]; longer than paper.yaml's "
+        "10 s with no LOS UAV (300-310 s), set with the stop-and-go model and not tuned.",
+    )
+    nis_level_s: float = Field(
+        10.0,
+        gt=0,
+        description="Time constant of each UAV's running NIS level, by which its NIS is divided for the manoeuvre "
+        "alarm [s]. Chosen with the per-UAV scaling on paper.yaml runs 0-9 (docs/graph.md).",
+    )
+    nis_clip: float = Field(
+        9.0,
+        gt=0,
+        description="A row's normalised innovation squared counts at most this much in the variance factor and in "
+        "its UAV's NIS level (gross outliers are the robust loss's business) [-]; 9, a 3-sigma innovation, "
+        "since the first graph and not tuned.",
     )
     # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
@@ -351,6 +397,12 @@ class GraphSpec(Strict):
         description="A new NLOS stretch's bias also covers the UAV's LOS-sensed DFSs of this long before it "
         "(sensing reacts late) [s].",
     )
+    nlos_stretch_gap_intervals: float = Field(
+        5.0,
+        gt=0,
+        description="A UAV silent for more than this many DFS intervals starts a new NLOS stretch (a new bias) "
+        "when heard again [-]; since the first graph, not tuned.",
+    )
     # Online solver.
     lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
     marginalise_every_s: float = Field(
@@ -377,6 +429,38 @@ class GraphSpec(Strict):
         description="Scale the reported online covariance by the variance factor (>= 1) of the LOS rows' "
         "normalised innovations over the last `lag_s`.",
     )
+    init_max_iterations: int = Field(
+        10,
+        ge=1,
+        description="Most iSAM2 updates that iterate the first online system towards convergence [-]; since the "
+        "first graph, not tuned.",
+    )
+    init_step_tolerance_m: float = Field(
+        0.1,
+        gt=0,
+        description="Those updates stop once the newest state's position moves less than this [m]; since the first "
+        "graph, not tuned.",
+    )
+    stationary_tie_sigma: float = Field(
+        1e-3,
+        gt=0,
+        description="Stationary emitter: std of the motion factor tying consecutive positions [m] and velocities "
+        "[m/s], and of the initial speed prior [m/s]; 1 mm, tight against any DFS, since the first graph.",
+    )
+    # Batch smoother.
+    batch_max_iterations: int = Field(
+        50, ge=1, description="Most accepted Levenberg-Marquardt steps of the batch smoother, per loss [-]."
+    )
+    batch_relative_tolerance: float = Field(
+        1e-3,
+        gt=0,
+        description="The batch smoother stops when an accepted step lowers its error by less than this fraction "
+        "[-]: robust losses converge linearly (IRLS), and 0.1 % was as accurate on paper.yaml as 1e-5 at a "
+        "third of the time (docs/graph.md, batch smoother).",
+    )
+    batch_initial_damping: float = Field(
+        1e-5, gt=0, description="Starting Levenberg-Marquardt lambda of the batch smoother [-]; not tuned."
+    )
     # Initialisation.
     init_min_epochs: int = Field(
         10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
@@ -389,6 +473,25 @@ class GraphSpec(Strict):
     init_grid_points: int = Field(
         144, ge=0, description="Grid starts added to the upstream estimates in the multi-start fit [-]."
     )
+    init_grid_margin_m: float = Field(
+        1000.0,
+        ge=0,
+        description="The start grid's half-width is the candidates' largest offset from their median plus this "
+        "margin [m], clipped to [`init_grid_min_half_width_m`, `init_grid_max_half_width_m`]; since the first "
+        "graph, not tuned.",
+    )
+    init_grid_min_half_width_m: float = Field(1500.0, gt=0, description="Least half-width of the start grid [m].")
+    init_grid_max_half_width_m: float = Field(
+        8000.0, gt=0, description="Largest half-width of the start grid (upstream fixes may be km off) [m]."
+    )
+    init_fit_iterations: int = Field(
+        12, ge=1, description="Levenberg-Marquardt iterations of the multi-start straight-track fit [-]; not tuned."
+    )
+    init_fit_huber_threshold: float = Field(
+        2.0,
+        gt=0,
+        description="Huber threshold of that fit [sigmas]; 2, as the windowed solver's refinement, not tuned.",
+    )
     init_blind_after_epochs: int = Field(
         30,
         ge=1,
@@ -398,9 +501,27 @@ class GraphSpec(Strict):
     init_search_radius_m: float = Field(
         5000.0, gt=0, description="Half-width of that blind search square round the UAVs' centre [m]."
     )
+    init_blind_grid_factor: int = Field(
+        4,
+        ge=1,
+        description="A blind search uses this many times `init_grid_points` starts over its wider square, keeping "
+        "their spacing near a few hundred metres [-]; set with the blind search, not tuned.",
+    )
+    init_blind_prior_fraction: float = Field(
+        0.5,
+        gt=0,
+        description="After a blind search the initial position prior's std is at least this fraction of "
+        "`init_search_radius_m` [-]; set with the blind search, not tuned.",
+    )
     init_position_std_floor_m: float = Field(
         200.0, gt=0, description="Smallest position std of the initial prior from the upstream estimates [m]."
     )
+
+    @model_validator(mode="after")
+    def _grid_bounds(self) -> GraphSpec:
+        if self.init_grid_min_half_width_m > self.init_grid_max_half_width_m:
+            raise ValueError("init_grid_min_half_width_m must not exceed init_grid_max_half_width_m")
+        return self
 
 
 class EstimationSpec(Strict):

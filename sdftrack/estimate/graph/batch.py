@@ -19,7 +19,6 @@ from sdftrack.estimate.graph.book import EpochRecord, FactorBook
 from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
     NON_CONVEX_LOSSES,
-    WARM_START_HUBER_K,
     DopplerRows,
     robust_loss_and_weight,
 )
@@ -29,10 +28,6 @@ from sdftrack.types import Estimate, Track
 
 _EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
 _ZEROS = {1: np.zeros(1), STATE_DIM: np.zeros(STATE_DIM)}
-#: Levenberg-Marquardt stopping rule of the batch smoother: robust losses converge linearly (IRLS), and
-#: stopping at a 0.1 % error decrease was as accurate on paper.yaml as 1e-5 at a third of the time.
-BATCH_MAX_ITERATIONS = 50
-BATCH_RELATIVE_TOLERANCE = 1e-3
 
 
 class BatchProblem:
@@ -122,9 +117,10 @@ class BatchProblem:
 def levenberg_marquardt(
     graph: gtsam.NonlinearFactorGraph | BatchProblem,
     values: gtsam.Values,
-    max_iterations: int = BATCH_MAX_ITERATIONS,
-    relative_tolerance: float = BATCH_RELATIVE_TOLERANCE,
-    initial_damping: float = 1e-5,
+    *,
+    max_iterations: int,
+    relative_tolerance: float,
+    initial_damping: float,
 ) -> tuple[gtsam.Values, int]:
     """Levenberg-Marquardt with ``lambda I`` damping, driven from Python.
 
@@ -139,11 +135,12 @@ def levenberg_marquardt(
     values : gtsam.Values
         Initial values.
     max_iterations : int
-        Most accepted steps [-].
+        Most accepted steps [-] (the smoother's: ``GraphSpec.batch_max_iterations``).
     relative_tolerance : float
-        Stop when an accepted step lowers the error by less than this fraction [-].
+        Stop when an accepted step lowers the error by less than this fraction [-]
+        (``GraphSpec.batch_relative_tolerance``).
     initial_damping : float
-        Starting lambda [-].
+        Starting lambda [-] (``GraphSpec.batch_initial_damping``).
 
     Returns
     -------
@@ -216,7 +213,7 @@ def smooth(
         base.add(factor)
     schedule = [(spec.robust_loss, spec.robust_threshold)]
     if spec.robust_loss in NON_CONVEX_LOSSES:
-        schedule.insert(0, ("huber", WARM_START_HUBER_K))
+        schedule.insert(0, ("huber", spec.warm_start_huber_threshold))
     # One model evaluation over every row of the record per pass, and no Python callback per DFS.
     rows = DopplerRows.concatenate([r.rows for r in records])
     assignments = [book.assignment(r) for r in records]
@@ -224,7 +221,13 @@ def smooth(
     additive = [extra for a in assignments for extra in a.additive_keys]
     for loss, threshold in schedule:
         problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)
-        values, _ = levenberg_marquardt(problem, values)
+        values, _ = levenberg_marquardt(
+            problem,
+            values,
+            max_iterations=spec.batch_max_iterations,
+            relative_tolerance=spec.batch_relative_tolerance,
+            initial_damping=spec.batch_initial_damping,
+        )
     return _track_from(problem, values, records)
 
 

@@ -23,8 +23,6 @@ from sdftrack.types import Propagation
 
 #: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
 _NLOS = int(Propagation.NLOS)
-#: A UAV silent for longer than this many DFS intervals starts a new NLOS stretch when heard again.
-STRETCH_GAP_INTERVALS = 5.0
 
 
 @dataclass(frozen=True)
@@ -139,7 +137,7 @@ class FactorBook:
         self._assignments: dict[int, tuple[int, RowAssignment]] = {}
         self._stretches: dict[str, _Stretch] = {}
         self._bias_count = 0
-        self._stretch_gap_s = STRETCH_GAP_INTERVALS * context.interval_s
+        self._stretch_gap_s = self.spec.nlos_stretch_gap_intervals * context.interval_s
         self._revised: list[EpochRecord] = []
 
     def assignment(self, record: EpochRecord) -> RowAssignment:
@@ -183,9 +181,8 @@ class FactorBook:
         stamp_keys = [key]
         motion = None
         if previous is not None:
-            motion = motion_factor(
-                state_key(previous.index), key, max(dt_s, 1e-6), context.spec.accel_sigma, context.stationary
-            )
+            tie = spec.stationary_tie_sigma if context.stationary else None
+            motion = motion_factor(state_key(previous.index), key, max(dt_s, 1e-6), context.spec.accel_sigma, tie)
         # Carrier offset: a per-epoch random walk, or one variable kept alive for the whole run.
         the_offset_key, offset_link = None, None
         if context.estimates_offset:

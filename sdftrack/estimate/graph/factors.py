@@ -29,8 +29,6 @@ M_ESTIMATORS = {
 #: Losses that are not convex: started from Huber (a graduated schedule of our own, since
 #: GTSAM's GNC optimiser does not take Python custom factors), then switched.
 NON_CONVEX_LOSSES = frozenset({"cauchy", "geman_mcclure", "dcs", "tukey"})
-#: Threshold of the convex warm-start loss [sigmas].
-WARM_START_HUBER_K = 1.345
 
 
 class DopplerRows:

@@ -17,12 +17,8 @@ from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
 from sdftrack.estimate.graph.keys import state_key
-from sdftrack.estimate.graph.motion_factors import STATIONARY_TIE_SIGMA
 from sdftrack.estimate.least_squares import huber_weights, robust_levenberg_marquardt, weighted_normal
 from sdftrack.types import Estimate
-
-#: How many times more grid starts a blind search (no upstream estimate) uses [-].
-BLIND_GRID_FACTOR = 4
 
 
 @dataclass(frozen=True)
@@ -58,8 +54,8 @@ def fit_constant_velocity_track(
     doppler_hz: NDArray[np.float64],
     sigma_hz: NDArray[np.float64],
     context: TrackingContext,
-    iterations: int = 12,
-    huber_k: float = 2.0,
+    iterations: int,
+    huber_k: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Robust Levenberg-Marquardt fit of a straight constant-velocity track from several starts at once.
 
@@ -130,12 +126,21 @@ def fit_constant_velocity_track(
     return fit.params, fit.cost, position_std
 
 
-def start_grid(points: NDArray[np.float64], count: int) -> NDArray[np.float64]:
-    """About ``count`` start positions on a square grid covering ``points`` with a margin [m]."""
+def start_grid(points: NDArray[np.float64], count: int, spec) -> NDArray[np.float64]:
+    """About ``count`` start positions on a square grid covering ``points`` [m] with a margin.
+
+    The half-width is the points' largest offset from their median plus ``spec.init_grid_margin_m``, clipped
+    to ``[spec.init_grid_min_half_width_m, spec.init_grid_max_half_width_m]`` (a
+    :class:`~sdftrack.scenario.schema.GraphSpec`).
+    """
     if count <= 0 or len(points) == 0:
         return np.zeros((0, 2))
     centre = np.median(points, axis=0)
-    half_width = np.clip(np.max(np.abs(points - centre)) + 1000.0, 1500.0, 8000.0)
+    half_width = np.clip(
+        np.max(np.abs(points - centre)) + spec.init_grid_margin_m,
+        spec.init_grid_min_half_width_m,
+        spec.init_grid_max_half_width_m,
+    )
     side = max(int(np.sqrt(count)), 2)
     axis = np.linspace(-half_width, half_width, side)
     grid_x, grid_y = np.meshgrid(axis, axis)
@@ -204,15 +209,17 @@ def multi_start_fit(
     # A grid over the region of the candidates: the upstream fixes may be km off, or mirrored.
     around = np.array([s[:2] for s in starts]) if region is None else region
     # A blind search covers a wider square: more starts keep the spacing near a few hundred metres.
-    count = context.spec.graph.init_grid_points * (BLIND_GRID_FACTOR if region is not None else 1)
-    for point in start_grid(around, count):
+    spec = context.spec.graph
+    count = spec.init_grid_points * (spec.init_blind_grid_factor if region is not None else 1)
+    for point in start_grid(around, count, spec):
         start = np.zeros(n_param)
         start[:2] = point
         starts.append(start)
         names.append("grid")
     params, cost, position_std = fit_constant_velocity_track(
-        np.array(starts), time_rel, position, velocity, doppler, sigma, context
-    )
+        np.array(starts), time_rel, position, velocity, doppler, sigma, context,
+        spec.init_fit_iterations, spec.init_fit_huber_threshold,
+    )  # fmt: skip
     best = int(np.argmin(cost))
     offset = float(params[best, 4]) if n_param > 4 else 0.0
     return InitialFit(params[best, :4].copy(), offset, float(cost[best]), float(position_std[best]), names[best])
@@ -226,7 +233,7 @@ def initial_priors(
     blind: bool = False,
 ) -> list[gtsam.NonlinearFactor]:
     """Prior on the current state: the fused upstream position, its std the reported one plus the spread
-    of the per-UAV fixes around it (floored); after a blind search, the fit with half the search radius.
+    of the per-UAV fixes around it (floored); after a blind search, the fit with a fraction of the search radius.
     Also the carrier offset's prior when it is estimated."""
     spec = context.spec.graph
     named = dict(candidates)
@@ -239,8 +246,8 @@ def initial_priors(
     variance = spread + (reported if np.isfinite(reported) else 0.0)
     position_std = max(np.sqrt(variance), spec.init_position_std_floor_m)
     if blind:
-        position_std = max(position_std, 0.5 * spec.init_search_radius_m)
-    speed_std = STATIONARY_TIE_SIGMA if context.stationary else context.spec.ekf.initial_speed_sigma_mps
+        position_std = max(position_std, spec.init_blind_prior_fraction * spec.init_search_radius_m)
+    speed_std = spec.stationary_tie_sigma if context.stationary else context.spec.ekf.initial_speed_sigma_mps
     mean = np.array([*fused.position_m, 0.0, 0.0])
     sigmas = np.array([position_std, position_std, speed_std, speed_std])
     priors: list[gtsam.NonlinearFactor] = [

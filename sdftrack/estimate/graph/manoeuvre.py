@@ -8,15 +8,17 @@ probation and the keep-or-drop decision; the online graph only carries out the s
 
 * *alarm*: each UAV's normalised innovation squared (NIS) divided by its own recent level
   (:meth:`ManoeuvreSearch.scaled_nis`), the largest over the rows without an NLOS bias, above
-  ``manoeuvre_nis_threshold`` (and, above :data:`MANOEUVRE_OUTLIER_NIS`, again at the next epoch:
+  ``manoeuvre_nis_threshold`` (and, above ``manoeuvre_outlier_nis``, again at the next epoch:
   a gross outlier looks like a manoeuvre seen by one row for one epoch);
 * *try*: the step into the first alarm takes the manoeuvre component. At the first bias-free rows
-  after :data:`MANOEUVRE_BLIND_EPOCHS` without any, a jump inside the blind stretch would have gone
+  after ``manoeuvre_blind_epochs`` without any, a jump inside the blind stretch would have gone
   unseen: its steps (and the one into the last quiet epoch) are tried as a group whatever the NIS,
-  at most :data:`MANOEUVRE_SEARCH_STEPS`;
-* *keep or drop*: once a tried step is :data:`MANOEUVRE_PROBATION_S` old, it keeps the manoeuvre
+  at most ``manoeuvre_search_steps``;
+* *keep or drop*: once a tried step is ``manoeuvre_probation_s`` old, it keeps the manoeuvre
   component while max-mixture prefers it at the current estimate (``0.5 |r|^2 + cost`` lower); of a
   group, only the likeliest step stays a candidate.
+
+The settings are :class:`~sdftrack.scenario.schema.GraphSpec`'s (``manoeuvre_*``, ``nis_level_s``).
 """
 
 from __future__ import annotations
@@ -28,18 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.graph.motion_factors import component_costs, manoeuvre_components
-
-#: Above this scaled NIS the largest bias-free row may be a gross outlier: a manoeuvre is then tried only
-#: when the next epoch alarms too (below it, at once) [-].
-MANOEUVRE_OUTLIER_NIS = 25.0
-#: A tried step keeps the manoeuvre component at least this long before the estimate decides [s].
-MANOEUVRE_PROBATION_S = 3.0
-#: Epochs without a bias-free DFS after which the steps of the stretch are tried as a manoeuvre [-].
-MANOEUVRE_BLIND_EPOCHS = 3
-#: Time constant of each UAV's running NIS level that scales its NIS for the manoeuvre alarm [s].
-NIS_LEVEL_S = 10.0
-#: A manoeuvre detected after a stretch with no bias-free DFS is looked for this many steps back at most [-].
-MANOEUVRE_SEARCH_STEPS = 15
+from sdftrack.scenario.schema import GraphSpec
 
 
 @dataclass
@@ -83,25 +74,19 @@ class ManoeuvreSearch:
 
     Parameters
     ----------
+    spec : GraphSpec
+        The stop-and-go model (``manoeuvre_rate_per_s``, ``manoeuvre_velocity_sigma_mps``) and the search's
+        settings (``manoeuvre_nis_threshold``, ``manoeuvre_outlier_nis``, ``manoeuvre_probation_s``,
+        ``manoeuvre_blind_epochs``, ``manoeuvre_search_steps``, ``nis_level_s``).
     accel_sigma : float
         CV process noise [m/s^1.5].
-    rate_per_s : float
-        Rate of manoeuvres of the stop-and-go model [1/s].
-    jump_sigma_mps : float
-        Std per axis of one manoeuvre's velocity change [m/s].
-    nis_threshold : float
-        Scaled NIS above which an epoch alarms [-].
     interval_s : float
         Nominal DFS interval [s] (the step of the running NIS levels).
     """
 
-    def __init__(
-        self, accel_sigma: float, rate_per_s: float, jump_sigma_mps: float, nis_threshold: float, interval_s: float
-    ) -> None:
+    def __init__(self, spec: GraphSpec, accel_sigma: float, interval_s: float) -> None:
+        self.spec = spec
         self.accel_sigma = accel_sigma
-        self.rate_per_s = rate_per_s
-        self.jump_sigma_mps = jump_sigma_mps
-        self.nis_threshold = nis_threshold
         self.interval_s = interval_s
         #: The live steps by the index of the epoch they lead into, in the order they arrived.
         self.steps: dict[int, MotionStep] = {}
@@ -138,7 +123,7 @@ class ManoeuvreSearch:
             Its NIS, and the NIS clipped as it enters the level [-].
         """
         scaled = 0.0
-        level_weight = self.interval_s / NIS_LEVEL_S
+        level_weight = self.interval_s / self.spec.nis_level_s
         for name, value, bounded in zip(uav, nis, clipped, strict=True):
             level = self._nis_level.get(name, 1.0)
             scaled = max(scaled, float(value) / max(level, 1.0))
@@ -149,7 +134,10 @@ class ManoeuvreSearch:
         """How much lower the manoeuvre component's cost is than the steady one's for the step into epoch
         ``index`` at the states ``state_of(epoch)`` (``0.5 |r|^2 + cost`` of each) [-]."""
         components = manoeuvre_components(
-            round(self.steps[index].dt_s, 9), self.accel_sigma, self.rate_per_s, self.jump_sigma_mps
+            round(self.steps[index].dt_s, 9),
+            self.accel_sigma,
+            self.spec.manoeuvre_rate_per_s,
+            self.spec.manoeuvre_velocity_sigma_mps,
         )
         costs, _ = component_costs(components, state_of(index - 1), state_of(index))
         return costs[0] - costs[1]
@@ -180,9 +168,10 @@ class ManoeuvreSearch:
         state_of : callable
             The current state estimate of an epoch, ``[x, y, vx, vy]``.
         """
+        spec = self.spec
         swaps: list[tuple[int, bool]] = []
         steps = self.steps
-        decide_before_s = time_s - MANOEUVRE_PROBATION_S
+        decide_before_s = time_s - spec.manoeuvre_probation_s
         live = {
             i for i, step in steps.items()
             if step.manoeuvre and live_after_s < step.time_s <= decide_before_s
@@ -198,13 +187,13 @@ class ManoeuvreSearch:
                 continue
             if (step_index in group and step_index != best) or advantage[step_index] <= 0:
                 swaps.append((step_index, False))
-        alarm = largest_nis > self.nis_threshold
-        blind_end = seen and self._blind_epochs >= MANOEUVRE_BLIND_EPOCHS
+        alarm = largest_nis > spec.manoeuvre_nis_threshold
+        blind_end = seen and self._blind_epochs >= spec.manoeuvre_blind_epochs
         self._blind_epochs = 0 if seen else self._blind_epochs + 1
         first = (index if self._alarm_record is None else self._alarm_record) if alarm or blind_end else None
         current = False
         # A gross outlier looks like a manoeuvre seen by one row for one epoch: only a repeat counts then.
-        needed = 1 if largest_nis <= MANOEUVRE_OUTLIER_NIS or blind_end else 2
+        needed = 1 if largest_nis <= spec.manoeuvre_outlier_nis or blind_end else 2
         if first is not None and not self._alarm_tried and index - first + 1 >= needed:
             self._alarm_tried = True
             # The jump happened after the last epoch whose bias-free rows were quiet: with such rows
@@ -212,7 +201,7 @@ class ManoeuvreSearch:
             # the step into the quiet epoch (one epoch barely shows a jump).
             start = self._quiet_record + (0 if blind_end else 1)
             onset = [
-                i for i in range(max(start, first - MANOEUVRE_SEARCH_STEPS), first + 1)
+                i for i in range(max(start, first - spec.manoeuvre_search_steps), first + 1)
                 if i == index or (i in steps and not steps[i].manoeuvre and steps[i].time_s > live_after_s)
             ]  # fmt: skip
             for step_index in onset:

@@ -18,13 +18,13 @@ from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 
 _IDENTITY4 = np.eye(STATE_DIM)
 _ZERO4 = np.zeros(STATE_DIM)
-#: Motion-factor sigmas that tie a stationary emitter's position and zero velocity [m, m/s].
-STATIONARY_TIE_SIGMA = 1e-3
 
 
 @functools.lru_cache(maxsize=256)
-def prediction_model(dt_s: float, accel_sigma: float, stationary: bool) -> tuple[NDArray[np.float64], ...]:
-    """``(F, Q)`` of one prediction step (cached: steps repeat); the stationary tie when ``stationary``.
+def prediction_model(
+    dt_s: float, accel_sigma: float, stationary_tie_sigma: float | None
+) -> tuple[NDArray[np.float64], ...]:
+    """``(F, Q)`` of one prediction step (cached: steps repeat); the stationary tie when one is given.
 
     Parameters
     ----------
@@ -32,29 +32,37 @@ def prediction_model(dt_s: float, accel_sigma: float, stationary: bool) -> tuple
         Time step [s].
     accel_sigma : float
         CV process noise [m/s^1.5].
-    stationary : bool
-        ``F = I`` and ``Q`` the tight tie of sigma :data:`STATIONARY_TIE_SIGMA` instead of CV.
+    stationary_tie_sigma : float or None
+        A stationary emitter: ``F = I`` and ``Q`` this tight tie's variance (``GraphSpec.stationary_tie_sigma``)
+        [m, m/s]; None: constant velocity.
     """
-    if stationary:
-        return _IDENTITY4, np.eye(STATE_DIM) * STATIONARY_TIE_SIGMA**2
+    if stationary_tie_sigma is not None:
+        return _IDENTITY4, np.eye(STATE_DIM) * stationary_tie_sigma**2
     return constant_velocity_model(dt_s, accel_sigma)
 
 
 @functools.lru_cache(maxsize=256)
-def _whitened_motion(dt_s: float, accel_sigma: float, stationary: bool) -> tuple[NDArray[np.float64], ...]:
+def _whitened_motion(
+    dt_s: float, accel_sigma: float, stationary_tie_sigma: float | None
+) -> tuple[NDArray[np.float64], ...]:
     """``(-W F, W)`` with ``W`` the inverse Cholesky factor of ``Q``: whitened motion Jacobians."""
-    transition, process = prediction_model(dt_s, accel_sigma, stationary)
+    transition, process = prediction_model(dt_s, accel_sigma, stationary_tie_sigma)
     whitening = np.linalg.inv(np.linalg.cholesky(process))
     return -whitening @ transition, whitening
 
 
 def motion_factor(
-    previous_key: int, current_key: int, dt_s: float, accel_sigma: float, stationary: bool, jump_sigma_mps: float = 0.0
+    previous_key: int,
+    current_key: int,
+    dt_s: float,
+    accel_sigma: float,
+    stationary_tie_sigma: float | None,
+    jump_sigma_mps: float = 0.0,
 ) -> gtsam.LinearContainerFactor:
     """Motion factor between consecutive states, residual ``x_k - F x_{k-1}`` whitened by ``Q``.
 
     Constant velocity with ``Q(dt, accel_sigma)``, or, for a stationary emitter, ``F = I`` with a
-    tight tie (sigma :data:`STATIONARY_TIE_SIGMA`) so positions stay equal and velocities stay at
+    tight tie (sigma ``stationary_tie_sigma``) so positions stay equal and velocities stay at
     their zero prior. The model is linear, so it is a :class:`gtsam.JacobianFactor` (pre-whitened
     by the Cholesky factor of ``Q``) in a :class:`gtsam.LinearContainerFactor` linearised at zero:
     exact at any values, and no Python call when GTSAM linearises it. ``jump_sigma_mps > 0`` gives the
@@ -68,17 +76,17 @@ def motion_factor(
         Time step [s].
     accel_sigma : float
         CV process noise [m/s^1.5].
-    stationary : bool
-        Tie a stationary emitter instead of CV.
+    stationary_tie_sigma : float or None
+        Tie a stationary emitter with this std [m, m/s] instead of CV; None: CV.
     jump_sigma_mps : float
         Std per axis of a velocity jump in the step [m/s]; 0: none.
     """
     # Steps repeat (1 s), so the whitened Jacobians are cached per rounded step.
-    if jump_sigma_mps > 0 and not stationary:
+    if jump_sigma_mps > 0 and stationary_tie_sigma is None:
         component = manoeuvre_components(round(dt_s, 9), accel_sigma, 0.5, jump_sigma_mps)[1]
         previous_block, current_block = component.previous_block, component.current_block
     else:
-        previous_block, current_block = _whitened_motion(round(dt_s, 9), accel_sigma, stationary)
+        previous_block, current_block = _whitened_motion(round(dt_s, 9), accel_sigma, stationary_tie_sigma)
     linear = gtsam.JacobianFactor(
         previous_key, previous_block, current_key, current_block, _ZERO4, unit_noise(STATE_DIM)
     )

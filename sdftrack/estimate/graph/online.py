@@ -16,17 +16,11 @@ from numpy.typing import NDArray
 
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
-from sdftrack.estimate.graph.factors import NON_CONVEX_LOSSES, WARM_START_HUBER_K
+from sdftrack.estimate.graph.factors import NON_CONVEX_LOSSES
 from sdftrack.estimate.graph.keys import state_key
 from sdftrack.estimate.graph.manoeuvre import ManoeuvreSearch
 from sdftrack.estimate.graph.motion_factors import motion_factor, prediction_model
 from sdftrack.types import Estimate
-
-#: Gauss-Newton iterations of the online smoother's first system, and their stopping step [m].
-INIT_MAX_ITERATIONS = 10
-INIT_STEP_TOLERANCE_M = 0.1
-#: Normalised innovations squared above this count as this much in the variance factor [-].
-NIS_CLIP = 9.0
 
 
 def relinearize_thresholds(spec) -> gtsam.ISAM2ThresholdMap:
@@ -65,7 +59,8 @@ class OnlineGraph:
         self.threshold = self.spec.robust_threshold
         self.warm_start = self.loss in NON_CONVEX_LOSSES and self.spec.warm_start_s > 0
         self.entry_loss = "huber" if self.warm_start else self.loss
-        self.entry_threshold = WARM_START_HUBER_K if self.warm_start else self.threshold
+        self.entry_threshold = self.spec.warm_start_huber_threshold if self.warm_start else self.threshold
+        self._tie_sigma = self.spec.stationary_tie_sigma if context.stationary else None
         self.initialised = False
         self.last_record: EpochRecord | None = None
         self._last_state: NDArray[np.float64] | None = None
@@ -82,13 +77,7 @@ class OnlineGraph:
         #: The stop-and-go model's manoeuvre search (None with CV only or a stationary emitter).
         self.manoeuvres: ManoeuvreSearch | None = None
         if self.spec.manoeuvre_rate_per_s > 0 and not context.stationary:
-            self.manoeuvres = ManoeuvreSearch(
-                context.spec.accel_sigma,
-                self.spec.manoeuvre_rate_per_s,
-                self.spec.manoeuvre_velocity_sigma_mps,
-                self.spec.manoeuvre_nis_threshold,
-                context.interval_s,
-            )
+            self.manoeuvres = ManoeuvreSearch(self.spec, context.spec.accel_sigma, context.interval_s)
         # record index -> iSAM2 index of the motion factor of the step into it (stop-and-go only)
         self._motion_indices: dict[int, int] = {}
 
@@ -165,12 +154,12 @@ class OnlineGraph:
         self._refresh(records[-1])
 
     def _converge(self, key: int) -> None:
-        """Update until the position of state ``key`` moves less than :data:`INIT_STEP_TOLERANCE_M`."""
+        """Update until the position of state ``key`` moves less than ``init_step_tolerance_m``."""
         previous = self.smoother.calculateEstimateVector(key)
-        for _ in range(INIT_MAX_ITERATIONS):
+        for _ in range(self.spec.init_max_iterations):
             self.smoother.update()
             current = self.smoother.calculateEstimateVector(key)
-            if np.linalg.norm(current[:2] - previous[:2]) < INIT_STEP_TOLERANCE_M:
+            if np.linalg.norm(current[:2] - previous[:2]) < self.spec.init_step_tolerance_m:
                 break
             previous = current
 
@@ -294,13 +283,13 @@ class OnlineGraph:
     def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
         """The linear motion factor of the step into record ``index``: steady or manoeuvre component."""
         jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
-        return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, False, jump)
+        return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, None, jump)
 
     def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
         """Update :attr:`variance_factor` from the normalised innovations of the rows without a bias.
 
         ``nis = (z - h(x_pred) - offset)^2 / (H P_pred H^T + sigma^2 + var(offset))`` with
-        ``P_pred = F P F^T + Q``, clipped at :data:`NIS_CLIP` (gross outliers are the robust loss's
+        ``P_pred = F P F^T + Q``, clipped at ``nis_clip`` (gross outliers are the robust loss's
         business) and averaged over about ``lag_s``. The Doppler model is evaluated at the predicted
         state the new factors are then linearised at, so the shared evaluation is reused. Returns the
         largest of those NIS scaled for the manoeuvre alarm (:meth:`ManoeuvreSearch.scaled_nis`) [-].
@@ -313,7 +302,7 @@ class OnlineGraph:
         values = gtsam.Values()
         values.insert(state_key(record.index), predicted)
         model, jacobian = rows.evaluate(values, 0)
-        transition, process = prediction_model(round(dt_s, 9), self.context.spec.accel_sigma, self.context.stationary)
+        transition, process = prediction_model(round(dt_s, 9), self.context.spec.accel_sigma, self._tie_sigma)
         predicted_covariance = transition @ self._covariance @ transition.T + process
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + assignment.sigma_hz**2
         innovation = rows.doppler_hz - model
@@ -321,7 +310,7 @@ class OnlineGraph:
             innovation -= self._last_offset
         nis = (innovation**2 / (variance + self._offset_variance))[plain]
         weight = min(1.0, self.context.interval_s / self.spec.lag_s)
-        clipped = np.minimum(nis, NIS_CLIP)
+        clipped = np.minimum(nis, self.spec.nis_clip)
         if self.spec.covariance_inflation:
             self.variance_factor = (1 - weight) * self.variance_factor + weight * float(np.mean(clipped))
         if self.manoeuvres is None:
