@@ -18,6 +18,7 @@ from sdftrack.estimate.graph import (
     DopplerRows,
     FactorBook,
     GraphFusion,
+    ManoeuvreSearch,
     MixtureMotion,
     bias_key,
     doppler_error,
@@ -514,6 +515,50 @@ def test_levenberg_marquardt_agrees_with_gtsam():
     theirs = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
     assert iterations > 0
     np.testing.assert_allclose(ours.atVector(state_key(0)), theirs.atVector(state_key(0)), atol=1e-3)
+
+
+def _steady(index: int) -> np.ndarray:
+    """States on a straight 1 m/s track: every step is plain CV."""
+    return np.array([float(index), 0.0, 1.0, 0.0])
+
+
+def _search_through(search, nis_and_seen, first_index=1):
+    """Feed ``(largest scaled NIS, seen)`` epochs at 1 s; the decisions."""
+    decisions = []
+    for index, (nis, seen) in enumerate(nis_and_seen, start=first_index):
+        decision = search.decide(index, float(index), nis, seen, -np.inf, _steady)
+        search.add_step(index, float(index), 1.0, decision.current)
+        decisions.append(decision)
+    return decisions
+
+
+def test_manoeuvre_search_tries_at_an_alarm_and_drops_after_probation():
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    quiet = [(1.0, True)] * 4
+    decisions = _search_through(search, [*quiet, (8.0, True)])
+    # The alarm (8 > 6, below the outlier level 25) tries the step into it at once ...
+    assert decisions[4].current and not decisions[4].swaps
+    assert search.tried_times_s == [5.0] and search.steps[5].manoeuvre and search.alarm_epoch == 5
+    # ... and after its 3 s probation, with the states plain CV, the manoeuvre is dropped.
+    decisions = _search_through(search, quiet, first_index=6)
+    assert [d.swaps for d in decisions] == [[], [], [(5, False)], []]
+    assert not search.steps[5].manoeuvre and search.alarm_epoch is None
+
+
+def test_manoeuvre_search_needs_a_repeat_above_the_outlier_level():
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_through(search, [(1.0, True)] * 3 + [(30.0, True), (30.0, True)])
+    assert not decisions[3].current and not decisions[3].swaps  # one epoch could be one gross outlier
+    assert decisions[4].swaps == [(4, True)] and not decisions[4].current  # the repeat tries the first alarm's step
+    assert search.alarm_epoch == 4
+
+
+def test_manoeuvre_search_tries_a_blind_stretch_as_a_group():
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_through(search, [(1.0, True)] * 2 + [(0.0, False)] * 3 + [(1.0, True)])
+    # Quiet last at epoch 2; epochs 3-5 without a bias-free row; at 6 the steps 2-6 are tried together.
+    assert decisions[-1].current and decisions[-1].swaps == [(2, True), (3, True), (4, True), (5, True)]
+    assert search.pending_group == (2, 3, 4, 5, 6)
 
 
 # --- solvers on a small LOS scenario ------------------------------------------------------

@@ -124,7 +124,7 @@ class RunRecord:
     offset_error: np.ndarray | None = None
 
 
-def _recorded(scenario, run: int, cache: Path | None):
+def recorded(scenario, run: int, cache: Path | None):
     context = tracking_context(scenario)
     simulation = simulate(scenario, run)
     path = cache / f"{scenario.name}-{scenario.estimation.carrier_offset_sigma_hz:g}-{run}.pkl" if cache else None
@@ -139,7 +139,7 @@ def _recorded(scenario, run: int, cache: Path | None):
 
 def measure_run(scenario, run: int, cache: Path | None = None, outliers: bool = True) -> RunRecord:
     """Every variant of one run of one scenario."""
-    simulation, context, inputs = _recorded(scenario, run, cache)
+    simulation, context, inputs = recorded(scenario, run, cache)
     truth = simulation.truth
     bound = pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
     bound_navigation = pcrlb_position_m(truth, simulation.measurements, navigation_aware_sigma(simulation), context)

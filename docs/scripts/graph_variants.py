@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from graph_targets import ROOT, _recorded, run_graph, with_graph, with_outliers
+from graph_targets import ROOT, recorded, run_graph, with_graph, with_outliers
 
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
@@ -87,7 +87,7 @@ def main() -> None:
         scenario = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
         records[name] = {}
         for run in range(args.runs):
-            simulation, context, inputs = _recorded(scenario, run, args.cache)
+            simulation, context, inputs = recorded(scenario, run, args.cache)
             sigma = measurement_sigma_for_bound(simulation)
             bound = pcrlb_position_m(simulation.truth, simulation.measurements, sigma, context)
             records[name][run] = (simulation, context, inputs, bound)

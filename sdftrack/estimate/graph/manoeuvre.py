@@ -168,10 +168,20 @@ class ManoeuvreSearch:
         state_of : callable
             The current state estimate of an epoch, ``[x, y, vx, vy]``.
         """
-        spec = self.spec
-        swaps: list[tuple[int, bool]] = []
+        drops = self._keep_or_drop(time_s, live_after_s, state_of)
+        tries, current = self._try(index, time_s, largest_nis, seen, live_after_s)
+        swaps = [(step_index, False) for step_index in drops] + [(step_index, True) for step_index in tries]
+        # The swaps take effect now: both phases chose from the components before them.
+        for step_index, manoeuvre in swaps:
+            self.steps[step_index].manoeuvre = manoeuvre
+        return ManoeuvreDecision(swaps, current)
+
+    def _keep_or_drop(
+        self, time_s: float, live_after_s: float, state_of: Callable[[int], NDArray[np.float64]]
+    ) -> list[int]:
+        """The tried steps past their probation that max-mixture no longer prefers as manoeuvres (to drop)."""
         steps = self.steps
-        decide_before_s = time_s - spec.manoeuvre_probation_s
+        decide_before_s = time_s - self.spec.manoeuvre_probation_s
         live = {
             i for i, step in steps.items()
             if step.manoeuvre and live_after_s < step.time_s <= decide_before_s
@@ -182,15 +192,24 @@ class ManoeuvreSearch:
         best = None
         if group and all(i in live for i in group):
             best, self._group = max(group, key=advantage.get), []
+        drops = []
         for step_index in live:
             if step_index in self._group:
                 continue
             if (step_index in group and step_index != best) or advantage[step_index] <= 0:
-                swaps.append((step_index, False))
+                drops.append(step_index)
+        return drops
+
+    def _try(
+        self, index: int, time_s: float, largest_nis: float, seen: bool, live_after_s: float
+    ) -> tuple[list[int], bool]:
+        """Update the alarm; the earlier steps to try as manoeuvres now, and whether the new one is tried."""
+        spec, steps = self.spec, self.steps
         alarm = largest_nis > spec.manoeuvre_nis_threshold
         blind_end = seen and self._blind_epochs >= spec.manoeuvre_blind_epochs
         self._blind_epochs = 0 if seen else self._blind_epochs + 1
         first = (index if self._alarm_record is None else self._alarm_record) if alarm or blind_end else None
+        tries: list[int] = []
         current = False
         # A gross outlier looks like a manoeuvre seen by one row for one epoch: only a repeat counts then.
         needed = 1 if largest_nis <= spec.manoeuvre_outlier_nis or blind_end else 2
@@ -209,7 +228,7 @@ class ManoeuvreSearch:
                     current = True
                     self.tried_times_s.append(time_s)
                 else:
-                    swaps.append((step_index, True))
+                    tries.append(step_index)
                     self.tried_times_s.append(steps[step_index].time_s)
             self._group = onset if len(onset) > 1 else []
         # The first epoch of the current run of alarms, and the last quiet one.
@@ -217,10 +236,7 @@ class ManoeuvreSearch:
         self._alarm_tried = self._alarm_tried and first is not None
         if largest_nis > 0 and not alarm:
             self._quiet_record = index
-        # The swaps take effect now (decided above on the components before them).
-        for step_index, manoeuvre in swaps:
-            steps[step_index].manoeuvre = manoeuvre
-        return ManoeuvreDecision(swaps, current)
+        return tries, current
 
     def add_step(self, index: int, time_s: float, dt_s: float, manoeuvre: bool) -> None:
         """Record the new step into epoch ``index`` (``time_s`` [s], ``dt_s`` [s]) and its component."""
