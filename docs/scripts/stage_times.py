@@ -20,8 +20,9 @@ import os
 import time
 from pathlib import Path
 
-from sdftrack.estimate.pipeline import METHODS, run_methods
+from sdftrack.estimate.pipeline import run_methods
 from sdftrack.evaluate.runner import evaluate_run, score_run, tracking_context
+from sdftrack.methods import METHODS
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import Geometry, simulate
 
