@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ from sdftrack.estimate.ekf import (
     FilterConfig,
     MotionModel,
     StateLayout,
-    _close_pairs,
+    close_pairs,
     mirror_about_track,
     normalized_estimation_error_squared,
     normalized_innovation_squared,
@@ -27,7 +28,7 @@ from sdftrack.estimate.ekf import (
 )
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
-from sdftrack.scenario.schema import Scenario
+from sdftrack.scenario.schema import EkfSpec, Scenario
 from sdftrack.simulate.run import Geometry, Simulation, simulate
 from sdftrack.types import Estimate, Propagation
 
@@ -190,7 +191,7 @@ def test_close_pairs_are_the_pairs_within_the_merge_distance(count: int):
             if difference @ np.linalg.solve(covariances[j] + covariances[i], difference) < 4.0:
                 expected.add((i, j))
     assert expected
-    assert _close_pairs(states, covariances, 4.0) == expected
+    assert close_pairs(states, covariances, 4.0, EkfSpec().merge_bound_margin) == expected
 
 
 def test_mirror_about_track_reflects_across_the_uav_line():
@@ -205,14 +206,14 @@ def test_mirror_about_track_reflects_across_the_uav_line():
 
 
 def test_tangential_velocity_components_keep_the_prior_variance():
-    means, sigma, log_weights = tangential_velocity_components(8.0, 15)
+    means, sigma, log_weights = tangential_velocity_components(8.0, 15, 2.0)
     weights = np.exp(log_weights)
     assert weights.sum() == pytest.approx(1.0)
     assert np.sum(weights * means) == pytest.approx(0.0, abs=1e-9)
     # Truncated at +-2 sigma: the mixture keeps most of the prior's variance.
     assert 0.8 * 64.0 < np.sum(weights * means**2) + sigma**2 < 64.0
-    assert np.all(np.isfinite(tangential_velocity_components(8.0, 3)[2]))
-    assert tangential_velocity_components(8.0, 1) == (pytest.approx([0.0]), 8.0, pytest.approx([0.0]))
+    assert np.all(np.isfinite(tangential_velocity_components(8.0, 3, 2.0)[2]))
+    assert tangential_velocity_components(8.0, 1, 2.0) == (pytest.approx([0.0]), 8.0, pytest.approx([0.0]))
 
 
 def test_nees_and_nis_helpers():
@@ -293,7 +294,7 @@ def test_gate_down_weights_a_gross_outlier():
     record = outlier.assimilate(1.0, clean + 40.0, 0.3, uav_position, uav_velocity)
     assert record.gated and record.nis > config.gate_nis
     # The same outlier through a filter without the gate moves the state much further.
-    ungated_config = FilterConfig(**{**config.__dict__, "gate_nis": np.inf})
+    ungated_config = dataclasses.replace(config, gate_nis=np.inf)
     ungated = DopplerEkf(ungated_config, state, covariance, 0.0)
     assert not ungated.assimilate(1.0, clean + 40.0, 0.3, uav_position, uav_velocity).gated
     moved, moved_ungated = (np.linalg.norm(f.state[2:4] - normal.state[2:4]) for f in (outlier, ungated))
@@ -313,12 +314,12 @@ def test_bank_updates_every_hypothesis_as_its_filter_alone_would(tiny_simulation
     compared = 0
     for k, (time_s, rows) in enumerate(epochs[1:8], start=1):
         nlos = k >= 4  # sensed NLOS from the fourth DFS: the NLOS bias state enters, reset at the stretch's start
-        hypotheses = list(bank._trackers["A"].hypotheses)
+        hypotheses = list(bank.hypotheses("A"))
         alone = [copy.deepcopy(h.filter) for h in hypotheses]
         log_likelihoods = [h.log_likelihood for h in hypotheses]
         sensed = np.full(1, int(Propagation.NLOS if nlos else Propagation.LOS))
         bank.step(EpochInput(time_s, rows, sensed, sigma, {}))
-        kept = {id(h) for h in bank._trackers["A"].hypotheses}
+        kept = {id(h) for h in bank.hypotheses("A")}
         for hypothesis, filter_alone, log_likelihood in zip(hypotheses, alone, log_likelihoods, strict=True):
             if k == 4:
                 filter_alone.reset_nlos_bias()

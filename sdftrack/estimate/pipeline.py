@@ -2,17 +2,31 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext
+from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, no_estimate_reason
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
 from sdftrack.measure.sensing import PowerSensor
-from sdftrack.methods import UnknownMethodError, method_of, validate_methods
+from sdftrack.methods import (
+    ARITHMETIC,
+    ARITHMETIC_EKF,
+    EKF,
+    GRAPH,
+    PER_UAV_METHODS,
+    SMOOTHER,
+    WEIGHTED,
+    WEIGHTED_EKF,
+    WINDOWED,
+    UnknownMethodError,
+    method_of,
+    track_name,
+    validate_methods,
+)
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
 
 
@@ -43,19 +57,27 @@ class Stage:
     batch_produces: tuple[str, ...] = ()
 
 
+def _mean(source: str, name: str, los_only: bool) -> Callable[[TrackingContext], Estimator]:
+    """Builder of the mean fusion ``name`` of the per-UAV method ``source``."""
+    return lambda context: MeanFusion(context, source, name, los_only)
+
+
+#: Every stage, in dependency order; each stage is named after the first method it produces.
 STAGES: tuple[Stage, ...] = (
-    Stage("windowed", WindowedSolverBank, (), ("windowed",)),
-    Stage("ekf", _ekf, ("windowed",), ("ekf",)),
-    Stage("arithmetic", lambda c: MeanFusion(c, "windowed", "arithmetic", False), ("windowed",), ("arithmetic",)),
-    Stage("weighted", lambda c: MeanFusion(c, "windowed", "weighted", True), ("windowed",), ("weighted",)),
-    Stage("arithmetic_ekf", lambda c: MeanFusion(c, "ekf", "arithmetic_ekf", False), ("ekf",), ("arithmetic_ekf",)),
-    Stage("weighted_ekf", lambda c: MeanFusion(c, "ekf", "weighted_ekf", True), ("ekf",), ("weighted_ekf",)),
-    Stage("graph", _graph, ("windowed", "ekf", "arithmetic", "weighted"), ("graph", "smoother"), ("smoother",)),
+    Stage(WINDOWED, WindowedSolverBank, (), (WINDOWED,)),
+    Stage(EKF, _ekf, (WINDOWED,), (EKF,)),
+    Stage(ARITHMETIC, _mean(WINDOWED, ARITHMETIC, False), (WINDOWED,), (ARITHMETIC,)),
+    Stage(WEIGHTED, _mean(WINDOWED, WEIGHTED, True), (WINDOWED,), (WEIGHTED,)),
+    Stage(ARITHMETIC_EKF, _mean(EKF, ARITHMETIC_EKF, False), (EKF,), (ARITHMETIC_EKF,)),
+    Stage(WEIGHTED_EKF, _mean(EKF, WEIGHTED_EKF, True), (EKF,), (WEIGHTED_EKF,)),
+    Stage(GRAPH, _graph, (WINDOWED, EKF, ARITHMETIC, WEIGHTED), (GRAPH, SMOOTHER), (SMOOTHER,)),
 )
+#: The stage that produces each method.
+_STAGE_OF_METHOD: dict[str, str] = {method: stage.name for stage in STAGES for method in stage.produces}
 
 
 def _stages_for(methods: Sequence[str]) -> list[Stage]:
-    wanted = {m if m != "smoother" else "graph" for m in methods}
+    wanted = {_STAGE_OF_METHOD[m] for m in methods}
     changed = True
     while changed:
         changed = False
@@ -91,9 +113,14 @@ class Pipeline:
         self._sensor = PowerSensor(context.spec.sensing)
         self._reference_xy: NDArray[np.float64] | None = None
         self._noise = context.spec.noise
+        self._epochs_heard: dict[str, int] = {}  # epochs with a row, per UAV id
+        self._epochs = 0
 
     def step(self, time_s: float, rows: MeasurementSet) -> tuple[dict[str, Estimate], NDArray[np.int64]]:
         """Run one epoch; return the estimates of the requested methods and the sensed state per row."""
+        self._epochs += 1
+        for uav in dict.fromkeys(map(str, rows.uav)):
+            self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
         sensed = self._sense(rows)
         sigma = np.where(
             np.isfinite(rows.doppler_sigma_hz),
@@ -103,7 +130,7 @@ class Pipeline:
         upstream: dict[str, Estimate] = {}
         for _, estimator in self._stages:
             upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream))))
-        windowed = [e.position_m for name, e in upstream.items() if name.startswith("windowed:")]
+        windowed = [e.position_m for name, e in upstream.items() if method_of(name) == WINDOWED]
         if windowed:
             self._reference_xy = np.mean(windowed, axis=0)
         return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
@@ -116,6 +143,28 @@ class Pipeline:
         sensed = self._sensor.update(rows.uav, rows.power_dbm, ranges)
         # A receiver's own signal-based cue, where it reports one, takes precedence over power.
         return np.where(rows.propagation_cue != PROPAGATION_UNKNOWN, rows.propagation_cue, sensed)
+
+    def no_estimate(self, produced: Iterable[str], methods: Sequence[str] | None = None) -> dict[str, str]:
+        """The tracks of ``methods`` (default: the requested ones) not in ``produced``, with the reason.
+
+        A per-UAV method has one track per UAV heard. The reason is the estimator's own
+        (:meth:`~sdftrack.estimate.base.Estimator.no_estimate_reason`), else a generic one.
+        """
+        produced = set(produced)
+        estimators = {method: estimator for stage, estimator in self._stages for method in stage.produces}
+        missing: dict[str, str] = {}
+        for method in self.methods if methods is None else methods:
+            if method in PER_UAV_METHODS:
+                heard = self._epochs_heard
+                tracks = {track_name(method, uav): f"UAV {uav}'s {count}" for uav, count in heard.items()}
+            else:
+                tracks = {method: f"the {self._epochs}"}
+            for track, epochs in tracks.items():
+                if track in produced:
+                    continue
+                reason = no_estimate_reason(estimators[method], track) if method in estimators else None
+                missing[track] = reason or f"no estimate at any of {epochs} epoch(s) with measurements"
+        return missing
 
     def finish(self) -> dict[str, Track]:
         """Tracks that need the whole record (the batch smoother)."""
@@ -139,11 +188,14 @@ class TrackingResult:
         The measurements in the order they were processed (time order).
     sensed_state : ndarray (N,)
         Sensed propagation state per processed measurement row.
+    no_estimate : dict[str, str]
+        Tracks of the requested methods without a single estimate, with the reason.
     """
 
     tracks: dict[str, Track]
     measurements: MeasurementSet
     sensed_state: NDArray[np.int64]
+    no_estimate: dict[str, str] = field(default_factory=dict)
 
 
 def run_methods(measurements: MeasurementSet, context: TrackingContext, methods: str | Sequence[str]) -> TrackingResult:
@@ -161,7 +213,7 @@ def run_methods(measurements: MeasurementSet, context: TrackingContext, methods:
     tracks.update(pipeline.finish())
     processed = MeasurementSet.concatenate(row_parts) if row_parts else measurements
     sensed = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
-    return TrackingResult(tracks, processed, sensed)
+    return TrackingResult(tracks, processed, sensed, pipeline.no_estimate(tracks))
 
 
 class _InputRecorder:
