@@ -688,6 +688,25 @@ def test_several_online_iterations_per_epoch():
     assert not np.array_equal(thrice.state, once.state)
 
 
+def test_a_graph_that_never_starts_says_why():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=30))
+    context = context_of(scenario)
+    strict = context.spec.graph.model_copy(update={"init_max_position_std_m": 1e-3})
+    spec = context.spec.model_copy(update={"graph": strict})
+    fusion, online = run_graph(TrackingContext(context.carrier_hz, context.emitter_altitude_m, 1.0, spec),
+                               epoch_inputs(simulate(scenario, 0)))  # fmt: skip
+    assert len(online) == 0 and fusion.finish() == {}
+    reason = fusion.no_estimate_reason("smoother")
+    assert reason.startswith("the factor graph never initialised: the multi-start fit's position std")
+    assert "init_max_position_std_m (0.001 m)" in reason
+    # Too early to start: the reason says that instead; a started graph gives none.
+    early = GraphFusion(context)
+    early.step(epoch_inputs(simulate(scenario, 0))[0])
+    assert "fewer than init_min_epochs (10)" in early.no_estimate_reason("graph")
+    started, _ = run_graph(context, epoch_inputs(simulate(scenario, 0)))
+    assert started.no_estimate_reason("graph") is None and started.no_estimate_reason("windowed:U1") is None
+
+
 def test_smoother_covers_every_epoch(los_run):
     simulation, _, _, online, smoother = los_run
     assert len(smoother) == len(simulation.truth.time_s)

@@ -130,6 +130,8 @@ class GraphFusion:
         self._online_estimates: dict[int, Estimate] = {}
         #: Times the online smoother was restarted after an ill-posed update [-].
         self.restarts = 0
+        # Why the last attempt to initialise did not (for no_estimate_reason).
+        self._not_started = "no epoch with measurements"
 
     @property
     def online_estimates(self) -> dict[int, Estimate]:
@@ -166,18 +168,29 @@ class GraphFusion:
         candidates = upstream_candidates(epoch.upstream)
         buffered = self._buffer(record.time_s)
         if len(buffered) < self.spec.init_min_epochs:
+            self._not_started = f"fewer than init_min_epochs ({self.spec.init_min_epochs}) epochs within lag_s"
             return False
         region = None
         if not candidates:
             # No upstream fix at all (e.g. every per-UAV solver defeated by a carrier offset): after a
             # while, search blind on a grid round the UAVs.
             if len(self.book.records) < self.spec.init_blind_after_epochs:
+                self._not_started = (
+                    "no upstream estimate, and fewer than init_blind_after_epochs "
+                    f"({self.spec.init_blind_after_epochs}) epochs for a blind search"
+                )
                 return False
             centre = np.mean([r.rows.uav_position_m[:, :2].mean(axis=0) for r in buffered if len(r.rows)], axis=0)
             radius = self.spec.init_search_radius_m
             region = centre + radius * np.array([[-1.0, -1.0], [1.0, 1.0]])
         fit = multi_start_fit(self.context, self.book, candidates, buffered, record.time_s, region)
         if fit is None or fit.position_std_m > self.spec.init_max_position_std_m:
+            self._not_started = (
+                "no usable DFS in the buffered epochs"
+                if fit is None
+                else f"the multi-start fit's position std ({fit.position_std_m:.3g} m) stayed above "
+                f"init_max_position_std_m ({self.spec.init_max_position_std_m:g} m)"
+            )
             return False
         previous = self.init_fit, self.init_record, self.priors
         self.init_fit = fit
@@ -192,9 +205,16 @@ class GraphFusion:
             # An ill-posed first system (iSAM2's IndeterminateLinearSystem): wait for more data.
             self.online = OnlineGraph(self.context, self.book)
             self.init_fit, self.init_record, self.priors = previous
+            self._not_started = "the first system was ill-posed (GTSAM IndeterminateLinearSystem)"
             return False
         self.book.pop_revised()  # the first system already holds the revised rows
         return True
+
+    def no_estimate_reason(self, track: str) -> str | None:
+        """Why ``graph`` or ``smoother`` has no estimate: why the online smoother never initialised."""
+        if track not in ("graph", "smoother") or self.online.initialised or self.init_fit is not None:
+            return None
+        return f"the factor graph never initialised: {self._not_started}"
 
     def finish(self) -> dict[str, Track]:
         """Batch smoothing over the whole record: ``{"smoother": Track}`` (empty if never initialised)."""
