@@ -13,10 +13,12 @@ from sdftrack.doppler import planar_doppler_hz
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph import (
     M_ESTIMATORS,
+    BackdatedBias,
     BatchProblem,
     DopplerRows,
     FactorBook,
     GraphFusion,
+    ManoeuvreSearch,
     MixtureMotion,
     bias_key,
     doppler_error,
@@ -30,10 +32,11 @@ from sdftrack.estimate.graph import (
     offset_key,
     robust_loss_and_weight,
     state_key,
-    velocity_jump_covariance,
 )
+from sdftrack.estimate.graph.errors import INDETERMINATE_MESSAGE, is_indeterminate
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.scenario.schema import EstimationSpec, GraphSpec
 from sdftrack.simulate.run import simulate
@@ -226,7 +229,7 @@ def test_constant_velocity_factor_matches_independent_formula():
     values = gtsam.Values()
     values.insert(state_key(0), previous)
     values.insert(state_key(1), current)
-    factor = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False)
+    factor = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None)
     # Independent CV model: x_k = F x_{k-1} + w, w ~ N(0, Q) with white acceleration of density q.
     transition = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], float)
     q = accel**2
@@ -252,7 +255,7 @@ def test_stationary_motion_ties_position_and_velocity():
     values = gtsam.Values()
     values.insert(state_key(0), np.array([10.0, 20.0, 0.0, 0.0]))
     values.insert(state_key(1), np.array([10.0, 20.0, 0.0, 0.0]))
-    factor = motion_factor(state_key(0), state_key(1), 1.0, 0.5, stationary=True)
+    factor = motion_factor(state_key(0), state_key(1), 1.0, 0.5, stationary_tie_sigma=1e-3)
     assert factor.error(values) == pytest.approx(0.0)
     values.update(state_key(1), np.array([10.1, 20.0, 0.0, 0.0]))
     assert factor.error(values) > 1e3  # 0.1 m is 100 tie sigmas
@@ -272,15 +275,13 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     dt, accel, rate, jump = 1.0, 0.1, 0.005, 0.7
     steady, manoeuvre = manoeuvre_components(dt, accel, rate, jump)
     # The steady component is the plain CV factor's whitening.
-    plain = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False)
+    plain = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None)
     values = gtsam.Values()
     values.insert(state_key(0), np.zeros(4))
     values.insert(state_key(1), np.zeros(4))
     np.testing.assert_allclose(plain.linearize(values).jacobian()[0][:, 4:], steady.current_block, atol=1e-12)
     # The manoeuvre whitening inverts Q + J, and the costs carry log det and the prior probability.
     covariance = np.linalg.inv(manoeuvre.current_block.T @ manoeuvre.current_block)
-    from sdftrack.estimate.graph import constant_velocity_model
-
     _, process = constant_velocity_model(dt, accel)
     np.testing.assert_allclose(covariance, process + velocity_jump_covariance(dt, jump), rtol=1e-9, atol=1e-12)
     probability = -np.expm1(-rate * dt)
@@ -289,7 +290,7 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     )
     assert manoeuvre.cost - steady.cost == pytest.approx(expected, rel=1e-9)
     # Manoeuvre step factor of the online graph = the manoeuvre component.
-    swapped = motion_factor(state_key(0), state_key(1), dt, accel, stationary=False, jump_sigma_mps=jump)
+    swapped = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None, jump_sigma_mps=jump)
     np.testing.assert_allclose(swapped.linearize(values).jacobian()[0][:, 4:], manoeuvre.current_block, atol=1e-12)
 
 
@@ -355,7 +356,7 @@ def test_nlos_stretches_get_one_bias_each_kept_alive_while_open():
     n, los = Propagation.NLOS, Propagation.LOS
     pattern = [(n, los), (n, los), (n, n), (los, n), (n, n)]
     records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate(pattern)]
-    bias_of = [[k for extra in r.additive_keys for k in extra] for r in records]
+    bias_of = [[k for extra in book.assignment(r).additive_keys for k in extra] for r in records]
     # U1: one stretch over epochs 0-2, a new one at 4; U2: one stretch over 2-4.
     assert bias_of[0] == bias_of[1] == [bias_key(0)]
     assert bias_of[2] == [bias_key(0), bias_key(1)]
@@ -364,9 +365,10 @@ def test_nlos_stretches_get_one_bias_each_kept_alive_while_open():
     assert bias_key(1) in records[3].stamp_keys and bias_key(1) in records[4].stamp_keys
     assert bias_key(0) not in records[3].stamp_keys  # closed: free to be marginalised
     # Bias rows keep the sensed NLOS std unless a white std is configured.
-    assert records[0].sigma_hz[0] == pytest.approx(5.0) and records[0].sigma_hz[1] == pytest.approx(0.4)
+    sigma = book.assignment(records[0]).sigma_hz
+    assert sigma[0] == pytest.approx(5.0) and sigma[1] == pytest.approx(0.4)
     white = FactorBook(_context(nlos_white_sigma_hz=3.0, nlos_lookback_s=0.0)).add(_epoch(0.5, pattern[2]))
-    np.testing.assert_allclose(white.sigma_hz, [3.0, 3.0])
+    np.testing.assert_allclose(white.arrival.sigma_hz, [3.0, 3.0])
 
 
 def test_a_new_stretch_looks_back_at_late_sensed_rows():
@@ -374,9 +376,14 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
     n, los = Propagation.NLOS, Propagation.LOS
     records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate([(los, los)] * 4 + [(n, los)])]
     # U1's stretch opens at epoch 4 and also covers its rows of epochs 2 and 3 (2 s back), not 0-1 nor U2.
-    assert [r.additive_keys[0] for r in records] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
-    assert all(r.additive_keys[1] == () for r in records)
-    assert records[2].sigma_hz[0] == pytest.approx(5.0) and records[1].sigma_hz[0] == pytest.approx(0.4)
+    current = [book.assignment(r) for r in records]
+    assert [a.additive_keys[0] for a in current] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
+    assert all(a.additive_keys[1] == () for a in current)
+    assert current[2].sigma_hz[0] == pytest.approx(5.0) and current[1].sigma_hz[0] == pytest.approx(0.4)
+    assert current[2].biased.tolist() == [True, False]
+    # Events, not edits: the earlier records stay as they arrived.
+    assert book.events == [BackdatedBias(3, (0,), bias_key(0), 5.0), BackdatedBias(2, (0,), bias_key(0), 5.0)]
+    assert records[2].arrival.additive_keys == ((), ()) and records[2].arrival.sigma_hz[0] == pytest.approx(0.4)
     assert [r.index for r in book.pop_revised()] == [3, 2]
     assert book.pop_revised() == []
 
@@ -384,7 +391,7 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
 def test_random_walk_bias_opens_linked_blocks():
     book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0))
     records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(7)]
-    keys = [r.additive_keys[0][-1] for r in records]
+    keys = [book.assignment(r).additive_keys[0][-1] for r in records]
     assert keys == [bias_key(0)] * 3 + [bias_key(1)] * 3 + [bias_key(2)]
     assert records[3].bias_previous == {bias_key(1): bias_key(0)}
     assert isinstance(records[3].bias_factors[0], gtsam.BetweenFactorDouble)
@@ -472,7 +479,7 @@ def test_mixture_motion_arrays_are_the_graph_of_max_mixture_factors():
     graph = gtsam.NonlinearFactorGraph()
     for previous, current, dt in zip(keys[:-1], keys[1:], dts, strict=True):
         graph.add(manoeuvre_motion_factor(previous, current, dt, 0.1, 0.005, 0.7))
-    choice, _, _ = mixture._chosen(values)
+    choice, _, _ = mixture.chosen(values)
     assert set(choice.tolist()) == {0, 1}
     assert mixture.error(values) == pytest.approx(graph.error(values), rel=1e-12)
     ours = gtsam.GaussianFactorGraph()
@@ -500,12 +507,58 @@ def test_levenberg_marquardt_agrees_with_gtsam():
     for row in range(len(rows)):
         graph.add(doppler_factor(rows, row, (), doppler_noise_model(0.3, "huber", 1.345)))
     start = _values(truth + np.array([60.0, -40.0, 1.0, -1.0]))
-    ours, iterations = levenberg_marquardt(graph, start, relative_tolerance=1e-10)
+    ours, iterations = levenberg_marquardt(
+        graph, start, max_iterations=50, relative_tolerance=1e-10, initial_damping=1e-5
+    )
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(1e-10)
     theirs = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
     assert iterations > 0
     np.testing.assert_allclose(ours.atVector(state_key(0)), theirs.atVector(state_key(0)), atol=1e-3)
+
+
+def _steady(index: int) -> np.ndarray:
+    """States on a straight 1 m/s track: every step is plain CV."""
+    return np.array([float(index), 0.0, 1.0, 0.0])
+
+
+def _search_through(search, nis_and_seen, first_index=1):
+    """Feed ``(largest scaled NIS, seen)`` epochs at 1 s; the decisions."""
+    decisions = []
+    for index, (nis, seen) in enumerate(nis_and_seen, start=first_index):
+        decision = search.decide(index, float(index), nis, seen, -np.inf, _steady)
+        search.add_step(index, float(index), 1.0, decision.current)
+        decisions.append(decision)
+    return decisions
+
+
+def test_manoeuvre_search_tries_at_an_alarm_and_drops_after_probation():
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    quiet = [(1.0, True)] * 4
+    decisions = _search_through(search, [*quiet, (8.0, True)])
+    # The alarm (8 > 6, below the outlier level 25) tries the step into it at once ...
+    assert decisions[4].current and not decisions[4].swaps
+    assert search.tried_times_s == [5.0] and search.steps[5].manoeuvre and search.alarm_epoch == 5
+    # ... and after its 3 s probation, with the states plain CV, the manoeuvre is dropped.
+    decisions = _search_through(search, quiet, first_index=6)
+    assert [d.swaps for d in decisions] == [[], [], [(5, False)], []]
+    assert not search.steps[5].manoeuvre and search.alarm_epoch is None
+
+
+def test_manoeuvre_search_needs_a_repeat_above_the_outlier_level():
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_through(search, [(1.0, True)] * 3 + [(30.0, True), (30.0, True)])
+    assert not decisions[3].current and not decisions[3].swaps  # one epoch could be one gross outlier
+    assert decisions[4].swaps == [(4, True)] and not decisions[4].current  # the repeat tries the first alarm's step
+    assert search.alarm_epoch == 4
+
+
+def test_manoeuvre_search_tries_a_blind_stretch_as_a_group():
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_through(search, [(1.0, True)] * 2 + [(0.0, False)] * 3 + [(1.0, True)])
+    # Quiet last at epoch 2; epochs 3-5 without a bias-free row; at 6 the steps 2-6 are tried together.
+    assert decisions[-1].current and decisions[-1].swaps == [(2, True), (3, True), (4, True), (5, True)]
+    assert search.pending_group == (2, 3, 4, 5, 6)
 
 
 # --- solvers on a small LOS scenario ------------------------------------------------------
@@ -546,10 +599,10 @@ def test_non_convex_first_system_ends_its_warm_start_at_once():
     inputs = epoch_inputs(simulation)
     step = next(i for i, epoch in enumerate(inputs) if fusion.step(epoch))
     # Solved under Huber, then under Geman-McClure before the first estimate: nothing left to switch.
-    assert not fusion.online._pending_switch
-    assert all(final for _, final in fusion.online._doppler_indices.values())
+    assert not fusion.online.warm_start_epochs
+    assert all(fusion.online.final_loss_epochs.values())
     fusion.step(inputs[step + 1])
-    assert len(fusion.online._pending_switch) == 1  # a new epoch's factors still enter under Huber
+    assert fusion.online.warm_start_epochs == [step + 1]  # a new epoch's factors still enter under Huber
 
 
 def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
@@ -570,9 +623,88 @@ def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
     assert fusion.restarts == 1 and fusion.online is not broken
     # A new smoother started from the buffered epochs at once, and goes on.
     assert "graph" in restarted and all("graph" in fusion.step(epoch) for epoch in inputs[41:])
-    errors = errors_on_grid(Track.from_estimates("graph", list(fusion._online_estimates.values())), simulation.truth)
+    errors = errors_on_grid(Track.from_estimates("graph", list(fusion.online_estimates.values())), simulation.truth)
     assert np.nanmax(errors[simulation.truth.time_s > 30]) < 10.0  # 7.2 m (6.9 m without the restart)
     assert "smoother" in fusion.finish()
+
+
+def test_a_bug_is_not_taken_for_an_ill_posed_update(monkeypatch):
+    """Only GTSAM's IndeterminateLinearSystem restarts the smoother; any other error surfaces."""
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=60))
+    fusion = GraphFusion(context_of(scenario))
+    inputs = epoch_inputs(simulate(scenario, 2))
+    assert [fusion.step(epoch) for epoch in inputs[:30]][-1]
+
+    def buggy(self, record, revised=()):
+        raise RuntimeError("index out of range")
+
+    monkeypatch.setattr(type(fusion.online), "add", buggy)
+    with pytest.raises(RuntimeError, match="index out of range"):
+        fusion.step(inputs[30])
+    assert fusion.restarts == 0
+
+
+def test_gtsams_indeterminate_system_is_recognised():
+    """The message check is made on the error the real binding raises, and only on that one."""
+    key = state_key(0)
+    linear = gtsam.GaussianFactorGraph()
+    linear.add(gtsam.JacobianFactor(key, np.zeros((1, 4)), np.zeros(1), gtsam.noiseModel.Unit.Create(1)))
+    with pytest.raises(RuntimeError) as raised:
+        linear.optimize()
+    assert is_indeterminate(raised.value)
+    assert not is_indeterminate(RuntimeError("Requested variable 'x0' is not in this VectorValues"))
+    assert not is_indeterminate(ValueError(INDETERMINATE_MESSAGE))
+
+
+def test_smoother_says_so_when_its_covariances_are_nan(los_run, monkeypatch):
+    _, _, fusion, _, _ = los_run
+
+    def indeterminate(*args):
+        raise RuntimeError("\nIndeterminate linear system detected while working near variable\n0 (Symbol: x0).")
+
+    monkeypatch.setattr(gtsam, "Marginals", indeterminate)
+    with pytest.warns(RuntimeWarning, match="indeterminate.*NaN"):
+        smoothed = fusion.smooth()
+    assert np.isnan(smoothed.covariance).all() and np.isfinite(smoothed.state).all()
+
+
+def test_several_online_iterations_per_epoch():
+    """``online_iterations > 1`` (it raised an IndexError: the extra updates' results hold no new factors)."""
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=60))
+    simulation = simulate(scenario, 1)
+    context = context_of(scenario)
+    assert context.spec.graph.manoeuvre_rate_per_s > 0  # the stop-and-go bookkeeping reads those indices
+    inputs = epoch_inputs(simulation)
+    _, once = run_graph(context, inputs)
+    spec = context.spec.model_copy(update={"graph": context.spec.graph.model_copy(update={"online_iterations": 3})})
+    _, thrice = run_graph(TrackingContext(context.carrier_hz, context.emitter_altitude_m, 1.0, spec), inputs)
+    assert len(thrice) == len(once)
+    errors = errors_on_grid(thrice, simulation.truth)
+    settled = simulation.truth.time_s >= 30.0
+    # More iterations per epoch converge at least as well as one.
+    assert np.sqrt(np.nanmean(errors[settled] ** 2)) <= 1.1 * np.sqrt(
+        np.nanmean(errors_on_grid(once, simulation.truth)[settled] ** 2)
+    )
+    assert not np.array_equal(thrice.state, once.state)
+
+
+def test_a_graph_that_never_starts_says_why():
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=30))
+    context = context_of(scenario)
+    strict = context.spec.graph.model_copy(update={"init_max_position_std_m": 1e-3})
+    spec = context.spec.model_copy(update={"graph": strict})
+    fusion, online = run_graph(TrackingContext(context.carrier_hz, context.emitter_altitude_m, 1.0, spec),
+                               epoch_inputs(simulate(scenario, 0)))  # fmt: skip
+    assert len(online) == 0 and fusion.finish() == {}
+    reason = fusion.no_estimate_reason("smoother")
+    assert reason.startswith("the factor graph never initialised: the multi-start fit's position std")
+    assert "init_max_position_std_m (0.001 m)" in reason
+    # Too early to start: the reason says that instead; a started graph gives none.
+    early = GraphFusion(context)
+    early.step(epoch_inputs(simulate(scenario, 0))[0])
+    assert "fewer than init_min_epochs (10)" in early.no_estimate_reason("graph")
+    started, _ = run_graph(context, epoch_inputs(simulate(scenario, 0)))
+    assert started.no_estimate_reason("graph") is None and started.no_estimate_reason("windowed:U1") is None
 
 
 def test_smoother_covers_every_epoch(los_run):
