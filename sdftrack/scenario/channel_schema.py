@@ -6,10 +6,12 @@ the regimes of the scenario suite (docs/suite.md) and simulated in :mod:`sdftrac
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from sdftrack.scenario.limits import StrictModel
 
 
-class MultipathSpread(BaseModel):
+class MultipathSpread(StrictModel):
     """NLOS DFS as the power-weighted mean Doppler of paths arriving from around the direct bearing.
 
     Each path k arrives at the UAV from the direct UAV-to-emitter direction turned about the
@@ -20,20 +22,14 @@ class MultipathSpread(BaseModel):
     own: a scenario that wants the spread states it.
     """
 
-    # Same config as `schema.Strict` (not imported from there: schema imports this module).
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
     paths: int = Field(ge=1, le=1000, description="Paths drawn per NLOS DFS interval [-].")
     azimuth_spread_deg: float = Field(
         gt=0, le=180, description="Std of the paths' azimuths of arrival about the direct bearing [deg]."
     )
 
 
-class Outage(BaseModel):
+class Outage(StrictModel):
     """A UAV that reports nothing for a while: a drop-out, or with `from_s` 0 a late joiner."""
-
-    # Same config as `schema.Strict` (not imported from there: schema imports this module).
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     uav: str = Field(min_length=1, description="Id of the UAV (U1..Un for a fleet).")
     from_s: float = Field(0.0, ge=0, description="Start of the silence [s]; 0: the UAV joins late.")

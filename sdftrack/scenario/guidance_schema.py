@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from sdftrack.methods import ARITHMETIC, ARITHMETIC_EKF, GRAPH, WEIGHTED, WEIGHTED_EKF
+from sdftrack.scenario.limits import StrictModel
 
 #: The word that lets the closed loop choose the fused estimate to steer by.
 AUTO_STEERING = "auto"
@@ -23,11 +24,8 @@ STEERING_METHODS: tuple[str, ...] = (AUTO_STEERING, GRAPH, WEIGHTED, WEIGHTED_EK
 SteeringMethod = Literal[STEERING_METHODS]  # built from the registry at import: same values, same pydantic message
 
 
-class GuidanceSpec(BaseModel):
+class GuidanceSpec(StrictModel):
     """Closed-loop guidance: each UAV's heading commanded from the fused estimate and its covariance."""
-
-    # Same config as `schema.Strict` (not imported from there: schema imports this module).
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     enabled: bool = Field(
         False,

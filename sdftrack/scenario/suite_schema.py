@@ -4,14 +4,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from sdftrack.scenario.limits import StrictModel
 
 
-class SuiteSpec(BaseModel):
+class SuiteSpec(StrictModel):
     """Membership of a scenario suite (docs/suite.md): which half the scenario belongs to."""
-
-    # Same config as `schema.Strict` (not imported from there: schema imports this module).
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     split: Literal["tune", "check"] = Field(
         description="`tune`: constants may be chosen on it, its `seed` below 100; `check`: only measured, its `seed` "
