@@ -341,8 +341,22 @@ def track(
         str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin (geodetic logs).")
     ] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Estimates CSV (default: stdout).")] = None,
+    geojson: Annotated[
+        Path | None, typer.Option("--geojson", help="Also write the tracks as a GeoJSON FeatureCollection (WGS84).")
+    ] = None,
+    kml: Annotated[Path | None, typer.Option("--kml", help="Also write the tracks as KML (Google Earth).")] = None,
+    web_map: Annotated[
+        Path | None, typer.Option("--map", metavar="FILE.html", help="Also write an interactive web map.")
+    ] = None,
+    truth: Annotated[
+        Path | None, typer.Option("--truth", help="Emitter truth CSV to draw on the maps (from simulate --truth).")
+    ] = None,
 ) -> None:
-    """Run the trackers on a measurement log and write their estimates."""
+    """Run the trackers on a measurement log and write their estimates.
+
+    --geojson and --kml need WGS84 positions: a geodetic log or --origin.
+    """
+    from sdftrack.report.maps import MapOutputs
     from sdftrack.estimate.pipeline import validate_methods
     from sdftrack.estimate.tracker import Tracker
     from sdftrack.io.estimates import write_estimates
@@ -360,6 +374,14 @@ def track(
     methods = validate_methods(method)
     geo_origin = _parse_origin(origin)
     log = read_measurements(log_path, origin=geo_origin)
+    maps = MapOutputs(geojson=geojson, kml=kml, html=web_map)
+    map_origin = geo_origin or log.origin
+    if maps.needs_origin and map_origin is None:
+        raise OptionError(f"--{maps.needs_origin[0]} needs WGS84 positions: a geodetic log or --origin LAT,LON,ALT")
+    try:
+        maps.check_writable()
+    except ValueError as error:
+        raise OptionError(str(error)) from None
     settings = {"motion": motion, "carrier_offset_sigma_hz": carrier_offset_sigma_hz}
     if accel_sigma is not None:
         settings["accel_sigma"] = accel_sigma
@@ -368,6 +390,12 @@ def track(
     )
     tracker.add(log.measurements)
     write_estimates(output, tracker.finish(), origin=log.origin)
+    if maps.wanted:
+        from sdftrack.report.maps import tracker_map_layers, write_maps
+
+        layers = tracker_map_layers(tracker, tracker.finish(), map_origin, emitter_altitude_m, truth)
+        for path in write_maps(layers, maps, title=f"sdftrack: {log_path.name}"):
+            typer.echo(f"wrote {path}", err=True)
 
 
 def main() -> None:

@@ -80,6 +80,8 @@ class Tracker:
         self._latest_seen_s = -np.inf
         self._estimates: dict[str, list[Estimate]] = {}
         self._finished: dict[str, Track] | None = None
+        self._judged_rows: list[MeasurementSet] = []
+        self._judged_states: list[np.ndarray] = []
         self.late_measurements = 0
 
     def add(self, measurements: Measurement | MeasurementSet | Iterable[Measurement]) -> None:
@@ -106,7 +108,9 @@ class Tracker:
             return
         self._pending = [m for m in self._pending if m.time_s > time_s]
         for epoch_time, rows in MeasurementSet.from_records(ready).epochs():
-            estimates, _ = self._pipeline.step(epoch_time, rows)
+            estimates, sensed = self._pipeline.step(epoch_time, rows)
+            self._judged_rows.append(rows)
+            self._judged_states.append(np.asarray(sensed, dtype=np.int64))
             for name, estimate in estimates.items():
                 self._estimates.setdefault(name, []).append(estimate)
             self._processed_until_s = max(self._processed_until_s, epoch_time)
@@ -139,6 +143,16 @@ class Tracker:
     def method_names(self) -> list[str]:
         """Track names that have produced estimates so far (``windowed:U1``, ``graph``, ...)."""
         return list(self._estimates)
+
+    def judgements(self) -> tuple[MeasurementSet, np.ndarray]:
+        """The measurement rows processed so far (time order) and the LOS/NLOS judgement made for each.
+
+        The judgements are :class:`~sdftrack.types.Propagation` values, -1 for a row
+        without received power.
+        """
+        if not self._judged_rows:
+            return MeasurementSet.from_records([]), np.zeros(0, dtype=np.int64)
+        return MeasurementSet.concatenate(self._judged_rows), np.concatenate(self._judged_states)
 
     def finish(self) -> dict[str, Track]:
         """Process everything, run the whole-record methods (the smoother), return every track."""

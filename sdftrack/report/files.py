@@ -13,6 +13,7 @@ import numpy as np
 
 from sdftrack.evaluate.runner import EvaluationResult
 from sdftrack.report.figures import write_figures
+from sdftrack.report.maps import write_evaluation_web_map
 
 
 def _clean(value):
@@ -66,6 +67,7 @@ def write_evaluation(result: EvaluationResult, folder: Path, figures: bool = Tru
         write_runs_csv(result, staging / "runs.csv")
         if figures:
             write_figures(result, staging)
+            write_evaluation_web_map(result, staging / "map.html")
         folder.mkdir(exist_ok=True)
         written = []
         for item in sorted(staging.iterdir()):
