@@ -356,11 +356,11 @@ def track(
 
     --geojson and --kml need WGS84 positions: a geodetic log or --origin.
     """
-    from sdftrack.report.maps import MapOutputs
     from sdftrack.estimate.pipeline import validate_methods
     from sdftrack.estimate.tracker import Tracker
     from sdftrack.io.estimates import write_estimates
     from sdftrack.io.log import read_measurements
+    from sdftrack.report.maps import MapOutputs
     from sdftrack.scenario.schema import EstimationSpec
 
     if not carrier_hz > 0:

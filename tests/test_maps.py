@@ -74,7 +74,7 @@ def test_no_ellipse_without_a_valid_covariance(covariance):
 
 
 def test_geojson_validates_and_holds_every_layer(tracking):
-    simulation, layers = tracking
+    _, layers = tracking
     text = json.dumps(feature_collection(layers))
     collection = geojson.loads(text)
     assert collection.is_valid, collection.errors()
@@ -99,11 +99,13 @@ def test_geojson_validates_and_holds_every_layer(tracking):
 
 
 def test_geojson_positions_are_the_enu_estimates_in_wgs84(tracking):
-    simulation, layers = tracking
+    _, layers = tracking
     collection = feature_collection(layers)
     graph = layers.tracks["graph"]
     (point,) = [
-        f for f in collection["features"] if f["properties"]["kind"] == "estimate" and f["properties"]["method"] == "graph"
+        f
+        for f in collection["features"]
+        if f["properties"]["kind"] == "estimate" and f["properties"]["method"] == "graph"
     ]
     lon, lat, alt = point["geometry"]["coordinates"]
     assert point["properties"]["time_s"] == graph.time_s[-1]

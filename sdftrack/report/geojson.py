@@ -58,7 +58,11 @@ def feature_collection(layers: MapLayers) -> dict:
             continue
         kind, coordinates = _line(layers.lon_lat_alt(layers.plane_points(xy_m)))
         features.append(
-            _feature(kind, coordinates, {"kind": "track", "method": name, "start_s": float(time_s[0]), "end_s": float(time_s[-1])})
+            _feature(
+                kind,
+                coordinates,
+                {"kind": "track", "method": name, "start_s": float(time_s[0]), "end_s": float(time_s[-1])},
+            )
         )
         last_time_s, last_xy_m, covariance_m2 = last[name]
         std_m = np.sqrt(np.diag(covariance_m2)) if np.all(np.isfinite(np.diag(covariance_m2))) else [None, None]

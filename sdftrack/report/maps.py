@@ -111,7 +111,7 @@ class MapLayers:
         return np.column_stack([xy_m, np.full(len(xy_m), self.emitter_altitude_m)])
 
     def lon_lat_alt(self, enu_m: NDArray[np.float64]) -> NDArray[np.float64]:
-        """ENU points ``(K, 3)`` [m] as WGS84 ``(K, 3)``: longitude [deg] in [-180, 180), latitude [deg], altitude [m]."""
+        """ENU points ``(K, 3)`` [m] as WGS84 ``(K, 3)``: longitude [deg] in [-180, 180), latitude [deg], alt [m]."""
         if self.origin is None:
             raise ValueError("a WGS84 map needs an ENU origin")
         latitude, longitude, altitude = geodetic_from_enu(enu_m, self.origin)
