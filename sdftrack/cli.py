@@ -300,8 +300,24 @@ def simulate(
     geodetic: Annotated[bool, typer.Option("--geodetic", help="Write WGS84 lat/lon/alt instead of ENU.")] = False,
     origin: Annotated[str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin.")] = None,
     run: Annotated[int, typer.Option("--run", help="Monte Carlo run index to simulate.")] = 0,
+    sigmf: Annotated[
+        Path | None,
+        typer.Option("--sigmf", metavar="DIR", help="Also write each UAV's SigMF recording and MAVLink tlog here."),
+    ] = None,
+    sigmf_rate_hz: Annotated[
+        float, typer.Option("--sigmf-rate-hz", help="Sample rate of the SigMF recordings [Hz].")
+    ] = 250e3,
+    sigmf_offset_hz: Annotated[
+        float, typer.Option("--sigmf-offset-hz", help="Carrier minus the recordings' centre frequency [Hz].")
+    ] = 25e3,
 ) -> None:
-    """Simulate a scenario and write its measurements in the log format `track` reads."""
+    """Simulate a scenario and write its measurements in the log format `track` reads.
+
+    With --sigmf (signal-mode scenarios) the run is also written as an SDR and an
+    autopilot would give it, for `sdftrack dfs`: DIR/<uav>.sigmf-meta, .sigmf-data
+    and .tlog; scenario time 0 is 2026-01-01T00:00:00Z and --origin (default
+    52.23,21.01,100) places the flight.
+    """
     from sdftrack.io.log import write_measurements, write_truth
     from sdftrack.scenario.load import load_scenario
     from sdftrack.simulate.run import simulate as run_simulation
@@ -313,12 +329,117 @@ def simulate(
         raise OptionError("--origin is only used with --geodetic")
     if run < 0:
         raise OptionError(f"--run: must be >= 0, got {run}")
-    simulation = run_simulation(load_scenario(scenario_path), run)
+    scenario = load_scenario(scenario_path)
+    if sigmf is not None:
+        from sdftrack.simulate.sigmf_writer import RecordingSpec, write_sigmf_simulation
+
+        if not sigmf.is_dir():
+            raise OptionError(f"--sigmf: folder {str(sigmf)!r} does not exist")
+        spec = RecordingSpec(sample_rate_hz=sigmf_rate_hz, centre_offset_hz=sigmf_offset_hz)
+        if geo_origin is not None:
+            spec = RecordingSpec(sample_rate_hz=sigmf_rate_hz, centre_offset_hz=sigmf_offset_hz, origin=geo_origin)
+        try:
+            simulation, written = write_sigmf_simulation(scenario, sigmf, run, spec)
+        except ValueError as error:
+            raise OptionError(f"--sigmf: {error}") from None
+        typer.echo(f"wrote {len(written)} files to {sigmf}", err=True)
+    else:
+        simulation = run_simulation(scenario, run)
     write_measurements(output, simulation.measurements, origin=geo_origin)
     if truth is not None:
         t = simulation.truth
         write_truth(truth, t.time_s, t.emitter_position_m, t.emitter_velocity_mps, origin=geo_origin)
     typer.echo(f"wrote {len(simulation.measurements)} measurements to {output}", err=True)
+
+
+@app.command()
+@reports_bad_input
+def dfs(
+    uav: Annotated[
+        list[str],
+        typer.Option(
+            "--uav", metavar="ID,REC.sigmf-meta,FLIGHT.tlog", help="A UAV: id, SigMF recording, flight log (repeat)."
+        ),
+    ],
+    carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="DFS measurement log to write (CSV).")],
+    interval_s: Annotated[float, typer.Option("--interval-s", help="DFS interval [s].")] = 1.0,
+    rate_hz: Annotated[
+        float | None, typer.Option("--rate-hz", help="Estimator sample rate after decimation [Hz] (default 1000).")
+    ] = None,
+    receiver: Annotated[
+        Path | None,
+        typer.Option("--receiver", metavar="SCENARIO.yaml", help="Take the receiver settings (measurement.signal)."),
+    ] = None,
+    origin: Annotated[
+        str | None, typer.Option("--origin", help="LAT,LON,ALT: write ENU about it (default: geodetic).")
+    ] = None,
+    time_zero: Annotated[
+        str | None, typer.Option("--time-zero", help="UTC of time_s = 0, ISO 8601 (default: earliest recording).")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Measure DFS from SigMF recordings and flight logs (one of each per UAV); write a DFS log for `track`."""
+    from sdftrack.measure.recording import UavRecording, extract_dfs
+
+    settings = _receiver_settings(receiver, rate_hz)
+    geo_origin = _parse_origin(origin)
+    zero = _parse_utc("--time-zero", time_zero)
+    if not carrier_hz > 0:
+        raise OptionError(f"--carrier-hz: must be > 0, got {carrier_hz}")
+    if not interval_s > 0:
+        raise OptionError(f"--interval-s: must be > 0, got {interval_s}")
+    if not output.parent.is_dir():
+        raise OptionError(f"-o: folder {str(output.parent)!r} does not exist")
+    uavs = []
+    for text in uav:
+        parts = [part.strip() for part in text.split(",")]
+        if len(parts) != 3 or not all(parts):
+            raise OptionError(f"--uav: expected ID,REC.sigmf-meta,FLIGHT.tlog, got {text!r}")
+        uavs.append(UavRecording(parts[0], Path(parts[1]), Path(parts[2])))
+    with _RunProgress(quiet, label="intervals") as bar:
+        try:
+            result = extract_dfs(uavs, carrier_hz, settings, interval_s, geo_origin, zero, progress=bar.update)
+        except ValueError as error:
+            raise OptionError(str(error)) from None
+    from sdftrack.io.log import write_measurements
+
+    write_measurements(output, result.measurements, origin=None if geo_origin else result.origin)
+    clocks = ", ".join(f"{name}: {clock}" for name, clock in result.clocks.items())
+    typer.echo(
+        f"wrote {len(result.measurements)} measurements to {output}; time 0 s is "
+        f"{result.time_zero_utc.isoformat()}; flight-log clocks: {clocks}",
+        err=True,
+    )
+
+
+def _receiver_settings(scenario_path: Path | None, rate_hz: float | None):
+    from sdftrack.scenario.signal_schema import SignalSpec
+
+    spec = SignalSpec()
+    if scenario_path is not None:
+        from sdftrack.scenario.load import load_scenario
+
+        spec = load_scenario(scenario_path).measurement.signal
+    if rate_hz is not None:
+        if not rate_hz > 0:
+            raise OptionError(f"--rate-hz: must be > 0, got {rate_hz}")
+        spec = spec.model_copy(update={"sample_rate_hz": rate_hz})
+    return spec
+
+
+def _parse_utc(option: str, text: str | None):
+    if text is None:
+        return None
+    import datetime as dt
+
+    try:
+        value = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise OptionError(f"{option}: expected an ISO 8601 UTC time, e.g. 2026-01-01T00:00:00Z, got {text!r}") from None
+    if value.tzinfo is None:
+        raise OptionError(f"{option}: give the time zone (Z for UTC), got {text!r}")
+    return value.astimezone(dt.UTC)
 
 
 @app.command()

@@ -129,7 +129,7 @@ def measurement_source(scenario: Scenario):
     return ErrorModelSource(scenario.measurement, scenario.carrier_hz)
 
 
-def simulate(scenario: Scenario, run: int = 0, geometry: Geometry | None = None) -> Simulation:
+def simulate(scenario: Scenario, run: int = 0, geometry: Geometry | None = None, source=None) -> Simulation:
     """Simulate Monte Carlo run ``run`` of a scenario.
 
     Parameters
@@ -139,13 +139,16 @@ def simulate(scenario: Scenario, run: int = 0, geometry: Geometry | None = None)
         Run index; its random streams are spawned from ``scenario.seed``.
     geometry : Geometry, optional
         Precomputed trajectories of this scenario (saves time over many runs).
+    source : measurement source, optional
+        Stands in for the scenario's own (same ``measure(kinematics, rng)`` contract), e.g. one that
+        also writes the signal-mode samples as recordings.
     """
     geometry = geometry or Geometry(scenario)
     rng_offset, rng_navigation, *uav_rngs = np.random.default_rng(run_seed(scenario, run)).spawn(2 + len(geometry.uavs))
     time_s = geometry.time_s
     emitter_position, emitter_velocity = geometry.emitter.state_at(time_s)
     offset = carrier_offset_hz(scenario, time_s, rng_offset)
-    source = measurement_source(scenario)
+    source = source or measurement_source(scenario)
     navigation = scenario.measurement.navigation
     parts, true_doppler, true_state = [], [], []
     uav_position, uav_velocity, propagation = {}, {}, {}
