@@ -154,7 +154,13 @@ def read_recording(meta_path: str | os.PathLike[str]) -> SigmfRecording:
     try:
         sigmf_validate.validate(metadata, sigmf_schema.get_schema())
     except jsonschema.ValidationError as error:
-        raise _field_error(path, _schema_field(error), f"fails SigMF validation: {error.message}") from None
+        field = _schema_field(error)
+        detail = error.message
+        if error.validator == "pattern":  # the schema's regular expression says little to a person
+            detail = f"{error.instance!r} does not have the form SigMF requires"
+            if field.endswith("core:datetime"):
+                detail += " (ISO 8601 UTC, e.g. 2026-01-01T00:00:00Z)"
+        raise _field_error(path, field, f"fails SigMF validation: {detail}") from None
     global_info = metadata["global"]
     datatype = global_info["core:datatype"]
     if datatype not in SUPPORTED_DATATYPES:

@@ -10,9 +10,10 @@ sample ``j`` is at the time of input sample ``j M``. Chunks overlap by the filte
 half-length, so processing in chunks gives the same output as one pass.
 
 The noise power of an output sample is estimated from the input: the median over
-frequency of a Welch periodogram (boxcar segments, no overlap, so each bin is a
-mean of independent exponentials whose median is known exactly) gives the noise
-density, which the filter's energy ``sum(h^2)`` carries to the output.
+frequency of a Welch periodogram gives the noise density, which the filter's
+energy ``sum(h^2)`` carries to the output. The segments do not overlap, so each
+bin is a mean of independent exponentials whose median is known exactly; they
+are Hann-windowed, so that a strong tone does not leak over the band.
 """
 
 from __future__ import annotations
@@ -125,7 +126,7 @@ def noise_power_per_sample(samples: NDArray[np.complex64], segment: int = 1024) 
     if segments < 1:
         raise ValueError("too few samples for a noise estimate")
     _, density = signal.welch(
-        samples[: segments * segment], fs=1.0, window="boxcar", nperseg=segment, noverlap=0,
+        samples[: segments * segment], fs=1.0, window="hann", nperseg=segment, noverlap=0,
         return_onesided=False, detrend=False, scaling="density",
     )  # fmt: skip
     median_over_mean = stats.gamma.median(segments) / segments
