@@ -231,22 +231,29 @@ def read_recording(meta_path: str | os.PathLike[str]) -> SigmfRecording:
     )
 
 
-def open_samples(recording: SigmfRecording) -> np.memmap:
-    """The data file memory-mapped read-only, shape ``(sample_count, 2)`` of the component dtype."""
-    component, count, _, _ = SUPPORTED_DATATYPES[recording.datatype]
-    return np.memmap(recording.data_path, dtype=component, mode="r", shape=(recording.sample_count, count))
+def read_samples(recording: SigmfRecording, start: int, stop: int) -> NDArray[np.complex64]:
+    """Samples ``start:stop`` (zeros outside the file) as complex64, scaled to full scale 1.
 
-
-def read_samples(recording: SigmfRecording, mapped: np.memmap, start: int, stop: int) -> NDArray[np.complex64]:
-    """Samples ``start:stop`` (clipped to the file; zeros outside it) as complex64, scaled to full scale 1."""
-    _, _, scale, offset = SUPPORTED_DATATYPES[recording.datatype]
+    The block is memory-mapped for the read and unmapped after it, so the process's
+    resident memory holds one block, not every page of the file read so far.
+    """
+    component, count, scale, offset = SUPPORTED_DATATYPES[recording.datatype]
     out = np.zeros(stop - start, np.complex64)
     lo, hi = max(start, 0), min(stop, recording.sample_count)
-    if hi > lo:
-        block = np.asarray(mapped[lo:hi], dtype=np.float32)
-        if offset:
-            block = block - np.float32(offset)
-        if scale != 1.0:
-            block = block * np.float32(scale)
-        out[lo - start : hi - start] = block[:, 0] + 1j * block[:, 1]
+    if hi <= lo:
+        return out
+    sample_bytes = np.dtype(component).itemsize * count
+    mapped = np.memmap(recording.data_path, dtype=component, mode="r", offset=lo * sample_bytes, shape=(hi - lo, count))
+    try:
+        if recording.datatype == "cf32_le":
+            out[lo - start : hi - start] = mapped.view("<c8")[:, 0]
+        else:
+            block = np.asarray(mapped, dtype=np.float32)
+            if offset:
+                block = block - np.float32(offset)
+            if scale != 1.0:
+                block = block * np.float32(scale)
+            out[lo - start : hi - start] = block[:, 0] + 1j * block[:, 1]
+    finally:
+        mapped._mmap.close()
     return out

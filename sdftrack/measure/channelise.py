@@ -4,8 +4,8 @@ The channel of carrier ``f0`` in a capture tuned to ``fc`` sits at ``f0 - fc`` i
 the recording's baseband. :class:`Channeliser` multiplies by
 ``exp(-j 2 pi (f0 - fc) n / fs)`` (``n`` the sample index in the file, so chunks
 join without a phase step) and filters with a Kaiser-window FIR (scipy's
-``firwin``) decimating by the integer ``M = fs / fs_out`` with
-``scipy.signal.upfirdn`` (polyphase). The filter is centred (zero delay): output
+``firwin``) decimating by the integer ``M = fs / fs_out``, in polyphase form
+(computed as one matrix product per chunk). The filter is centred (zero delay): output
 sample ``j`` is at the time of input sample ``j M``. Chunks overlap by the filter's
 half-length, so processing in chunks gives the same output as one pass.
 
@@ -74,6 +74,10 @@ class Channeliser:
             taps = signal.firwin(2 * self.half_length + 1, 1.0 / self.factor, window=("kaiser", kaiser_beta))
             self.taps = (taps / taps.sum()).astype(np.float32)  # unit gain at the channel centre
         self._q = self.half_length // self.factor
+        # Filter phases for the matrix form of the decimation (see process): the taps reversed,
+        # preceded by M - 1 zeros so that output j's window starts on a row, column r = phase r.
+        padded = np.concatenate([np.zeros(self.factor - 1, np.float32), self.taps])[::-1]
+        self._phases = padded.reshape(-1, self.factor).T.astype(np.complex64)
         self._oscillator_cache: NDArray[np.complex64] | None = None
 
     @property
@@ -88,8 +92,10 @@ class Channeliser:
     def _oscillator(self, length: int) -> NDArray[np.complex64]:
         cache = self._oscillator_cache
         if cache is None or len(cache) < length:
-            n = np.arange(length, dtype=np.float64)
-            cache = np.exp(-2j * np.pi * (self.shift_hz / self.input_rate_hz) * n).astype(np.complex64)
+            cycles = (self.shift_hz / self.input_rate_hz) * np.arange(length, dtype=np.float64)
+            angle = -2 * np.pi * (cycles - np.floor(cycles))
+            cache = np.empty(length, np.complex64)
+            cache.real, cache.imag = np.cos(angle), np.sin(angle)
             self._oscillator_cache = cache
         return cache[:length]
 
@@ -111,8 +117,14 @@ class Channeliser:
         mixed = samples * (self._oscillator(len(samples)) * phase0)
         if self.factor == 1:
             return mixed[:count]
-        filtered = signal.upfirdn(self.taps, mixed, up=1, down=self.factor)
-        return filtered[2 * self._q : 2 * self._q + count].astype(np.complex64, copy=False)
+        # Polyphase FIR as one matrix product: rows of M input samples times the K filter phases,
+        # then output i sums the diagonal Z[i + r, r] (BLAS does the multiply-adds).
+        rows = mixed[: (count + 2 * self._q) * self.factor].reshape(-1, self.factor)
+        phases = rows @ self._phases
+        out = np.zeros(count, np.complex64)
+        for r in range(self._phases.shape[1]):
+            out += phases[r : r + count, r]
+        return out
 
 
 def noise_power_per_sample(samples: NDArray[np.complex64], segment: int = 1024) -> float:

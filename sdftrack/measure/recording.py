@@ -29,7 +29,7 @@ import numpy as np
 from sdftrack.io.errors import InputError
 from sdftrack.io.flightlog import FlightTrack, read_flight_log
 from sdftrack.io.geodetic import Origin, enu_from_geodetic
-from sdftrack.io.sigmf import SigmfRecording, open_samples, read_recording, read_samples
+from sdftrack.io.sigmf import SigmfRecording, read_recording, read_samples
 from sdftrack.measure.channelise import Channeliser, decimation_factor, noise_power_per_sample
 from sdftrack.measure.receiver import receive
 from sdftrack.scenario.signal_schema import SignalSpec
@@ -40,7 +40,7 @@ __all__ = ["DfsExtraction", "UavRecording", "extract_dfs", "plan_uav"]
 #: Input samples channelised at once (32 MB of complex64).
 BLOCK_SAMPLES = 1 << 22
 #: Input samples per block used for the noise-density estimate.
-NOISE_ESTIMATE_SAMPLES = 1 << 16
+NOISE_ESTIMATE_SAMPLES = 1 << 14
 
 
 @dataclass(frozen=True)
@@ -209,7 +209,6 @@ def extract_dfs(
     done = 0
     parts = []
     for plan in plans:
-        mapped = open_samples(plan.recording)
         factor = plan.channeliser.factor
         block = max(1, block_samples // (per_interval * factor))
         for k0 in range(0, plan.interval_count, block):
@@ -217,7 +216,7 @@ def extract_dfs(
             j0 = plan.first_output + k0 * per_interval
             j1 = plan.first_output + k1 * per_interval
             lo, hi = plan.channeliser.input_span(j0, j1)
-            samples = read_samples(plan.recording, mapped, lo, hi)
+            samples = read_samples(plan.recording, lo, hi)
             outputs = plan.channeliser.process(samples, j0)
             inside = samples[max(0, -lo) : max(0, -lo) + NOISE_ESTIMATE_SAMPLES]
             noise_dbm = 10 * np.log10(noise_power_per_sample(inside) * plan.channeliser.noise_gain)
@@ -239,6 +238,5 @@ def extract_dfs(
             done += k1 - k0
             if progress is not None:
                 progress(done, total)
-        del mapped
     measurements = MeasurementSet.concatenate(parts).sorted_by_time() if parts else MeasurementSet.from_records([])
     return DfsExtraction(measurements, tuple(origin), zero, {p.uav: p.flight.clock for p in plans})
