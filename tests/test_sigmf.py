@@ -223,8 +223,8 @@ def test_data_file_shorter_than_the_metadata(copy_of, tmp_path):
         handle.truncate(data.stat().st_size // 2)
     stderr = run_bad(copy_of, tmp_path)
     assert (
-        f"{copy_of / 'U3.sigmf-meta'}, column annotations[2]: refers to sample 1599999, but U3.sigmf-data holds only 800000"
-        in stderr
+        f"{copy_of / 'U3.sigmf-meta'}, column annotations[2]: refers to sample 1599999, "
+        "but U3.sigmf-data holds only 800000" in stderr
     )
     with data.open("r+b") as handle:
         handle.truncate(data.stat().st_size - 3)
