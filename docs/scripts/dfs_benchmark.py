@@ -60,13 +60,17 @@ def main() -> None:
     args = parser.parse_args()
     meta, tlog = write_inputs(args.folder, args.seconds, args.rate_hz)
     before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    start = time.perf_counter()
-    result = extract_dfs([UavRecording("U1", meta, tlog)], CARRIER_HZ)
-    elapsed = time.perf_counter() - start
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"{len(result.measurements)} intervals of {args.seconds:g} s at {args.rate_hz:g} S/s in {elapsed:.2f} s: "
-          f"{args.seconds / elapsed:.1f}x real time; peak RSS {peak_mb:.0f} MB (before dfs {before_mb:.0f} MB); "
-          f"median DFS {np.median(result.measurements.doppler_hz):.2f} Hz")  # fmt: skip
+    # First call cold (imports, metadata validation, the file read from disk), then again warm.
+    for label in ("cold", "warm"):
+        start = time.perf_counter()
+        process_start = time.process_time()
+        result = extract_dfs([UavRecording("U1", meta, tlog)], CARRIER_HZ)
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - process_start
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"{label}: {len(result.measurements)} intervals of {args.seconds:g} s at {args.rate_hz:g} S/s in "
+              f"{elapsed:.2f} s wall ({args.seconds / elapsed:.1f}x real time), {cpu:.2f} s CPU "
+              f"({args.seconds / cpu:.1f}x); peak RSS {peak_mb:.0f} MB (before dfs {before_mb:.0f} MB); "
+              f"median DFS {np.median(result.measurements.doppler_hz):.2f} Hz")  # fmt: skip
 
 
 if __name__ == "__main__":

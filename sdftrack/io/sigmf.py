@@ -238,10 +238,12 @@ def read_samples(recording: SigmfRecording, start: int, stop: int) -> NDArray[np
     resident memory holds one block, not every page of the file read so far.
     """
     component, count, scale, offset = SUPPORTED_DATATYPES[recording.datatype]
-    out = np.zeros(stop - start, np.complex64)
     lo, hi = max(start, 0), min(stop, recording.sample_count)
     if hi <= lo:
-        return out
+        return np.zeros(stop - start, np.complex64)
+    out = np.empty(stop - start, np.complex64)
+    out[: lo - start] = 0
+    out[hi - start :] = 0
     sample_bytes = np.dtype(component).itemsize * count
     mapped = np.memmap(recording.data_path, dtype=component, mode="r", offset=lo * sample_bytes, shape=(hi - lo, count))
     try:

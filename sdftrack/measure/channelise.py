@@ -1,13 +1,14 @@
 """Channelising a wideband recording: shift the emitter's channel to 0 Hz, low-pass, decimate (polyphase).
 
 The channel of carrier ``f0`` in a capture tuned to ``fc`` sits at ``f0 - fc`` in
-the recording's baseband. :class:`Channeliser` multiplies by
+the recording's baseband. :class:`Channeliser` shifts it by
 ``exp(-j 2 pi (f0 - fc) n / fs)`` (``n`` the sample index in the file, so chunks
 join without a phase step) and filters with a Kaiser-window FIR (scipy's
-``firwin``) decimating by the integer ``M = fs / fs_out``, in polyphase form
-(computed as one matrix product per chunk). The filter is centred (zero delay): output
-sample ``j`` is at the time of input sample ``j M``. Chunks overlap by the filter's
-half-length, so processing in chunks gives the same output as one pass.
+``firwin``), decimating by the integer ``M = fs / fs_out`` in polyphase form: one
+matrix product per chunk, the shift folded into the filter phases. The filter is
+centred (zero delay): output sample ``j`` is at the time of input sample ``j M``.
+Chunks overlap by the filter's half-length, so processing in chunks gives the same
+output as one pass.
 
 The noise power of an output sample is estimated from the input: the median over
 frequency of a Welch periodogram gives the noise density, which the filter's
@@ -76,9 +77,11 @@ class Channeliser:
         self._q = self.half_length // self.factor
         # Filter phases for the matrix form of the decimation (see process): the taps reversed,
         # preceded by M - 1 zeros so that output j's window starts on a row, column r = phase r.
-        padded = np.concatenate([np.zeros(self.factor - 1, np.float32), self.taps])[::-1]
-        self._phases = padded.reshape(-1, self.factor).T.astype(np.complex64)
-        self._oscillator_cache: NDArray[np.complex64] | None = None
+        # The shift's phase within a row, exp(-j 2 pi shift s / fs) at column s, is folded in,
+        # so the full-rate samples are never multiplied by an oscillator.
+        padded = np.concatenate([np.zeros(self.factor - 1), self.taps.astype(float)])[::-1]
+        within_row = np.exp(-2j * np.pi * (self.shift_hz / self.input_rate_hz) * np.arange(self.factor))
+        self._phases = (padded.reshape(-1, self.factor).T * within_row[:, None]).astype(np.complex64)
 
     @property
     def noise_gain(self) -> float:
@@ -88,16 +91,6 @@ class Channeliser:
     def input_span(self, first_output: int, stop_output: int) -> tuple[int, int]:
         """Input samples ``[start, stop)`` that outputs ``first_output:stop_output`` need."""
         return first_output * self.factor - self.half_length, stop_output * self.factor + self.half_length
-
-    def _oscillator(self, length: int) -> NDArray[np.complex64]:
-        cache = self._oscillator_cache
-        if cache is None or len(cache) < length:
-            cycles = (self.shift_hz / self.input_rate_hz) * np.arange(length, dtype=np.float64)
-            angle = -2 * np.pi * (cycles - np.floor(cycles))
-            cache = np.empty(length, np.complex64)
-            cache.real, cache.imag = np.cos(angle), np.sin(angle)
-            self._oscillator_cache = cache
-        return cache[:length]
 
     def process(self, samples: NDArray[np.complex64], first_output: int) -> NDArray[np.complex64]:
         """Outputs ``first_output, first_output + 1, ...`` from the input block :meth:`input_span` gave.
@@ -111,20 +104,24 @@ class Channeliser:
         """
         start = first_output * self.factor - self.half_length
         count = (len(samples) - 2 * self.half_length) // self.factor
-        # The phase at the block's first sample, in float64 so that long recordings keep it exact.
-        cycles = (self.shift_hz / self.input_rate_hz) * start
-        phase0 = np.complex64(np.exp(-2j * np.pi * (cycles - np.floor(cycles))))
-        mixed = samples * (self._oscillator(len(samples)) * phase0)
         if self.factor == 1:
-            return mixed[:count]
-        # Polyphase FIR as one matrix product: rows of M input samples times the K filter phases,
-        # then output i sums the diagonal Z[i + r, r] (BLAS does the multiply-adds).
-        rows = mixed[: (count + 2 * self._q) * self.factor].reshape(-1, self.factor)
+            return (samples[:count] * self._row_phases(start, count)).astype(np.complex64, copy=False)
+        # Polyphase FIR as one matrix product: rows of M input samples times the K filter phases
+        # (BLAS does the multiply-adds), each row turned by the shift's phase at its first sample,
+        # then output i sums the diagonal Z[i + r, r].
+        rows = samples[: (count + 2 * self._q) * self.factor].reshape(-1, self.factor)
         phases = rows @ self._phases
+        phases *= self._row_phases(start, len(rows))[:, None]
         out = np.zeros(count, np.complex64)
         for r in range(self._phases.shape[1]):
             out += phases[r : r + count, r]
         return out
+
+    def _row_phases(self, start: int, rows: int) -> NDArray[np.complex64]:
+        """``exp(-j 2 pi shift n / fs)`` at each row's first sample ``n = start + i M`` (float64: exact)."""
+        n = start + self.factor * np.arange(rows, dtype=np.float64)
+        cycles = (self.shift_hz / self.input_rate_hz) * n
+        return np.exp(-2j * np.pi * (cycles - np.floor(cycles))).astype(np.complex64)
 
 
 def noise_power_per_sample(samples: NDArray[np.complex64], segment: int = 1024) -> float:
