@@ -401,7 +401,8 @@ def dfs(
         str | None, typer.Option("--origin", help="LAT,LON,ALT: write ENU about it (default: geodetic).")
     ] = None,
     time_zero: Annotated[
-        str | None, typer.Option("--time-zero", help="UTC of time_s = 0, ISO 8601 (default: earliest recording).")
+        str | None,
+        typer.Option("--time-zero", help="UTC of time_s = 0, ISO 8601 (default: earliest recording, whole s)."),
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:

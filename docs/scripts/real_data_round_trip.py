@@ -12,6 +12,7 @@ Prints each method's RMS position error [m] over the run, both ways.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -48,7 +49,8 @@ def main() -> None:
     )  # fmt: skip
     spec = RecordingSpec(sample_rate_hz=args.rate_hz, centre_offset_hz=args.rate_hz / 4)
     first, last = (int(v) for v in args.runs.split("-"))
-    totals = {("memory", m): [] for m in METHODS} | {("recordings", m): [] for m in METHODS}
+    kinds = ("memory", "memory, no cue", "recordings")
+    totals = {(kind, m): [] for kind in kinds for m in METHODS}
     for run in range(first, last + 1):
         with tempfile.TemporaryDirectory() as folder:
             simulation, _ = write_sigmf_simulation(scenario, folder, run, spec)
@@ -59,18 +61,25 @@ def main() -> None:
             log = Path(folder) / "dfs.csv"
             write_measurements(log, extraction.measurements, origin=spec.origin)
             from_csv = read_measurements(log, origin=spec.origin).measurements
-        memory = run_methods(simulation.measurements, context, METHODS).tracks
-        recordings = run_methods(from_csv, context, METHODS).tracks
+        # The CSV has no propagation-cue column: the in-memory rows without their cue, for comparison.
+        measurements = simulation.measurements
+        no_cue = dataclasses.replace(measurements, propagation_cue=np.full(len(measurements), -1, dtype=np.int64))
+        tracks = {
+            "memory": run_methods(measurements, context, METHODS).tracks,
+            "memory, no cue": run_methods(no_cue, context, METHODS).tracks,
+            "recordings": run_methods(from_csv, context, METHODS).tracks,
+        }
         line = [f"run {run}:"]
         for method in METHODS:
-            a, b = rms_error_m(memory[method], simulation.truth), rms_error_m(recordings[method], simulation.truth)
-            totals["memory", method].append(a)
-            totals["recordings", method].append(b)
-            line.append(f"{method} memory {a:.2f} m, recordings {b:.2f} m;")
+            for kind in kinds:
+                totals[kind, method].append(rms_error_m(tracks[kind][method], simulation.truth))
+            line.append(f"{method} " + ", ".join(f"{kind} {totals[kind, method][-1]:.2f} m" for kind in kinds) + ";")
         print(" ".join(line), flush=True)
     for method in METHODS:
-        a, b = np.mean(totals["memory", method]), np.mean(totals["recordings", method])
-        print(f"mean over runs, {method}: memory {a:.2f} m, recordings {b:.2f} m, ratio {b / a:.3f}")
+        means = {kind: np.mean(totals[kind, method]) for kind in kinds}
+        print(f"mean over runs, {method}: " + ", ".join(f"{kind} {value:.2f} m" for kind, value in means.items())
+              + f"; recordings / memory {means['recordings'] / means['memory']:.3f}, recordings / memory without "
+              f"cue {means['recordings'] / means['memory, no cue']:.3f}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -161,7 +161,8 @@ def extract_dfs(
     origin : tuple, optional
         ENU origin (lat [deg], lon [deg], alt [m]); default the first UAV's first fix.
     time_zero_utc : datetime, optional
-        UTC of ``time_s = 0`` and of the interval grid; default the earliest recording start.
+        UTC of ``time_s = 0`` and of the interval grid; default the earliest recording start, down to a
+        whole second.
     progress : callable (done, total), optional
         Called after each block of intervals.
     block_samples : int
@@ -184,7 +185,11 @@ def extract_dfs(
     if len(set(ids)) != len(ids) or not ids:
         raise ValueError(f"UAV ids must be given and distinct, got {ids}")
     checked = [plan_uav(u, carrier_hz, interval_s, output_rate, time_zero_utc) for u in uavs]
-    zero = time_zero_utc or min(r.start_utc for r, _, _ in checked)
+    if time_zero_utc is None:
+        # The earliest recording start, down to a whole UTC second: intervals on whole seconds.
+        earliest = min(r.start_utc for r, _, _ in checked)
+        time_zero_utc = earliest.replace(microsecond=0)
+    zero = time_zero_utc
     zero_s = _posix(zero)
 
     plans = []
