@@ -1,7 +1,7 @@
-"""UAV flight logs: position and velocity against UTC, read with pymavlink.
+"""UAV flight logs: position and velocity against UTC, read with pymavlink (.tlog) or pyulog (.ulg).
 
-Supported: MAVLink telemetry logs (``.tlog``: each message prefixed by the ground
-station's 8-byte microsecond UTC timestamp).
+MAVLink telemetry logs (``.tlog``: each message prefixed by the ground station's
+8-byte microsecond UTC timestamp):
 
 - Position and velocity: ``GLOBAL_POSITION_INT`` (lat/lon in 1e-7 deg, ``alt`` in mm
   above mean sea level, ``vx, vy, vz`` in cm/s north-east-down), converted to
@@ -11,6 +11,15 @@ station's 8-byte microsecond UTC timestamp).
   ``SYSTEM_TIME`` messages (``time_unix_usec`` against ``time_boot_ms``, the median
   offset over the log) when the log has any with a set UTC time; else each
   message's tlog timestamp (the ground station's clock when it arrived) is used.
+
+PX4 ULog (``.ulg``):
+
+- Position: ``vehicle_global_position`` (``lat``, ``lon`` [deg], ``alt`` [m MSL]);
+  velocity: ``vehicle_local_position`` (``vx, vy, vz`` [m/s] north-east-down),
+  interpolated to the global position's times.
+- Clock: the log's boot-time ``timestamp`` [us] is mapped to UTC with the GPS time,
+  ``time_utc_usec`` of ``sensor_gps`` (``vehicle_gps_position`` in older logs), the
+  median offset over the fixes that have it.
 
 Problems raise :class:`~sdftrack.io.errors.InputError` naming the file and the
 message (in ``column``).
@@ -95,7 +104,10 @@ def read_flight_log(path: str | os.PathLike[str]) -> FlightTrack:
         raise InputError("cannot read the file: no such file", path=os.fspath(path))
     if path.suffix.lower() == ".tlog":
         return _read_tlog(path)
-    raise InputError(f"unsupported flight log {path.suffix!r}: expected a MAVLink .tlog", path=os.fspath(path))
+    if path.suffix.lower() == ".ulg":
+        return _read_ulog(path)
+    raise InputError(f"unsupported flight log {path.suffix!r}: expected a MAVLink .tlog or a PX4 .ulg",
+                     path=os.fspath(path))  # fmt: skip
 
 
 def _read_tlog(path: Path) -> FlightTrack:
@@ -143,4 +155,49 @@ def _read_tlog(path: Path) -> FlightTrack:
         # NED cm/s -> ENU m/s
         velocity_enu_mps=np.column_stack([table[:, 6], table[:, 5], -table[:, 7]]) * 1e-2,
         clock=clock,
+    )
+
+
+def _read_ulog(path: Path) -> FlightTrack:
+    from pyulog import ULog
+
+    names = ["vehicle_global_position", "vehicle_local_position", "sensor_gps", "vehicle_gps_position"]
+    try:
+        log = ULog(os.fspath(path), names)
+    except (OSError, ValueError, IndexError, TypeError) as exc:  # pyulog's errors on a file that is not ULog
+        raise InputError(f"not readable as ULog: {exc}", path=os.fspath(path)) from None
+    topics = {}
+    for dataset in log.data_list:
+        if dataset.multi_id == 0:
+            topics[dataset.name] = dataset.data
+    shown = os.fspath(path)
+    position = topics.get("vehicle_global_position")
+    if position is None or not len(position["timestamp"]):
+        raise InputError("no position messages: the log has no vehicle_global_position", path=shown,
+                         column="vehicle_global_position")  # fmt: skip
+    local = topics.get("vehicle_local_position")
+    if local is None or not len(local["timestamp"]):
+        raise InputError("no velocity messages: the log has no vehicle_local_position", path=shown,
+                         column="vehicle_local_position")  # fmt: skip
+    gps_name = "sensor_gps" if "sensor_gps" in topics else "vehicle_gps_position"
+    gps = topics.get(gps_name)
+    if gps is None or "time_utc_usec" not in gps or not np.any(gps["time_utc_usec"] > 0):
+        raise InputError("no GPS time: the log has no sensor_gps.time_utc_usec", path=shown,
+                         column="sensor_gps.time_utc_usec")  # fmt: skip
+    with_time = gps["time_utc_usec"] > 0
+    offset_s = float(np.median(gps["time_utc_usec"][with_time].astype(float) - gps["timestamp"][with_time])) * 1e-6
+    boot_s = position["timestamp"].astype(float) * 1e-6
+    time_s, first = np.unique(boot_s + offset_s, return_index=True)
+    if len(time_s) < 2:
+        raise InputError("only one position fix: cannot interpolate", path=shown, column="vehicle_global_position")
+    local_s = local["timestamp"].astype(float) * 1e-6
+    north, east, down = (np.interp(boot_s[first], local_s, local[k].astype(float)) for k in ("vx", "vy", "vz"))
+    return FlightTrack(
+        path=path,
+        time_utc_s=time_s,
+        lat_deg=position["lat"][first].astype(float),
+        lon_deg=position["lon"][first].astype(float),
+        alt_m=position["alt"][first].astype(float),
+        velocity_enu_mps=np.column_stack([east, north, -down]),
+        clock=f"GPS time ({gps_name}.time_utc_usec)",
     )
