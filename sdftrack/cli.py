@@ -384,7 +384,9 @@ def dfs(
     uav: Annotated[
         list[str],
         typer.Option(
-            "--uav", metavar="ID,REC.sigmf-meta,FLIGHT.tlog", help="A UAV: id, SigMF recording, flight log (repeat)."
+            "--uav",
+            metavar="ID,REC.sigmf-meta,FLIGHT.tlog",
+            help="A UAV: id, SigMF recording, flight log .tlog/.ulg (repeat).",
         ),
     ],
     carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],
