@@ -163,7 +163,7 @@ def test_user_text_is_escaped_in_the_web_map(tracking):
     assert evil not in html_text
 
 
-def test_evaluation_map_layers_come_from_run_zero(small_scenario):
+def test_evaluation_map_layers_come_from_run_zero(small_scenario, tmp_path):
     from sdftrack.evaluate.runner import evaluate
 
     result = evaluate(small_scenario, ["weighted"], runs=1)
@@ -172,6 +172,11 @@ def test_evaluation_map_layers_come_from_run_zero(small_scenario):
     assert set(layers.tracks) == set(tracking.tracks)
     np.testing.assert_array_equal(layers.truth_position_m, simulation.truth.emitter_position_m)
     assert layers.origin is None and len(layers.judgement) == len(layers.measurements)
+    from sdftrack.report.files import write_evaluation
+
+    written = {p.name for p in write_evaluation(result, tmp_path / "out")}
+    assert {"map.png", "map.html"} <= written
+    assert "window.sdftrackMap" in (tmp_path / "out" / "map.html").read_text()
 
 
 # --- the CLI --------------------------------------------------------------------------------
