@@ -94,7 +94,6 @@ def plan_uav(
     carrier_hz: float,
     interval_s: float,
     output_rate_hz: float,
-    time_zero_utc: dt.datetime | None,
 ) -> tuple[SigmfRecording, FlightTrack, Channeliser]:
     """Read and check one UAV's inputs (everything :func:`extract_dfs` checks before any work).
 
@@ -184,7 +183,7 @@ def extract_dfs(
     ids = [u.uav for u in uavs]
     if len(set(ids)) != len(ids) or not ids:
         raise ValueError(f"UAV ids must be given and distinct, got {ids}")
-    checked = [plan_uav(u, carrier_hz, interval_s, output_rate, time_zero_utc) for u in uavs]
+    checked = [plan_uav(u, carrier_hz, interval_s, output_rate) for u in uavs]
     if time_zero_utc is None:
         # The earliest recording start, down to a whole UTC second: intervals on whole seconds.
         earliest = min(r.start_utc for r, _, _ in checked)

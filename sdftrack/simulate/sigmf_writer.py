@@ -33,9 +33,8 @@ from scipy import signal
 from sdftrack.io.atomic import atomic_open, atomic_write_text
 from sdftrack.io.geodetic import Origin, geodetic_from_enu
 from sdftrack.scenario.schema import Scenario
-from sdftrack.simulate.measurement import SourceOutput, UavKinematics
 from sdftrack.simulate.run import Simulation, simulate
-from sdftrack.simulate.signal import BLOCK_SAMPLES, receive, samples_per_interval, simulate_samples
+from sdftrack.simulate.signal import SignalSource, samples_per_interval
 from sdftrack.types import Propagation
 
 __all__ = ["DEFAULT_START_UTC", "RecordingSpec", "write_flight_tlog", "write_sigmf_simulation"]
@@ -70,35 +69,6 @@ class RecordingSpec:
     origin: Origin = (52.23, 21.01, 100.0)
 
 
-class _RecordingSource:
-    """The signal source of the in-memory simulation that also keeps each UAV's samples for writing."""
-
-    def __init__(self, scenario: Scenario) -> None:
-        self._spec = scenario.measurement
-        self._carrier_hz = scenario.carrier_hz
-        self.streams: list[tuple[NDArray[np.complex128], float, UavKinematics]] = []
-
-    def measure(self, kinematics: UavKinematics, rng: np.random.Generator) -> SourceOutput:
-        # The same blocks and random streams as sdftrack.simulate.signal.SignalSource.measure.
-        spec = self._spec
-        n_intervals = len(kinematics.time_s)
-        block = max(1, BLOCK_SAMPLES // samples_per_interval(spec))
-        parts, samples = [], []
-        noise_dbm = 0.0
-        for start, block_rng in zip(range(0, n_intervals, block), rng.spawn(-(-n_intervals // block)), strict=True):
-            channel = simulate_samples(kinematics, spec, self._carrier_hz, block_rng, slice(start, start + block))
-            parts.append(receive(channel.samples, spec.signal, channel.noise_power_dbm))
-            samples.append(channel.samples)
-            noise_dbm = channel.noise_power_dbm
-        self.streams.append((np.concatenate(samples).ravel(), noise_dbm, kinematics))
-        return SourceOutput(
-            doppler_hz=np.concatenate([p.doppler_hz for p in parts]),
-            power_dbm=np.concatenate([p.power_dbm for p in parts]),
-            doppler_sigma_hz=np.concatenate([p.doppler_sigma_hz for p in parts]),
-            propagation_cue=np.concatenate([p.propagation_cue for p in parts]).astype(np.int64),
-        )
-
-
 def _iso(time: dt.datetime) -> str:
     return time.astimezone(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
@@ -129,7 +99,6 @@ def _write_recording(
     noise_variance = 10 ** (noise_dbm / 10) * factor  # white noise of the channel's density over the whole band
     chunk_inputs = max(1, _WRITE_CHUNK // factor)
     data_path = meta_path.with_name(meta_path.name[: -len(".sigmf-meta")] + ".sigmf-data")
-    total = len(stream) * factor
     with atomic_open(data_path, "wb") as data:
         for a in range(0, len(stream), chunk_inputs):
             b = min(a + chunk_inputs, len(stream))
@@ -181,7 +150,6 @@ def _write_recording(
     from sigmf import validate as sigmf_validate
 
     sigmf_validate.validate(metadata, sigmf_schema.get_schema())
-    assert total == sum(a["core:sample_count"] for a in annotations)
     atomic_write_text(meta_path, json.dumps(metadata, indent=2) + "\n")
 
 
@@ -251,7 +219,8 @@ def write_sigmf_simulation(
     if scenario.measurement.model != "signal":
         raise ValueError("--sigmf needs a signal-mode scenario (measurement.model: signal)")
     folder = Path(folder)
-    source = _RecordingSource(scenario)
+    # The in-memory run's own source, keeping the samples its DFS came from.
+    source = SignalSource(scenario.measurement, scenario.carrier_hz, keep_samples=True)
     simulation = simulate(scenario, run, source=source)
     stream_rate = scenario.measurement.signal.sample_rate_hz
     interval_samples = samples_per_interval(scenario.measurement)
@@ -260,7 +229,7 @@ def write_sigmf_simulation(
     rng = np.random.default_rng(np.random.SeedSequence([scenario.seed, run, 0x51F]))
     written = []
     measurements = simulation.measurements
-    for uav, (stream, noise_dbm, kinematics) in zip(simulation.truth.uav_position_m, source.streams, strict=True):
+    for uav, (stream, noise_dbm, kinematics) in zip(simulation.truth.uav_position_m, source.kept, strict=True):
         first_sample_s = kinematics.time_s[0] - interval_s / 2 + 0.5 / stream_rate
         meta = folder / f"{uav}.sigmf-meta"
         _write_recording(

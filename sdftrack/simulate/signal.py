@@ -405,20 +405,34 @@ class SignalSource:
     """DFS, power and propagation cue estimated from simulated samples (measurement model ``signal``).
 
     Same contract as :class:`sdftrack.simulate.measurement.ErrorModelSource`.
+
+    Parameters
+    ----------
+    keep_samples : bool
+        Also keep each measured UAV's samples, in :attr:`kept` as
+        ``(samples (K*N,), noise power per sample [dBm], kinematics)`` in the order
+        measured (for writing them as recordings).
     """
 
-    def __init__(self, spec: MeasurementSpec, carrier_hz: float) -> None:
+    def __init__(self, spec: MeasurementSpec, carrier_hz: float, keep_samples: bool = False) -> None:
         self._spec = spec
         self._carrier_hz = carrier_hz
+        self._keep_samples = keep_samples
+        self.kept: list[tuple[NDArray[np.complex128], float, UavKinematics]] = []
 
     def measure(self, kinematics: UavKinematics, rng: np.random.Generator) -> SourceOutput:
         spec = self._spec
         n_intervals = len(kinematics.time_s)
         block = max(1, BLOCK_SAMPLES // samples_per_interval(spec))
-        parts = []
+        parts, samples = [], []
         for start, block_rng in zip(range(0, n_intervals, block), rng.spawn(-(-n_intervals // block)), strict=True):
             channel = simulate_samples(kinematics, spec, self._carrier_hz, block_rng, slice(start, start + block))
             parts.append(receive(channel.samples, spec.signal, channel.noise_power_dbm))
+            if self._keep_samples:
+                samples.append(channel.samples.ravel())
+                noise_dbm = channel.noise_power_dbm
+        if samples:
+            self.kept.append((np.concatenate(samples), noise_dbm, kinematics))
         if not parts:
             empty = np.empty(0)
             return SourceOutput(empty, empty, empty, np.empty(0, np.int64))
