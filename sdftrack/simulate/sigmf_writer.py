@@ -12,7 +12,8 @@ For each UAV:
   (``core:label`` LOS/OLOS/NLOS) carry the true propagation state of each stretch.
 - ``<uav>.tlog``: ``GLOBAL_POSITION_INT`` at every DFS interval centre (the position
   and velocity the UAV reports, navigation errors included) and ``SYSTEM_TIME`` once
-  a second, written with pymavlink. (pyulog has no ULog writer: no ``.ulg``.)
+  a second, written with pymavlink. (pyulog only writes back a log it has read,
+  ``ULog.write_ulog``; it cannot build one: no ``.ulg`` is written.)
 
 Scenario time 0 is ``start_utc``.
 """
