@@ -237,7 +237,7 @@ def test_enu_log_with_origin_gives_geojson(logs, tmp_path):
     [
         (("--geojson", "t.geojson"), "--geojson needs WGS84 positions"),
         (("--kml", "t.kml"), "--kml needs WGS84 positions"),
-        (("--map", "missing/t.html"), "--map: folder"),
+        (("--map", "missing/t.html"), "missing/t.html: the folder"),
     ],
 )
 def test_track_map_options_checked_before_work(logs, tmp_path, options, message):

@@ -179,18 +179,6 @@ class MapOutputs:
         """Which wanted outputs are WGS84 only (the web map can be drawn in local metres)."""
         return [name for name in ("geojson", "kml") if getattr(self, name) is not None]
 
-    def check_writable(self) -> None:
-        """Raise ValueError naming the first output whose folder does not exist or is not writable."""
-        for name in ("geojson", "kml", "html"):
-            path = getattr(self, name)
-            if path is None:
-                continue
-            folder = Path(path).parent
-            if not folder.is_dir():
-                raise ValueError(f"--{'map' if name == 'html' else name}: folder {os.fspath(folder)!r} does not exist")
-            if not os.access(folder, os.W_OK):
-                raise ValueError(f"--{'map' if name == 'html' else name}: folder {os.fspath(folder)!r} is not writable")
-
 
 def write_maps(layers: MapLayers, outputs: MapOutputs, title: str = "sdftrack") -> list[Path]:
     """Write the wanted maps; all are rendered before any is written, each written atomically.

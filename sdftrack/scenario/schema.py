@@ -8,20 +8,35 @@ north (0 = north, 90 = east).
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
 from sdftrack.scenario.city_schema import CitySpec
 from sdftrack.scenario.guidance_schema import GuidanceSpec
+from sdftrack.scenario.limits import (
+    MAX_ACCEL_SIGMA,
+    MAX_ALTITUDE_M,
+    MAX_CARRIER_HZ,
+    MAX_EPOCHS,
+    MAX_RUNS,
+    MAX_SAMPLES_PER_INTERVAL,
+    StrictModel,
+)
 from sdftrack.scenario.signal_schema import SignalSpec
 
 XY = Annotated[tuple[float, float], Field(description="(x, y) [m]")]
 PropagationName = Literal["LOS", "OLOS", "NLOS"]
 
 
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+class Strict(StrictModel):
+    """A section of the scenario: unknown fields, inf/NaN and out-of-limit values are refused (limits.py)."""
+
+
+def epoch_count(duration_s: float, interval_s: float) -> int:
+    """Number of whole DFS integration intervals in a flight [-] (the tolerance absorbs float rounding)."""
+    return math.floor(duration_s / interval_s + 1e-9)
 
 
 # --- emitter -------------------------------------------------------------------
@@ -38,6 +53,16 @@ class Route(Strict):
     pauses: list[Pause] = Field(default_factory=list, description="Stops at waypoints (traffic lights, parking).")
     loop: bool = Field(False, description="Drive the route again from the first waypoint when it ends.")
 
+    @model_validator(mode="after")
+    def _pauses_on_route(self) -> Route:
+        for i, pause in enumerate(self.pauses):
+            if pause.at_waypoint >= len(self.waypoints_m):
+                raise ValueError(
+                    f"pauses[{i}].at_waypoint is {pause.at_waypoint}, but the route's waypoints are numbered "
+                    f"0 to {len(self.waypoints_m) - 1}"
+                )
+        return self
+
 
 class CarrierOffset(Strict):
     offset_hz: float = Field(0.0, description="Transmitter carrier offset from the nominal carrier at t = 0 [Hz].")
@@ -48,7 +73,12 @@ class CarrierOffset(Strict):
 
 
 class Emitter(Strict):
-    altitude_m: float = Field(1.5, description="Antenna height of the emitter above the ground plane z = 0 [m].")
+    altitude_m: float = Field(
+        1.5,
+        ge=-MAX_ALTITUDE_M,
+        le=MAX_ALTITUDE_M,
+        description="Antenna height of the emitter above the ground plane z = 0 [m].",
+    )
     position_m: XY | None = Field(
         None, description="Position of a stationary emitter [m]; give this, `route`, or a `city.route`."
     )
@@ -80,7 +110,7 @@ class ScheduleEntry(Strict):
 class UAV(Strict):
     id: str = Field(min_length=1, description="Receiver id, as written in logs and method names.")
     start_m: XY = Field(description="Launch point (x, y) [m].")
-    altitude_m: float = Field(gt=0, description="Flight altitude above the ground plane [m].")
+    altitude_m: float = Field(gt=0, le=MAX_ALTITUDE_M, description="Flight altitude above the ground plane [m].")
     speed_mps: float = Field(gt=0, description="Ground speed [m/s].")
     legs: list[Leg] | None = Field(
         None, description="Path as headings flown for durations; give this or `waypoints_m`."
@@ -97,6 +127,12 @@ class UAV(Strict):
             raise ValueError("give exactly one of `legs` or `waypoints_m`")
         if self.waypoints_m is not None and len(self.waypoints_m) < 1:
             raise ValueError("`waypoints_m` needs at least one point")
+        for i, (before, after) in enumerate(zip(self.schedule or [], (self.schedule or [])[1:], strict=False)):
+            if after.until_s <= before.until_s:
+                raise ValueError(
+                    f"schedule[{i + 1}].until_s is {after.until_s!r}, not after schedule[{i}].until_s "
+                    f"({before.until_s!r}): the entries must be in time order"
+                )
         return self
 
 
@@ -110,7 +146,7 @@ class UAVFleet(Strict):
 
     count: int = Field(ge=1, le=64, description="Number of UAVs [-]; ids are U1..Un.")
     start_m: XY = Field(description="Common launch point (x, y) [m].")
-    altitude_m: float = Field(gt=0, description="Flight altitude [m].")
+    altitude_m: float = Field(gt=0, le=MAX_ALTITUDE_M, description="Flight altitude [m].")
     speed_mps: float = Field(gt=0, description="Ground speed [m/s].")
     first_heading_deg: float = Field(description="Initial heading of U1 [deg clockwise from north].")
     sector_deg: float = Field(90.0, ge=0, le=360, description="Initial headings spread evenly over this sector [deg].")
@@ -177,6 +213,15 @@ class MeasurementSpec(Strict):
     power: PowerModel = Field(default_factory=PowerModel, description="Received-power model.")
     navigation: NavigationError = Field(default_factory=NavigationError, description="UAV navigation errors.")
     signal: SignalSpec = Field(default_factory=SignalSpec, description="Signal-level simulation (model `signal`).")
+
+    @model_validator(mode="after")
+    def _samples_fit(self) -> MeasurementSpec:
+        if self.model == "signal" and self.signal.sample_rate_hz * self.interval_s > MAX_SAMPLES_PER_INTERVAL:
+            raise ValueError(
+                f"signal.sample_rate_hz x interval_s is {self.signal.sample_rate_hz * self.interval_s:g} samples "
+                f"per interval; at most {MAX_SAMPLES_PER_INTERVAL:g}"
+            )
+        return self
 
 
 # --- estimation ------------------------------------------------------------------
@@ -339,6 +384,12 @@ class GraphSpec(Strict):
         description="Non-convex losses (cauchy, geman_mcclure, dcs, tukey): a DFS factor enters with Huber and "
         "switches to the chosen loss this long after it entered (the first system: once solved under Huber) [s].",
     )
+    warm_start_huber_threshold: float = Field(
+        1.345,
+        gt=0,
+        description="Huber threshold of that warm start (online entry, and the batch smoother's first pass) "
+        "[sigmas]; 1.345, Huber's 95 %-efficiency constant, as `robust_threshold`'s default.",
+    )
     # Stop-and-go motion.
     manoeuvre_rate_per_s: float = Field(
         0.005,
@@ -355,6 +406,46 @@ class GraphSpec(Strict):
         description="Online: a step is tried as a manoeuvre when the normalised innovation squared of a row "
         "without an NLOS bias, divided by its UAV's recent level, exceeds this (above 25 only if the next "
         "epoch alarms too) [-].",
+    )
+    manoeuvre_outlier_nis: float = Field(
+        25.0,
+        gt=0,
+        description="Above this scaled NIS the alarm may be one gross outlier: a manoeuvre is then tried only when "
+        "the next epoch alarms too [-]. Chosen on paper.yaml runs 0-9 against 100 (online RMSE/PCRLB 1.456, "
+        "outlier growth +16.2 % against +19.4 %; docs/graph.md, how the online rule was arrived at).",
+    )
+    manoeuvre_probation_s: float = Field(
+        3.0,
+        ge=0,
+        description="A tried manoeuvre step keeps the manoeuvre component at least this long before the estimate "
+        "decides to keep or drop it (the data after it must speak first) [s]. Part of the rule chosen on "
+        "paper.yaml runs 0-9 (docs/graph.md, same table).",
+    )
+    manoeuvre_blind_epochs: int = Field(
+        3,
+        ge=1,
+        description="At the first bias-free DFS after this many epochs without any, the steps of that blind stretch "
+        "are tried as a manoeuvre group [-]. Set with that group, which took paper.yaml runs 0-9 from 1.490 to "
+        "1.455 online RMSE/PCRLB (docs/graph.md's table; the 3 itself was not swept there).",
+    )
+    manoeuvre_search_steps: int = Field(
+        15,
+        ge=1,
+        description="A blind-stretch group reaches at most this many steps back [-]; longer than paper.yaml's "
+        "10 s with no LOS UAV (300-310 s), set with the stop-and-go model and not tuned.",
+    )
+    nis_level_s: float = Field(
+        10.0,
+        gt=0,
+        description="Time constant of each UAV's running NIS level, by which its NIS is divided for the manoeuvre "
+        "alarm [s]. Chosen with the per-UAV scaling on paper.yaml runs 0-9 (docs/graph.md).",
+    )
+    nis_clip: float = Field(
+        9.0,
+        gt=0,
+        description="A row's normalised innovation squared counts at most this much in the variance factor and in "
+        "its UAV's NIS level (gross outliers are the robust loss's business) [-]; 9, a 3-sigma innovation, "
+        "since the first graph and not tuned.",
     )
     # NLOS biases.
     nlos_bias: bool = Field(True, description="One bias variable per UAV per sensed NLOS stretch.")
@@ -382,6 +473,12 @@ class GraphSpec(Strict):
         description="A new NLOS stretch's bias also covers the UAV's LOS-sensed DFSs of this long before it "
         "(sensing reacts late) [s].",
     )
+    nlos_stretch_gap_intervals: float = Field(
+        5.0,
+        gt=0,
+        description="A UAV silent for more than this many DFS intervals starts a new NLOS stretch (a new bias) "
+        "when heard again [-]; since the first graph, not tuned.",
+    )
     # Online solver.
     lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
     marginalise_every_s: float = Field(
@@ -408,6 +505,38 @@ class GraphSpec(Strict):
         description="Scale the reported online covariance by the variance factor (>= 1) of the LOS rows' "
         "normalised innovations over the last `lag_s`.",
     )
+    init_max_iterations: int = Field(
+        10,
+        ge=1,
+        description="Most iSAM2 updates that iterate the first online system towards convergence [-]; since the "
+        "first graph, not tuned.",
+    )
+    init_step_tolerance_m: float = Field(
+        0.1,
+        gt=0,
+        description="Those updates stop once the newest state's position moves less than this [m]; since the first "
+        "graph, not tuned.",
+    )
+    stationary_tie_sigma: float = Field(
+        1e-3,
+        gt=0,
+        description="Stationary emitter: std of the motion factor tying consecutive positions [m] and velocities "
+        "[m/s], and of the initial speed prior [m/s]; 1 mm, tight against any DFS, since the first graph.",
+    )
+    # Batch smoother.
+    batch_max_iterations: int = Field(
+        50, ge=1, description="Most accepted Levenberg-Marquardt steps of the batch smoother, per loss [-]."
+    )
+    batch_relative_tolerance: float = Field(
+        1e-3,
+        gt=0,
+        description="The batch smoother stops when an accepted step lowers its error by less than this fraction "
+        "[-]: robust losses converge linearly (IRLS), and 0.1 % was as accurate on paper.yaml as 1e-5 at a "
+        "third of the time (docs/graph.md, batch smoother).",
+    )
+    batch_initial_damping: float = Field(
+        1e-5, gt=0, description="Starting Levenberg-Marquardt lambda of the batch smoother [-]; not tuned."
+    )
     # Initialisation.
     init_min_epochs: int = Field(
         10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
@@ -420,6 +549,25 @@ class GraphSpec(Strict):
     init_grid_points: int = Field(
         144, ge=0, description="Grid starts added to the upstream estimates in the multi-start fit [-]."
     )
+    init_grid_margin_m: float = Field(
+        1000.0,
+        ge=0,
+        description="The start grid's half-width is the candidates' largest offset from their median plus this "
+        "margin [m], clipped to [`init_grid_min_half_width_m`, `init_grid_max_half_width_m`]; since the first "
+        "graph, not tuned.",
+    )
+    init_grid_min_half_width_m: float = Field(1500.0, gt=0, description="Least half-width of the start grid [m].")
+    init_grid_max_half_width_m: float = Field(
+        8000.0, gt=0, description="Largest half-width of the start grid (upstream fixes may be km off) [m]."
+    )
+    init_fit_iterations: int = Field(
+        12, ge=1, description="Levenberg-Marquardt iterations of the multi-start straight-track fit [-]; not tuned."
+    )
+    init_fit_huber_threshold: float = Field(
+        2.0,
+        gt=0,
+        description="Huber threshold of that fit [sigmas]; 2, as the windowed solver's refinement, not tuned.",
+    )
     init_blind_after_epochs: int = Field(
         30,
         ge=1,
@@ -429,18 +577,42 @@ class GraphSpec(Strict):
     init_search_radius_m: float = Field(
         5000.0, gt=0, description="Half-width of that blind search square round the UAVs' centre [m]."
     )
+    init_blind_grid_factor: int = Field(
+        4,
+        ge=1,
+        description="A blind search uses this many times `init_grid_points` starts over its wider square, keeping "
+        "their spacing near a few hundred metres [-]; set with the blind search, not tuned.",
+    )
+    init_blind_prior_fraction: float = Field(
+        0.5,
+        gt=0,
+        description="After a blind search the initial position prior's std is at least this fraction of "
+        "`init_search_radius_m` [-]; set with the blind search, not tuned.",
+    )
     init_position_std_floor_m: float = Field(
         200.0, gt=0, description="Smallest position std of the initial prior from the upstream estimates [m]."
     )
 
+    @model_validator(mode="after")
+    def _grid_bounds(self) -> GraphSpec:
+        if self.init_grid_min_half_width_m > self.init_grid_max_half_width_m:
+            raise ValueError("init_grid_min_half_width_m must not exceed init_grid_max_half_width_m")
+        return self
+
 
 class EstimationSpec(Strict):
     emitter_altitude_m: float | None = Field(
-        None, description="Emitter height the trackers assume [m]; default: the emitter's true altitude."
+        None,
+        ge=-MAX_ALTITUDE_M,
+        le=MAX_ALTITUDE_M,
+        description="Emitter height the trackers assume [m]; default: the emitter's true altitude.",
     )
     motion: Literal["cv", "stationary"] = Field("cv", description="Emitter motion model the trackers assume.")
     accel_sigma: float = Field(
-        0.5, gt=0, description="sqrt of the CV model's white-acceleration spectral density q [m/s^1.5]."
+        0.5,
+        gt=0,
+        le=MAX_ACCEL_SIGMA,
+        description="sqrt of the CV model's white-acceleration spectral density q [m/s^1.5].",
     )
     carrier_offset_sigma_hz: float = Field(
         0.0, ge=0, description="Prior std of an unknown carrier offset [Hz]; 0: carrier known exactly."
@@ -459,9 +631,12 @@ class EstimationSpec(Strict):
 class Scenario(Strict):
     name: str = Field("scenario", description="Name used in reports.")
     seed: int = Field(0, ge=0, description="Seed of the first Monte Carlo run; runs use seeds spawned from it.")
-    runs: int = Field(1, ge=1, description="Number of Monte Carlo runs [-].")
-    carrier_hz: float = Field(gt=0, description="Nominal carrier frequency f0 [Hz].")
-    duration_s: float = Field(gt=0, description="Length of the simulated flight [s].")
+    runs: int = Field(1, ge=1, le=MAX_RUNS, description="Number of Monte Carlo runs [-].")
+    carrier_hz: float = Field(gt=0, le=MAX_CARRIER_HZ, description="Nominal carrier frequency f0 [Hz].")
+    duration_s: float = Field(
+        gt=0,
+        description="Length of the simulated flight [s]; it must hold at least one `measurement.interval_s`.",
+    )
     emitter: Emitter = Field(description="The emitter and its motion.")
     uavs: Annotated[
         Annotated[list[UAV], Tag("List")] | Annotated[UAVFleet, Tag("Fleet")],
@@ -479,6 +654,17 @@ class Scenario(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
+        epochs = epoch_count(self.duration_s, self.measurement.interval_s)
+        if epochs < 1:
+            raise ValueError(
+                f"duration_s ({self.duration_s!r} s) is shorter than one measurement.interval_s "
+                f"({self.measurement.interval_s!r} s): the flight would have no DFS epoch"
+            )
+        if epochs > MAX_EPOCHS:
+            raise ValueError(
+                f"duration_s / measurement.interval_s is {epochs} epochs; at most {MAX_EPOCHS} "
+                "(a longer interval or a shorter flight)"
+            )
         if isinstance(self.uavs, list):
             if not self.uavs:
                 raise ValueError("`uavs` needs at least one UAV")
