@@ -402,8 +402,24 @@ def simulate(
     geodetic: Annotated[bool, typer.Option("--geodetic", help="Write WGS84 lat/lon/alt instead of ENU.")] = False,
     origin: Annotated[str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin.")] = None,
     run: Annotated[int, typer.Option("--run", help="Monte Carlo run index to simulate.")] = 0,
+    sigmf: Annotated[
+        Path | None,
+        typer.Option("--sigmf", metavar="DIR", help="Also write each UAV's SigMF recording and MAVLink tlog here."),
+    ] = None,
+    sigmf_rate_hz: Annotated[
+        float, typer.Option("--sigmf-rate-hz", help="Sample rate of the SigMF recordings [Hz].")
+    ] = 250e3,
+    sigmf_offset_hz: Annotated[
+        float, typer.Option("--sigmf-offset-hz", help="Carrier minus the recordings' centre frequency [Hz].")
+    ] = 25e3,
 ) -> None:
-    """Simulate a scenario and write its measurements in the log format `track` reads."""
+    """Simulate a scenario and write its measurements in the log format `track` reads.
+
+    With --sigmf (signal-mode scenarios) the run is also written as an SDR and an
+    autopilot would give it, for `sdftrack dfs`: DIR/<uav>.sigmf-meta, .sigmf-data
+    and .tlog; scenario time 0 is 2026-01-01T00:00:00Z and --origin (default
+    52.23,21.01,100) places the flight.
+    """
     from sdftrack.io.log import write_measurements, write_truth
     from sdftrack.io.paths import check_distinct, check_output_file
     from sdftrack.scenario.load import load_scenario
@@ -421,12 +437,120 @@ def simulate(
     for path in (output, truth):
         if path is not None:
             check_output_file(path, inputs=[scenario_path])
-    simulation = run_simulation(scenario, run)
+    if sigmf is not None:
+        from sdftrack.simulate.sigmf_writer import RecordingSpec, write_sigmf_simulation
+
+        if not sigmf.is_dir():
+            raise OptionError(f"--sigmf: folder {str(sigmf)!r} does not exist")
+        spec = RecordingSpec(sample_rate_hz=sigmf_rate_hz, centre_offset_hz=sigmf_offset_hz)
+        if geo_origin is not None:
+            spec = RecordingSpec(sample_rate_hz=sigmf_rate_hz, centre_offset_hz=sigmf_offset_hz, origin=geo_origin)
+        try:
+            simulation, written = write_sigmf_simulation(scenario, sigmf, run, spec)
+        except ValueError as error:
+            raise OptionError(f"--sigmf: {error}") from None
+        typer.echo(f"wrote {len(written)} files to {sigmf}", err=True)
+    else:
+        simulation = run_simulation(scenario, run)
     write_measurements(output, simulation.measurements, origin=geo_origin)
     if truth is not None:
         t = simulation.truth
         write_truth(truth, t.time_s, t.emitter_position_m, t.emitter_velocity_mps, origin=geo_origin)
     typer.echo(f"wrote {len(simulation.measurements)} measurements to {output}", err=True)
+
+
+@app.command()
+@reports_bad_input
+def dfs(
+    uav: Annotated[
+        list[str],
+        typer.Option(
+            "--uav",
+            metavar="ID,REC.sigmf-meta,FLIGHT.tlog",
+            help="A UAV: id, SigMF recording, flight log .tlog/.ulg (repeat).",
+        ),
+    ],
+    carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="DFS measurement log to write (CSV).")],
+    interval_s: Annotated[float, typer.Option("--interval-s", help="DFS interval [s].")] = 1.0,
+    rate_hz: Annotated[
+        float | None, typer.Option("--rate-hz", help="Estimator sample rate after decimation [Hz] (default 1000).")
+    ] = None,
+    receiver: Annotated[
+        Path | None,
+        typer.Option("--receiver", metavar="SCENARIO.yaml", help="Take the receiver settings (measurement.signal)."),
+    ] = None,
+    origin: Annotated[
+        str | None, typer.Option("--origin", help="LAT,LON,ALT: write ENU about it (default: geodetic).")
+    ] = None,
+    time_zero: Annotated[
+        str | None,
+        typer.Option("--time-zero", help="UTC of time_s = 0, ISO 8601 (default: earliest recording, whole s)."),
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Measure DFS from SigMF recordings and flight logs (one of each per UAV); write a DFS log for `track`."""
+    from sdftrack.measure.recording import UavRecording, extract_dfs
+
+    settings = _receiver_settings(receiver, rate_hz)
+    geo_origin = _parse_origin(origin)
+    zero = _parse_utc("--time-zero", time_zero)
+    if not carrier_hz > 0:
+        raise OptionError(f"--carrier-hz: must be > 0, got {carrier_hz}")
+    if not interval_s > 0:
+        raise OptionError(f"--interval-s: must be > 0, got {interval_s}")
+    uavs = []
+    for text in uav:
+        parts = [part.strip() for part in text.split(",")]
+        if len(parts) != 3 or not all(parts):
+            raise OptionError(f"--uav: expected ID,REC.sigmf-meta,FLIGHT.tlog, got {text!r}")
+        uavs.append(UavRecording(parts[0], Path(parts[1]), Path(parts[2])))
+    from sdftrack.io.paths import check_output_file
+
+    check_output_file(output, inputs=[p for u in uavs for p in (u.recording, u.flight_log)])
+    with _RunProgress(quiet, label="intervals") as bar:
+        try:
+            result = extract_dfs(uavs, carrier_hz, settings, interval_s, geo_origin, zero, progress=bar.update)
+        except ValueError as error:
+            raise OptionError(str(error)) from None
+    from sdftrack.io.log import write_measurements
+
+    write_measurements(output, result.measurements, origin=None if geo_origin else result.origin)
+    clocks = ", ".join(f"{name}: {clock}" for name, clock in result.clocks.items())
+    typer.echo(
+        f"wrote {len(result.measurements)} measurements to {output}; time 0 s is "
+        f"{result.time_zero_utc.isoformat()}; flight-log clocks: {clocks}",
+        err=True,
+    )
+
+
+def _receiver_settings(scenario_path: Path | None, rate_hz: float | None):
+    from sdftrack.scenario.signal_schema import SignalSpec
+
+    spec = SignalSpec()
+    if scenario_path is not None:
+        from sdftrack.scenario.load import load_scenario
+
+        spec = load_scenario(scenario_path).measurement.signal
+    if rate_hz is not None:
+        if not rate_hz > 0:
+            raise OptionError(f"--rate-hz: must be > 0, got {rate_hz}")
+        spec = spec.model_copy(update={"sample_rate_hz": rate_hz})
+    return spec
+
+
+def _parse_utc(option: str, text: str | None):
+    if text is None:
+        return None
+    import datetime as dt
+
+    try:
+        value = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise OptionError(f"{option}: expected an ISO 8601 UTC time, e.g. 2026-01-01T00:00:00Z, got {text!r}") from None
+    if value.tzinfo is None:
+        raise OptionError(f"{option}: give the time zone (Z for UTC), got {text!r}")
+    return value.astimezone(dt.UTC)
 
 
 @app.command()
@@ -449,13 +573,27 @@ def track(
         str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin (geodetic logs).")
     ] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Estimates CSV (default: stdout).")] = None,
+    geojson: Annotated[
+        Path | None, typer.Option("--geojson", help="Also write the tracks as a GeoJSON FeatureCollection (WGS84).")
+    ] = None,
+    kml: Annotated[Path | None, typer.Option("--kml", help="Also write the tracks as KML (Google Earth).")] = None,
+    web_map: Annotated[
+        Path | None, typer.Option("--map", metavar="FILE.html", help="Also write an interactive web map.")
+    ] = None,
+    truth: Annotated[
+        Path | None, typer.Option("--truth", help="Emitter truth CSV to draw on the maps (from simulate --truth).")
+    ] = None,
 ) -> None:
-    """Run the trackers on a measurement log and write their estimates."""
+    """Run the trackers on a measurement log and write their estimates.
+
+    --geojson and --kml need WGS84 positions: a geodetic log or --origin.
+    """
     from sdftrack.estimate.tracker import Tracker
     from sdftrack.io.estimates import write_estimates
     from sdftrack.io.log import read_measurements
-    from sdftrack.io.paths import check_output_file
+    from sdftrack.io.paths import check_distinct, check_output_file
     from sdftrack.methods import validate_methods
+    from sdftrack.report.maps import MapOutputs
     from sdftrack.scenario.schema import EstimationSpec, Scenario
 
     _check_option("--carrier-hz", Scenario, "carrier_hz", carrier_hz)
@@ -471,6 +609,14 @@ def track(
     log = read_measurements(log_path, origin=geo_origin)
     for warning in log.warnings:
         typer.echo(f"sdftrack: warning: {warning}", err=True)
+    maps = MapOutputs(geojson=geojson, kml=kml, html=web_map)
+    map_origin = geo_origin or log.origin
+    if maps.needs_origin and map_origin is None:
+        raise OptionError(f"--{maps.needs_origin[0]} needs WGS84 positions: a geodetic log or --origin LAT,LON,ALT")
+    check_distinct({"--output": output, "--geojson": geojson, "--kml": kml, "--map": web_map})
+    for path in (geojson, kml, web_map):
+        if path is not None:
+            check_output_file(path, inputs=[p for p in (log_path, truth) if p is not None])
     settings = {"motion": motion, "carrier_offset_sigma_hz": carrier_offset_sigma_hz}
     if accel_sigma is not None:
         settings["accel_sigma"] = accel_sigma
@@ -480,6 +626,12 @@ def track(
     tracker.add(log.measurements)
     write_estimates(output, tracker.finish(), origin=log.origin)
     _report_no_estimate("track", tracker.no_estimate())
+    if maps.wanted:
+        from sdftrack.report.maps import tracker_map_layers, write_maps
+
+        layers = tracker_map_layers(tracker, tracker.finish(), map_origin, emitter_altitude_m, truth)
+        for path in write_maps(layers, maps, title=f"sdftrack: {log_path.name}"):
+            typer.echo(f"wrote {path}", err=True)
 
 
 def main() -> None:
