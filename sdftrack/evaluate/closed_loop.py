@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from sdftrack.doppler import doppler_shift_hz
 from sdftrack.estimate.pipeline import Pipeline, TrackingResult, validate_methods
 from sdftrack.evaluate.scoring import tracking_context
+from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED
 from sdftrack.scenario.guidance_schema import GuidanceSpec
 from sdftrack.scenario.schema import Scenario
 from sdftrack.simulate.guidance import bearing_rad, fly_toward, guidance_command, worst_position_std_m
@@ -128,7 +129,7 @@ def steering_methods(spec: GuidanceSpec, methods: Sequence[str]) -> tuple[str, .
     """Fused methods the UAVs steer by, in order of preference (the first with an estimate is used)."""
     if spec.steering_method != "auto":
         return (spec.steering_method,)
-    return ("graph", "weighted") if ("graph" in methods or "smoother" in methods) else ("weighted",)
+    return (GRAPH, WEIGHTED) if (GRAPH in methods or SMOOTHER in methods) else (WEIGHTED,)
 
 
 class _Steering:

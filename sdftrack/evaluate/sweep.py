@@ -34,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from sdftrack.evaluate.results import EvaluationResult, ProgressCallback, RetryCallback
 from sdftrack.evaluate.runner import evaluate_many
+from sdftrack.methods import METHODS, PER_UAV_METHODS
 from sdftrack.scenario.limits import MAX_RUNS
 from sdftrack.scenario.load import ScenarioError, format_validation_error, read_yaml_file, scenario_from_dict
 from sdftrack.scenario.schema import Scenario
@@ -285,7 +286,7 @@ def method_statistics(errors: ArrayLike) -> MethodStatistics:
 
 
 #: Pooled single-UAV rows: every ``<method>:<uav>`` track's errors together.
-_POOLED = ("windowed", "ekf")
+_POOLED = tuple(sorted(PER_UAV_METHODS, key=METHODS.index))
 
 
 def point_statistics(result: EvaluationResult) -> dict[str, MethodStatistics]:

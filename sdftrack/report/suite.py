@@ -18,9 +18,10 @@ from rich.markup import escape
 from rich.table import Table
 
 from sdftrack.evaluate.suite import SuiteResult
+from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED, WEIGHTED_EKF
 
 #: Methods drawn in the figure, in this order (those a suite's scenarios have).
-FIGURE_METHODS: tuple[str, ...] = ("weighted", "weighted_ekf", "graph", "smoother")
+FIGURE_METHODS: tuple[str, ...] = (WEIGHTED, WEIGHTED_EKF, GRAPH, SMOOTHER)
 
 #: Columns of a suite row: key, heading, kind (``ratio``, ``share`` or ``metres``).
 COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -54,7 +55,7 @@ def suite_row(metrics: dict) -> dict[str, float | str | None]:
     if "failed" in metrics:
         return {"split": metrics["split"], "failed": metrics["failed"], **{key: None for key, _, _ in COLUMNS}}
     methods = metrics.get("methods", {})
-    graph, smoother, weighted = (methods.get(name, {}) for name in ("graph", "smoother", "weighted"))
+    graph, smoother, weighted = (methods.get(name, {}) for name in (GRAPH, SMOOTHER, WEIGHTED))
     graph_rmse, weighted_rmse = _number(graph.get("rmse_m")), _number(weighted.get("rmse_m"))
     sensing = metrics.get("nlos_sensing", {})
     return {

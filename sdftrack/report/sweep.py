@@ -14,13 +14,13 @@ from rich.markup import escape
 from rich.table import Table
 
 from sdftrack.evaluate.sweep import SweepResult
+from sdftrack.methods import PER_UAV_METHODS
 from sdftrack.report.figures import plain_text_figures
 
 #: Columns after the parameter paths.
 COLUMNS = ("method", "runs", "mean_error_m", "ci95_low_m", "ci95_high_m", "rmse_m", "coverage", "pcrlb_rms_m")
 
 #: Single-UAV rows (pooled over the UAVs) are drawn dashed.
-_SINGLE_UAV = ("windowed", "ekf")
 
 
 def _cell(value: Any) -> str:
@@ -83,8 +83,8 @@ def sweep_figure(result: SweepResult, path: Path) -> None:
             low = np.array([r["ci95_low_m"] for r in picked])
             high = np.array([r["ci95_high_m"] for r in picked])
             colour = colours[i % len(colours)]
-            style = "--" if method in _SINGLE_UAV else "-"
-            label = f"{method} (single UAV)" if method in _SINGLE_UAV else method
+            style = "--" if method in PER_UAV_METHODS else "-"
+            label = f"{method} (single UAV)" if method in PER_UAV_METHODS else method
             ax.plot(x, mean, style, marker="o", ms=3, lw=1.3, color=colour, label=label)
             # A t interval of few runs may reach below zero: clip it to the log axis.
             ax.fill_between(x, np.maximum(low, 0.05 * mean), high, color=colour, alpha=0.18, lw=0)
