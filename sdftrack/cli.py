@@ -627,7 +627,8 @@ def track(
     write_estimates(output, tracker.finish(), origin=log.origin)
     _report_no_estimate("track", tracker.no_estimate())
     if maps.wanted:
-        from sdftrack.report.maps import tracker_map_layers, write_maps
+        from sdftrack.report.map_files import write_maps
+        from sdftrack.report.maps import tracker_map_layers
 
         layers = tracker_map_layers(tracker, tracker.finish(), map_origin, emitter_altitude_m, truth)
         for path in write_maps(layers, maps, title=f"sdftrack: {log_path.name}"):

@@ -15,13 +15,13 @@ from sdftrack.estimate.tracker import Tracker
 from sdftrack.io.geodetic import enu_from_geodetic
 from sdftrack.io.log import read_measurements
 from sdftrack.report.geojson import feature_collection
+from sdftrack.report.map_files import write_maps
 from sdftrack.report.maps import (
     ELLIPSE_VERTICES,
     MapLayers,
     MapOutputs,
     ellipse_points_m,
     evaluation_map_layers,
-    write_maps,
 )
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.simulate.run import simulate

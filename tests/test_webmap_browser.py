@@ -14,7 +14,8 @@ import shutil
 import pytest
 
 from sdftrack.estimate.tracker import Tracker
-from sdftrack.report.maps import MapLayers, MapOutputs, write_maps
+from sdftrack.report.map_files import write_maps
+from sdftrack.report.maps import MapLayers, MapOutputs
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.simulate.run import simulate
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.report.figures import write_figures
-from sdftrack.report.maps import write_evaluation_web_map
+from sdftrack.report.map_files import write_evaluation_web_map
 
 
 def _clean(value):

@@ -26,7 +26,6 @@ __all__ = [
     "MapLayers",
     "MapOutputs",
     "ellipse_points_m",
-    "write_maps",
 ]
 
 #: The ellipses drawn are the 2σ contours of each estimate's position covariance.
@@ -180,50 +179,6 @@ class MapOutputs:
         return [name for name in ("geojson", "kml") if getattr(self, name) is not None]
 
 
-def write_maps(layers: MapLayers, outputs: MapOutputs, title: str = "sdftrack") -> list[Path]:
-    """Write the wanted maps; all are rendered before any is written, each written atomically.
-
-    Parameters
-    ----------
-    layers : MapLayers
-        What the maps show.
-    outputs : MapOutputs
-        Where they go.
-    title : str
-        Shown in the web map's page title and the KML document name.
-
-    Returns
-    -------
-    list of Path
-        The files written.
-
-    Raises
-    ------
-    ValueError
-        If a GeoJSON or KML map is wanted and ``layers`` has no origin.
-    """
-    from sdftrack.io.atomic import atomic_write_text
-
-    if layers.origin is None and outputs.needs_origin:
-        raise ValueError(f"--{outputs.needs_origin[0]} needs a WGS84 position: give --origin LAT,LON,ALT")
-    rendered: list[tuple[Path, str]] = []
-    if outputs.geojson is not None:
-        from sdftrack.report.geojson import geojson_text
-
-        rendered.append((Path(outputs.geojson), geojson_text(layers)))
-    if outputs.kml is not None:
-        from sdftrack.report.kml import kml_text
-
-        rendered.append((Path(outputs.kml), kml_text(layers, title)))
-    if outputs.html is not None:
-        from sdftrack.report.webmap import web_map_html
-
-        rendered.append((Path(outputs.html), web_map_html(layers, title)))
-    for path, text in rendered:
-        atomic_write_text(path, text)
-    return [path for path, _ in rendered]
-
-
 def last_estimates(tracks: Mapping[str, Track]) -> dict[str, tuple[float, NDArray, NDArray]]:
     """Each method's last estimate with a finite position: ``(time_s, xy [m], 2x2 covariance [m^2])``."""
     out = {}
@@ -303,14 +258,3 @@ def evaluation_map_layers(result) -> MapLayers | None:
         origin=None,
         emitter_altitude_m=float(truth.emitter_position_m[0, 2]) if len(truth.time_s) else 0.0,
     )
-
-
-def write_evaluation_web_map(result, path: str | os.PathLike[str]) -> Path | None:
-    """Write ``map.html`` of an evaluation's run 0 (see :func:`evaluation_map_layers`); None if no example."""
-    layers = evaluation_map_layers(result)
-    if layers is None:
-        return None
-    from sdftrack.report.webmap import web_map_html
-
-    Path(path).write_text(web_map_html(layers, title=f"sdftrack: {result.scenario.name}"), encoding="utf-8")
-    return Path(path)
