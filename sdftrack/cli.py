@@ -347,13 +347,63 @@ def simulate(
     typer.echo(f"wrote {len(simulation.measurements)} measurements to {output}", err=True)
 
 
+class _TrackProgress:
+    """Rows fed, epochs done and their rate on a rich bar (on stderr), shown once tracking has taken ``delay_s``.
+
+    Nothing is drawn with ``quiet`` or when stderr is not a terminal.
+    """
+
+    def __init__(self, quiet: bool, total_rows: int, delay_s: float = 1.0) -> None:
+        self._bar = None
+        self._timer = None
+        if quiet or not sys.stderr.isatty():
+            return
+        import threading
+        import time
+
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self._clock = time.monotonic
+        self._start_s = self._clock()
+        self._bar = Progress(
+            "track", BarColumn(), MofNCompleteColumn(), "rows", TextColumn("{task.fields[epochs]}"),
+            "elapsed", TimeElapsedColumn(), console=Console(stderr=True), transient=True,
+        )  # fmt: skip
+        self._task = self._bar.add_task("track", total=total_rows, epochs="")
+        self._timer = threading.Timer(delay_s, self._bar.start)
+        self._timer.daemon = True
+
+    def __enter__(self) -> _TrackProgress:
+        if self._timer:
+            self._timer.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._timer:
+            self._timer.cancel()
+        if self._bar:
+            self._bar.stop()
+
+    def update(self, rows: int, epochs: int) -> None:
+        """``rows`` measurement rows fed so far, ``epochs`` epochs estimated."""
+        if self._bar is None:
+            return
+        elapsed_s = max(self._clock() - self._start_s, 1e-9)
+        text = f"{epochs} epochs ({epochs / elapsed_s:.0f}/s)"
+        self._bar.update(self._task, completed=rows, epochs=text)
+
+
 @app.command()
 @reports_bad_input
 def track(
     log_path: Annotated[Path, typer.Argument(metavar="LOG.csv", help="DFS measurement log.")],
     carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],
     method: Annotated[
-        str, typer.Option("--method", help="all|windowed|ekf|arithmetic|weighted|graph|smoother")
+        str,
+        typer.Option(
+            "--method", help="all, or comma-separated names of windowed|ekf|arithmetic|weighted|graph|smoother|..."
+        ),
     ] = "all",
     emitter_altitude_m: Annotated[float, typer.Option("--emitter-altitude-m", help="Emitter plane height [m].")] = 0.0,
     carrier_offset_sigma_hz: Annotated[
@@ -367,12 +417,19 @@ def track(
         str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin (geodetic logs).")
     ] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Estimates CSV (default: stdout).")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
-    """Run the trackers on a measurement log and write their estimates."""
-    from sdftrack.estimate.pipeline import validate_methods
+    """Run the trackers on a measurement log and write their estimates as they are made.
+
+    The log is read and checked whole first; then the estimate rows are written
+    (to OUTPUT or stdout) while tracking runs, whole lines at a time, so a run that
+    is stopped leaves a valid CSV of what it made. The batch smoother's rows,
+    which need the whole record, follow at the end.
+    """
     from sdftrack.estimate.tracker import Tracker
-    from sdftrack.io.estimates import write_estimates
+    from sdftrack.io.estimates import EstimateStream
     from sdftrack.io.log import read_measurements
+    from sdftrack.methods import validate_methods
     from sdftrack.scenario.schema import EstimationSpec
 
     if not carrier_hz > 0:
@@ -383,17 +440,31 @@ def track(
         raise OptionError(f"--motion: must be cv or stationary, got {motion!r}")
     if accel_sigma is not None and not accel_sigma > 0:
         raise OptionError(f"--accel-sigma: must be > 0, got {accel_sigma}")
-    methods = validate_methods(method)
+    methods = validate_methods([m.strip() for m in method.split(",")])
     geo_origin = _parse_origin(origin)
-    log = read_measurements(log_path, origin=geo_origin)
+    if output is not None and (output.is_dir() or not output.parent.is_dir()):
+        raise OptionError(f"-o/--output: {output}: expected a file in an existing folder")
     settings = {"motion": motion, "carrier_offset_sigma_hz": carrier_offset_sigma_hz}
     if accel_sigma is not None:
         settings["accel_sigma"] = accel_sigma
-    tracker = Tracker(
-        carrier_hz, methods=methods, emitter_altitude_m=emitter_altitude_m, settings=EstimationSpec(**settings)
-    )
-    tracker.add(log.measurements)
-    write_estimates(output, tracker.finish(), origin=log.origin)
+    spec = EstimationSpec(**settings)
+    # Every check of the input (the whole log included) comes before the first row is written.
+    log = read_measurements(log_path, origin=geo_origin)
+    try:
+        writer = EstimateStream(output, origin=log.origin)
+    except OSError as error:
+        raise OptionError(f"-o/--output: cannot write {output}: {error.strerror}") from None
+    with writer, _TrackProgress(quiet, len(log.measurements)) as bar:
+        tracker = Tracker(
+            carrier_hz, methods=methods, emitter_altitude_m=emitter_altitude_m, settings=spec,
+            on_epoch=writer.add_epoch, keep_history=False,
+        )  # fmt: skip
+        rows_fed = 0
+        for _, rows in log.measurements.epochs():
+            tracker.add(rows)
+            rows_fed += len(rows)
+            bar.update(rows_fed, tracker.epochs_processed)
+        writer.add_tracks(tracker.finish())
     _report_no_estimate("track", tracker.no_estimate())
 
 

@@ -101,6 +101,14 @@ class Pipeline:
         Validated method names (see :func:`validate_methods`).
     estimators : mapping of stage name to Estimator, optional
         Estimators to use instead of building those stages (see :func:`stage_inputs`).
+
+    Notes
+    -----
+    A stage whose batch methods (``Stage.batch_produces``, the smoother) are not asked for
+    is never finished, so nothing needs its whole record: an estimator with a
+    ``drop_whole_record()`` method is told so before the first epoch and may keep only what
+    its online method still needs. An estimator's ``retained_records`` (an int, where it has
+    one) counts the per-epoch records it holds; :attr:`retained_records` sums them.
     """
 
     def __init__(
@@ -110,6 +118,10 @@ class Pipeline:
         self.methods = validate_methods(methods)
         given = dict(estimators or {})
         self._stages = [(stage, given.get(stage.name) or stage.build(context)) for stage in _stages_for(self.methods)]
+        for stage, estimator in self._stages:
+            drop = getattr(estimator, "drop_whole_record", None)
+            if stage.batch_produces and not set(stage.batch_produces) & set(self.methods) and callable(drop):
+                drop()
         self._sensor = PowerSensor(context.spec.sensing)
         self._reference_xy: NDArray[np.float64] | None = None
         self._noise = context.spec.noise
@@ -134,6 +146,11 @@ class Pipeline:
         if windowed:
             self._reference_xy = np.mean(windowed, axis=0)
         return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
+
+    @property
+    def retained_records(self) -> int:
+        """Per-epoch records the stages hold now (0 for a stage that keeps none)."""
+        return sum(int(getattr(estimator, "retained_records", 0)) for _, estimator in self._stages)
 
     def _sense(self, rows: MeasurementSet) -> NDArray[np.int64]:
         ranges = None

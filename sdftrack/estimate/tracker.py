@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -41,6 +41,12 @@ class Tracker:
     :meth:`flush`). A measurement for an epoch already processed is dropped and
     counted in :attr:`late_measurements`.
 
+    For a long stream, pass ``on_epoch`` to receive each epoch's estimates as they
+    are made and ``keep_history=False``: the tracker then keeps only the latest
+    estimate of each track, and the pipeline only what its online methods still
+    need (the batch smoother, when asked for, still keeps the whole record), so
+    memory does not grow with the stream (see :attr:`retained_records`).
+
     Parameters
     ----------
     carrier_hz : float
@@ -55,6 +61,14 @@ class Tracker:
         Nominal DFS interval [s].
     reorder_window_s : float
         How long to wait for the other UAVs' measurements of an epoch [s].
+    on_epoch : callable, optional
+        Called as ``on_epoch(time_s, estimates)`` after each processed epoch, with the
+        epoch time [s] and ``{track name: Estimate}`` of the requested methods (possibly empty).
+    keep_history : bool
+        Keep every estimate (for :meth:`history`, :meth:`estimate` at past times and the
+        online tracks of :meth:`finish`). With False only the latest estimate per track
+        is kept: :meth:`history` answers at most that one, and :meth:`finish` returns
+        only the whole-record tracks (the smoother); the online ones went to ``on_epoch``.
     """
 
     def __init__(
@@ -66,6 +80,8 @@ class Tracker:
         settings: EstimationSpec | None = None,
         interval_s: float = 1.0,
         reorder_window_s: float = 2.0,
+        on_epoch: Callable[[float, dict[str, Estimate]], None] | None = None,
+        keep_history: bool = True,
     ) -> None:
         if not carrier_hz > 0:
             raise ValueError("carrier_hz must be > 0")
@@ -77,8 +93,12 @@ class Tracker:
         self._processed_until_s = -np.inf
         self._latest_seen_s = -np.inf
         self._estimates: dict[str, list[Estimate]] = {}
+        self._on_epoch = on_epoch
+        self.keep_history = keep_history
         self._finished: dict[str, Track] | None = None
         self.late_measurements = 0
+        #: Epochs processed so far [-].
+        self.epochs_processed = 0
 
     def add(self, measurements: Measurement | MeasurementSet | Iterable[Measurement]) -> None:
         """Feed one measurement, a batch, or any iterable of measurements."""
@@ -106,8 +126,15 @@ class Tracker:
         for epoch_time, rows in MeasurementSet.from_records(ready).epochs():
             estimates, _ = self._pipeline.step(epoch_time, rows)
             for name, estimate in estimates.items():
-                self._estimates.setdefault(name, []).append(estimate)
+                history = self._estimates.setdefault(name, [])
+                if self.keep_history:
+                    history.append(estimate)
+                else:
+                    history[:] = [estimate]
             self._processed_until_s = max(self._processed_until_s, epoch_time)
+            self.epochs_processed += 1
+            if self._on_epoch is not None:
+                self._on_epoch(epoch_time, estimates)
 
     def flush(self) -> None:
         """Process every buffered measurement now (no more are expected for those epochs)."""
@@ -134,8 +161,21 @@ class Tracker:
         return predict_constant_velocity(history[index], time_s, self.context.spec.accel_sigma)
 
     def history(self, method: str) -> tuple[Estimate, ...]:
-        """Every estimate the method has produced so far, one per processed epoch, in time order."""
+        """Every estimate the method has produced so far, one per processed epoch, in time order.
+
+        With ``keep_history=False``: only the latest one.
+        """
         return tuple(self._estimates.get(method, ()))
+
+    @property
+    def retained_records(self) -> int:
+        """Per-epoch records held now: estimates kept by the tracker plus the pipeline's epoch records.
+
+        Grows with every epoch when the history is kept (or the smoother asked for);
+        stays bounded with ``keep_history=False`` and no smoother.
+        """
+        kept = sum(len(history) for history in self._estimates.values())
+        return kept + self._pipeline.retained_records
 
     @property
     def method_names(self) -> list[str]:
@@ -143,14 +183,19 @@ class Tracker:
         return list(self._estimates)
 
     def finish(self) -> dict[str, Track]:
-        """Process everything, run the whole-record methods (the smoother), return every track."""
+        """Process everything, run the whole-record methods (the smoother), return every track.
+
+        With ``keep_history=False`` only the whole-record tracks are returned.
+        """
         if self._finished is None:
             self.flush()
-            tracks = {name: Track.from_estimates(name, items) for name, items in self._estimates.items()}
+            tracks: dict[str, Track] = {}
+            if self.keep_history:
+                tracks = {name: Track.from_estimates(name, items) for name, items in self._estimates.items()}
             tracks.update(self._pipeline.finish())
             self._finished = tracks
         return self._finished
 
     def no_estimate(self) -> dict[str, str]:
         """After :meth:`finish`: the tracks of the requested methods without a single estimate, with the reason."""
-        return self._pipeline.no_estimate(self.finish())
+        return self._pipeline.no_estimate([*self._estimates, *self.finish()])

@@ -16,8 +16,10 @@ zeros. Rows are sorted by time, then by method in the order the methods were giv
 
 from __future__ import annotations
 
+import io
 import os
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from typing import TextIO
 
@@ -25,9 +27,9 @@ import numpy as np
 
 from sdftrack.io.geodetic import geodetic_from_enu
 from sdftrack.io.log import format_floats, read_csv_table, write_csv_file, write_csv_rows
-from sdftrack.types import Track
+from sdftrack.types import Estimate, Track
 
-__all__ = ["ESTIMATE_COLUMNS", "ESTIMATE_GEODETIC_COLUMNS", "read_estimates", "write_estimates"]
+__all__ = ["ESTIMATE_COLUMNS", "ESTIMATE_GEODETIC_COLUMNS", "EstimateStream", "read_estimates", "write_estimates"]
 
 ESTIMATE_COLUMNS = ("time_s", "method", "x_m", "y_m", "vx_mps", "vy_mps", "std_x_m", "std_y_m")
 ESTIMATE_GEODETIC_COLUMNS = ("lat_deg", "lon_deg")
@@ -58,6 +60,21 @@ def write_estimates(
     ValueError
         If an estimate time is not finite.
     """
+    header, columns = _estimate_table(tracks, origin)
+    if path is None:
+        write_csv_rows(sys.stdout if stream is None else stream, header, columns)
+    else:
+        write_csv_file(path, header, columns)
+
+
+def _estimate_header(origin: Sequence[float] | None) -> list[str]:
+    return [*ESTIMATE_COLUMNS, *(ESTIMATE_GEODETIC_COLUMNS if origin is not None else ())]
+
+
+def _estimate_table(
+    tracks: Mapping[str, Track] | Sequence[Track], origin: Sequence[float] | None
+) -> tuple[list[str], list[list[str]]]:
+    """Header and column-wise fields of the tracks' rows, sorted by time, then track order."""
     named_tracks = list(tracks.items()) if isinstance(tracks, Mapping) else [(t.method, t) for t in tracks]
     time_parts, method_order, row_in_track, method_names = [], [], [], []
     state_parts, std_parts = [], []
@@ -84,7 +101,6 @@ def write_estimates(
     else:
         time_s, method_index, state, std_m = np.empty(0), np.empty(0, int), np.empty((0, 4)), np.empty((0, 2))
 
-    header = list(ESTIMATE_COLUMNS)
     columns = [
         format_floats(time_s),
         [method_names[i] for i in method_index.tolist()],
@@ -92,15 +108,120 @@ def write_estimates(
         *(format_floats(std_m[:, i]) for i in range(2)),
     ]
     if origin is not None:
-        header += ESTIMATE_GEODETIC_COLUMNS
         plane_points = np.column_stack([state[:, 0], state[:, 1], np.zeros(len(state))])
         latitude, longitude, _ = geodetic_from_enu(plane_points, origin)
         columns += [format_floats(latitude), format_floats(longitude)]
+    return _estimate_header(origin), columns
 
-    if path is None:
-        write_csv_rows(sys.stdout if stream is None else stream, header, columns)
-    else:
-        write_csv_file(path, header, columns)
+
+class EstimateStream:
+    """The estimates CSV written while the estimates are made (format in the module docstring).
+
+    The header is written on opening; :meth:`add_epoch` collects one epoch's estimates
+    and at most every ``flush_every_s`` writes the collected rows, whole lines only, in
+    one write, and flushes them, so a reader (or a run killed at any moment) sees a
+    valid CSV: the header and every row up to the last line. :meth:`add_tracks` appends
+    whole tracks (the batch smoother) after everything collected so far.
+
+    Rows of the epochs are ordered by time, then by track in the order the tracks first
+    appeared: the order :func:`write_estimates` gives the same online tracks. Use as a
+    context manager: leaving the ``with`` block, normally or not, writes what was
+    collected and closes the file.
+
+    Parameters
+    ----------
+    path : str or path-like or None
+        Destination file, created or truncated on opening and written in place (not
+        atomically: a run that stops leaves a valid prefix). If None, write to ``stream``.
+    origin : sequence of 3 floats, optional
+        ENU origin (lat [deg], lon [deg], alt [m]); when given, ``lat_deg,lon_deg`` are added.
+    stream : text stream, optional
+        Output when ``path`` is None (default ``sys.stdout``); flushed after every write.
+    flush_every_s : float
+        Longest wait between two writes of collected rows [s] (wall-clock time); 0 writes
+        every epoch at once.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str] | None,
+        origin: Sequence[float] | None = None,
+        stream: TextIO | None = None,
+        flush_every_s: float = 0.2,
+    ) -> None:
+        self._origin = origin
+        self._flush_every_s = flush_every_s
+        self._file = None if path is None else open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
+        self._stream = (sys.stdout if stream is None else stream) if path is None else None
+        self._pending: dict[str, list[Estimate]] = {}
+        self._order: dict[str, None] = {}  # track names in order of first appearance
+        self._last_write_s = time.monotonic()
+        #: Estimate rows written so far [-].
+        self.rows_written = 0
+        self._write(",".join(_estimate_header(origin)) + "\n")
+
+    def __enter__(self) -> EstimateStream:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def add_epoch(self, time_s: float, estimates: Mapping[str, Estimate]) -> None:
+        """Collect one epoch's estimates ``{track name: Estimate}`` (rows written at most ``flush_every_s`` later)."""
+        if not np.isfinite(time_s):
+            raise ValueError(f"epoch time must be finite, got {time_s!r}")
+        for name, estimate in estimates.items():
+            self._order.setdefault(name, None)
+            self._pending.setdefault(name, []).append(estimate)
+        if time.monotonic() - self._last_write_s >= self._flush_every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the collected rows now."""
+        if self._pending:
+            tracks = {
+                name: Track.from_estimates(name, self._pending[name]) for name in self._order if name in self._pending
+            }
+            self._pending = {}
+            self._write_tracks(tracks)
+        self._last_write_s = time.monotonic()
+
+    def add_tracks(self, tracks: Mapping[str, Track]) -> None:
+        """Write whole tracks (sorted by time, then in the given order) after every row so far."""
+        self.flush()
+        if tracks:
+            self._write_tracks(tracks)
+
+    def close(self) -> None:
+        """Write what was collected and close the file (a stream is left open)."""
+        if self._file is None and self._stream is None:
+            return
+        try:
+            self.flush()
+        finally:
+            if self._file is not None:
+                self._file.close()
+            self._file = self._stream = None
+
+    def _write_tracks(self, tracks: Mapping[str, Track]) -> None:
+        header, columns = _estimate_table(tracks, self._origin)
+        text = io.StringIO()
+        write_csv_rows(text, header, columns)
+        # Drop the header line (fixed column names, never quoted): the rows follow the one written on opening.
+        rows = text.getvalue().split("\n", 1)[1]
+        self._write(rows)
+        self.rows_written += len(columns[0])
+
+    def _write(self, text: str) -> None:
+        if not text:
+            return
+        if self._file is not None:
+            data = memoryview(text.encode("utf-8"))
+            while data:
+                data = data[self._file.write(data) :]
+        elif self._stream is not None:
+            self._stream.write(text)
+            self._stream.flush()
 
 
 def read_estimates(path: str | os.PathLike[str]) -> dict[str, Track]:
