@@ -128,6 +128,7 @@ class GraphFusion:
         self.init_fit: InitialFit | None = None
         self.init_record: EpochRecord | None = None
         self._online_estimates: dict[int, Estimate] = {}
+        self._whole_record = True
         #: Times the online smoother was restarted after an ill-posed update [-].
         self.restarts = 0
         # Why the last attempt to initialise did not (for no_estimate_reason).
@@ -135,12 +136,29 @@ class GraphFusion:
 
     @property
     def online_estimates(self) -> dict[int, Estimate]:
-        """The online estimate of every epoch answered so far, by epoch index (a copy)."""
+        """The online estimate of every epoch answered so far, by epoch index (a copy; empty after
+        :meth:`drop_whole_record`)."""
         return dict(self._online_estimates)
+
+    def drop_whole_record(self) -> None:
+        """Keep only what the online smoother needs: :meth:`finish` (the smoother) will not be called.
+
+        Records older than ``lag_s`` and ``nlos_lookback_s`` are dropped as new epochs arrive, and
+        the online estimates are not kept; the online answers are the same.
+        """
+        self._whole_record = False
+        self._online_estimates.clear()
+
+    @property
+    def retained_records(self) -> int:
+        """Epoch records and online estimates held now [-]."""
+        return len(self.book.records) + len(self._online_estimates)
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         """Add one epoch; answer the online estimate ``{"graph": Estimate}`` once initialised."""
         record = self.book.add(epoch)
+        if not self._whole_record:
+            self.book.forget_before(record.time_s - max(self.spec.lag_s, self.spec.nlos_lookback_s))
         if not self.online.initialised:
             if not self._try_initialise(epoch, record):
                 return {}
@@ -157,7 +175,8 @@ class GraphFusion:
                 if not self._try_initialise(epoch, record):
                     return {}
         estimate = self.online.estimate(record)
-        self._online_estimates[record.index] = estimate
+        if self._whole_record:
+            self._online_estimates[record.index] = estimate
         return {"graph": estimate}
 
     def _buffer(self, now_s: float) -> list[EpochRecord]:
@@ -174,7 +193,7 @@ class GraphFusion:
         if not candidates:
             # No upstream fix at all (e.g. every per-UAV solver defeated by a carrier offset): after a
             # while, search blind on a grid round the UAVs.
-            if len(self.book.records) < self.spec.init_blind_after_epochs:
+            if self.book.epoch_count < self.spec.init_blind_after_epochs:
                 self._not_started = (
                     "no upstream estimate, and fewer than init_blind_after_epochs "
                     f"({self.spec.init_blind_after_epochs}) epochs for a blind search"
@@ -218,6 +237,8 @@ class GraphFusion:
 
     def finish(self) -> dict[str, Track]:
         """Batch smoothing over the whole record: ``{"smoother": Track}`` (empty if never initialised)."""
+        if not self._whole_record:
+            raise RuntimeError("the whole record was dropped (drop_whole_record): the smoother cannot run")
         if self.init_fit is None:
             return {}
         return {"smoother": self.smooth()}

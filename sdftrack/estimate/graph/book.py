@@ -131,7 +131,8 @@ class FactorBook:
         self.context = context
         self.spec = context.spec.graph
         self.records: list[EpochRecord] = []
-        #: Every :class:`BackdatedBias` so far, in order.
+        self._epoch_count = 0
+        #: Every :class:`BackdatedBias` so far (of the records kept, after :meth:`forget_before`), in order.
         self.events: list[BackdatedBias] = []
         self._events_of: dict[int, list[BackdatedBias]] = {}
         self._assignments: dict[int, tuple[int, RowAssignment]] = {}
@@ -172,7 +173,8 @@ class FactorBook:
         usable = np.isfinite(measurements.doppler_hz) & np.isfinite(epoch.sigma_hz) & (epoch.sigma_hz > 0)
         usable &= np.all(np.isfinite(measurements.position_m), axis=1)
         usable &= np.all(np.isfinite(measurements.velocity_mps), axis=1)
-        index = len(self.records)
+        index = self._epoch_count
+        self._epoch_count += 1
         time_s = float(epoch.time_s)
         previous = self.records[-1] if self.records else None
         dt_s = time_s - previous.time_s if previous is not None else 0.0
@@ -246,6 +248,31 @@ class FactorBook:
         )
         self.records.append(record)
         return record
+
+    @property
+    def epoch_count(self) -> int:
+        """Epochs added so far, those dropped by :meth:`forget_before` included [-]."""
+        return self._epoch_count
+
+    def forget_before(self, time_s: float) -> None:
+        """Drop the records older than ``time_s`` [s] and their bias events.
+
+        For runs without the batch smoother (the only user of the whole record): the online
+        smoother and the look-back of new stretches need only the last ``lag_s`` and
+        ``nlos_lookback_s``. The newest record is always kept.
+        """
+        count = 0
+        while count < len(self.records) - 1 and self.records[count].time_s < time_s:
+            count += 1
+        if count == 0:
+            return
+        oldest = self.records[count].index
+        del self.records[:count]
+        for index in [i for i in self._events_of if i < oldest]:
+            del self._events_of[index]
+            self._assignments.pop(index, None)
+        if self.events and self.events[0].record_index < oldest:
+            self.events = [event for event in self.events if event.record_index >= oldest]
 
     def _stretch_for(self, uav, time_s, bias_factors, new_keys, bias_previous) -> _Stretch:
         spec = self.spec
