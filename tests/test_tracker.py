@@ -10,7 +10,7 @@ from sdftrack.estimate.tracker import Tracker, predict_constant_velocity
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.simulate.run import simulate
-from sdftrack.types import Estimate, Measurement, MeasurementSet, Propagation
+from sdftrack.types import Estimate, Measurement, MeasurementSet, Propagation, Track
 
 METHODS = ("windowed", "arithmetic", "weighted")
 
@@ -290,3 +290,54 @@ def test_stage_inputs_are_what_the_stage_is_given(simulation):
     np.testing.assert_array_equal(states, batch.state)
     with pytest.raises(UnknownMethodError, match="unknown stage 'smoother'"):
         stage_inputs(sim.measurements, context, "smoother")
+
+
+def _retained_by_epoch(scenario, sim, methods, keep_history: bool) -> tuple[list[int], Tracker]:
+    """``retained_records`` after every epoch fed, with the online estimates going to ``on_epoch``."""
+    streamed: dict[str, list[Estimate]] = {}
+
+    def on_epoch(time_s, estimates):
+        for name, estimate in estimates.items():
+            streamed.setdefault(name, []).append(estimate)
+
+    context = tracking_context(scenario)
+    tracker = Tracker(
+        context.carrier_hz, methods=methods, emitter_altitude_m=context.emitter_altitude_m, settings=context.spec,
+        interval_s=context.interval_s, on_epoch=on_epoch, keep_history=keep_history,
+    )  # fmt: skip
+    retained = []
+    for _, rows in sim.measurements.epochs():
+        tracker.add(rows)
+        retained.append(tracker.retained_records)
+    tracker.streamed = streamed
+    return retained, tracker
+
+
+def test_without_history_the_retained_records_do_not_grow_with_the_epochs(simulation):
+    scenario, sim = simulation
+    methods = ("windowed", "ekf", "weighted", "graph")
+    retained, tracker = _retained_by_epoch(scenario, sim, methods, keep_history=False)
+    lag_epochs = int(scenario.estimation.graph.lag_s / scenario.measurement.interval_s)
+    early, late = retained[lag_epochs + 5 : lag_epochs + 30], retained[-25:]
+    assert len(retained) >= lag_epochs + 60
+    # Bounded: the graph's last lag_s of epoch records plus the latest estimate of each track (a track
+    # that appears later adds one), however many epochs have gone by.
+    assert max(late) <= max(early) + 2
+    assert max(retained) < 2 * lag_epochs
+    kept, kept_tracker = _retained_by_epoch(scenario, sim, methods, keep_history=True)
+    assert kept[-1] > kept[lag_epochs + 30] + 100  # the whole history grows with every epoch
+    # The same online estimates either way, handed to on_epoch as they are made.
+    assert tracker.finish() == {}  # the online tracks went to on_epoch; no whole-record method asked for
+    streamed = {name: Track.from_estimates(name, items) for name, items in tracker.streamed.items()}
+    assert_same_tracks(streamed, kept_tracker.finish(), atol=0.0)
+    assert len(tracker.history("graph")) == 1
+    assert tracker.no_estimate() == kept_tracker.no_estimate()
+
+
+def test_the_smoother_keeps_the_whole_record(simulation):
+    scenario, sim = simulation
+    retained, tracker = _retained_by_epoch(scenario, sim, ("weighted", "smoother"), keep_history=False)
+    assert retained[-1] > retained[len(retained) // 2] + 30
+    tracks = tracker.finish()
+    assert list(tracks) == ["smoother"]
+    assert len(tracks["smoother"]) > 50
