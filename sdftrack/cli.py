@@ -558,7 +558,7 @@ def _parse_utc(option: str, text: str | None):
 def track(
     log_path: Annotated[Path, typer.Argument(metavar="LOG.csv", help="DFS measurement log.")],
     carrier_hz: Annotated[float, typer.Option("--carrier-hz", help=escape("Nominal carrier f0 [Hz]."))],
-    method: Annotated[str, typer.Option("--method", help=methods_help() + ".")] = "all",
+    method: Annotated[str, typer.Option("--method", help=methods_help() + "; several separated by commas.")] = "all",
     emitter_altitude_m: Annotated[
         float, typer.Option("--emitter-altitude-m", help=escape("Emitter plane height [m]."))
     ] = 0.0,
@@ -583,18 +583,26 @@ def track(
     truth: Annotated[
         Path | None, typer.Option("--truth", help="Emitter truth CSV to draw on the maps (from simulate --truth).")
     ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
-    """Run the trackers on a measurement log and write their estimates.
+    """Run the trackers on a measurement log and write their estimates as they are made.
 
-    --geojson and --kml need WGS84 positions: a geodetic log or --origin.
+    The log is read and checked whole first; then the estimate rows are written
+    (to OUTPUT or stdout) while tracking runs, whole lines at a time, so a run that
+    is stopped leaves a valid CSV of what it made. The batch smoother's rows,
+    which need the whole record, follow at the end.
+
+    --geojson and --kml need WGS84 positions: a geodetic log or --origin. The maps
+    need the whole tracks: they are written at the end.
     """
     from sdftrack.estimate.tracker import Tracker
-    from sdftrack.io.estimates import write_estimates
+    from sdftrack.io.estimates import EstimateStream
     from sdftrack.io.log import read_measurements
     from sdftrack.io.paths import check_distinct, check_output_file
     from sdftrack.methods import validate_methods
     from sdftrack.report.maps import MapOutputs
     from sdftrack.scenario.schema import EstimationSpec, Scenario
+    from sdftrack.track_progress import TrackProgress
 
     _check_option("--carrier-hz", Scenario, "carrier_hz", carrier_hz)
     _check_option("--emitter-altitude-m", EstimationSpec, "emitter_altitude_m", emitter_altitude_m)
@@ -602,10 +610,11 @@ def track(
     _check_option("--motion", EstimationSpec, "motion", motion)
     if accel_sigma is not None:
         _check_option("--accel-sigma", EstimationSpec, "accel_sigma", accel_sigma)
-    methods = validate_methods(method)
+    methods = validate_methods([m.strip() for m in method.split(",")])
     geo_origin = _parse_origin(origin)
     if output is not None:
         check_output_file(output, inputs=[log_path])
+    # Every check of the input (the whole log included) comes before the first row is written.
     log = read_measurements(log_path, origin=geo_origin)
     for warning in log.warnings:
         typer.echo(f"sdftrack: warning: {warning}", err=True)
@@ -620,11 +629,24 @@ def track(
     settings = {"motion": motion, "carrier_offset_sigma_hz": carrier_offset_sigma_hz}
     if accel_sigma is not None:
         settings["accel_sigma"] = accel_sigma
-    tracker = Tracker(
-        carrier_hz, methods=methods, emitter_altitude_m=emitter_altitude_m, settings=EstimationSpec(**settings)
-    )
-    tracker.add(log.measurements)
-    write_estimates(output, tracker.finish(), origin=log.origin)
+    spec = EstimationSpec(**settings)
+    try:
+        writer = EstimateStream(output, origin=log.origin)
+    except OSError as error:
+        raise OptionError(f"-o/--output: cannot write {output}: {error.strerror}") from None
+    with writer, TrackProgress(quiet, len(log.measurements)) as bar:
+        tracker = Tracker(
+            carrier_hz, methods=methods, emitter_altitude_m=emitter_altitude_m, settings=spec,
+            on_epoch=writer.add_epoch, keep_history=maps.wanted,  # the maps need the whole tracks
+        )  # fmt: skip
+        rows_fed = 0
+        for _, rows in log.measurements.epochs():
+            tracker.add(rows)
+            rows_fed += len(rows)
+            bar.update(rows_fed, tracker.epochs_processed)
+        # The whole-record tracks (the smoother) only: the online ones are written already.
+        streamed = set(tracker.method_names)
+        writer.add_tracks({name: t for name, t in tracker.finish().items() if name not in streamed})
     _report_no_estimate("track", tracker.no_estimate())
     if maps.wanted:
         from sdftrack.report.map_files import write_maps
