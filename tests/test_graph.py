@@ -16,6 +16,7 @@ from sdftrack.estimate.graph import (
     BackdatedBias,
     BatchProblem,
     DopplerRows,
+    EpochRowsPlan,
     FactorBook,
     GraphFusion,
     ManoeuvreSearch,
@@ -24,6 +25,8 @@ from sdftrack.estimate.graph import (
     doppler_error,
     doppler_factor,
     doppler_noise_model,
+    epoch_doppler_error,
+    epoch_doppler_factor,
     levenberg_marquardt,
     manoeuvre_components,
     manoeuvre_motion_factor,
@@ -220,6 +223,90 @@ def test_shared_model_evaluation_never_serves_a_stale_row():
                 state, rows.uav_position_m[row], rows.uav_velocity_mps[row], CARRIER_HZ, ALTITUDE_M
             )
             assert doppler_error(rows, row, (), None, values, None)[0] == pytest.approx(expected - rows.doppler_hz[row])
+
+
+def _epoch_case(rng, n=6):
+    """Rows of one epoch with the offset on every row, two bias stretches and a back-dated second bias."""
+    rows = random_rows(rng, n=n)
+    additive = [(offset_key(0),), (offset_key(0), bias_key(0)), (offset_key(0),), (offset_key(0), bias_key(1)),
+                (offset_key(0), bias_key(0), bias_key(2)), (offset_key(0),)][:n]  # fmt: skip
+    sigma = rng.uniform(0.3, 5.0, n)
+    values = gtsam.Values()
+    values.insert(state_key(0), np.array([420.0, -310.0, 6.5, -2.0]))
+    for key, value in ((offset_key(0), 4.0), (bias_key(0), -7.5), (bias_key(1), 12.0), (bias_key(2), 0.5)):
+        values.insert(key, value)
+    # Far from the state so some rows fall beyond every loss's threshold.
+    rows.doppler_hz[:] = rows.evaluate(values, 0)[0] + rng.normal(0, 1, n) * sigma * rng.choice([0.3, 3.0, 30.0], n)
+    return rows, additive, sigma, values
+
+
+def _stacked_linear_system(factors, values, keys):
+    """(A, b) of the linearised factors over ``keys`` (state then scalars), rows in factor order."""
+    blocks, rhs = [], []
+    for factor in factors:
+        linear = gtsam.JacobianFactor(factor.linearize(values))
+        a, b = linear.jacobian()
+        columns = np.zeros((len(b), 4 + len(keys) - 1))
+        start = 0
+        for key in linear.keys():  # noqa: SIM118 (a JacobianFactor is not iterable)
+            width = 4 if key == keys[0] else 1
+            offset = 0 if key == keys[0] else 3 + keys.index(key)
+            columns[:, offset : offset + width] = a[:, start : start + width]
+            start += width
+        blocks.append(columns)
+        rhs.append(b)
+    return np.vstack(blocks), np.concatenate(rhs)
+
+
+@pytest.mark.parametrize("loss", ["none", *M_ESTIMATORS])
+def test_epoch_factor_linearises_to_the_per_row_factors(loss):
+    rng = np.random.default_rng(40)
+    rows, additive, sigma, values = _epoch_case(rng)
+    threshold = 1.0 if loss in ("dcs", "geman_mcclure") else 1.345
+    per_row = [doppler_factor(rows, r, additive[r], doppler_noise_model(float(sigma[r]), loss, threshold))
+               for r in range(len(rows))]  # fmt: skip
+    epoch = epoch_doppler_factor(rows, sigma, additive, loss, threshold)
+    keys = [state_key(0), offset_key(0), bias_key(0), bias_key(1), bias_key(2)]
+    assert list(epoch.keys()) == keys
+    a_rows, b_rows = _stacked_linear_system(per_row, values, keys)
+    a_epoch, b_epoch = _stacked_linear_system([epoch], values, keys)
+    # The same products in the same order as GTSAM's whitening and reweighting: equal to the last bit.
+    np.testing.assert_array_equal(a_epoch, a_rows)
+    np.testing.assert_array_equal(b_epoch, b_rows)
+    # The rows beyond the threshold are down-weighted: the test exercises the robust weights.
+    if loss != "none":
+        plain = [doppler_error(rows, r, additive[r], None, values, None)[0] / sigma[r] for r in range(len(rows))]
+        assert np.abs(b_rows).max() < 0.99 * np.abs(plain).max()
+
+
+def test_epoch_factor_jacobians_match_central_differences():
+    rng = np.random.default_rng(41)
+    rows, additive, sigma, values = _epoch_case(rng)
+    # Gaussian loss: the weights are constant, so the whitened error is differentiable everywhere.
+    epoch = epoch_doppler_factor(rows, sigma, additive, "none", 1.0)
+    keys = list(epoch.keys())
+    jacobians = [np.zeros((len(rows), 4))] + [np.zeros((len(rows), 1))] * (len(keys) - 1)
+    function = functools.partial(epoch_doppler_error, EpochRowsPlan(rows, sigma, additive, "none", 1.0))
+    function(None, values, jacobians)
+
+    def error_with(key, value):
+        moved = gtsam.Values(values)
+        moved.erase(key)
+        moved.insert(key, value)
+        return function(None, moved, None)
+
+    state = values.atVector(keys[0])
+    step = np.array([1e-3, 1e-3, 1e-5, 1e-5])
+    numerical = np.column_stack([
+        (error_with(keys[0], state + step * e) - error_with(keys[0], state - step * e)) / (2 * step[i])
+        for i, e in enumerate(np.eye(4))
+    ])  # fmt: skip
+    np.testing.assert_allclose(jacobians[0], numerical, rtol=1e-6, atol=1e-9)
+    for i, key in enumerate(keys[1:], start=1):
+        value = values.atDouble(key)
+        numerical = (error_with(key, value + 1e-4) - error_with(key, value - 1e-4)) / 2e-4
+        np.testing.assert_allclose(jacobians[i][:, 0], numerical, rtol=1e-7, atol=1e-9)
+        assert np.count_nonzero(jacobians[i]) == sum(key in a for a in additive)
 
 
 def test_constant_velocity_factor_matches_independent_formula():

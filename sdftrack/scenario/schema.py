@@ -436,6 +436,12 @@ class GraphSpec(Strict):
     )
     # Online solver.
     lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
+    doppler_factor_grouping: Literal["epoch", "row"] = Field(
+        "epoch",
+        description="Online Doppler factors: one per epoch (all its DFSs, robust weights per row, one Python call "
+        "per linearisation) or one per DFS (the build before; the same linear systems, summed in another order; "
+        "docs/graph.md).",
+    )
     marginalise_every_s: float = Field(
         10.0,
         ge=0,

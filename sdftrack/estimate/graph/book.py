@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors
+from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors, epoch_doppler_factor
 from sdftrack.estimate.graph.keys import bias_key, offset_key, state_key
 from sdftrack.estimate.graph.motion_factors import motion_factor
 from sdftrack.types import Propagation
@@ -161,9 +161,17 @@ class FactorBook:
         return current
 
     def doppler_factors(self, record: EpochRecord, loss: str, threshold: float) -> list[gtsam.CustomFactor]:
-        """One Doppler factor per row of ``record`` (its assignment in force) with the given robust loss."""
+        """The Doppler factors of ``record``'s rows (their assignment in force) with the given robust loss.
+
+        One factor for the epoch (``doppler_factor_grouping: epoch``, per-row robust weights inside it),
+        else one per row.
+        """
         assignment = self.assignment(record)
-        return doppler_factors(record.rows, assignment.sigma_hz, assignment.additive_keys, loss, threshold)
+        if self.spec.doppler_factor_grouping == "row":
+            return doppler_factors(record.rows, assignment.sigma_hz, assignment.additive_keys, loss, threshold)
+        if not len(record.rows):
+            return []
+        return [epoch_doppler_factor(record.rows, assignment.sigma_hz, assignment.additive_keys, loss, threshold)]
 
     def add(self, epoch: EpochInput) -> EpochRecord:
         """Create the record of a new epoch (keys, link factors, bias stretches)."""

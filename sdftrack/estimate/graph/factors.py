@@ -158,6 +158,106 @@ def doppler_factor(
     return gtsam.CustomFactor(noise, [rows.state_keys[rows.row_state[row]], *additive_keys], error_fn)
 
 
+class EpochRowsPlan:
+    """The rows of one epoch as one factor: their keys, whitening and robust loss, for :func:`epoch_doppler_error`.
+
+    Parameters
+    ----------
+    rows : DopplerRows
+        The epoch's rows (all on one state, ``rows.state_keys[0]``).
+    sigma_hz : ndarray (n,)
+        DFS std per row [Hz].
+    additive_keys : sequence of tuple of int
+        Offset and bias keys added to each row's DFS, in the order :func:`doppler_error` adds them.
+    loss : str
+        Robust loss by name (``none`` or a key of :data:`M_ESTIMATORS`), applied per row.
+    threshold : float
+        Its threshold [sigmas] (DCS: squared sigmas).
+    """
+
+    __slots__ = ("additive", "columns", "inv_sigma", "inv_sigma_column", "keys", "loss", "rows", "scalar_keys",
+                 "threshold")  # fmt: skip
+
+    def __init__(self, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> None:
+        self.rows = rows
+        self.loss = loss
+        self.threshold = float(threshold)
+        # GTSAM's Isotropic model whitens by multiplying with 1 / sigma: the same product here.
+        self.inv_sigma = np.array([1.0 / float(s) for s in sigma_hz])
+        self.inv_sigma_column = self.inv_sigma[:, None]
+        #: Offset and bias keys in first-use order; the factor's keys are the state, then these.
+        self.scalar_keys = list(dict.fromkeys(k for keys in additive_keys for k in keys))
+        self.keys = [rows.state_keys[0], *self.scalar_keys]
+        position = {k: i for i, k in enumerate(self.scalar_keys)}
+        depth = max((len(keys) for keys in additive_keys), default=0)
+        # additive[j, row]: index into the scalar values of the j-th term added to a row, or the
+        # padding slot (value 0.0) past the last; summed term by term as doppler_error does.
+        additive = np.full((depth, len(rows)), len(self.scalar_keys), np.int64)
+        for row, keys in enumerate(additive_keys):
+            for j, key in enumerate(keys):
+                additive[j, row] = position[key]
+        self.additive = additive if depth else None
+        #: (n, 1) column of each scalar variable's Jacobian before whitening: 1 on the rows that carry it.
+        self.columns = [(additive == i).any(axis=0).astype(float)[:, None] for i in range(len(self.scalar_keys))]
+
+
+def epoch_doppler_error(
+    plan: EpochRowsPlan, this: gtsam.CustomFactor, values: gtsam.Values, H: list[NDArray[np.float64]] | None
+) -> NDArray[np.float64]:
+    """Whitened, robustly weighted errors of one epoch's DFSs, shape (n,) [-], for a factor with a unit noise model.
+
+    Row ``i`` gives ``sqrt(w_i) (h(state, uav_i) + offset + bias_i - z_i) / sigma_i`` with ``w_i`` the
+    M-estimator's weight at that row's whitened error, and Jacobian rows scaled alike, so the linear
+    factor GTSAM builds from it is, row for row, what :func:`doppler_factor` with
+    ``noiseModel.Robust`` linearises to (``NoiseModelFactor::linearize``: whiten by ``1/sigma``,
+    then ``Robust::reweight`` by ``sqrt(weight(|b|))``; the same products in the same order, so
+    equal to the last bit in tests/test_graph.py). The weight is a constant of each linearisation in
+    both (IRLS; GTSAM does not differentiate it either), so iSAM2, which only ever linearises
+    factors, solves the same systems at the same points. What differs: the factor's nonlinear
+    ``error()`` is ``0.5 sum w_i e_i^2`` at the weights of the point asked, not ``sum rho(e_i)``;
+    Gauss-Newton iSAM2 (as used online) never reads it.
+    """
+    rows = plan.rows
+    predicted, jacobian = rows.evaluate(values, 0)
+    error = predicted - rows.doppler_hz
+    if plan.additive is not None:
+        scalars = np.array([*map(values.atDouble, plan.scalar_keys), 0.0])
+        for term in plan.additive:
+            error += scalars[term]
+    whitened = error * plan.inv_sigma
+    scale = _sqrt_weight(plan, whitened)
+    if scale is not None:
+        whitened *= scale
+    if H is not None:
+        if scale is None:
+            H[0] = jacobian * plan.inv_sigma_column
+            for i, column in enumerate(plan.columns, start=1):
+                H[i] = column * plan.inv_sigma_column
+        else:
+            row_scale = scale[:, None]
+            H[0] = jacobian * plan.inv_sigma_column * row_scale
+            for i, column in enumerate(plan.columns, start=1):
+                H[i] = column * plan.inv_sigma_column * row_scale
+    return whitened
+
+
+def _sqrt_weight(plan: EpochRowsPlan, whitened: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """``sqrt(w)`` of each row's M-estimator weight at its whitened error (None: Gaussian, weight 1)."""
+    if plan.loss == "none":
+        return None
+    if plan.loss == "huber":
+        # GTSAM's Huber weight, 1 inside k and k/|e| beyond (k/max(|e|, k) is exactly 1.0 inside).
+        return np.sqrt(plan.threshold / np.maximum(np.abs(whitened), plan.threshold))
+    return np.sqrt(robust_loss_and_weight(np.abs(whitened), plan.loss, plan.threshold)[1])
+
+
+def epoch_doppler_factor(rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> gtsam.CustomFactor:
+    """All DFSs of one epoch in one factor (one Python call per linearisation instead of one per row)."""
+    plan = EpochRowsPlan(rows, sigma_hz, additive_keys, loss, threshold)
+    error_fn = functools.partial(epoch_doppler_error, plan)
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(len(rows)), plan.keys, error_fn)
+
+
 @functools.lru_cache(maxsize=1024)
 def doppler_noise_model(sigma_hz: float, loss: str, threshold: float) -> gtsam.noiseModel.Base:
     """Noise model of one DFS: ``sigma_hz`` [Hz] wrapped in the named M-estimator (threshold in sigmas)."""
