@@ -862,6 +862,44 @@ def test_unknown_carrier_offset_is_estimated():
     assert np.sqrt(np.nanmean(errors[settled] ** 2)) < 1.2 * np.sqrt(np.mean(bound[settled] ** 2))
 
 
+@pytest.mark.parametrize(
+    ("loss", "estimation"),
+    [("huber", {}), ("geman_mcclure", {"carrier_offset_sigma_hz": 200.0, "carrier_offset_walk_hz_per_sqrt_s": 0.02})],
+)
+def test_one_factor_per_epoch_gives_the_per_row_graphs_estimates(loss, estimation):
+    """NLOS stretches (bias variables, look-back revisions), outliers, an offset and a warm-started loss."""
+    data = los_scenario_dict(n_uav=4, duration_s=90, estimation=estimation)
+    data["uavs"][1]["schedule"] = [{"state": "LOS", "until_s": 30}, {"state": "NLOS", "until_s": 60},
+                                   {"state": "LOS", "until_s": 90}]  # fmt: skip
+    data["uavs"][2]["schedule"] = [{"state": "NLOS", "until_s": 45}, {"state": "LOS", "until_s": 90}]
+    if estimation:
+        data["emitter"]["carrier_offset"] = {"offset_hz": 85.0}
+    scenario = scenario_from_dict(data)
+    simulation = simulate(scenario, 0)
+    inputs = epoch_inputs(simulation)
+    rng = np.random.default_rng(5)
+    for epoch in inputs[25::7]:
+        epoch.measurements.doppler_hz[rng.integers(len(epoch.measurements))] += 40.0  # gross outliers
+    results = {}
+    for grouping in ("epoch", "row"):
+        graph = GraphSpec(robust_loss=loss, robust_threshold=1.0 if loss == "geman_mcclure" else 1.345,
+                          doppler_factor_grouping=grouping)  # fmt: skip
+        context = context_of(scenario)
+        context = TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, context.spec.model_copy(update={"graph": graph}))
+        fusion, online = run_graph(context, inputs)
+        results[grouping] = (fusion, online, fusion.finish()["smoother"])
+    (fusion, online, smoothed), (_, online_rows, smoothed_rows) = results["epoch"], results["row"]
+    assert fusion.book.events  # look-back revisions happened
+    np.testing.assert_array_equal(online.time_s, online_rows.time_s)
+    # The same linear systems summed in another order: equal up to rounding carried through iSAM2
+    # (2e-6 m at worst here, in the run with the offset, which trades off against the velocity).
+    np.testing.assert_allclose(online.state, online_rows.state, rtol=0, atol=1e-5)  # [m, m/s]
+    np.testing.assert_allclose(online.covariance, online_rows.covariance, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(smoothed.state, smoothed_rows.state, rtol=0, atol=1e-5)
+    if estimation:
+        np.testing.assert_allclose(online.carrier_offset_hz, online_rows.carrier_offset_hz, rtol=0, atol=1e-6)
+
+
 def test_without_upstream_estimates_it_searches_blind_after_a_while():
     scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=70))
     simulation = simulate(scenario, 0)

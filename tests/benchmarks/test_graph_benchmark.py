@@ -18,7 +18,15 @@ import numpy as np
 import pytest
 
 import sdftrack.estimate.graph as graph_module
-from sdftrack.estimate.graph import GraphFusion, doppler_factor, doppler_noise_model, state_key
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.graph import (
+    GraphFusion,
+    doppler_factor,
+    doppler_factors,
+    doppler_noise_model,
+    epoch_doppler_factor,
+    state_key,
+)
 from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario
@@ -54,8 +62,16 @@ def online_run(context, inputs) -> GraphFusion:
     return fusion
 
 
-def test_online_fusion_of_the_paper_scenario(benchmark, paper_epochs):
+def with_grouping(context, grouping: str) -> TrackingContext:
+    graph = context.spec.graph.model_copy(update={"doppler_factor_grouping": grouping})
+    spec = context.spec.model_copy(update={"graph": graph})
+    return TrackingContext(context.carrier_hz, context.emitter_altitude_m, context.interval_s, spec)
+
+
+@pytest.mark.parametrize("grouping", ["epoch", "row"])
+def test_online_fusion_of_the_paper_scenario(benchmark, paper_epochs, grouping):
     context, inputs = paper_epochs
+    context = with_grouping(context, grouping)
     cpu_s: list[float] = []
     fusion = benchmark.pedantic(cpu_timed(online_run, cpu_s), args=(context, inputs), rounds=3, iterations=1)
     rows = sum(len(e.measurements) for e in inputs)
@@ -99,3 +115,35 @@ def test_one_doppler_factor_linearisation(benchmark, paper_epochs):
     benchmark.pedantic(linearise_fresh, rounds=5, iterations=1)
     benchmark.extra_info["min_cpu_s_per_linearisation"] = min(cpu_s)
     assert factor.linearize(values[0]).rows() == 1
+
+
+@pytest.mark.parametrize("grouping", ["epoch", "row"])
+def test_one_epochs_doppler_linearisation(benchmark, paper_epochs, grouping):
+    """Linearising the five DFSs of one epoch (Huber, model re-evaluated each time): one factor or five."""
+    _, inputs = paper_epochs
+    epoch = inputs[100]
+    n = len(epoch.measurements)
+    rows = graph_module.DopplerRows(
+        [state_key(0)], np.zeros(n, np.int64), epoch.measurements.position_m,
+        epoch.measurements.velocity_mps, epoch.measurements.doppler_hz, 900e6, 1.5,
+    )  # fmt: skip
+    sigma, additive = np.full(n, 0.4), [()] * n
+    if grouping == "epoch":
+        factors = [epoch_doppler_factor(rows, sigma, additive, "huber", 1.345)]
+    else:
+        factors = doppler_factors(rows, sigma, additive, "huber", 1.345)
+    values = [gtsam.Values() for _ in range(2)]
+    for i, v in enumerate(values):
+        v.insert(state_key(0), np.array([1000.0 + i, 1500.0, 1.0, 0.0]))
+    cpu_s: list[float] = []
+
+    def linearise_epoch(count=200):
+        start = time.process_time()
+        for i in range(count):
+            for factor in factors:
+                factor.linearize(values[i % 2])
+        cpu_s.append((time.process_time() - start) / count)
+
+    benchmark.pedantic(linearise_epoch, rounds=5, iterations=1)
+    benchmark.extra_info["min_cpu_s_per_epoch"] = min(cpu_s)
+    assert sum(f.linearize(values[0]).rows() for f in factors) == n
