@@ -279,6 +279,18 @@ def test_epoch_factor_linearises_to_the_per_row_factors(loss):
         assert np.abs(b_rows).max() < 0.99 * np.abs(plain).max()
 
 
+def test_epoch_factor_without_offset_or_bias_is_the_per_row_factors():
+    rng = np.random.default_rng(42)
+    rows, _, sigma, values = _epoch_case(rng, n=5)
+    per_row = [doppler_factor(rows, r, (), doppler_noise_model(float(sigma[r]), "huber", 1.345)) for r in range(5)]
+    epoch = epoch_doppler_factor(rows, sigma, [()] * 5, "huber", 1.345)
+    assert list(epoch.keys()) == [state_key(0)]
+    a_rows, b_rows = _stacked_linear_system(per_row, values, [state_key(0)])
+    a_epoch, b_epoch = _stacked_linear_system([epoch], values, [state_key(0)])
+    np.testing.assert_array_equal(a_epoch, a_rows)
+    np.testing.assert_array_equal(b_epoch, b_rows)
+
+
 def test_epoch_factor_jacobians_match_central_differences():
     rng = np.random.default_rng(41)
     rows, additive, sigma, values = _epoch_case(rng)

@@ -183,20 +183,23 @@ class EpochRowsPlan:
         self.loss = loss
         self.threshold = float(threshold)
         # GTSAM's Isotropic model whitens by multiplying with 1 / sigma: the same product here.
-        self.inv_sigma = np.array([1.0 / float(s) for s in sigma_hz])
+        self.inv_sigma = 1.0 / np.asarray(sigma_hz, float)
         self.inv_sigma_column = self.inv_sigma[:, None]
         #: Offset and bias keys in first-use order; the factor's keys are the state, then these.
         self.scalar_keys = list(dict.fromkeys(k for keys in additive_keys for k in keys))
         self.keys = [rows.state_keys[0], *self.scalar_keys]
+        if not self.scalar_keys:  # the usual LOS epoch with a known carrier: nothing added
+            self.additive, self.columns = None, []
+            return
         position = {k: i for i, k in enumerate(self.scalar_keys)}
-        depth = max((len(keys) for keys in additive_keys), default=0)
+        depth = max(len(keys) for keys in additive_keys)
         # additive[j, row]: index into the scalar values of the j-th term added to a row, or the
         # padding slot (value 0.0) past the last; summed term by term as doppler_error does.
         additive = np.full((depth, len(rows)), len(self.scalar_keys), np.int64)
         for row, keys in enumerate(additive_keys):
             for j, key in enumerate(keys):
                 additive[j, row] = position[key]
-        self.additive = additive if depth else None
+        self.additive = additive
         #: (n, 1) column of each scalar variable's Jacobian before whitening: 1 on the rows that carry it.
         self.columns = [(additive == i).any(axis=0).astype(float)[:, None] for i in range(len(self.scalar_keys))]
 
