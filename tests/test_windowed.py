@@ -393,3 +393,161 @@ def test_bank_matches_single_solvers_and_holds_a_silent_uavs_fix():
     later = t[49] + 20.5
     out = bank.step(epoch_input(later, ["A"], [p1[59] + v1[59] * 11], [v1[59]], [f1[59]]))
     assert "windowed:B" not in out
+
+
+# --- The compiled solver against the numpy formulation it replaced (issue 16) ---------------------------
+
+
+def reference_closed_form(window: Window, min_pair_separation: int = 5) -> list[np.ndarray]:
+    """The closed form written with numpy arrays (the formulation before it was compiled)."""
+    velocity_xy = window.velocity_mps[:, :2]
+    heading = np.arctan2(velocity_xy[:, 0], velocity_xy[:, 1])
+    straight = np.abs((heading - heading[-1] + np.pi) % (2 * np.pi) - np.pi) < np.radians(4.0)
+    first = len(straight) - np.argmin(straight[::-1]) if not straight.all() else 0
+    index = np.arange(first, len(straight))
+    if len(index) <= min_pair_separation:
+        return []
+    direction = np.array([np.sin(heading[-1]), np.cos(heading[-1])])
+    normal = np.array([direction[1], -direction[0]])
+    speed = float(np.sqrt(np.sum(velocity_xy[index] ** 2, axis=1)).mean())
+    origin = window.position_m[index[-1], :2]
+    along_m = (window.position_m[index, :2] - origin) @ direction
+    max_doppler = CARRIER_HZ * speed / SPEED_OF_LIGHT_MPS
+    normalised = window.doppler_hz[index] / max_doppler
+    usable = np.abs(normalised) < 0.995
+    cotangent = normalised / np.sqrt(np.clip(1 - normalised**2, 1e-12, None))
+    cotangent_sigma = window.sigma_hz[index] / max_doppler * np.clip(1 - normalised**2, 1e-6, None) ** -1.5
+    i, j = np.triu_indices(len(index), k=min_pair_separation)
+    keep = usable[i] & usable[j]
+    keep &= np.abs(cotangent[i] - cotangent[j]) > 3 * np.hypot(cotangent_sigma[i], cotangent_sigma[j])
+    if keep.sum() < 3:
+        return []
+    i, j = i[keep], j[keep]
+    rho = (along_m[j] - along_m[i]) / (cotangent[i] - cotangent[j])
+    x0 = along_m[i] + rho * cotangent[i]
+    rho_m, x0_m = np.median(rho), np.median(x0)
+    relative_height = EMITTER_ALTITUDE_M - float(window.position_m[index, 2].mean())
+    if rho_m <= 0:
+        return []
+    cross_m = np.sqrt(max(rho_m**2 - relative_height**2, 0.0))
+    return [origin + x0_m * direction + side * cross_m * normal for side in (1.0, -1.0)]
+
+
+def reference_refine(position, velocity, doppler, sigma, starts, offset_prior_sigma_hz, max_std_m, iterations=8):
+    """The batched Gauss-Newton written with numpy arrays: (params, covariance, cost, solvable)."""
+    from sdftrack.doppler import planar_doppler_and_jacobian
+    from sdftrack.estimate.least_squares import huber_weights
+
+    k = 2.0
+    with_offset = offset_prior_sigma_hz > 0
+    n_param = 3 if with_offset else 2
+    batch, n = doppler.shape
+    state = np.zeros((batch, 1, 5 if with_offset else 4))
+    state[:, 0, :2] = starts
+    parameters = [0, 1, 4] if with_offset else [0, 1]
+    prior = 1.0 / offset_prior_sigma_hz**2 if with_offset else 0.0
+
+    def linearise():
+        predicted, jacobian = planar_doppler_and_jacobian(state, position, velocity, CARRIER_HZ, EMITTER_ALTITUDE_M)
+        return (doppler - predicted) / sigma, jacobian[..., parameters] / sigma[..., None]
+
+    residual, jacobian = linearise()
+    for iteration in range(iterations):
+        weights = huber_weights(residual, k)
+        weighted_t = (jacobian * weights[..., None]).transpose(0, 2, 1)
+        normal = weighted_t @ jacobian
+        gradient = (weighted_t @ residual[..., None])[..., 0]
+        if with_offset:
+            normal[:, 2, 2] += prior
+            gradient[:, 2] -= prior * state[:, 0, 4]
+        inverse = np.linalg.inv(normal + 1e-9 * np.eye(n_param))
+        step = (inverse @ gradient[..., None])[..., 0]
+        range_m = np.linalg.norm(state[:, 0, :2] - position[:, -1, :2], axis=1) + 1.0
+        step_m = np.linalg.norm(step[:, :2], axis=1)
+        scale = np.minimum(1.0, 0.5 * range_m / np.maximum(step_m, 1e-12))
+        state[:, 0, parameters] += scale[:, None] * step
+        residual, jacobian = linearise()
+        converged = (step_m < 0.05) | (np.sum(step * gradient, 1) < 1e-3)
+        if iteration >= 2:
+            converged |= (inverse[:, 0, 0] + inverse[:, 1, 1] > max_std_m**2) | (scale < 0.25)
+        if converged.all():
+            break
+    weights = huber_weights(residual, k)
+    magnitude = np.abs(residual)
+    cost = 2 * np.sum(np.where(magnitude <= k, 0.5 * residual**2, k * magnitude - 0.5 * k**2), 1)
+    inflation = np.maximum(1.0, np.sum(weights * residual**2, 1) / max(n - n_param, 1))
+    covariance = np.linalg.inv(normal) * inflation[:, None, None]
+    return state[0:, 0, parameters], covariance, cost, np.linalg.det(normal) > 0
+
+
+def random_windows(rng, batch: int, n: int = 20, sigma_hz: float = 2.0):
+    """Windows of straight or turning flights past random emitters, with noisy DFSs and start points."""
+    position = np.empty((batch, n, 3))
+    velocity = np.empty((batch, n, 3))
+    doppler = np.empty((batch, n))
+    starts = np.empty((batch, 2))
+    for b in range(batch):
+        turn_deg = rng.choice([0.0, rng.uniform(-90, 90)])
+        heading = np.radians(rng.uniform(0, 360) + np.linspace(0, turn_deg, n))
+        velocity[b] = SPEED_MPS * np.stack([np.sin(heading), np.cos(heading), np.zeros(n)], 1)
+        position[b] = np.cumsum(velocity[b], 0) + [*rng.uniform(-500, 500, 2), 300.0]
+        position[b, :, 2] += rng.normal(0, 1, n)
+        emitter = position[b, -1, :2] + rng.uniform(-800, 800, 2)
+        doppler[b] = true_doppler(emitter, position[b], velocity[b]) + rng.normal(0, sigma_hz, n)
+        starts[b] = emitter + rng.normal(0, 100, 2)
+    return position, velocity, doppler, np.full((batch, n), sigma_hz), starts
+
+
+@pytest.mark.parametrize("offset_prior_sigma_hz", [0.0, 50.0])
+@pytest.mark.parametrize("seed", range(5))
+def test_compiled_refine_equals_the_numpy_formulation_on_random_windows(seed, offset_prior_sigma_hz):
+    rng = np.random.default_rng(seed)
+    position, velocity, doppler, sigma, starts = random_windows(rng, batch=7)
+    if offset_prior_sigma_hz:
+        doppler += 20.0
+    solutions = refine(
+        position, velocity, doppler, sigma, starts, CARRIER_HZ, EMITTER_ALTITUDE_M, offset_prior_sigma_hz,
+        max_position_std_m=1000.0,
+    )  # fmt: skip
+    params, covariance, cost, solvable = reference_refine(
+        position, velocity, doppler, sigma, starts, offset_prior_sigma_hz, 1000.0
+    )
+    assert solvable.all()
+    for b, solution in enumerate(solutions):
+        assert solution is not None
+        # Equal up to the order of the sums (numpy's BLAS against the compiled loops).
+        np.testing.assert_allclose(solution.position_m, params[b, :2], rtol=1e-9, atol=1e-8)
+        np.testing.assert_allclose(solution.covariance, covariance[b, :2, :2], rtol=1e-7, atol=1e-9)
+        assert solution.cost == pytest.approx(cost[b], rel=1e-9, abs=1e-9)
+        if offset_prior_sigma_hz:
+            assert solution.carrier_offset_hz == pytest.approx(params[b, 2], rel=1e-9, abs=1e-9)
+            assert solution.carrier_offset_std_hz == pytest.approx(np.sqrt(covariance[b, 2, 2]), rel=1e-7)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_compiled_closed_form_equals_the_numpy_formulation_on_random_windows(seed):
+    position, velocity, doppler, sigma, _ = random_windows(np.random.default_rng(seed), batch=1)
+    window = Window(np.arange(20.0), position[0], velocity[0], doppler[0], sigma[0])
+    expected = reference_closed_form(window)
+    got = closed_form_candidates(window, CARRIER_HZ, EMITTER_ALTITUDE_M, 5)
+    assert len(got) == len(expected)
+    for candidate, reference in zip(got, expected, strict=True):
+        np.testing.assert_allclose(candidate, reference, rtol=1e-12, atol=1e-9)
+
+
+def test_an_unsolvable_window_gives_no_solution_never_a_nan_covariance():
+    rng = np.random.default_rng(3)
+    position, velocity, doppler, sigma, starts = random_windows(rng, batch=3)
+    doppler[0, 4] = np.nan  # a corrupt DFS
+    velocity[1] = 0.0  # a hovering UAV: the DFS does not depend on the emitter's position
+    solutions = refine(position, velocity, doppler, sigma, starts, CARRIER_HZ, EMITTER_ALTITUDE_M, 0.0)
+    assert solutions[0] is None
+    assert solutions[1] is None
+    assert solutions[2] is not None
+    assert np.isfinite(solutions[2].covariance).all()
+
+
+def test_refine_rejects_zero_iterations():
+    position, velocity, doppler, sigma, starts = random_windows(np.random.default_rng(0), batch=1)
+    with pytest.raises(ValueError, match="at least one"):
+        refine(position, velocity, doppler, sigma, starts, CARRIER_HZ, EMITTER_ALTITUDE_M, 0.0, iterations=0)

@@ -280,9 +280,11 @@ class WindowedSolver:
         return self._window
 
     def _plausible(self, solution: Solution, window: Window) -> bool:
-        x_m, y_m = solution.position_m - window.position_m[-1, :2]
-        range_m = math.hypot(x_m, y_m)
-        std_m = math.sqrt(max(solution.covariance[0, 0] + solution.covariance[1, 1], 0.0))
+        x_m, y_m = solution.position_m.tolist()
+        uav_x_m, uav_y_m = window.position_m[-1, :2].tolist()
+        range_m = math.hypot(x_m - uav_x_m, y_m - uav_y_m)
+        covariance = solution.covariance
+        std_m = math.sqrt(max(float(covariance[0, 0] + covariance[1, 1]), 0.0))
         return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
 
 

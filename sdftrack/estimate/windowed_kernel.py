@@ -5,6 +5,7 @@ calls these); they are written here as explicit loops compiled by numba, because
 about twenty DFSs and numpy's per-call overhead, not the arithmetic, set the solver's cost (issue 16:
 the windowed bank was 80 % of ``track --method windowed``). The numbers equal the numpy formulation up
 to floating-point summation order (checked by tests/test_windowed.py against a numpy reference).
+IEEE division (``error_model="numpy"``: 1/0 is inf, as in numpy, not an exception).
 ``cache=True`` keeps the compiled code in ``__pycache__``, so only the first run after an install compiles.
 """
 
@@ -20,7 +21,7 @@ from sdftrack.doppler import SPEED_OF_LIGHT_MPS
 __all__ = ["closed_form_kernel", "mirror_kernel", "refine_kernel"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def closed_form_kernel(
     position_m, velocity_mps, doppler_hz, sigma_hz, carrier_hz, emitter_altitude_m, min_pair_separation,
     max_normalised_doppler, straight_tolerance_rad,
@@ -98,14 +99,14 @@ def closed_form_kernel(
     return candidates, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _median(values):
     ordered = np.sort(values)
     count = ordered.shape[0]
     return 0.5 * (ordered[(count - 1) // 2] + ordered[count // 2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mirror_kernel(point_xy, position_m, velocity_mps, sample):
     """Reflection (2,) [m] of a point about the UAV's track line at one sample of the window."""
     origin0, origin1 = position_m[sample, 0], position_m[sample, 1]
@@ -120,7 +121,7 @@ def mirror_kernel(point_xy, position_m, velocity_mps, sample):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _linearise(params, position_m, velocity_mps, doppler_hz, inverse_sigma, inverse_wavelength, altitude_m,
                with_offset, residual, jacobian):  # fmt: skip
     """Normalised residuals (B, n) and their Jacobian (B, n, p) by (x, y[, offset]) at ``params``, in place."""
@@ -146,13 +147,13 @@ def _linearise(params, position_m, velocity_mps, doppler_hz, inverse_sigma, inve
                 jacobian[b, k, 2] = inverse_sigma[b, k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _huber_weight(r, k):
     magnitude = abs(r)
     return 1.0 if magnitude <= k else k / max(magnitude, 1e-12)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _symmetric_inverse(matrix, out):
     """Inverse of a symmetric 2x2 or 3x3 matrix by cofactors; returns its determinant."""
     if matrix.shape[0] == 2:
@@ -177,7 +178,7 @@ def _symmetric_inverse(matrix, out):
     return determinant
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, carrier_hz, emitter_altitude_m,
                   offset_prior_sigma_hz, iterations, max_position_std_m, huber_k):  # fmt: skip
     """The batched Huber-reweighted Gauss-Newton of :func:`sdftrack.estimate.windowed.refine`.
