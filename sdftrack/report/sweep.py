@@ -14,6 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sdftrack.evaluate.sweep import SweepResult
+from sdftrack.report.figures import plain_text_figures
 
 #: Columns after the parameter paths.
 COLUMNS = ("method", "runs", "mean_error_m", "ci95_low_m", "ci95_high_m", "rmse_m", "coverage", "pcrlb_rms_m")
@@ -120,7 +121,7 @@ def sweep_table(result: SweepResult) -> Table:
     table.add_column("method", no_wrap=True)
     cells: dict[tuple[str, int], dict] = {}
     for index, point in enumerate(result.sweep.points):
-        table.add_column(", ".join(str(point.values[p]) for p in paths), justify="right", no_wrap=True)
+        table.add_column(escape(", ".join(str(point.values[p]) for p in paths)), justify="right", no_wrap=True)
         for row in rows:
             if all(row[p] == point.values[p] for p in paths):
                 cells[row["method"], index] = row
@@ -131,7 +132,8 @@ def sweep_table(result: SweepResult) -> Table:
 
     for method in methods:
         table.add_row(
-            method, *(metres(cells[method, i]["mean_error_m"]) if (method, i) in cells else "-" for i in columns)
+            escape(method),
+            *(metres(cells[method, i]["mean_error_m"]) if (method, i) in cells else "-" for i in columns),
         )
     bounds = []
     for i in columns:
@@ -149,7 +151,8 @@ def write_sweep(result: SweepResult, folder: Path, figure: bool = True) -> list[
         staging = Path(staging_name)
         write_sweep_csv(result, staging / "sweep.csv")
         if figure:
-            sweep_figure(result, staging / "sweep.png")
+            with plain_text_figures():
+                sweep_figure(result, staging / "sweep.png")
         written = []
         for item in sorted(staging.iterdir()):
             target = folder / item.name

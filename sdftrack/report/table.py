@@ -1,4 +1,8 @@
-"""The error table of an evaluation, as rich renders it in the terminal."""
+"""The error table of an evaluation, as rich renders it in the terminal.
+
+Every text is escaped before rich sees it: scenario names and UAV ids come from users, and the
+units in the headers (``[m]``) would otherwise be read as markup tags.
+"""
 
 from __future__ import annotations
 
@@ -19,13 +23,10 @@ def error_table(summary: dict, title: str | None = None) -> Table:
         :meth:`~sdftrack.evaluate.results.EvaluationResult.summary` output. A method without
         an estimate over a whole run has the reason under the table (coverage ``none`` when no run has one).
     """
-    table = Table(title=title or f"{summary['scenario']['name']}: {summary['runs']} run(s)")
+    table = Table(title=escape(title or f"{summary['scenario']['name']}: {summary['runs']} run(s)"))
     table.add_column("method")
-    table.add_column("mean error [m]", justify="right")
-    table.add_column("RMSE [m]", justify="right")
-    table.add_column("RMSE / bound", justify="right")
-    table.add_column("in 2σ", justify="right")
-    table.add_column("coverage", justify="right")
+    for header in ("mean error [m]", "RMSE [m]", "RMSE / bound", "in 2σ", "coverage"):
+        table.add_column(escape(header), justify="right")
     reasons = {name: entry["no_estimate"] for name, entry in summary["methods"].items() if "no_estimate" in entry}
     if reasons:
         # The reasons can be long: under the table, one line per track, not squeezed into a column.

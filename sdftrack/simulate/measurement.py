@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import doppler_shift_hz, wavelength_m
 from sdftrack.scenario.schema import MeasurementSpec, PowerModel
+from sdftrack.simulate.nlos_error import ConstantStretchBias, MultipathSpreadError, RandomWalkStretchBias
 from sdftrack.simulate.trajectory import SampledTrajectory
 from sdftrack.types import PROPAGATION_UNKNOWN, Propagation
 
@@ -137,6 +138,16 @@ def nlos_bias_hz(
     return NlosBias(interval_s, sigma_hz, correlation_s, rng).next(propagation)
 
 
+def stretch_bias(spec: MeasurementSpec, rng: np.random.Generator):
+    """The stateful NLOS bias of ``spec.nlos.bias_kind`` (its ``next(states)`` gives the bias [Hz])."""
+    nlos = spec.nlos
+    if nlos.bias_kind == "constant":
+        return ConstantStretchBias(nlos.bias_sigma_hz, rng)
+    if nlos.bias_kind == "random_walk":
+        return RandomWalkStretchBias(spec.interval_s, nlos.bias_sigma_hz, nlos.bias_walk_hz_per_sqrt_s, rng)
+    return NlosBias(spec.interval_s, nlos.bias_sigma_hz, nlos.bias_correlation_s, rng)
+
+
 class ErrorModelRun:
     """The measurement-level error model of one UAV over one run, measured in order.
 
@@ -161,7 +172,11 @@ class ErrorModelRun:
     def __init__(self, spec: MeasurementSpec, carrier_hz: float, n_epochs: int, rng: np.random.Generator) -> None:
         self._spec, self._carrier_hz = spec, carrier_hz
         bias_rng, noise_rng, outlier_rng, self._power_rng = rng.spawn(4)
-        self._bias = NlosBias(spec.interval_s, spec.nlos.bias_sigma_hz, spec.nlos.bias_correlation_s, bias_rng)
+        self._bias = stretch_bias(spec, bias_rng)
+        # A fifth child stream, so the four above are drawn as without multipath.
+        self._multipath = None if spec.nlos.multipath is None else MultipathSpreadError(
+            spec.nlos.multipath, carrier_hz, rng.spawn(1)[0]
+        )  # fmt: skip
         self._noise = noise_rng.standard_normal(n_epochs)
         self._outlier_draw = outlier_rng.random(n_epochs)
         self._outlier_noise = outlier_rng.standard_normal(n_epochs)
@@ -190,6 +205,9 @@ class ErrorModelRun:
         )
         error = sigma * self._noise[epochs]
         error += self._bias.next(state)
+        if self._multipath is not None:
+            spread = self._multipath.next(kinematics.position_m, kinematics.velocity_mps, kinematics.emitter_position_m)
+            error += np.where(state == Propagation.NLOS, spread, 0.0)
         is_outlier = (state == Propagation.NLOS) & (self._outlier_draw[epochs] < spec.nlos.outlier_probability)
         error += np.where(is_outlier, spec.nlos.outlier_sigma_hz * self._outlier_noise[epochs], 0.0)
         range_m = np.linalg.norm(kinematics.emitter_position_m - kinematics.position_m, axis=-1)
