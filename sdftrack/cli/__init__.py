@@ -6,7 +6,6 @@ naming the file and the field or line, with exit status 2 and no traceback.
 
 from __future__ import annotations
 
-import functools
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -14,202 +13,31 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from sdftrack.methods import METHODS, methods_help
+from sdftrack.cli.common import (
+    METHODS_LIST_HELP,
+    FreshOption,
+    OptionError,
+    ResumeOption,
+    RetriesOption,
+    RunProgress,
+    SchedulerOption,
+    WorkersOption,
+    check_option,
+    check_runs,
+    check_store_options,
+    parse_origin,
+    report_no_estimate,
+    reports_bad_input,
+    run_executor,
+    run_guarded,
+)
+from sdftrack.methods import methods_help
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     help="Locate and track a moving radio emitter from the Doppler shifts measured by cooperating UAVs.",
 )
-
-EXIT_BAD_INPUT = 2
-
-
-class OptionError(ValueError):
-    """A command-line option with a value the command cannot use."""
-
-
-def _fail(message: str) -> None:
-    typer.echo(f"sdftrack: error: {message}", err=True)
-    raise typer.Exit(EXIT_BAD_INPUT)
-
-
-def reports_bad_input(command):
-    """Turn the library's bad-input errors into one message and exit status 2."""
-
-    @functools.wraps(command)
-    def wrapper(*args, **kwargs):
-        from sdftrack.io.errors import InputError
-        from sdftrack.methods import UnknownMethodError
-        from sdftrack.scenario.load import ScenarioError
-
-        try:
-            return command(*args, **kwargs)
-        except (ScenarioError, InputError, UnknownMethodError, OptionError) as error:
-            _fail(str(error))
-
-    return wrapper
-
-
-def _check_option(option: str, model, field: str, value):
-    """An option's value checked against the schema field it sets (same limits as in a scenario file)."""
-    from sdftrack.scenario.load import check_field_value
-
-    try:
-        return check_field_value(model, field, value)
-    except ValueError as error:
-        raise OptionError(f"{option}: {error}") from None
-
-
-def _check_runs(runs: int | None) -> None:
-    from sdftrack.scenario.schema import Scenario
-
-    if runs is not None:
-        _check_option("--runs", Scenario, "runs", runs)
-
-
-def _parse_origin(text: str | None) -> tuple[float, float, float] | None:
-    if text is None:
-        return None
-    from sdftrack.io.geodetic import parse_origin
-
-    try:
-        return parse_origin(text)
-    except ValueError as error:
-        raise OptionError(f"--origin: {error}") from None
-
-
-class _RunProgress:
-    """Runs done and time left on a rich bar (on stderr), shown once the work has taken ``delay_s``.
-
-    Nothing is drawn with ``quiet`` or when stderr is not a terminal; notices (retried
-    runs) are printed either way.
-    """
-
-    def __init__(self, quiet: bool, label: str = "runs", delay_s: float = 2.0) -> None:
-        self._bar = None
-        self._task = None
-        self._timer = None
-        self._first = True
-        if quiet or not sys.stderr.isatty():
-            return
-        import threading
-
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-        self._bar = Progress(
-            label, BarColumn(), MofNCompleteColumn(), "elapsed", TimeElapsedColumn(), "left", TimeRemainingColumn(),
-            console=Console(stderr=True), transient=True,
-        )  # fmt: skip
-        self._task = self._bar.add_task(label, total=None)
-        self._timer = threading.Timer(delay_s, self._bar.start)
-        self._timer.daemon = True
-
-    def __enter__(self) -> _RunProgress:
-        if self._timer:
-            self._timer.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._timer:
-            self._timer.cancel()
-        if self._bar:
-            self._bar.stop()
-
-    def update(self, done: int, total: int) -> None:
-        """Progress callback: ``done`` of ``total`` runs finished (the first call may count stored runs)."""
-        if self._bar is None:
-            return
-        if self._first:
-            # Runs taken from the store are not speed: start the time estimate from here.
-            self._bar.reset(self._task, total=total, completed=done)
-            self._first = False
-        else:
-            self._bar.update(self._task, completed=done, total=total)
-
-    def notice(self, message: str) -> None:
-        """A warning line, above the bar when it is shown."""
-        if self._bar is not None and self._bar.live.is_started:
-            self._bar.console.print(f"sdftrack: warning: {message}", markup=False, highlight=False)
-        else:
-            typer.echo(f"sdftrack: warning: {message}", err=True)
-
-    def retried(self, notice) -> None:
-        """``on_retry`` callback: report runs executed again after their worker died."""
-        runs = ", ".join(f"{name} run {run}" for name, run in notice.runs)
-        self.notice(f"{notice.reason}; running again (attempt {notice.attempt}): {runs}")
-
-
-def _run_executor(workers: int | None, scheduler: str | None, retries: int):
-    """The executor of --workers/--scheduler/--retries (checked; OptionError if unusable)."""
-    from sdftrack.evaluate.parallel import DaskUnavailableError, make_executor
-
-    if workers is not None and workers < 1:
-        raise OptionError(f"--workers: must be >= 1, got {workers}")
-    if retries < 0:
-        raise OptionError(f"--retries: must be >= 0, got {retries}")
-    if scheduler is not None and workers is not None:
-        raise OptionError("--workers is for the local process pool; with --scheduler the cluster's workers run")
-    try:
-        return make_executor(workers, scheduler, max_attempts=retries + 1)
-    except DaskUnavailableError as error:
-        raise OptionError(f"--scheduler: {error}") from None
-
-
-def _report_no_estimate(command: str, reasons: dict[str, str]) -> None:
-    """Name on stderr every track without a single estimate, with the reason (never silent)."""
-    for name, reason in reasons.items():
-        typer.echo(f"sdftrack {command}: {name}: no estimate: {reason}", err=True)
-
-
-def _check_store_options(resume: bool, fresh: bool) -> None:
-    if resume and fresh:
-        raise OptionError("--resume and --fresh exclude each other: continue from the kept runs, or discard them")
-
-
-def _run_guarded(compute, store, keys: list[str], command: str):
-    """Call ``compute()``; on Ctrl-C or a lost worker, say how many runs are stored and how to resume."""
-    from sdftrack.evaluate.parallel import SchedulerConnectionError, WorkerLostError
-    from sdftrack.evaluate.runner import StoredRunsError
-
-    def stored() -> str:
-        count = sum(store.count(key) for key in keys)
-        return f"{count} finished run(s) are kept in {store.folder}; run the same command with --resume to continue"
-
-    try:
-        return compute()
-    except SchedulerConnectionError as error:
-        raise OptionError(f"--scheduler: {error}") from None
-    except StoredRunsError as error:
-        raise OptionError(
-            f"{error.folder} holds {error.count} finished run(s) of this {command}: run the same command "
-            "with --resume to continue from them, or with --fresh to discard them"
-        ) from None
-    except KeyboardInterrupt:
-        typer.echo(f"sdftrack {command}: interrupted; {stored()}", err=True)
-        raise typer.Exit(130) from None
-    except WorkerLostError as error:
-        typer.echo(f"sdftrack {command}: error: {error}; {stored()}", err=True)
-        raise typer.Exit(1) from None
-
-
-METHODS_LIST_HELP = f"Comma-separated method names, or all: {', '.join(METHODS)}."
-
-WorkersOption = Annotated[
-    int | None, typer.Option("--workers", help="Local worker processes (default: every available core).")
-]
-SchedulerOption = Annotated[
-    str | None,
-    typer.Option("--scheduler", metavar="ADDRESS", help="Run on this Dask cluster (needs sdftrack\\[dask])."),
-]
-ResumeOption = Annotated[
-    bool, typer.Option("--resume", help="Continue an interrupted run: reuse the runs kept in OUTPUT/run-store.")
-]
-FreshOption = Annotated[
-    bool, typer.Option("--fresh", help="Discard the runs kept in OUTPUT/run-store and compute them again.")
-]
-RetriesOption = Annotated[int, typer.Option("--retries", help="Times a run is restarted after its worker dies.")]
 
 
 @app.command()
@@ -252,16 +80,16 @@ def evaluate(
     from sdftrack.report.table import error_table
     from sdftrack.scenario.load import load_scenario
 
-    _check_runs(runs)
+    check_runs(runs)
     if seed is not None and seed < 0:
         raise OptionError(f"--seed: must be >= 0, got {seed}")
-    _check_store_options(resume, fresh)
+    check_store_options(resume, fresh)
     if scenario_path.is_dir():
         options = dict(runs=runs, seed=seed, methods=methods, resume=resume, fresh=fresh, figures=figures, quiet=quiet)
-        return _evaluate_suite(scenario_path, output, split, _run_executor(workers, scheduler, retries), **options)
+        return _evaluate_suite(scenario_path, output, split, run_executor(workers, scheduler, retries), **options)
     if split is not None:
         raise OptionError("--split: only for a suite folder")
-    executor = _run_executor(workers, scheduler, retries)
+    executor = run_executor(workers, scheduler, retries)
     scenario = load_scenario(scenario_path)
     if seed is not None:
         scenario = scenario.model_copy(update={"seed": seed})
@@ -271,8 +99,8 @@ def evaluate(
     method_list = validate_methods(requested)
     folder = check_output_folder(output or Path("results") / safe_name(scenario.name))
     store = RunStore.in_output(folder)
-    with _RunProgress(quiet) as bar:
-        result = _run_guarded(
+    with RunProgress(quiet) as bar:
+        result = run_guarded(
             lambda: run_evaluation(
                 scenario, method_list, runs=runs, progress=bar.update, executor=executor, store=store,
                 resume=resume, fresh=fresh, on_retry=bar.retried,
@@ -281,7 +109,7 @@ def evaluate(
         )  # fmt: skip
     summary = result.summary()
     Console().print(error_table(summary))
-    _report_no_estimate("evaluate", result.no_estimate)
+    report_no_estimate("evaluate", result.no_estimate)
     if result.resumed_runs:
         typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
     if result.retried_runs:
@@ -309,8 +137,8 @@ def _evaluate_suite(
     target = output or Path("results") / folder.resolve().name
     store = RunStore.in_output(target)
     keys = [results_key(entry.scenario, method_list) for entry in entries]
-    with _RunProgress(quiet) as bar:
-        result = _run_guarded(
+    with RunProgress(quiet) as bar:
+        result = run_guarded(
             lambda: evaluate_suite(
                 entries, method_list, runs, executor=executor, store=store, resume=resume, fresh=fresh,
                 progress=bar.update, on_retry=bar.retried,
@@ -322,7 +150,7 @@ def _evaluate_suite(
     console.print(suite_table(result.summary()))
     for entry, scenario_result in zip(result.entries, result.results, strict=True):
         if scenario_result is not None:
-            _report_no_estimate(f"evaluate {entry.name}", scenario_result.no_estimate)
+            report_no_estimate(f"evaluate {entry.name}", scenario_result.no_estimate)
     if result.resumed_runs:
         typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
     if result.retried_runs:
@@ -365,17 +193,17 @@ def sweep(
     from sdftrack.methods import validate_methods
     from sdftrack.report.sweep import sweep_table, write_sweep
 
-    _check_runs(runs)
-    _check_store_options(resume, fresh)
-    executor = _run_executor(workers, scheduler, retries)
+    check_runs(runs)
+    check_store_options(resume, fresh)
+    executor = run_executor(workers, scheduler, retries)
     definition = load_sweep(sweep_path)
     names = definition.spec.methods if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
     method_list = validate_methods(names)
     folder = check_output_folder(output or Path("results") / safe_name(definition.spec.name, fallback="sweep"))
     store = RunStore.in_output(folder)
     keys = [results_key(point.scenario, method_list) for point in definition.points]
-    with _RunProgress(quiet) as bar:
-        result = _run_guarded(
+    with RunProgress(quiet) as bar:
+        result = run_guarded(
             lambda: run_sweep(
                 definition, runs, method_list, executor=executor, store=store, resume=resume, fresh=fresh,
                 progress=bar.update, on_retry=bar.retried,
@@ -425,7 +253,7 @@ def simulate(
     from sdftrack.scenario.load import load_scenario
     from sdftrack.simulate.run import simulate as run_simulation
 
-    geo_origin = _parse_origin(origin)
+    geo_origin = parse_origin(origin)
     if geodetic and geo_origin is None:
         raise OptionError("--geodetic needs --origin LAT,LON,ALT")
     if geo_origin is not None and not geodetic:
@@ -493,7 +321,7 @@ def dfs(
     from sdftrack.measure.recording import UavRecording, extract_dfs
 
     settings = _receiver_settings(receiver, rate_hz)
-    geo_origin = _parse_origin(origin)
+    geo_origin = parse_origin(origin)
     zero = _parse_utc("--time-zero", time_zero)
     if not carrier_hz > 0:
         raise OptionError(f"--carrier-hz: must be > 0, got {carrier_hz}")
@@ -508,7 +336,7 @@ def dfs(
     from sdftrack.io.paths import check_output_file
 
     check_output_file(output, inputs=[p for u in uavs for p in (u.recording, u.flight_log)])
-    with _RunProgress(quiet, label="intervals") as bar:
+    with RunProgress(quiet, label="intervals") as bar:
         try:
             result = extract_dfs(uavs, carrier_hz, settings, interval_s, geo_origin, zero, progress=bar.update)
         except ValueError as error:
@@ -595,6 +423,7 @@ def track(
     --geojson and --kml need WGS84 positions: a geodetic log or --origin. The maps
     need the whole tracks: they are written at the end.
     """
+    from sdftrack.cli.progress import TrackProgress
     from sdftrack.estimate.tracker import Tracker
     from sdftrack.io.estimates import EstimateStream
     from sdftrack.io.log import read_measurements
@@ -602,16 +431,15 @@ def track(
     from sdftrack.methods import validate_methods
     from sdftrack.report.maps import MapOutputs
     from sdftrack.scenario.schema import EstimationSpec, Scenario
-    from sdftrack.track_progress import TrackProgress
 
-    _check_option("--carrier-hz", Scenario, "carrier_hz", carrier_hz)
-    _check_option("--emitter-altitude-m", EstimationSpec, "emitter_altitude_m", emitter_altitude_m)
-    _check_option("--carrier-offset-sigma-hz", EstimationSpec, "carrier_offset_sigma_hz", carrier_offset_sigma_hz)
-    _check_option("--motion", EstimationSpec, "motion", motion)
+    check_option("--carrier-hz", Scenario, "carrier_hz", carrier_hz)
+    check_option("--emitter-altitude-m", EstimationSpec, "emitter_altitude_m", emitter_altitude_m)
+    check_option("--carrier-offset-sigma-hz", EstimationSpec, "carrier_offset_sigma_hz", carrier_offset_sigma_hz)
+    check_option("--motion", EstimationSpec, "motion", motion)
     if accel_sigma is not None:
-        _check_option("--accel-sigma", EstimationSpec, "accel_sigma", accel_sigma)
+        check_option("--accel-sigma", EstimationSpec, "accel_sigma", accel_sigma)
     methods = validate_methods([m.strip() for m in method.split(",")])
-    geo_origin = _parse_origin(origin)
+    geo_origin = parse_origin(origin)
     if output is not None:
         check_output_file(output, inputs=[log_path])
     # Every check of the input (the whole log included) comes before the first row is written.
@@ -647,7 +475,7 @@ def track(
         # The whole-record tracks (the smoother) only: the online ones are written already.
         streamed = set(tracker.method_names)
         writer.add_tracks({name: t for name, t in tracker.finish().items() if name not in streamed})
-    _report_no_estimate("track", tracker.no_estimate())
+    report_no_estimate("track", tracker.no_estimate())
     if maps.wanted:
         from sdftrack.report.map_files import write_maps
         from sdftrack.report.maps import tracker_map_layers
@@ -660,7 +488,3 @@ def track(
 def main() -> None:
     """Console-script entry point."""
     app()
-
-
-if __name__ == "__main__":
-    main()
