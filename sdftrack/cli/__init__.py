@@ -386,7 +386,7 @@ def _parse_utc(option: str, text: str | None):
 def track(
     log_path: Annotated[Path, typer.Argument(metavar="LOG.csv", help="DFS measurement log.")],
     carrier_hz: Annotated[float, typer.Option("--carrier-hz", help=escape("Nominal carrier f0 [Hz]."))],
-    method: Annotated[str, typer.Option("--method", help=methods_help() + "; several separated by commas.")] = "all",
+    method: Annotated[str, typer.Option("--method", help=methods_help() + ". Several: separated by commas.")] = "all",
     emitter_altitude_m: Annotated[
         float, typer.Option("--emitter-altitude-m", help=escape("Emitter plane height [m]."))
     ] = 0.0,
