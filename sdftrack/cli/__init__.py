@@ -19,7 +19,6 @@ from sdftrack.cli.common import (
     OptionError,
     ResumeOption,
     RetriesOption,
-    RunProgress,
     SchedulerOption,
     WorkersOption,
     check_option,
@@ -31,6 +30,7 @@ from sdftrack.cli.common import (
     run_executor,
     run_guarded,
 )
+from sdftrack.cli.progress import RunProgress, TrackProgress
 from sdftrack.methods import methods_help
 
 app = typer.Typer(
@@ -423,7 +423,6 @@ def track(
     --geojson and --kml need WGS84 positions: a geodetic log or --origin. The maps
     need the whole tracks: they are written at the end.
     """
-    from sdftrack.cli.progress import TrackProgress
     from sdftrack.estimate.tracker import Tracker
     from sdftrack.io.estimates import EstimateStream
     from sdftrack.io.log import read_measurements

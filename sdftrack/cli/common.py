@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import sys
 from typing import Annotated
 
 import typer
@@ -65,68 +64,6 @@ def parse_origin(text: str | None) -> tuple[float, float, float] | None:
         return parse_origin(text)
     except ValueError as error:
         raise OptionError(f"--origin: {error}") from None
-
-
-class RunProgress:
-    """Runs done and time left on a rich bar (on stderr), shown once the work has taken ``delay_s``.
-
-    Nothing is drawn with ``quiet`` or when stderr is not a terminal; notices (retried
-    runs) are printed either way.
-    """
-
-    def __init__(self, quiet: bool, label: str = "runs", delay_s: float = 2.0) -> None:
-        self._bar = None
-        self._task = None
-        self._timer = None
-        self._first = True
-        if quiet or not sys.stderr.isatty():
-            return
-        import threading
-
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-        self._bar = Progress(
-            label, BarColumn(), MofNCompleteColumn(), "elapsed", TimeElapsedColumn(), "left", TimeRemainingColumn(),
-            console=Console(stderr=True), transient=True,
-        )  # fmt: skip
-        self._task = self._bar.add_task(label, total=None)
-        self._timer = threading.Timer(delay_s, self._bar.start)
-        self._timer.daemon = True
-
-    def __enter__(self) -> RunProgress:
-        if self._timer:
-            self._timer.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._timer:
-            self._timer.cancel()
-        if self._bar:
-            self._bar.stop()
-
-    def update(self, done: int, total: int) -> None:
-        """Progress callback: ``done`` of ``total`` runs finished (the first call may count stored runs)."""
-        if self._bar is None:
-            return
-        if self._first:
-            # Runs taken from the store are not speed: start the time estimate from here.
-            self._bar.reset(self._task, total=total, completed=done)
-            self._first = False
-        else:
-            self._bar.update(self._task, completed=done, total=total)
-
-    def notice(self, message: str) -> None:
-        """A warning line, above the bar when it is shown."""
-        if self._bar is not None and self._bar.live.is_started:
-            self._bar.console.print(f"sdftrack: warning: {message}", markup=False, highlight=False)
-        else:
-            typer.echo(f"sdftrack: warning: {message}", err=True)
-
-    def retried(self, notice) -> None:
-        """``on_retry`` callback: report runs executed again after their worker died."""
-        runs = ", ".join(f"{name} run {run}" for name, run in notice.runs)
-        self.notice(f"{notice.reason}; running again (attempt {notice.attempt}): {runs}")
 
 
 def run_executor(workers: int | None, scheduler: str | None, retries: int):

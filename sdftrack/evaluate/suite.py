@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.evaluate.parallel import WorkerLostError
 from sdftrack.evaluate.results import EvaluationResult, ProgressCallback, RetryCallback
 from sdftrack.evaluate.runner import StoredRunsError, evaluate_many, results_key
@@ -165,8 +166,8 @@ def evaluate_suite(
 ) -> SuiteResult:
     """Evaluate every scenario of a suite, one scenario after the other, its runs on ``executor``.
 
-    A scenario whose evaluation raises a ``RuntimeError`` (what gtsam's solver exceptions, such as
-    an indeterminate linear system, arrive as) is recorded as failed with the reason, and the
+    A scenario whose evaluation raises gtsam's indeterminate-linear-system error (a ``RuntimeError`` from its binding)
+    is recorded as failed with the reason, and the
     other scenarios are still evaluated: a crash is a measured result of the suite, not hidden
     (:attr:`SuiteResult.failures`, suite.json, and the CLI's exit status). Lost workers
     (:class:`~sdftrack.evaluate.parallel.WorkerLostError`) and any other exception propagate.
@@ -210,6 +211,8 @@ def evaluate_suite(
         except WorkerLostError:
             raise  # the machinery failed, not the scenario: the caller reports it and how to resume
         except RuntimeError as error:
+            if not is_indeterminate(error):
+                raise  # a bug, not a property of the scenario
             failures[entry.name] = _reason(error)
             result = None
         results.append(result)

@@ -8,6 +8,8 @@ direct bearing (:class:`~sdftrack.scenario.schema.MultipathSpread`).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,7 +18,7 @@ from sdftrack.scenario.schema import MultipathSpread
 from sdftrack.types import Propagation
 
 
-class _StretchBias:
+class _StretchBias(ABC):
     """A bias drawn per NLOS stretch, stateful so a run can be drawn whole or an epoch at a time alike."""
 
     def __init__(self, rng: np.random.Generator) -> None:
@@ -24,11 +26,13 @@ class _StretchBias:
         self._current_hz = 0.0
         self._previous_state: int | None = None
 
+    @abstractmethod
     def _start_hz(self) -> float:
-        raise NotImplementedError
+        """The bias at the start of a new NLOS stretch [Hz]."""
 
+    @abstractmethod
     def _step_hz(self, current_hz: float) -> float:
-        raise NotImplementedError
+        """The bias one epoch later inside a stretch [Hz]."""
 
     def next(self, propagation: NDArray[np.int64]) -> NDArray[np.float64]:
         """The bias on the next ``len(propagation)`` epochs, whose true states these are [Hz]."""

@@ -34,6 +34,8 @@ Both solvers report marginal covariances. Design, measurements and the defaults'
 
 from __future__ import annotations
 
+import warnings
+
 import gtsam
 import numpy as np
 
@@ -177,6 +179,12 @@ class GraphFusion:
                 # iSAM2 found the system ill-posed (seen with the Gaussian loss and gross outliers): start
                 # afresh from the buffered epochs rather than end the run.
                 self.restarts += 1
+                warnings.warn(
+                    f"graph: iSAM2 found the system indeterminate at t = {record.time_s:g} s; restarting the online "
+                    "graph from the buffered epochs",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
                 self.online = OnlineGraph(self.context, self.book)
                 if not self._try_initialise(epoch, record):
                     return {}
