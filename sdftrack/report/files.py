@@ -16,13 +16,14 @@ from sdftrack.report.figures import write_figures
 from sdftrack.report.map_files import write_evaluation_web_map
 
 
-def _clean(value):
+def json_safe(value):
+    """NaN and infinities as JSON null, through dicts and lists (metrics.json, suite.json)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, list):
-        return [_clean(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
@@ -62,7 +63,7 @@ def write_evaluation(result: EvaluationResult, folder: Path, figures: bool = Tru
     folder.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{folder.name}-") as staging_name:
         staging = Path(staging_name)
-        (staging / "metrics.json").write_text(json.dumps(_clean(result.summary()), indent=2) + "\n")
+        (staging / "metrics.json").write_text(json.dumps(json_safe(result.summary()), indent=2) + "\n")
         write_errors_csv(result, staging / "errors.csv")
         write_runs_csv(result, staging / "runs.csv")
         if figures:

@@ -19,6 +19,7 @@ from rich.table import Table
 
 from sdftrack.evaluate.suite import SuiteResult
 from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED, WEIGHTED_EKF
+from sdftrack.report.files import json_safe
 
 #: Methods drawn in the figure, in this order (those a suite's scenarios have).
 FIGURE_METHODS: tuple[str, ...] = (WEIGHTED, WEIGHTED_EKF, GRAPH, SMOOTHER)
@@ -124,17 +125,6 @@ def suite_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _clean(value):
-    """NaN and infinities as JSON null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_clean(v) for v in value]
-    return value
-
-
 def write_suite_csv(summary: dict, path: Path) -> None:
     """``scenario,split,<columns>``: the rows of the table as numbers (empty where not measured)."""
     with path.open("w", newline="") as handle:
@@ -181,7 +171,7 @@ def write_suite(result: SuiteResult, folder: Path, figure: bool = True) -> list[
     """Write suite.json, suite.csv and (with ``figure``) suite.png into ``folder``, all or nothing."""
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
-    summary = _clean(result.summary())
+    summary = json_safe(result.summary())
     with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{folder.name}-") as staging_name:
         staging = Path(staging_name)
         (staging / "suite.json").write_text(json.dumps(summary, indent=2) + "\n")
