@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import shutil
+import struct
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from sdftrack.measure.channelise import Channeliser, noise_power_per_sample
 from sdftrack.measure.recording import UavRecording, extract_dfs
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.simulate.sigmf_writer import DEFAULT_START_UTC, RecordingSpec, write_flight_tlog, write_sigmf_simulation
+from sdftrack.types import PROPAGATION_UNKNOWN, Propagation
 
 RATE_HZ = 16000.0
 OFFSET_HZ = 3000.0
@@ -155,6 +157,10 @@ def test_cli_round_trip_simulate_dfs_track(tmp_path, scenario_file):
     assert log.origin is not None  # geodetic without --origin
     expected = read_measurements(memory).measurements.sorted_by_time()
     np.testing.assert_allclose(log.measurements.sorted_by_time().doppler_hz, expected.doppler_hz, atol=0.01)
+    # The receiver's K-factor cue goes through the log's propagation_cue column, both ways the same.
+    cue = log.measurements.sorted_by_time().propagation_cue
+    np.testing.assert_array_equal(cue, expected.propagation_cue)
+    assert set(cue.tolist()) >= {int(Propagation.LOS), int(Propagation.NLOS)}
     estimates = tmp_path / "estimates.csv"
     result = runner.invoke(
         app, ["track", str(out), "--carrier-hz", "900e6", "--emitter-altitude-m", "1.5", "--method", "weighted",
@@ -235,6 +241,33 @@ def test_flight_log_without_positions(copy_of, tmp_path):
     write_flight_tlog(copy_of / "U1.tlog", np.array([]), np.array([]), np.array([]), np.array([]), np.zeros((0, 3)), 0)
     stderr = run_bad(copy_of, tmp_path)
     assert f"{copy_of / 'U1.tlog'}, column GLOBAL_POSITION_INT: no position messages" in stderr
+
+
+def test_dataflash_flight_log_without_positions(copy_of, tmp_path):
+    # A DataFlash log that holds only its FMT message (header 0xA3 0x95, type 0x80, the FMT of FMT).
+    log = copy_of / "U1.bin"
+    log.write_bytes(b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", 0x80, 89, b"FMT", b"BBnNZ",
+                                                  b"Type,Length,Name,Format,Columns"))  # fmt: skip
+    out = tmp_path / "dfs.csv"
+    args = dfs_args(copy_of, out)
+    args[1] = f"--uav=U1,{copy_of / 'U1.sigmf-meta'},{log}"
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2 and not out.exists() and "Traceback" not in result.output
+    assert f"{log}, column GPS: no position messages: the log has no GPS message with a 3D fix" in result.stderr
+
+
+def test_propagation_cue_column(tmp_path):
+    header = "time_s,uav,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,doppler_hz,propagation_cue"
+    path = tmp_path / "log.csv"
+    path.write_text(
+        f"{header}\n0.5,U1,0,0,100,1,0,0,3.0,LOS\n0.5,U2,0,0,100,1,0,0,3.0,\n1.5,U1,0,0,100,1,0,0,3.0,NLOS\n"
+    )
+    cue = read_measurements(path).measurements.propagation_cue
+    np.testing.assert_array_equal(cue, [int(Propagation.LOS), PROPAGATION_UNKNOWN, int(Propagation.NLOS)])
+    path.write_text(f"{header}\n0.5,U1,0,0,100,1,0,0,3.0,LOS\n1.5,U1,0,0,100,1,0,0,3.0,los\n")
+    with pytest.raises(InputError, match="expected LOS, OLOS, NLOS or an empty field, got 'los'") as error:
+        read_measurements(path)
+    assert error.value.column == "propagation_cue" and error.value.line == 3
 
 
 def test_recording_and_flight_log_not_overlapping(copy_of, tmp_path):

@@ -295,7 +295,7 @@ def dfs(
         typer.Option(
             "--uav",
             metavar="ID,REC.sigmf-meta,FLIGHT.tlog",
-            help="A UAV: id, SigMF recording, flight log .tlog/.ulg (repeat).",
+            help="A UAV: id, SigMF recording, flight log .tlog/.bin/.ulg (repeat).",
         ),
     ],
     carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],

@@ -1,4 +1,4 @@
-"""UAV flight logs: position and velocity against UTC, read with pymavlink (.tlog) or pyulog (.ulg).
+"""UAV flight logs: position and velocity against UTC, read with pymavlink (.tlog, .bin) or pyulog (.ulg).
 
 MAVLink telemetry logs (``.tlog``: each message prefixed by the ground station's
 8-byte microsecond UTC timestamp):
@@ -11,6 +11,19 @@ MAVLink telemetry logs (``.tlog``: each message prefixed by the ground station's
   ``SYSTEM_TIME`` messages (``time_unix_usec`` against ``time_boot_ms``, the median
   offset over the log) when the log has any with a set UTC time; else each
   message's tlog timestamp (the ground station's clock when it arrived) is used.
+
+ArduPilot DataFlash logs (``.bin``, read by pymavlink's ``DFReader``):
+
+- Position and velocity: the ``GPS`` message of the first receiver (instance ``I``
+  0, fix ``Status`` 3 or better): ``Lat, Lng`` [deg], ``Alt`` [m MSL], the ground
+  speed ``Spd`` [m/s] along the course ``GCrs`` [deg from north] and ``VZ`` [m/s,
+  down]: north ``Spd cos GCrs``, east ``Spd sin GCrs``. (The EKF's ``POS`` and
+  ``XKF1`` are smoother but come later in a log's life and differ between EKF
+  versions; the GPS fixes are what the receiver measured.)
+- Clock: the autopilot's boot time ``TimeUS`` is mapped to UTC with the GPS time
+  of the same messages, week ``GWk`` and milliseconds of the week ``GMS`` (GPS time
+  from 1980-01-06, minus the leap seconds GPS - UTC of that date), the median
+  offset over the fixes.
 
 PX4 ULog (``.ulg``):
 
@@ -36,7 +49,7 @@ from numpy.typing import NDArray
 
 from sdftrack.io.errors import InputError
 
-__all__ = ["FlightTrack", "read_flight_log"]
+__all__ = ["FlightTrack", "read_flight_log", "utc_from_gps_time"]
 
 
 @dataclass(frozen=True)
@@ -106,7 +119,10 @@ def read_flight_log(path: str | os.PathLike[str]) -> FlightTrack:
         return _read_tlog(path)
     if path.suffix.lower() == ".ulg":
         return _read_ulog(path)
-    raise InputError(f"unsupported flight log {path.suffix!r}: expected a MAVLink .tlog or a PX4 .ulg",
+    if path.suffix.lower() == ".bin":
+        return _read_dataflash(path)
+    raise InputError(f"unsupported flight log {path.suffix!r}: expected a MAVLink .tlog, an ArduPilot DataFlash "
+                     ".bin or a PX4 .ulg",
                      path=os.fspath(path))  # fmt: skip
 
 
@@ -155,6 +171,76 @@ def _read_tlog(path: Path) -> FlightTrack:
         # NED cm/s -> ENU m/s
         velocity_enu_mps=np.column_stack([table[:, 6], table[:, 5], -table[:, 7]]) * 1e-2,
         clock=clock,
+    )
+
+
+#: POSIX time of the GPS epoch, 1980-01-06T00:00:00Z [s].
+GPS_EPOCH_POSIX_S = 315964800.0
+#: GPS - UTC [s] from each date on (POSIX time of the date [s], leap seconds [s]), IERS Bulletin C.
+GPS_LEAP_SECONDS = (
+    (362793600.0, 1), (394329600.0, 2), (425865600.0, 3), (489024000.0, 4), (567993600.0, 5),
+    (631152000.0, 6), (662688000.0, 7), (709948800.0, 8), (741484800.0, 9), (773020800.0, 10),
+    (820454400.0, 11), (867715200.0, 12), (915148800.0, 13), (1136073600.0, 14), (1230768000.0, 15),
+    (1341100800.0, 16), (1435708800.0, 17), (1483228800.0, 18),
+)  # fmt: skip
+#: GPS fix status from which a DataFlash GPS message has a position and a time (3: 3D fix).
+DATAFLASH_MIN_FIX_STATUS = 3
+
+
+def utc_from_gps_time(week: NDArray, milliseconds: NDArray) -> NDArray[np.float64]:
+    """POSIX time [s] of GPS week and milliseconds of the week (leap seconds removed)."""
+    gps_s = GPS_EPOCH_POSIX_S + np.asarray(week, float) * 604800.0 + np.asarray(milliseconds, float) * 1e-3
+    dates = np.array([d for d, _ in GPS_LEAP_SECONDS])
+    leaps = np.array([0, *(n for _, n in GPS_LEAP_SECONDS)], float)
+    # The table is of UTC dates; GPS time runs ahead by at most 18 s, so compare GPS - leap with the date.
+    first_guess = leaps[np.searchsorted(dates, gps_s, side="right")]
+    return gps_s - leaps[np.searchsorted(dates, gps_s - first_guess, side="right")]
+
+
+def _read_dataflash(path: Path) -> FlightTrack:
+    from pymavlink import mavutil
+
+    shown = os.fspath(path)
+    try:
+        connection = mavutil.mavlink_connection(shown)
+    except (OSError, ValueError) as exc:  # ValueError: mmap of an empty file
+        raise InputError(f"cannot read the file as a DataFlash log: {exc}", path=shown) from None
+    fixes = []
+    try:
+        while True:
+            message = connection.recv_match(type="GPS")
+            if message is None:
+                break
+            fields = message.get_fieldnames()
+            if not {"TimeUS", "GWk", "GMS", "Lat", "Lng", "Alt", "Spd", "GCrs", "VZ", "Status"} <= set(fields):
+                continue
+            if ("I" in fields and message.I != 0) or message.Status < DATAFLASH_MIN_FIX_STATUS:
+                continue
+            fixes.append(
+                (message.TimeUS, message.GWk, message.GMS, message.Lat, message.Lng, message.Alt,
+                 message.Spd, message.GCrs, message.VZ)
+            )  # fmt: skip
+    finally:
+        connection.close()
+    if not fixes:
+        raise InputError("no position messages: the log has no GPS message with a 3D fix (TimeUS, GWk, GMS, Lat, "
+                         "Lng, Alt, Spd, GCrs, VZ)", path=shown, column="GPS")  # fmt: skip
+    table = np.array(fixes, float)
+    boot_s = table[:, 0] * 1e-6
+    offset_s = float(np.median(utc_from_gps_time(table[:, 1], table[:, 2]) - boot_s))
+    time_s, first = np.unique(boot_s + offset_s, return_index=True)
+    table = table[first]
+    if len(time_s) < 2:
+        raise InputError("only one position fix: cannot interpolate", path=shown, column="GPS")
+    course = np.radians(table[:, 7])
+    return FlightTrack(
+        path=path,
+        time_utc_s=time_s,
+        lat_deg=table[:, 3],
+        lon_deg=table[:, 4],
+        alt_m=table[:, 5],
+        velocity_enu_mps=np.column_stack([table[:, 6] * np.sin(course), table[:, 6] * np.cos(course), -table[:, 8]]),
+        clock="GPS time (GPS.GWk, GPS.GMS)",
     )
 
 

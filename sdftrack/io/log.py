@@ -16,8 +16,10 @@ Required columns (any order; unknown columns are ignored):
 - ``doppler_hz`` -- measured received frequency minus the nominal carrier [Hz]
 
 Optional columns: ``power_dbm`` [dBm] and ``doppler_sigma_hz`` [Hz, > 0]; a missing column or an
-empty field reads as NaN. Every other numeric value must be a finite number, and a UAV's speed
-at most :data:`~sdftrack.io.plausibility.MAX_UAV_SPEED_MPS`. Lines may end in LF, CRLF or CR. Rows of
+empty field reads as NaN. ``propagation_cue``: the receiver's own LOS/NLOS judgement from the signal,
+``LOS``, ``OLOS`` or ``NLOS``; a missing column or an empty field reads as none (-1). Every other
+numeric value must be a finite number, and a UAV's speed at most
+:data:`~sdftrack.io.plausibility.MAX_UAV_SPEED_MPS`. Lines may end in LF, CRLF or CR. Rows of
 different UAVs may come in any order, but within one UAV time must strictly increase.
 
 Any violation raises :class:`~sdftrack.io.errors.InputError`; when a file has several
@@ -54,7 +56,7 @@ from sdftrack.io.errors import InputError
 from sdftrack.io.geodetic import Origin, check_origin, enu_from_geodetic, geodetic_from_enu
 from sdftrack.io.plausibility import check_speeds, time_step_warnings
 from sdftrack.io.truth import read_truth, write_truth
-from sdftrack.types import MeasurementSet
+from sdftrack.types import PROPAGATION_UNKNOWN, MeasurementSet, Propagation
 
 __all__ = [
     "GEODETIC_COLUMNS",
@@ -156,6 +158,7 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
     doppler_sigma_hz = table.float_column(
         "doppler_sigma_hz", required=False, valid=lambda v: v > 0, valid_text="a standard deviation > 0 [Hz]"
     )
+    propagation_cue = _propagation_cue_column(table)
     _check_time_order(table, time_s, uav)
     check_speeds(table, velocity_mps)
     table.errors.raise_if_any()
@@ -173,8 +176,27 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
         doppler_hz=doppler_hz,
         power_dbm=power_dbm,
         doppler_sigma_hz=doppler_sigma_hz,
+        propagation_cue=propagation_cue,
     )
     return MeasurementLog(measurements=measurements, origin=log_origin, path=table.path, warnings=tuple(warnings))
+
+
+def _propagation_cue_column(table: CsvTable) -> NDArray[np.int64]:
+    """The optional ``propagation_cue`` column as :class:`Propagation` values, -1 where empty or absent."""
+    n = len(table)
+    if "propagation_cue" not in table:
+        return np.full(n, PROPAGATION_UNKNOWN, dtype=np.int64)
+    labels = table.text_column("propagation_cue", allow_empty=True)
+    cue = np.full(n, PROPAGATION_UNKNOWN, dtype=np.int64)
+    known = labels == ""
+    for state in Propagation:
+        cue[labels == state.label] = int(state)
+        known |= labels == state.label
+    if not known.all():
+        row = int(np.argmin(known))
+        message = f"expected LOS, OLOS, NLOS or an empty field, got {str(labels[row])!r}"
+        table.errors.offer(row, table.position("propagation_cue"), table.error(message, row, "propagation_cue"))
+    return cue
 
 
 def _check_time_order(table: CsvTable, time_s: NDArray[np.float64], uav: NDArray[np.str_]) -> None:
@@ -220,7 +242,8 @@ def write_measurements(
 
     Notes
     -----
-    Floats are written at full precision; NaN power / DFS sigma are written as empty fields.
+    Floats are written at full precision; NaN power / DFS sigma and an unknown (-1) propagation cue are
+    written as empty fields.
     Reading a geodetic log back needs the same ``origin`` to reproduce the ENU positions.
 
     Raises
@@ -257,5 +280,14 @@ def write_measurements(
         format_floats(doppler_hz),
         format_floats(power_dbm),
         format_floats(doppler_sigma_hz),
+        _propagation_cue_labels(measurements.propagation_cue),
     ]
     write_csv_file(path, header, columns)
+
+
+def _propagation_cue_labels(cue: NDArray[np.int64]) -> list[str]:
+    labels = {int(state): state.label for state in Propagation} | {PROPAGATION_UNKNOWN: ""}
+    try:
+        return [labels[int(c)] for c in np.asarray(cue).tolist()]
+    except KeyError as error:
+        raise ValueError(f"propagation cue {error.args[0]} is none of -1, {', '.join(labels)}") from None
