@@ -78,6 +78,15 @@ def test_tlog_units_and_the_system_time_clock(tmp_path):
     np.testing.assert_allclose([lat[0], lon[0], alt[0]], [52.2, 21.0, 321.0])
 
 
+def test_tlog_velocity_below_one_cm_per_s_from_local_position_ned(tmp_path):
+    # GLOBAL_POSITION_INT rounds velocity to whole cm/s; LOCAL_POSITION_NED's float m/s keeps the rest.
+    times = UTC0 + np.arange(4.0)
+    velocity = np.array([[1.234567, -2.345678, 0.0123456]] * 4)
+    path = tmp_path / "f.tlog"
+    write_flight_tlog(path, times, np.full(4, 52.2), np.full(4, 21.0), np.full(4, 321.0), velocity, UTC0 - 60)
+    np.testing.assert_allclose(read_flight_log(path).velocity_enu_mps, velocity, rtol=1e-6)
+
+
 def test_unknown_flight_log_format(tmp_path):
     path = tmp_path / "flight.log"
     path.write_bytes(b"\x00" * 10)

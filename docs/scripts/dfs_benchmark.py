@@ -1,11 +1,18 @@
-"""Speed and memory of ``sdftrack dfs`` on one UAV's recording at 1 MS/s.
+"""Speed and memory of ``sdftrack dfs`` on one UAV's recording at 1 MS/s (default 10 minutes, 4.8 GB).
 
-    python docs/scripts/dfs_benchmark.py [--seconds 60] [--rate-hz 1e6] [--folder /tmp/dfs-bench]
+    python docs/scripts/dfs_benchmark.py [--seconds 600] [--rate-hz 1e6] [--folder /tmp/dfs-bench] [--keep]
 
 Writes a complex float32 recording (a carrier with a slow Doppler ramp in white
-noise) and a 10 Hz tlog, then times :func:`sdftrack.measure.recording.extract_dfs`
-on it in this process and prints the real-time factor and the peak resident memory
-(``ru_maxrss``, which includes the Python interpreter and the libraries).
+noise), streamed to disk one second at a time, and a 10 Hz tlog; then runs the
+command ``sdftrack dfs`` on it as a child process and reports the child's wall
+time, CPU time (user + system) and peak resident memory (``ru_maxrss`` of
+``getrusage(RUSAGE_CHILDREN)``, the whole process: interpreter, libraries and
+data). The load average before and after is printed, since the machine may be
+shared. The recording is deleted afterwards unless ``--keep``.
+
+The file was just written, so it is read from the page cache if the machine has
+the memory for it (the script says how much was free); a recording fresh from an
+SD card is read at the disk's speed instead.
 """
 
 from __future__ import annotations
@@ -13,13 +20,16 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import os
 import resource
+import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from sdftrack.measure.recording import UavRecording, extract_dfs
 from sdftrack.simulate.sigmf_writer import write_flight_tlog
 
 START = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
@@ -27,18 +37,21 @@ CARRIER_HZ = 900e6
 OFFSET_HZ = 100e3
 
 
-def write_inputs(folder: Path, seconds: float, rate_hz: float) -> tuple[Path, Path]:
+def write_inputs(folder: Path, seconds: int, rate_hz: float) -> tuple[Path, Path]:
+    """The recording (one second of samples in memory at a time) and its tlog."""
     folder.mkdir(parents=True, exist_ok=True)
     meta, data = folder / "bench.sigmf-meta", folder / "bench.sigmf-data"
     rng = np.random.default_rng(1)
-    chunk = int(rate_hz)  # one second at a time
+    chunk = int(rate_hz)
+    # Eight seconds of noise, used in turn (drawing 1 M normals a second would make writing the slow part).
+    noises = rng.standard_normal((8, chunk, 2), np.float32).view(np.complex64)[..., 0] * np.float32(0.05)
     with data.open("wb") as handle:
-        for second in range(int(seconds)):
+        for second in range(seconds):
             n = second * chunk + np.arange(chunk)
             doppler = 50.0 + 0.2 * n / rate_hz
-            phase = 2 * np.pi * ((OFFSET_HZ + doppler) * n / rate_hz)
-            noise = (rng.standard_normal(chunk) + 1j * rng.standard_normal(chunk)) * 0.05
-            handle.write((np.exp(1j * phase) * 0.01 + noise).astype("<c8").tobytes())
+            cycles = (OFFSET_HZ + doppler) * n / rate_hz
+            carrier = np.exp(2j * np.pi * (cycles - np.floor(cycles))).astype(np.complex64)
+            handle.write((carrier * np.float32(0.01) + noises[second % 8]).astype("<c8").tobytes())
     meta.write_text(json.dumps({
         "global": {"core:datatype": "cf32_le", "core:sample_rate": rate_hz, "core:version": "1.2.0"},
         "captures": [{"core:sample_start": 0, "core:frequency": CARRIER_HZ - OFFSET_HZ,
@@ -52,25 +65,42 @@ def write_inputs(folder: Path, seconds: float, rate_hz: float) -> tuple[Path, Pa
     return meta, folder / "bench.tlog"
 
 
+def available_memory_gb() -> float:
+    with open("/proc/meminfo") as handle:
+        for line in handle:
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) / 2**20
+    return float("nan")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", type=int, default=600)
     parser.add_argument("--rate-hz", type=float, default=1e6)
     parser.add_argument("--folder", type=Path, default=Path("/tmp/dfs-bench"))
+    parser.add_argument("--keep", action="store_true", help="Keep the recording.")
     args = parser.parse_args()
+    start = time.perf_counter()
     meta, tlog = write_inputs(args.folder, args.seconds, args.rate_hz)
-    before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    # First call cold (imports, metadata validation, the file read from disk), then again warm.
-    for label in ("cold", "warm"):
+    size_gb = (args.folder / "bench.sigmf-data").stat().st_size / 1e9
+    print(f"wrote {size_gb:.2f} GB in {time.perf_counter() - start:.0f} s; memory available "
+          f"{available_memory_gb():.1f} GiB; load average {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+    command = [str(Path(sys.executable).with_name("sdftrack")), "dfs", f"--uav=U1,{meta},{tlog}",
+               "--carrier-hz", str(CARRIER_HZ), "-o", str(args.folder / "dfs.csv"), "--quiet"]  # fmt: skip
+    try:
         start = time.perf_counter()
-        process_start = time.process_time()
-        result = extract_dfs([UavRecording("U1", meta, tlog)], CARRIER_HZ)
-        elapsed, cpu = time.perf_counter() - start, time.process_time() - process_start
-        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(f"{label}: {len(result.measurements)} intervals of {args.seconds:g} s at {args.rate_hz:g} S/s in "
-              f"{elapsed:.2f} s wall ({args.seconds / elapsed:.1f}x real time), {cpu:.2f} s CPU "
-              f"({args.seconds / cpu:.1f}x); peak RSS {peak_mb:.0f} MB (before dfs {before_mb:.0f} MB); "
-              f"median DFS {np.median(result.measurements.doppler_hz):.2f} Hz")  # fmt: skip
+        subprocess.run(command, check=True)
+        wall = time.perf_counter() - start
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = usage.ru_utime + usage.ru_stime
+        rows = len((args.folder / "dfs.csv").read_text().splitlines()) - 1
+        print(f"sdftrack dfs: {rows} intervals of a {args.seconds} s recording at {args.rate_hz:g} S/s: "
+              f"wall {wall:.1f} s ({args.seconds / wall:.1f}x real time), CPU {cpu:.1f} s "
+              f"({args.seconds / cpu:.1f}x; user {usage.ru_utime:.1f} s, system {usage.ru_stime:.1f} s), "
+              f"peak RSS {usage.ru_maxrss / 1024:.0f} MB; load average after {os.getloadavg()[0]:.1f}")  # fmt: skip
+    finally:
+        if not args.keep:
+            shutil.rmtree(args.folder)
 
 
 if __name__ == "__main__":

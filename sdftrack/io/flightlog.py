@@ -6,7 +6,11 @@ MAVLink telemetry logs (``.tlog``: each message prefixed by the ground station's
 - Position and velocity: ``GLOBAL_POSITION_INT`` (lat/lon in 1e-7 deg, ``alt`` in mm
   above mean sea level, ``vx, vy, vz`` in cm/s north-east-down), converted to
   degrees, metres and ENU m/s. The altitude is used as the log gives it (MSL; the
-  geoid-ellipsoid separation is not applied).
+  geoid-ellipsoid separation is not applied). When the log also has
+  ``LOCAL_POSITION_NED``, its velocity (``vx, vy, vz`` float m/s north-east-down, the
+  same estimate without the whole-cm/s rounding) is used instead, interpolated to the
+  ``GLOBAL_POSITION_INT`` boot times: at 900 MHz a 0.5 cm/s rounding is 0.015 Hz of
+  Doppler, and the round trip of docs/real-data.md showed the trackers sensitive to it.
 - Clock: the autopilot's boot time ``time_boot_ms`` is mapped to UTC with the
   ``SYSTEM_TIME`` messages (``time_unix_usec`` against ``time_boot_ms``, the median
   offset over the log) when the log has any with a set UTC time; else each
@@ -133,13 +137,15 @@ def _read_tlog(path: Path) -> FlightTrack:
         connection = mavutil.mavlink_connection(os.fspath(path), dialect="common", robust_parsing=True)
     except OSError as exc:
         raise InputError(f"cannot read the file: {exc.strerror or exc}", path=os.fspath(path)) from None
-    positions, system_time = [], []
+    positions, system_time, local = [], [], []
     try:
         while True:
-            message = connection.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME"])
+            message = connection.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME", "LOCAL_POSITION_NED"])
             if message is None:
                 break
-            if message.get_type() == "GLOBAL_POSITION_INT":
+            if message.get_type() == "LOCAL_POSITION_NED":
+                local.append((message.time_boot_ms, message.vx, message.vy, message.vz))
+            elif message.get_type() == "GLOBAL_POSITION_INT":
                 positions.append(
                     (message._timestamp, message.time_boot_ms, message.lat, message.lon, message.alt,
                      message.vx, message.vy, message.vz)
@@ -162,14 +168,21 @@ def _read_tlog(path: Path) -> FlightTrack:
     if len(time_s) < 2:
         raise InputError("only one position fix: cannot interpolate", path=os.fspath(path),
                          column="GLOBAL_POSITION_INT")  # fmt: skip
+    # NED cm/s -> ENU m/s
+    velocity_enu = np.column_stack([table[:, 6], table[:, 5], -table[:, 7]]) * 1e-2
+    if len(local) >= 2:
+        boot_ms, first_local = np.unique(np.array(local, float)[:, 0], return_index=True)
+        ned = np.array(local, float)[first_local, 1:]
+        if len(boot_ms) >= 2:
+            north, east, down = (np.interp(table[:, 1], boot_ms, ned[:, i]) for i in range(3))
+            velocity_enu = np.column_stack([east, north, -down])
     return FlightTrack(
         path=path,
         time_utc_s=time_s,
         lat_deg=table[:, 2] * 1e-7,
         lon_deg=table[:, 3] * 1e-7,
         alt_m=table[:, 4] * 1e-3,
-        # NED cm/s -> ENU m/s
-        velocity_enu_mps=np.column_stack([table[:, 6], table[:, 5], -table[:, 7]]) * 1e-2,
+        velocity_enu_mps=velocity_enu,
         clock=clock,
     )
 

@@ -163,7 +163,11 @@ def write_flight_tlog(
     velocity_enu_mps: NDArray[np.float64],
     boot_utc_s: float,
 ) -> None:
-    """A MAVLink tlog of ``GLOBAL_POSITION_INT`` at the given times and ``SYSTEM_TIME`` every second.
+    """A MAVLink tlog of ``GLOBAL_POSITION_INT`` and ``LOCAL_POSITION_NED`` at the given times, ``SYSTEM_TIME``
+    every second.
+
+    ``LOCAL_POSITION_NED`` carries the velocity as float m/s (``GLOBAL_POSITION_INT``'s is whole cm/s), as an
+    autopilot streams it; its position is north-east-down about the first fix.
 
     Parameters
     ----------
@@ -172,12 +176,16 @@ def write_flight_tlog(
     lat_deg, lon_deg, alt_m : ndarray (K,)
         Position [deg, deg, m].
     velocity_enu_mps : ndarray (K, 3)
-        Velocity ENU [m/s] (written NED in cm/s).
+        Velocity ENU [m/s] (written NED, in cm/s and as float m/s).
     boot_utc_s : float
         POSIX time of the autopilot's boot (``time_boot_ms = 0``) [s].
     """
+    import pymap3d
     from pymavlink.dialects.v20 import common as mavlink
 
+    lat_deg, lon_deg, alt_m = (np.asarray(v, float) for v in (lat_deg, lon_deg, alt_m))
+    if len(lat_deg):
+        local_ned = np.column_stack(pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, lat_deg[0], lon_deg[0], alt_m[0]))
     with atomic_open(path, "wb") as stream:
         link = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         next_system_time = -np.inf
@@ -194,6 +202,7 @@ def write_flight_tlog(
                     round(alt_m[k] * 1e3), round(north * 100), round(east * 100), round(-up * 100), 65535,
                 )
             )  # fmt: skip
+            messages.append(link.local_position_ned_encode(boot_ms, *local_ned[k], north, east, -up))
             for message in messages:
                 stream.write(struct.pack(">Q", round(t * 1e6)))
                 stream.write(message.pack(link))
