@@ -53,6 +53,7 @@ def assert_same_measurements(actual: MeasurementSet, expected: MeasurementSet, p
     np.testing.assert_array_equal(actual.doppler_hz, expected.doppler_hz)
     np.testing.assert_array_equal(actual.power_dbm, expected.power_dbm)  # NaN == NaN here
     np.testing.assert_array_equal(actual.doppler_sigma_hz, expected.doppler_sigma_hz)
+    np.testing.assert_array_equal(actual.propagation_cue, expected.propagation_cue)
 
 
 def write_text(tmp_path, text: str, name: str = "log.csv") -> str:
@@ -74,7 +75,7 @@ def test_enu_round_trip_is_exact(tmp_path):
     assert isinstance(log, MeasurementLog)
     assert log.origin is None
     assert log.path == str(path)
-    assert path.read_text().splitlines()[0] == ENU_HEADER
+    assert path.read_text().splitlines()[0] == ENU_HEADER + ",propagation_cue"
     assert_same_measurements(log.measurements, flight, position_tolerance_m=0.0)
 
 
@@ -83,7 +84,7 @@ def test_geodetic_round_trip_below_one_millimetre(tmp_path):
     path = tmp_path / "log.csv"
     write_measurements(path, flight, origin=ORIGIN)
     header = path.read_text().splitlines()[0]
-    assert header == ENU_HEADER.replace("x_m,y_m,z_m", "lat_deg,lon_deg,alt_m")
+    assert header == ENU_HEADER.replace("x_m,y_m,z_m", "lat_deg,lon_deg,alt_m") + ",propagation_cue"
     log = read_measurements(path, origin=ORIGIN)
     assert log.origin == ORIGIN
     assert_same_measurements(log.measurements, flight, position_tolerance_m=1e-3)
