@@ -424,7 +424,7 @@ def test_cr_line_end_inside_a_row_names_its_line(tmp_path, log_file):
     lines[3] = lines[3].replace(",", ",\r", 1)  # a stray CR splits line 4 in two
     log = tmp_path / "stray.csv"
     log.write_text("\n".join(lines))
-    assert_refused(invoke("track", log, *CARRIER, "-o", tmp_path / "e.csv"), "stray.csv, line 4", "expected 11 fields")
+    assert_refused(invoke("track", log, *CARRIER, "-o", tmp_path / "e.csv"), "stray.csv, line 4", "expected 12 fields")
 
 
 # --- help ----------------------------------------------------------------------------------------------
