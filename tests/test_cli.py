@@ -347,7 +347,7 @@ BAD_LOGS = {
     ),
     "wrong field count": (
         lambda lines: [*lines[:3], lines[3] + ",1", *lines[4:]],
-        "line 4: expected 11 fields as in the header, got 12",
+        "line 4: expected 12 fields as in the header, got 13",
     ),
 }
 
