@@ -266,6 +266,67 @@ class GraphSpec(StrictModel):
         description="A UAV silent for more than this many DFS intervals starts a new NLOS stretch (a new bias) "
         "when heard again [-]; since the first graph, not tuned.",
     )
+    # The error model learned from the residuals (sdftrack/estimate/graph/error_model.py).
+    error_model: Literal["adaptive", "fixed"] = Field(
+        "adaptive",
+        description="`adaptive`: learn the LOS std (a scale on each row's nominal std), the outlier share, the "
+        "NLOS rows' white std and their bias's random-walk intensity online from the residuals, starting from "
+        "`noise` and `nlos_bias_walk_hz_per_sqrt_s`; `fixed`: use those values as they are (the build before).",
+    )
+    error_model_prior_rows: float = Field(
+        30.0,
+        gt=0,
+        description="Weight of the starting values, in DFS rows (per variogram lag for the NLOS part) [-]; "
+        "about one minute of one UAV, not tuned.",
+    )
+    error_model_memory_rows: float = Field(
+        2000.0,
+        gt=1,
+        description="Forgetting of the learned error model: a row's weight falls by e after this many later "
+        "rows [-]; several minutes of a few UAVs, not tuned.",
+    )
+    error_model_outlier_sigma_hz: float = Field(
+        10.0,
+        gt=0,
+        description="Std of the outlier component of the LOS rows' mixture [Hz]: a missed NLOS bias or a gross "
+        "error; as `nlos_bias_prior_hz`, not tuned.",
+    )
+    error_model_inlier_share_prior: float = Field(
+        0.95,
+        gt=0,
+        lt=1,
+        description="Starting inlier share of LOS-sensed rows [-]; not tuned (5 % misjudged or gross rows).",
+    )
+    error_model_los_scale_min: float = Field(
+        0.2,
+        gt=0,
+        description="Least learned LOS std over nominal std [-]: a guard against a collapsed estimate; the suite "
+        "spans LOS stds 0.2-1 Hz about the nominal 0.4 Hz.",
+    )
+    error_model_los_scale_max: float = Field(
+        5.0,
+        gt=0,
+        description="Largest learned LOS std over nominal std [-]: a guard, not tuned.",
+    )
+    error_model_settle_s: float = Field(
+        15.0,
+        gt=0,
+        description="The online error model learns from the residuals of the epoch this old, at its smoothed "
+        "estimate [s]; must be below `lag_s` less `marginalise_every_s` (the epoch is still in the window): half "
+        "the default lag, not tuned.",
+    )
+    error_model_variogram_lag_s: float = Field(
+        20.0,
+        gt=0,
+        description="Longest lag of the NLOS residuals' variogram [s]: long enough to see a walk grow above the "
+        "white noise, short against a stretch (the suite's mean NLOS stretches are 15-30 s); not tuned.",
+    )
+    error_model_min_walk_hz_per_sqrt_s: float = Field(
+        0.02,
+        gt=0,
+        description="Least learned NLOS bias walk [Hz/sqrt(s)]: a bias constant over a stretch keeps a weak link "
+        "between its blocks (0.1 Hz over 25 s), well-posed; not tuned.",
+    )
     # Online solver.
     lag_s: float = Field(30.0, gt=0, description="Window of the online fixed-lag smoother [s].")
     doppler_factor_grouping: Literal["epoch", "row"] = Field(

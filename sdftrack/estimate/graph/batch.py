@@ -191,6 +191,7 @@ def smooth(
     base = gtsam.NonlinearFactorGraph()
     stop_and_go = spec.manoeuvre_rate_per_s > 0 and not context.stationary
     steps: tuple[list, list, list] = ([], [], [])
+    row_sigma: list = []
     for previous, record in zip([None, *records[:-1]], records, strict=True):
         motion = record.motion
         if stop_and_go and previous is not None:
@@ -205,7 +206,10 @@ def smooth(
                 )
             )  # fmt: skip
             motion = None
-        for factor in (motion, record.offset_link, *record.bias_factors):
+        # The error model as learned by the end of the run (the fixed one: as recorded).
+        sigma_hz, bias_factors = book.current_model(record)
+        row_sigma.append(sigma_hz)
+        for factor in (motion, record.offset_link, *bias_factors):
             if factor is not None:
                 base.add(factor)
     mixture = MixtureMotion(*steps) if stop_and_go else None
@@ -217,7 +221,7 @@ def smooth(
     # One model evaluation over every row of the record per pass, and no Python callback per DFS.
     rows = DopplerRows.concatenate([r.rows for r in records])
     assignments = [book.assignment(r) for r in records]
-    sigma = np.concatenate([a.sigma_hz for a in assignments])
+    sigma = np.concatenate(row_sigma)
     additive = [extra for a in assignments for extra in a.additive_keys]
     for loss, threshold in schedule:
         problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)

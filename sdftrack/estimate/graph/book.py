@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors, epoch_doppler_factor
 from sdftrack.estimate.graph.keys import bias_key, offset_key, state_key
 from sdftrack.estimate.graph.motion_factors import motion_factor
@@ -96,6 +97,13 @@ class EpochRecord:
         Keys to (re)stamp with this epoch's time in the fixed-lag smoother.
     bias_previous : dict int -> int
         New bias block -> the block before it in the same stretch.
+    los_sigma_hz : ndarray (n,) or None
+        Each row's nominal LOS std [Hz] (the receiver's ``doppler_sigma_hz`` where reported, else
+        ``noise.los_sigma_hz``), which the learned error model scales.
+    scaled : ndarray (n,) of bool or None
+        Rows sensed LOS (their std is the learned LOS std).
+    bias_links : tuple of (int, int, float)
+        The random-walk links opened here: (previous block, new block, the previous block's length [s]).
     """
 
     index: int
@@ -110,6 +118,9 @@ class EpochRecord:
     new_keys: dict[int, str] = field(default_factory=dict)
     stamp_keys: list[int] = field(default_factory=list)
     bias_previous: dict[int, int] = field(default_factory=dict)
+    los_sigma_hz: NDArray[np.float64] | None = None
+    scaled: NDArray[np.bool_] | None = None
+    bias_links: tuple[tuple[int, int, float], ...] = ()
 
 
 @dataclass
@@ -140,6 +151,9 @@ class FactorBook:
         self._bias_count = 0
         self._stretch_gap_s = self.spec.nlos_stretch_gap_intervals * context.interval_s
         self._revised: list[EpochRecord] = []
+        self._new_links: list[tuple[int, int, float]] = []
+        #: The DFS error model learned from the residuals (fed by the online smoother).
+        self.error_model = DopplerErrorModel(self.spec, context.spec.noise, context.interval_s)
 
     def assignment(self, record: EpochRecord) -> RowAssignment:
         """The rows' std and additive keys in force: the record's own with its events applied in order."""
@@ -214,13 +228,18 @@ class FactorBook:
         uav_ids = measurements.uav[usable]
         sensed = np.asarray(epoch.sensed_state)[usable]
         sigma_hz = np.asarray(epoch.sigma_hz, float)[usable].copy()
+        reported = np.asarray(measurements.doppler_sigma_hz, float)[usable]
+        los_sigma_hz = np.where(np.isfinite(reported), reported, context.spec.noise.los_sigma_hz)
+        scaled = sensed != _NLOS
+        if self.error_model.adaptive:
+            sigma_hz[scaled] = self.error_model.los_sigma_hz(los_sigma_hz[scaled])
         for row, (uav, state) in enumerate(zip(uav_ids, sensed, strict=True)):
             extra = () if the_offset_key is None else (the_offset_key,)
             uav = str(uav)
             if spec.nlos_bias and state == _NLOS:
                 stretch = self._stretch_for(uav, time_s, bias_factors, new_keys, bias_previous)
                 extra = (*extra, stretch.key)
-                sigma_hz[row] = self._white_sigma(sigma_hz[row])
+                sigma_hz[row] = self._white_sigma(sigma_hz[row], los_sigma_hz[row])
             else:
                 self._stretches.pop(uav, None)
             additive_keys.append(extra)
@@ -253,7 +272,11 @@ class FactorBook:
             new_keys=new_keys,
             stamp_keys=list(dict.fromkeys(stamp_keys)),
             bias_previous=bias_previous,
+            los_sigma_hz=los_sigma_hz,
+            scaled=scaled,
+            bias_links=tuple(self._new_links),
         )
+        self._new_links = []
         self.records.append(record)
         return record
 
@@ -288,16 +311,15 @@ class FactorBook:
         if stretch is None or time_s - stretch.last_time_s > self._stretch_gap_s:
             stretch = _Stretch(self._new_bias_key(), time_s, time_s)
             new_keys[stretch.key] = "bias"
-            prior = gtsam.noiseModel.Isotropic.Sigma(1, spec.nlos_bias_prior_hz)
-            bias_factors.append(gtsam.PriorFactorDouble(stretch.key, 0.0, prior))
+            bias_factors.append(self.bias_prior(stretch.key))
             self._stretches[uav] = stretch
             self._look_back(uav, stretch.key, time_s)
-        elif spec.nlos_bias_walk_hz_per_sqrt_s > 0 and time_s - stretch.block_start_s >= spec.nlos_bias_block_s:
+        elif self._walk() > 0 and time_s - stretch.block_start_s >= spec.nlos_bias_block_s:
             # A new block of a slowly varying bias, tied to the previous block by a random walk.
             key = self._new_bias_key()
-            sigma = spec.nlos_bias_walk_hz_per_sqrt_s * np.sqrt(time_s - stretch.block_start_s)
-            noise = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
-            bias_factors.append(gtsam.BetweenFactorDouble(stretch.key, key, 0.0, noise))
+            span_s = time_s - stretch.block_start_s
+            bias_factors.append(self._walk_factor(stretch.key, key, span_s, self._walk()))
+            self._new_links.append((stretch.key, key, span_s))
             new_keys[key] = "bias"
             bias_previous[key] = stretch.key
             stretch = _Stretch(key, time_s, time_s)
@@ -311,7 +333,8 @@ class FactorBook:
         Sensing reacts late (a median over past epochs, hysteresis, and no LOS reference at
         start-up), so the DFSs just before a stretch was sensed are likely NLOS already.
         """
-        sigma = self._white_sigma(self.context.spec.noise.nlos_sigma_hz)
+        noise = self.context.spec.noise
+        sigma = self._white_sigma(noise.nlos_sigma_hz, noise.los_sigma_hz)
         for record in reversed(self.records):
             if time_s - record.time_s > self.spec.nlos_lookback_s:
                 break
@@ -324,13 +347,58 @@ class FactorBook:
                 self._events_of.setdefault(record.index, []).append(event)
                 self._revised.append(record)
 
-    def _white_sigma(self, sensed_sigma_hz: float) -> float:
-        """DFS std of a row whose bias is a variable [Hz]: the configured one, else the sensed std.
+    def _white_sigma(self, sensed_sigma_hz: float, los_sigma_hz: float) -> float:
+        """DFS std of a row whose bias is a variable [Hz]: the configured one, the learned one, else the sensed std.
 
-        The sensed NLOS std is kept whole rather than split into bias and noise: when the biases are
-        larger than sensing assumes, a split leaves the factors overconfident (measured in docs/graph.md).
+        With the fixed error model the sensed NLOS std is kept whole rather than split into bias and
+        noise: when the biases are larger than sensing assumes, a split leaves the factors
+        overconfident (measured in docs/graph.md). The adaptive model learns the split from the
+        residuals' variogram; its white std is at least the row's learned LOS std.
         """
-        return sensed_sigma_hz if self.spec.nlos_white_sigma_hz is None else self.spec.nlos_white_sigma_hz
+        if self.spec.nlos_white_sigma_hz is not None:
+            return self.spec.nlos_white_sigma_hz
+        model = self.error_model
+        if model.adaptive:
+            return max(model.nlos_white_sigma_hz, float(model.los_sigma_hz(los_sigma_hz)))
+        return sensed_sigma_hz
+
+    def _walk(self) -> float:
+        """Random-walk intensity of new NLOS bias blocks [Hz/sqrt(s)]: the learned one, else the schema's."""
+        if self.error_model.adaptive:
+            return self.error_model.nlos_walk_hz_per_sqrt_s
+        return self.spec.nlos_bias_walk_hz_per_sqrt_s
+
+    def bias_prior(self, key: int) -> gtsam.PriorFactorDouble:
+        """Prior of a new NLOS stretch's bias: zero mean, std the learned one (else ``nlos_bias_prior_hz``)."""
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, self.error_model.nlos_bias_sigma_hz)
+        return gtsam.PriorFactorDouble(key, 0.0, noise)
+
+    @staticmethod
+    def _walk_factor(previous: int, key: int, span_s: float, walk: float) -> gtsam.BetweenFactorDouble:
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, walk * np.sqrt(span_s))
+        return gtsam.BetweenFactorDouble(previous, key, 0.0, noise)
+
+    def current_model(self, record: EpochRecord) -> tuple[NDArray[np.float64], list[gtsam.NonlinearFactor]]:
+        """The record's row stds and bias factors under the error model as learned now (for the batch smoother).
+
+        With the fixed model: its assignment's stds and its own bias factors. With the adaptive one:
+        LOS-sensed rows at the learned LOS std, biased rows at the learned white std, and the bias
+        walks at the learned intensity.
+        """
+        assignment = self.assignment(record)
+        if not self.error_model.adaptive or record.los_sigma_hz is None:
+            return assignment.sigma_hz, record.bias_factors
+        model = self.error_model
+        sigma_hz = assignment.sigma_hz.copy()
+        plain = record.scaled & ~assignment.biased
+        sigma_hz[plain] = model.los_sigma_hz(record.los_sigma_hz[plain])
+        sigma_hz[assignment.biased] = np.maximum(
+            model.nlos_white_sigma_hz, model.los_sigma_hz(record.los_sigma_hz[assignment.biased])
+        )
+        factors = [self.bias_prior(f.keys()[0]) for f in record.bias_factors if len(f.keys()) == 1]
+        walk = model.nlos_walk_hz_per_sqrt_s
+        factors += [self._walk_factor(previous, key, span_s, walk) for previous, key, span_s in record.bias_links]
+        return sigma_hz, factors
 
     def pop_revised(self) -> list[EpochRecord]:
         """Records given a :class:`BackdatedBias` since the last call (each once, in the order first revised)."""

@@ -80,6 +80,8 @@ class OnlineGraph:
             self.manoeuvres = ManoeuvreSearch(self.spec, context.spec.accel_sigma, context.interval_s)
         # record index -> iSAM2 index of the motion factor of the step into it (stop-and-go only)
         self._motion_indices: dict[int, int] = {}
+        # Records waiting to settle before the error model learns from their residuals.
+        self._to_learn: deque[EpochRecord] = deque()
 
     @property
     def manoeuvre_times_s(self) -> list[float]:
@@ -132,8 +134,7 @@ class OnlineGraph:
                 continue
             values.insert(key, initial_values.atDouble(key) if initial_values.exists(key) else 0.0)
             if gtsam.Symbol(key).chr() == ord("b"):
-                noise = gtsam.noiseModel.Isotropic.Sigma(1, self.spec.nlos_bias_prior_hz)
-                graph.add(gtsam.PriorFactorDouble(key, 0.0, noise))
+                graph.add(self.book.bias_prior(key))
         # The buffered factors all enter under Huber (the warm start of a non-convex loss).
         self._update(graph, values, stamps, entries, [], records[-1].time_s)
         # iSAM2 takes one Gauss-Newton step per update: iterate the first system to convergence.
@@ -279,6 +280,36 @@ class OnlineGraph:
             del self._doppler_indices[index]
         self.last_record = record
         self._refresh(record)
+        if self.book.error_model.adaptive and record.scaled is not None:
+            self._to_learn.append(record)
+            self._learn(record.time_s)
+
+    def _learn(self, now_s: float) -> None:
+        """Give the learned error model the residuals of the records ``error_model_settle_s`` old, at their smoothed
+        estimates: the LOS rows' with their leverage ``H P H^T``, the biased rows' for the bias variogram."""
+        model = self.book.error_model
+        settle_s = self.spec.error_model_settle_s
+        while self._to_learn and now_s - self._to_learn[0].time_s >= settle_s:
+            record = self._to_learn.popleft()
+            key = state_key(record.index)
+            if not len(record.rows) or now_s - record.time_s > settle_s + self.spec.marginalise_every_s:
+                continue  # old (after a gap): its state may have left the window
+            state = self.smoother.calculateEstimateVector(key)
+            values = gtsam.Values()
+            values.insert(key, state)
+            predicted, jacobian = record.rows.evaluate(values, 0)
+            residual = record.rows.doppler_hz - predicted
+            offset_variance = 0.0
+            if record.offset_key is not None:
+                residual = residual - self.smoother.calculateEstimateDouble(record.offset_key)
+                offset_variance = float(self.smoother.marginalCovariance(record.offset_key)[0, 0])
+            biased = self.book.assignment(record).biased
+            los = record.scaled & ~biased
+            if los.any():
+                covariance = self.smoother.marginalCovariance(key)
+                leverage = np.einsum("ni,ij,nj->n", jacobian[los], covariance, jacobian[los]) + offset_variance
+                model.observe_los(residual[los], leverage, record.los_sigma_hz[los])
+            model.observe_nlos(record.time_s, record.uav, biased, residual)
 
     def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
         """The linear motion factor of the step into record ``index``: steady or manoeuvre component."""

@@ -1,0 +1,224 @@
+"""The DFS error model learned online from the graph's own residuals.
+
+Two parts, each a running estimate with exponential forgetting, started from the schema's values
+(``estimation.noise``, ``GraphSpec.nlos_bias_walk_hz_per_sqrt_s``) held as a few pseudo-rows:
+
+* **LOS rows**: a two-component mixture of the residuals at a settled estimate (an epoch
+  ``error_model_settle_s`` old, smoothed by the data since): an inlier Gaussian of variance
+  ``scale^2 sigma_0^2 - H P H^T`` (the residual of a row the estimate used varies less than its noise)
+  and an outlier one of std ``error_model_outlier_sigma_hz``, ``sigma_0`` the row's nominal std (the
+  receiver's ``doppler_sigma_hz`` where reported, else ``noise.los_sigma_hz``). One EM step per epoch
+  gives each row its inlier responsibility and updates the outlier share and the variance scale
+  (residual-based covariance adaptation as in Watson et al. 2020, an incrementally learned mixture as
+  in Pfeifer & Protzel 2019, with two components). Residuals rather than innovations: at the
+  prediction the state's share ``H P H^T`` is often ten times the LOS noise, and any error in ``P``
+  then swamps the noise's estimate.
+* **NLOS rows** (sensed NLOS, carrying a bias variable): the residual ``r(t) = z - h(x(t)) - offset``
+  at the online estimate is the stretch's bias plus white noise. Its variogram
+  ``gamma(tau) = E[(r(t + tau) - r(t))^2] / 2`` over each stretch is ``w^2 + q^2 tau / 2`` for a
+  random-walk bias of intensity ``q`` with white noise ``w``, and ``w^2`` for a bias constant over the
+  stretch; a weighted straight-line fit over lags up to ``error_model_variogram_lag_s`` gives both.
+  A Gauss-Markov bias looks like a walk at lags short against its correlation time.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from numpy.typing import NDArray
+
+_HALF_LOG_TWO_PI = 0.5 * np.log(2.0 * np.pi)
+
+
+class DopplerErrorModel:
+    """Online estimate of the LOS DFS std, the outlier share and the NLOS bias's kind and strength.
+
+    Parameters
+    ----------
+    spec : GraphSpec
+        ``error_model_*`` settings and the prior walk ``nlos_bias_walk_hz_per_sqrt_s``.
+    noise : NoiseSpec
+        Prior LOS and NLOS stds [Hz].
+    interval_s : float
+        Nominal DFS interval [s] (the variogram's lag bins).
+
+    Attributes
+    ----------
+    adaptive : bool
+        False with ``error_model: fixed``: the schema's values are used as they are.
+    """
+
+    def __init__(self, spec, noise, interval_s: float) -> None:
+        self.adaptive = spec.error_model == "adaptive"
+        self._prior_walk = float(spec.nlos_bias_walk_hz_per_sqrt_s)
+        self._prior_white = float(noise.nlos_sigma_hz)
+        self._outlier_variance = float(spec.error_model_outlier_sigma_hz) ** 2
+        self._forget = 1.0 - 1.0 / float(spec.error_model_memory_rows)
+        self._scale_range = (float(spec.error_model_los_scale_min), float(spec.error_model_los_scale_max))
+        self._min_walk = float(spec.error_model_min_walk_hz_per_sqrt_s)
+        self._interval_s = float(interval_s)
+        prior_rows = float(spec.error_model_prior_rows)
+        # LOS: weighted sums for the variance scale (scale^2 = 1 a priori) and the inlier share.
+        self._scale_weight = prior_rows
+        self._scale_sum = prior_rows
+        self._inlier_rows = prior_rows * float(spec.error_model_inlier_share_prior)
+        self._rows = prior_rows
+        self._scale_squared = 1.0
+        self._nis_sum = 0.0
+        self._nis_weight = 0.0
+        # NLOS: variogram sums per lag bin; the schema's values hold until `prior_rows` pairs in all (mixing
+        # pseudo-pairs of the prior's large variogram into the bins' means would bias them for long).
+        bins = max(2, int(round(spec.error_model_variogram_lag_s / self._interval_s)))
+        self._lags_s = self._interval_s * np.arange(1, bins + 1)
+        self._pairs = np.zeros(bins)
+        self._gamma_sum = np.zeros(bins)
+        self._min_pairs = prior_rows
+        self._max_lag_s = float(self._lags_s[-1]) + 0.5 * self._interval_s
+        self._history: dict[str, deque[tuple[float, float]]] = {}
+        self._white_sigma_hz = self._prior_white
+        self._walk = self._prior_walk
+        # The NLOS residuals' mean square (bias level plus white noise), from the prior bias and white stds.
+        self._prior_bias = float(spec.nlos_bias_prior_hz)
+        self._square_rows = prior_rows
+        self._square_sum = prior_rows * (self._prior_bias**2 + self._prior_white**2)
+
+    # -- what the factors use ---------------------------------------------------------------------
+    @property
+    def los_scale(self) -> float:
+        """Learned std over nominal std of LOS rows [-] (1 when not adaptive)."""
+        return float(np.sqrt(self._scale_squared)) if self.adaptive else 1.0
+
+    @property
+    def inlier_share(self) -> float:
+        """Learned share of LOS-sensed rows that fit the inlier Gaussian [-]."""
+        return self._inlier_rows / self._rows
+
+    @property
+    def inlier_nis(self) -> float:
+        """Mean normalised squared residual of the LOS rows, weighted by inlier responsibility, over the run [-].
+
+        About 1 when the learned std and the predicted covariance are consistent (a diagnostic; NaN before
+        any LOS row).
+        """
+        return self._nis_sum / self._nis_weight if self._nis_weight > 0 else float("nan")
+
+    @property
+    def nlos_white_sigma_hz(self) -> float:
+        """Learned std of an NLOS row about its bias [Hz] (the white part of the variogram)."""
+        return self._white_sigma_hz
+
+    @property
+    def nlos_walk_hz_per_sqrt_s(self) -> float:
+        """Learned random-walk intensity of an NLOS bias [Hz/sqrt(s)] (floored at ``error_model_min_walk``)."""
+        return self._walk
+
+    @property
+    def nlos_bias_sigma_hz(self) -> float:
+        """Learned std of an NLOS bias [Hz]: the residuals' RMS without the white part, at least the white std.
+
+        The prior of a new stretch's bias (the schema's ``nlos_bias_prior_hz`` when not adaptive).
+        """
+        if not self.adaptive:
+            return self._prior_bias
+        level = self._square_sum / self._square_rows - self._white_sigma_hz**2
+        return float(np.sqrt(max(level, self._white_sigma_hz**2)))
+
+    @property
+    def nlos_bias_kind(self) -> str:
+        """``constant`` when the walk adds less than a tenth of the white variance over the variogram's longest lag."""
+        return "constant" if 0.5 * self._walk**2 * self._lags_s[-1] < 0.1 * self._white_sigma_hz**2 else "walk"
+
+    def los_sigma_hz(self, nominal_sigma_hz: NDArray[np.float64]) -> NDArray[np.float64]:
+        """DFS std of LOS rows of nominal std ``nominal_sigma_hz`` [Hz]."""
+        return np.asarray(nominal_sigma_hz, float) * self.los_scale
+
+    # -- what the residuals teach -----------------------------------------------------------------
+    def observe_los(
+        self,
+        residual_hz: NDArray[np.float64],
+        state_variance_hz2: NDArray[np.float64],
+        nominal_sigma_hz: NDArray[np.float64],
+    ) -> None:
+        """One EM step on the residuals of an epoch's LOS rows at a settled (smoothed) estimate.
+
+        Parameters
+        ----------
+        residual_hz : ndarray (n,)
+            ``z - h(x) - offset`` at the estimate [Hz].
+        state_variance_hz2 : ndarray (n,)
+            The estimate's share of the DFS variance, ``H P H^T + var(offset)`` with ``P`` the estimate's
+            marginal [Hz^2]: a residual's variance is the noise's less this (its leverage).
+        nominal_sigma_hz : ndarray (n,)
+            The rows' nominal std [Hz].
+        """
+        residual = np.asarray(residual_hz, float)
+        if not residual.size:
+            return
+        p = np.asarray(state_variance_hz2, float)
+        nominal2 = np.asarray(nominal_sigma_hz, float) ** 2
+        noise = self._scale_squared * nominal2
+        # A residual at an estimate that used its row varies less than the noise (never below a tenth of it here).
+        inlier_var = np.maximum(noise - p, 0.1 * noise)
+        outlier_var = self._outlier_variance
+        share = self.inlier_share
+        log_in = np.log(share) - 0.5 * np.log(inlier_var) - 0.5 * residual**2 / inlier_var
+        log_out = np.log1p(-share) - 0.5 * np.log(outlier_var) - 0.5 * residual**2 / outlier_var
+        responsibility = 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -50.0, 50.0)))
+        # (e^2 + H P H^T) / sigma_0^2 estimates scale^2 row by row.
+        estimate = (residual**2 + p) / nominal2
+        decay = self._forget**residual.size
+        self._scale_weight = decay * self._scale_weight + float(responsibility.sum())
+        self._scale_sum = decay * self._scale_sum + float((responsibility * estimate).sum())
+        self._inlier_rows = decay * self._inlier_rows + float(responsibility.sum())
+        self._rows = decay * self._rows + residual.size
+        self._nis_sum += float((responsibility * residual**2 / inlier_var).sum())
+        self._nis_weight += float(responsibility.sum())
+        low, high = self._scale_range
+        self._scale_squared = float(np.clip(self._scale_sum / self._scale_weight, low**2, high**2))
+
+    def observe_nlos(self, time_s: float, uav: NDArray[np.str_], biased: NDArray[np.bool_], residual_hz) -> None:
+        """Add an epoch's NLOS residuals ``z - h(x) - offset`` [Hz] to each UAV's stretch variogram.
+
+        A UAV's row that carries no bias ends its stretch; a UAV silent for longer than the
+        variogram's longest lag starts a new one.
+        """
+        residual = np.asarray(residual_hz, float)
+        changed = False
+        for name, is_biased, value in zip(map(str, uav), biased, residual, strict=True):
+            if not is_biased or not np.isfinite(value):
+                self._history.pop(name, None)
+                continue
+            history = self._history.setdefault(name, deque())
+            while history and time_s - history[0][0] > self._max_lag_s:
+                history.popleft()
+            for then_s, then_value in history:
+                lag = int(round((time_s - then_s) / self._interval_s)) - 1
+                if 0 <= lag < len(self._pairs):
+                    self._pairs[lag] = self._forget * self._pairs[lag] + 1.0
+                    self._gamma_sum[lag] = self._forget * self._gamma_sum[lag] + 0.5 * (value - then_value) ** 2
+                    changed = True
+            history.append((time_s, float(value)))
+            self._square_rows = self._forget * self._square_rows + 1.0
+            self._square_sum = self._forget * self._square_sum + float(value) ** 2
+        if changed and self._pairs.sum() >= self._min_pairs and np.count_nonzero(self._pairs) >= 2:
+            self._fit_variogram()
+
+    def _fit_variogram(self) -> None:
+        """Weighted least squares of ``gamma(tau) = w^2 + (q^2 / 2) tau`` over the lag bins, both terms >= 0."""
+        filled = self._pairs > 0
+        gamma = self._gamma_sum[filled] / self._pairs[filled]
+        lags = self._lags_s[filled]
+        # The variance of a bin's mean squared difference grows with gamma^2 / pairs; gamma from the last fit
+        # (weights from the bins' own noisy means would favour the low ones, and bias the fit down).
+        model = self._white_sigma_hz**2 + 0.5 * self._walk**2 * lags
+        weight = self._pairs[filled] / np.maximum(model, 1e-12) ** 2
+        design = np.stack([np.ones_like(lags), lags], axis=1)
+        root = np.sqrt(weight)
+        (white2, slope), *_ = np.linalg.lstsq(design * root[:, None], gamma * root, rcond=None)
+        if slope < 0.0:  # no growth with lag: a constant bias, the white part is the mean level
+            slope, white2 = 0.0, float(np.sum(weight * gamma) / np.sum(weight))
+        elif white2 < 0.0:
+            white2, slope = 0.0, float(np.sum(weight * gamma * lags) / np.sum(weight * lags**2))
+        self._walk = max(float(np.sqrt(2.0 * slope)), self._min_walk)
+        self._white_sigma_hz = float(np.sqrt(white2))

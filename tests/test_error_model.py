@@ -1,0 +1,77 @@
+"""The learned DFS error model (sdftrack/estimate/graph/error_model.py) on synthetic residuals of known statistics."""
+
+import numpy as np
+import pytest
+
+from sdftrack.estimate.graph.error_model import DopplerErrorModel
+from sdftrack.scenario.estimation_schema import GraphSpec, NoiseSpec
+
+
+def _model(**graph):
+    return DopplerErrorModel(GraphSpec(**graph), NoiseSpec(), interval_s=1.0)
+
+
+@pytest.mark.parametrize("true_sigma_hz", [0.2, 0.4, 1.0])
+def test_los_sigma_is_recovered_from_residuals_with_outliers(true_sigma_hz):
+    rng = np.random.default_rng(3)
+    model = _model()
+    nominal = np.full(5, 0.4)
+    outliers = 0
+    for _ in range(1500):  # 7500 rows, several memories (error_model_memory_rows): the start is forgotten
+        # A residual at an estimate that used the row: its variance is the noise's less the leverage H P H^T.
+        leverage = rng.uniform(0.0, 0.5, 5) * true_sigma_hz**2
+        residual = rng.normal(0.0, np.sqrt(true_sigma_hz**2 - leverage))
+        gross = rng.random(5) < 0.05
+        outliers += gross.sum()
+        residual[gross] += rng.normal(0.0, 10.0, gross.sum())
+        model.observe_los(residual, leverage, nominal)
+    assert model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(true_sigma_hz, rel=0.08)
+    assert model.los_scale == pytest.approx(true_sigma_hz / 0.4, rel=0.08)
+    assert 1.0 - model.inlier_share == pytest.approx(outliers / 7500, abs=0.02)
+
+
+def test_fixed_model_keeps_the_schema_values():
+    model = _model(error_model="fixed")
+    model.observe_los(np.full(5, 3.0), np.zeros(5), np.full(5, 0.4))
+    assert model.los_scale == 1.0
+    assert model.los_sigma_hz(np.array([0.4]))[0] == 0.4
+
+
+def _stretches(model, rng, bias, white_hz, stretches=40, length=30):
+    """Feed NLOS residuals: ``stretches`` stretches of ``length`` s of one UAV, bias(start, t) plus white noise."""
+    t = 0.0
+    for _ in range(stretches):
+        start = rng.normal(0.0, 10.0)
+        values = bias(start, length) + rng.normal(0.0, white_hz, length)
+        for value in values:
+            model.observe_nlos(t, np.array(["U1"]), np.array([True]), np.array([value]))
+            t += 1.0
+        model.observe_nlos(t, np.array(["U1"]), np.array([False]), np.array([0.0]))  # the stretch ends
+        t += 1.0
+
+
+def test_a_bias_constant_per_stretch_is_recognised():
+    rng = np.random.default_rng(5)
+    model = _model()
+    _stretches(model, rng, lambda start, n: np.full(n, start), white_hz=0.5)
+    assert model.nlos_bias_kind == "constant"
+    assert model.nlos_white_sigma_hz == pytest.approx(0.5, rel=0.1)
+    assert model.nlos_walk_hz_per_sqrt_s < 0.15
+
+
+def test_a_random_walk_bias_and_its_intensity_are_recovered():
+    rng = np.random.default_rng(6)
+    model = _model()
+    walk = 1.0  # [Hz/sqrt(s)], steps of 1 s
+    _stretches(model, rng, lambda start, n: start + np.cumsum(rng.normal(0.0, walk, n)), white_hz=0.5)
+    assert model.nlos_bias_kind == "walk"
+    assert model.nlos_walk_hz_per_sqrt_s == pytest.approx(walk, rel=0.15)
+    assert model.nlos_white_sigma_hz == pytest.approx(0.5, abs=0.25)
+
+
+def test_with_no_data_the_model_is_the_schema_one():
+    model = _model()
+    assert model.nlos_walk_hz_per_sqrt_s == GraphSpec().nlos_bias_walk_hz_per_sqrt_s
+    assert model.nlos_white_sigma_hz == NoiseSpec().nlos_sigma_hz
+    assert model.los_scale == 1.0
+    assert model.inlier_share == pytest.approx(GraphSpec().error_model_inlier_share_prior)
