@@ -19,6 +19,9 @@
 ``book``
     each epoch's variables and factors (random walks of the offset and the biases, bias priors), and
     the NLOS stretches' back-dated biases as events.
+``error_model``
+    the DFS error model learned online from the residuals: the LOS std (a scale on each row's nominal
+    std), the outlier share, and the NLOS bias's white std, level and random-walk intensity.
 ``initialise``
     a multi-start fit from the upstream estimates, the prior on the first online state and on the offset.
 ``online``, ``manoeuvre``
@@ -42,6 +45,7 @@ import numpy as np
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph.batch import BatchProblem, levenberg_marquardt, smooth
 from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
+from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
     M_ESTIMATORS,
@@ -84,6 +88,7 @@ __all__ = [
     "STATE_DIM",
     "BackdatedBias",
     "BatchProblem",
+    "DopplerErrorModel",
     "DopplerRows",
     "EpochRecord",
     "EpochRowsPlan",

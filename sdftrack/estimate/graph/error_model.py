@@ -69,7 +69,7 @@ class DopplerErrorModel:
         self._nis_weight = 0.0
         # NLOS: variogram sums per lag bin; the schema's values hold until `prior_rows` pairs in all (mixing
         # pseudo-pairs of the prior's large variogram into the bins' means would bias them for long).
-        bins = max(2, int(round(spec.error_model_variogram_lag_s / self._interval_s)))
+        bins = max(2, round(spec.error_model_variogram_lag_s / self._interval_s))
         self._lags_s = self._interval_s * np.arange(1, bins + 1)
         self._pairs = np.zeros(bins)
         self._gamma_sum = np.zeros(bins)
@@ -193,7 +193,7 @@ class DopplerErrorModel:
             while history and time_s - history[0][0] > self._max_lag_s:
                 history.popleft()
             for then_s, then_value in history:
-                lag = int(round((time_s - then_s) / self._interval_s)) - 1
+                lag = round((time_s - then_s) / self._interval_s) - 1
                 if 0 <= lag < len(self._pairs):
                     self._pairs[lag] = self._forget * self._pairs[lag] + 1.0
                     self._gamma_sum[lag] = self._forget * self._gamma_sum[lag] + 0.5 * (value - then_value) ** 2
