@@ -18,9 +18,9 @@ def test_los_sigma_is_recovered_from_residuals_with_outliers(true_sigma_hz):
     nominal = np.full(5, 0.4)
     outliers = 0
     for _ in range(1500):  # 7500 rows, several memories (error_model_memory_rows): the start is forgotten
-        # A residual at an estimate that used the row: its variance is the noise's less the leverage H P H^T.
-        leverage = rng.uniform(0.0, 0.5, 5) * true_sigma_hz**2
-        residual = rng.normal(0.0, np.sqrt(true_sigma_hz**2 - leverage))
+        # A residual at an estimate that used the row: its variance is the noise's times 1 - leverage.
+        leverage = rng.uniform(0.0, 0.5, 5)
+        residual = rng.normal(0.0, true_sigma_hz * np.sqrt(1.0 - leverage))
         gross = rng.random(5) < 0.05
         outliers += gross.sum()
         residual[gross] += rng.normal(0.0, 10.0, gross.sum())
@@ -75,3 +75,26 @@ def test_with_no_data_the_model_is_the_schema_one():
     assert model.nlos_white_sigma_hz == NoiseSpec().nlos_sigma_hz
     assert model.los_scale == 1.0
     assert model.inlier_share == pytest.approx(GraphSpec().error_model_inlier_share_prior)
+
+
+def test_the_graph_learns_the_los_std_of_its_data_and_stays_consistent():
+    """The LOS scenario of tests/test_graph.py on a straight route, a 0.2 Hz DFS noise and the trackers told 0.4 Hz."""
+    from dataclasses import replace
+
+    from test_graph import context_of, epoch_inputs, los_scenario_dict, run_graph
+
+    from sdftrack.evaluate.metrics import inside_two_sigma_on_grid
+    from sdftrack.scenario.load import scenario_from_dict
+    from sdftrack.simulate.run import simulate
+
+    spec = los_scenario_dict(duration_s=200, sigma_hz=0.2)
+    spec["emitter"]["route"]["waypoints_m"] = [[0, 0], [1600, 0]]
+    scenario = scenario_from_dict(spec)
+    simulation = simulate(scenario, 0)
+    inputs = [replace(epoch, sigma_hz=np.full(len(epoch.sigma_hz), 0.4)) for epoch in epoch_inputs(simulation)]
+    fusion, online = run_graph(context_of(scenario), inputs)
+    model = fusion.book.error_model
+    assert model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(0.2, rel=0.2)  # 0.225 Hz when written
+    assert model.inlier_share > 0.9
+    inside = inside_two_sigma_on_grid(online, simulation.truth)
+    assert np.nanmean(inside) >= 0.85

@@ -5,14 +5,16 @@ Two parts, each a running estimate with exponential forgetting, started from the
 
 * **LOS rows**: a two-component mixture of the residuals at a settled estimate (an epoch
   ``error_model_settle_s`` old, smoothed by the data since): an inlier Gaussian of variance
-  ``scale^2 sigma_0^2 - H P H^T`` (the residual of a row the estimate used varies less than its noise)
+  ``scale^2 sigma_0^2 (1 - leverage)`` (the residual of a row the estimate used varies less than its
+  noise; the leverage ``H P H^T / sigma^2`` is a ratio, free of a common error in the stds)
   and an outlier one of std ``error_model_outlier_sigma_hz``, ``sigma_0`` the row's nominal std (the
   receiver's ``doppler_sigma_hz`` where reported, else ``noise.los_sigma_hz``). One EM step per epoch
   gives each row its inlier responsibility and updates the outlier share and the variance scale
   (residual-based covariance adaptation as in Watson et al. 2020, an incrementally learned mixture as
   in Pfeifer & Protzel 2019, with two components). Residuals rather than innovations: at the
   prediction the state's share ``H P H^T`` is often ten times the LOS noise, and any error in ``P``
-  then swamps the noise's estimate.
+  then swamps the noise's estimate; and the leverage as a ratio, since ``P`` comes from factors whose
+  stds are the ones being learned (subtracting ``H P H^T`` itself converged only slowly to the truth).
 * **NLOS rows** (sensed NLOS, carrying a bias variable): the residual ``r(t) = z - h(x(t)) - offset``
   at the online estimate is the stretch's bias plus white noise. Its variogram
   ``gamma(tau) = E[(r(t + tau) - r(t))^2] / 2`` over each stretch is ``w^2 + q^2 tau / 2`` for a
@@ -137,7 +139,7 @@ class DopplerErrorModel:
     def observe_los(
         self,
         residual_hz: NDArray[np.float64],
-        state_variance_hz2: NDArray[np.float64],
+        leverage: NDArray[np.float64],
         nominal_sigma_hz: NDArray[np.float64],
     ) -> None:
         """One EM step on the residuals of an epoch's LOS rows at a settled (smoothed) estimate.
@@ -146,30 +148,32 @@ class DopplerErrorModel:
         ----------
         residual_hz : ndarray (n,)
             ``z - h(x) - offset`` at the estimate [Hz].
-        state_variance_hz2 : ndarray (n,)
-            The estimate's share of the DFS variance, ``H P H^T + var(offset)`` with ``P`` the estimate's
-            marginal [Hz^2]: a residual's variance is the noise's less this (its leverage).
+        leverage : ndarray (n,)
+            Each row's leverage ``(H P H^T + var(offset)) / sigma^2``, ``P`` the estimate's marginal and
+            ``sigma`` the std its factor carries [-]: a residual varies as the noise times ``1 - leverage``.
+            A ratio, so it does not depend on a common error in the factors' stds.
         nominal_sigma_hz : ndarray (n,)
             The rows' nominal std [Hz].
         """
         residual = np.asarray(residual_hz, float)
         if not residual.size:
             return
-        p = np.asarray(state_variance_hz2, float)
+        # Rows the estimate rests on almost wholly say little about the noise (cut at 0.9).
+        kept = 1.0 - np.clip(np.asarray(leverage, float), 0.0, 0.9)
         nominal2 = np.asarray(nominal_sigma_hz, float) ** 2
-        noise = self._scale_squared * nominal2
-        # A residual at an estimate that used its row varies less than the noise (never below a tenth of it here).
-        inlier_var = np.maximum(noise - p, 0.1 * noise)
+        inlier_var = self._scale_squared * nominal2 * kept
         outlier_var = self._outlier_variance
         share = self.inlier_share
         log_in = np.log(share) - 0.5 * np.log(inlier_var) - 0.5 * residual**2 / inlier_var
         log_out = np.log1p(-share) - 0.5 * np.log(outlier_var) - 0.5 * residual**2 / outlier_var
         responsibility = 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -50.0, 50.0)))
-        # (e^2 + H P H^T) / sigma_0^2 estimates scale^2 row by row.
-        estimate = (residual**2 + p) / nominal2
+        # e^2 / ((1 - leverage) sigma_0^2) estimates scale^2 row by row, with a variance that grows as
+        # 1 / (1 - leverage)^2: weighted by the inverse.
+        estimate = residual**2 / (kept * nominal2)
+        weight = responsibility * kept**2
         decay = self._forget**residual.size
-        self._scale_weight = decay * self._scale_weight + float(responsibility.sum())
-        self._scale_sum = decay * self._scale_sum + float((responsibility * estimate).sum())
+        self._scale_weight = decay * self._scale_weight + float(weight.sum())
+        self._scale_sum = decay * self._scale_sum + float((weight * estimate).sum())
         self._inlier_rows = decay * self._inlier_rows + float(responsibility.sum())
         self._rows = decay * self._rows + residual.size
         self._nis_sum += float((responsibility * residual**2 / inlier_var).sum())

@@ -286,7 +286,7 @@ class OnlineGraph:
 
     def _learn(self, now_s: float) -> None:
         """Give the learned error model the residuals of the records ``error_model_settle_s`` old, at their smoothed
-        estimates: the LOS rows' with their leverage ``H P H^T``, the biased rows' for the bias variogram."""
+        estimates: the LOS rows' with their leverage ``H P H^T / sigma^2``, the biased rows' for the bias variogram."""
         model = self.book.error_model
         settle_s = self.spec.error_model_settle_s
         while self._to_learn and now_s - self._to_learn[0].time_s >= settle_s:
@@ -303,12 +303,13 @@ class OnlineGraph:
             if record.offset_key is not None:
                 residual = residual - self.smoother.calculateEstimateDouble(record.offset_key)
                 offset_variance = float(self.smoother.marginalCovariance(record.offset_key)[0, 0])
-            biased = self.book.assignment(record).biased
+            assignment = self.book.assignment(record)
+            biased = assignment.biased
             los = record.scaled & ~biased
             if los.any():
                 covariance = self.smoother.marginalCovariance(key)
-                leverage = np.einsum("ni,ij,nj->n", jacobian[los], covariance, jacobian[los]) + offset_variance
-                model.observe_los(residual[los], leverage, record.los_sigma_hz[los])
+                share = np.einsum("ni,ij,nj->n", jacobian[los], covariance, jacobian[los]) + offset_variance
+                model.observe_los(residual[los], share / assignment.sigma_hz[los] ** 2, record.los_sigma_hz[los])
             model.observe_nlos(record.time_s, record.uav, biased, residual)
 
     def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
