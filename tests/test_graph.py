@@ -39,6 +39,7 @@ from sdftrack.estimate.graph import (
 from sdftrack.estimate.graph.errors import INDETERMINATE_MESSAGE, is_indeterminate
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.measure.sensing import Rejudgement
 from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.scenario.schema import EstimationSpec, GraphSpec
@@ -485,6 +486,32 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
     assert records[2].arrival.additive_keys == ((), ()) and records[2].arrival.sigma_hz[0] == pytest.approx(0.4)
     assert [r.index for r in book.pop_revised()] == [3, 2]
     assert book.pop_revised() == []
+
+
+def test_rows_rejudged_nlos_get_a_bias_and_are_revised():
+    """Sensing's re-judgements (EpochInput.rejudged) re-weight the earlier rows they name, as events."""
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=0.0, nlos_lookback_s=0.0))
+    n, los = Propagation.NLOS, Propagation.LOS
+    records = [book.add(_epoch(t + 0.5, (los, los))) for t in range(4)]
+    # U1's rows of epochs 1 and 2 re-judged NLOS, U2's of epoch 2 re-judged LOS (left as it is).
+    rejudged = (Rejudgement(1.5, "U1", los, n), Rejudgement(2.5, "U1", los, n), Rejudgement(2.5, "U2", n, los))
+    base = _epoch(4.5, (los, los))
+    current = book.add(EpochInput(base.time_s, base.measurements, base.sensed_state, base.sigma_hz, {}, rejudged))
+    # U1 has no open stretch: a new bias with a stretch's prior, created and kept alive at this epoch.
+    assert current.new_keys[bias_key(0)] == "bias" and bias_key(0) in current.stamp_keys
+    assert len(current.bias_factors) == 1
+    assigned = [book.assignment(r) for r in records]
+    assert [a.additive_keys[0] for a in assigned] == [(), (bias_key(0),), (bias_key(0),), ()]
+    assert all(a.additive_keys[1] == () for a in assigned)
+    assert assigned[1].sigma_hz[0] == pytest.approx(5.0) and assigned[0].sigma_hz[0] == pytest.approx(0.4)
+    assert [r.index for r in book.pop_revised()] == [1, 2]
+    # With an open stretch, the re-judged rows join it; no new variable.
+    base = _epoch(5.5, (n, los))
+    opened = book.add(base)
+    joined = book.add(EpochInput(6.5, _epoch(6.5, (n, los)).measurements, base.sensed_state, base.sigma_hz, {},
+                                 (Rejudgement(3.5, "U1", los, n),)))  # fmt: skip
+    assert book.assignment(records[3]).additive_keys[0] == (bias_key(1),)
+    assert bias_key(1) in opened.new_keys and not [k for k, kind in joined.new_keys.items() if kind == "bias"]
 
 
 def test_random_walk_bias_opens_linked_blocks():

@@ -7,7 +7,8 @@ import pytest
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.fusion import MeanFusion, mean_estimate
-from sdftrack.measure.sensing import PowerSensor, normalised_power_db
+from sdftrack.measure.sensing import EmitterReference, PowerSensor, normalised_power_db, normalised_power_std_db
+from sdftrack.motion import constant_velocity_model
 from sdftrack.scenario.schema import EstimationSpec, SensingSpec
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation
 
@@ -59,7 +60,8 @@ def test_nlos_seen_alone_first_is_judged_los_until_a_los_uav_appears():
 
 
 def test_hysteresis():
-    spec = SensingSpec(margin_db=12.0, hysteresis_db=3.0, smoothing=1)
+    # A fixed threshold (min_margin_db = margin_db), so the hysteresis alone is seen.
+    spec = SensingSpec(margin_db=12.0, min_margin_db=12.0, hysteresis_db=3.0, smoothing=1)
     sensor = PowerSensor(spec)
     reference = np.array(["R"])
 
@@ -81,7 +83,7 @@ def test_hysteresis():
     assert judge(12.5) == LOS
 
     # Without hysteresis, the threshold is level - margin in both directions.
-    plain = PowerSensor(SensingSpec(margin_db=12.0, hysteresis_db=0.0, smoothing=1))
+    plain = PowerSensor(SensingSpec(margin_db=12.0, min_margin_db=12.0, hysteresis_db=0.0, smoothing=1))
     for _ in range(10):
         plain.update(reference, np.array([LEVEL_DB]), np.array([1.0]))
     assert plain.update(np.array(["X"]), np.array([LEVEL_DB - 12.5]), np.array([1.0]))[0] == NLOS
@@ -114,19 +116,170 @@ def test_unknown_power_gives_minus_one():
     np.testing.assert_array_equal(states, [LOS, PROPAGATION_UNKNOWN, PROPAGATION_UNKNOWN])
 
 
-def test_without_a_range_estimate_the_default_range_is_used():
+def test_without_a_range_estimate_no_row_is_judged():
+    """No emitter estimate: the range is unknown, so sensing abstains (-1) and learns no level."""
     sensor = PowerSensor(SensingSpec())
     for _ in range(10):
         states = sensor.update(np.array(["A", "B"]), np.array([-60.0, -85.0]), None)
-    np.testing.assert_array_equal(states, [LOS, NLOS])
+        np.testing.assert_array_equal(states, [PROPAGATION_UNKNOWN, PROPAGATION_UNKNOWN])
+    assert sensor.los_level_db is None
 
 
 def test_all_within_the_margin_is_all_los():
     rng = np.random.default_rng(3)
     sensor = PowerSensor(SensingSpec())
+    ranges = np.full(3, 2000.0)
     for _ in range(30):
-        states = sensor.update(np.array(["A", "B", "C"]), power_at(np.full(3, 2000.0), 0, rng.normal(0, 2, 3)), None)
+        states = sensor.update(np.array(["A", "B", "C"]), power_at(ranges, 0, rng.normal(0, 2, 3)), ranges)
         assert states.tolist() == [LOS] * 3
+
+
+# --- sensing from the fused estimate ----------------------------------------------------------
+
+UAVS = np.array(["A", "B", "C", "D"])
+#: A and B LOS, C and D NLOS, 16 dB down.
+EXCESS_DB = np.array([0.0, 0.0, 16.0, 16.0])
+EXPECTED = np.array([LOS, LOS, NLOS, NLOS])
+
+
+def uav_ranges(epoch):
+    """Ranges of four UAVs circling at 1-3 km [m]."""
+    return np.array([1000.0, 3000.0, 1500.0, 2500.0]) * (1 + 0.2 * np.sin(0.05 * epoch + np.arange(4)))
+
+
+def test_correct_ranges_judge_every_row_and_biased_ranges_are_abstained_from():
+    """Biased ranges with a std that says so are not judged; claimed exact, they are misjudged."""
+    rng = np.random.default_rng(4)
+    honest, trusting = PowerSensor(SensingSpec()), PowerSensor(SensingSpec())
+    wrong_honest = wrong_trusting = judged = 0
+    for epoch in range(200):
+        true = uav_ranges(epoch)
+        power = power_at(true, EXCESS_DB, rng.normal(0, 2.0, 4))
+        if epoch < 60:  # correct ranges with a small std
+            for sensor in (honest, trusting):
+                states = sensor.update(UAVS, power, true, np.full(4, 10.0))
+            if epoch >= 10:
+                np.testing.assert_array_equal(states, EXPECTED, err_msg=f"epoch {epoch}")
+            continue
+        # The estimate is off so that the NLOS UAV C's range is over-estimated 3x (+9.5 dB): it is
+        # lifted over the threshold.
+        biased = true * np.array([1.0, 1.0, 3.0, 1.0])
+        states = honest.update(UAVS, power, biased, np.array([10.0, 10.0, 2 * true[2], 10.0]))
+        wrong_honest += int(np.sum(states != EXPECTED))
+        judged += 1
+        wrong_trusting += int(np.sum(trusting.update(UAVS, power, biased, np.full(4, 10.0)) != EXPECTED))
+    # Abstaining keeps C's last judgement, which was right; trusting the range is not.
+    assert wrong_honest <= 0.02 * 4 * judged
+    assert wrong_trusting >= 0.2 * 4 * judged
+
+
+def test_the_los_level_does_not_drift_up_with_over_estimated_ranges():
+    rng = np.random.default_rng(5)
+    sensor = PowerSensor(SensingSpec())
+    for epoch in range(60):
+        true = uav_ranges(epoch)
+        sensor.update(UAVS, power_at(true, EXCESS_DB, rng.normal(0, 2.0, 4)), true, np.full(4, 20.0))
+    level = sensor.los_level_db
+    assert level == pytest.approx(LEVEL_DB, abs=1.5)
+    # 2000 epochs (longer than the level ring) of ranges 2-3x too long, with the std of such an estimate.
+    for epoch in range(60, 2060):
+        true = uav_ranges(epoch)
+        factor = rng.uniform(2.0, 3.0, 4)
+        power = power_at(true, EXCESS_DB, rng.normal(0, 2.0, 4))
+        sensor.update(UAVS, power, true * factor, true * (factor - 1))
+    assert sensor.los_level_db == pytest.approx(level, abs=1e-9)
+    # The same ranges claimed exact do drift it: the test can fail.
+    for epoch in range(2060, 3060):
+        true = uav_ranges(epoch)
+        sensor.update(UAVS, power_at(true, EXCESS_DB, rng.normal(0, 2.0, 4)), true * 2.5, np.zeros(4))
+    assert sensor.los_level_db > level + 6.0
+
+
+def test_memory_stays_flat_on_long_logs():
+    rng = np.random.default_rng(6)
+    sensor = PowerSensor(SensingSpec(level_memory=200))
+    reference = EmitterReference(0.0, np.zeros(4), np.diag([100.0, 100.0, 1.0, 1.0]), 1.5)
+    held = []
+    for epoch in range(3000):
+        positions = np.column_stack([uav_ranges(epoch), np.zeros(4), np.full(4, 300.0)])
+        true = np.linalg.norm(positions - [0, 0, 1.5], axis=1)
+        power = power_at(true, EXCESS_DB, rng.normal(0, 2.0, 4))
+        moved = EmitterReference(float(epoch), reference.state, reference.covariance, 1.5)
+        sensor.observe(float(epoch), UAVS, power, positions, moved)
+        if epoch in (500, 2999):
+            held.append(sensor.retained_values)
+    assert held[0] == held[1] <= 200 + 4 * (SensingSpec().rejudge_window_s + 2)
+
+
+def test_rows_judged_before_a_good_estimate_are_judged_again():
+    """Rows abstained from (no estimate) are judged once a good one arrives, and handed out as re-judged."""
+    rng = np.random.default_rng(7)
+    sensor = PowerSensor(SensingSpec())
+    altitude = 1.5
+    positions_of = {}
+    for epoch in range(40):  # calibrate with a good estimate
+        positions = np.column_stack([uav_ranges(epoch), np.zeros(4), np.full(4, 300.0)])
+        true = np.linalg.norm(positions - [0, 0, altitude], axis=1)
+        good = EmitterReference(float(epoch), np.zeros(4), np.diag([25.0, 25.0, 0.01, 0.01]), altitude)
+        sensor.observe(float(epoch), UAVS, power_at(true, EXCESS_DB, rng.normal(0, 2, 4)), positions, good)
+    sensor.pop_rejudged()
+    # D turns LOS while the estimate is lost (unknown covariance): its rows are not judged (it stays NLOS).
+    excess = np.array([0.0, 0.0, 16.0, 0.0])
+    lost = EmitterReference(40.0, np.array([3000.0, 0, 0, 0]), np.full((4, 4), np.nan), altitude)
+    for epoch in range(40, 45):
+        positions = np.column_stack([uav_ranges(epoch), np.zeros(4), np.full(4, 300.0)])
+        positions_of[epoch] = positions
+        true = np.linalg.norm(positions - [0, 0, altitude], axis=1)
+        states = sensor.observe(float(epoch), UAVS, power_at(true, excess, rng.normal(0, 2, 4)), positions, lost)
+        assert states[3] == NLOS
+    assert sensor.pop_rejudged() == []
+    good = EmitterReference(45.0, np.zeros(4), np.diag([25.0, 25.0, 0.01, 0.01]), altitude)
+    positions = np.column_stack([uav_ranges(45), np.zeros(4), np.full(4, 300.0)])
+    true = np.linalg.norm(positions - [0, 0, altitude], axis=1)
+    states = sensor.observe(45.0, UAVS, power_at(true, excess, rng.normal(0, 2, 4)), positions, good)
+    rejudged = sensor.pop_rejudged()
+    assert states[3] == LOS
+    # D's rows from 41 s on (the median of three has turned by then) are LOS now.
+    assert {(r.uav, r.state) for r in rejudged} == {("D", LOS)}
+    assert min(r.time_s for r in rejudged) <= 42.0 and all(r.previous == NLOS for r in rejudged)
+
+
+def test_reference_range_std_matches_the_range_jacobian():
+    """sqrt(J P Jᵀ) with J by central differences of the slant range, P carried by the CV model."""
+    rng = np.random.default_rng(8)
+    state = np.array([120.0, -40.0, 6.0, -3.0])
+    root = rng.normal(0, 1, (4, 4))
+    covariance = root @ root.T * 50.0
+    reference = EmitterReference(10.0, state, covariance, 2.0, accel_sigma=0.5)
+    uav = np.array([[1500.0, 700.0, 300.0], [-800.0, 200.0, 250.0]])
+    ranges, stds = reference.ranges(uav, 13.0)
+    transition, process = constant_velocity_model(3.0, 0.5)
+    carried = transition @ covariance @ transition.T + process
+    emitter = state[:2] + 3.0 * state[2:]
+    for i, position in enumerate(uav):
+
+        def slant(xy, position=position):
+            return np.linalg.norm(position - np.array([*xy, 2.0]))
+
+        jacobian = np.array([(slant(emitter + h) - slant(emitter - h)) / 2e-3 for h in np.eye(2) * 1e-3])
+        assert ranges[i] == pytest.approx(slant(emitter))
+        assert stds[i] == pytest.approx(np.sqrt(jacobian @ carried[:2, :2] @ jacobian), rel=1e-6)
+    np.testing.assert_allclose(normalised_power_std_db(ranges, stds), 20 / np.log(10) * stds / ranges)
+
+
+def test_the_threshold_is_put_in_the_valley_between_olos_and_nlos():
+    """LOS at 0, OLOS 6 dB down, NLOS 11 dB down: the threshold lands between, not at a fixed 12 dB."""
+    rng = np.random.default_rng(9)
+    sensor = PowerSensor(SensingSpec(smoothing=1, hysteresis_db=0.0))
+    excess = np.array([0.0, 6.0, 11.0, 11.0])
+    wrong = 0
+    for epoch in range(400):
+        true = uav_ranges(epoch)
+        states = sensor.update(UAVS, power_at(true, excess, rng.normal(0, 0.7, 4)), true, np.zeros(4))
+        if epoch >= 100:
+            wrong += int(np.sum(states != EXPECTED))
+    assert 7.0 <= sensor.threshold_drop_db <= 10.0
+    assert wrong <= 0.02 * 4 * 300
 
 
 # --- mean fusions -------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from sdftrack.measure.sensing import Rejudgement
 from sdftrack.scenario.schema import EstimationSpec
 from sdftrack.types import Estimate, MeasurementSet, Track
 
@@ -71,6 +72,9 @@ class EpochInput:
     upstream : dict[str, Estimate]
         Estimates already produced at this epoch by the stages that run before
         (``windowed:<uav>``, ``ekf:<uav>``, the mean fusions), used to initialise.
+    rejudged : tuple of Rejudgement
+        Rows of earlier epochs that sensing judged again with a better emitter estimate
+        (:class:`~sdftrack.measure.sensing.Rejudgement`: time, UAV, old and new state).
     """
 
     time_s: float
@@ -78,6 +82,7 @@ class EpochInput:
     sensed_state: NDArray[np.int64]
     sigma_hz: NDArray[np.float64]
     upstream: dict[str, Estimate]
+    rejudged: tuple[Rejudgement, ...] = ()
 
 
 class Estimator(Protocol):

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, no_estimate_reason
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
-from sdftrack.measure.sensing import PowerSensor
+from sdftrack.measure.sensing import EmitterReference, PowerSensor, Rejudgement
 from sdftrack.methods import (
     ARITHMETIC,
     ARITHMETIC_EKF,
@@ -123,7 +123,9 @@ class Pipeline:
             if stage.batch_produces and not set(stage.batch_produces) & set(self.methods) and callable(drop):
                 drop()
         self._sensor = PowerSensor(context.spec.sensing)
-        self._reference_xy: NDArray[np.float64] | None = None
+        # The emitter estimate the next epoch's powers are range-normalised with (see _reference).
+        self._reference: EmitterReference | None = None
+        self._cue_seen_s: dict[str, float] = {}  # last time each UAV reported its own propagation cue [s]
         self._noise = context.spec.noise
         self._epochs_heard: dict[str, int] = {}  # epochs with a row, per UAV id
         self._epochs = 0
@@ -133,7 +135,7 @@ class Pipeline:
         self._epochs += 1
         for uav in dict.fromkeys(map(str, rows.uav)):
             self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
-        sensed = self._sense(rows)
+        sensed, rejudged = self._sense(time_s, rows)
         sigma = np.where(
             np.isfinite(rows.doppler_sigma_hz),
             rows.doppler_sigma_hz,
@@ -141,10 +143,8 @@ class Pipeline:
         )
         upstream: dict[str, Estimate] = {}
         for _, estimator in self._stages:
-            upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream))))
-        windowed = [e.position_m for name, e in upstream.items() if method_of(name) == WINDOWED]
-        if windowed:
-            self._reference_xy = np.mean(windowed, axis=0)
+            upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream), rejudged)))
+        self._reference = self._reference_from(time_s, upstream) or self._reference
         return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
 
     @property
@@ -152,14 +152,46 @@ class Pipeline:
         """Per-epoch records the stages hold now (0 for a stage that keeps none)."""
         return sum(int(getattr(estimator, "retained_records", 0)) for _, estimator in self._stages)
 
-    def _sense(self, rows: MeasurementSet) -> NDArray[np.int64]:
-        ranges = None
-        if self._reference_xy is not None:
-            emitter = np.array([*self._reference_xy, self.context.emitter_altitude_m])
-            ranges = np.linalg.norm(rows.position_m - emitter, axis=1)
-        sensed = self._sensor.update(rows.uav, rows.power_dbm, ranges)
+    def _sense(self, time_s: float, rows: MeasurementSet) -> tuple[NDArray[np.int64], tuple[Rejudgement, ...]]:
+        """The sensed state per row, and the earlier rows judged again (those with a receiver cue left out)."""
+        sensed = self._sensor.observe(time_s, rows.uav, rows.power_dbm, rows.position_m, self._reference)
+        cued = rows.propagation_cue != PROPAGATION_UNKNOWN
+        for uav in rows.uav[cued]:
+            self._cue_seen_s[str(uav)] = float(time_s)
+        window_s = self.context.spec.sensing.rejudge_window_s
+        rejudged = tuple(
+            r
+            for r in self._sensor.pop_rejudged()
+            if r.uav not in self._cue_seen_s or r.time_s - self._cue_seen_s[r.uav] > window_s
+        )
         # A receiver's own signal-based cue, where it reports one, takes precedence over power.
-        return np.where(rows.propagation_cue != PROPAGATION_UNKNOWN, rows.propagation_cue, sensed)
+        return np.where(cued, rows.propagation_cue, sensed), rejudged
+
+    def _reference_from(self, time_s: float, upstream: Mapping[str, Estimate]) -> EmitterReference | None:
+        """The best fused estimate of this epoch, to range-normalise the next epoch's powers.
+
+        The online graph's, with its covariance, when it has one; else the mean of the per-UAV
+        windowed fixes with, as its covariance, their spread about the mean plus their mean
+        covariance (the fixes assume a stationary emitter, so their errors are shared, not
+        averaged out); else None (the previous reference is kept).
+        """
+        altitude, accel = self.context.emitter_altitude_m, self.context.spec.accel_sigma
+        graph = upstream.get(GRAPH)
+        if (
+            graph is not None
+            and np.all(np.isfinite(graph.position_m))
+            and np.all(np.isfinite(graph.covariance[:2, :2]))
+        ):
+            return EmitterReference(graph.time_s, graph.state, graph.covariance, altitude, accel, GRAPH)
+        fixes = [e for name, e in upstream.items() if method_of(name) == WINDOWED and np.all(np.isfinite(e.position_m))]
+        if not fixes:
+            return None
+        positions = np.array([e.position_m for e in fixes])
+        covariance = np.full((4, 4), np.nan)
+        spread = np.cov(positions.T, bias=True) if len(fixes) > 1 else np.zeros((2, 2))
+        covariance[:2, :2] = spread + np.mean([e.covariance[:2, :2] for e in fixes], axis=0)
+        state = np.array([*positions.mean(axis=0), np.nan, np.nan])
+        return EmitterReference(float(time_s), state, covariance, altitude, accel, WINDOWED)
 
     def no_estimate(self, produced: Iterable[str], methods: Sequence[str] | None = None) -> dict[str, str]:
         """The tracks of ``methods`` (default: the requested ones) not in ``produced``, with the reason.

@@ -1,32 +1,59 @@
 """Spectrum sensing shared by the UAVs: which paths are LOS/OLOS and which NLOS, from received power.
 
 The cue needs no known transmit power. In free space the received power falls
-as 20 log10(range), so the range-normalised power ``q = P + 20 log10(r)``
-(r predicted from the current position estimate) sits in one upper cluster for
-every UAV in LOS/OLOS, whatever its distance; an NLOS path loses tens of dB
-more. The LOS level is the median of the upper cluster (the values within the
-margin of the k-th largest) of all the normalised powers the UAVs have
-shared so far; a UAV whose (median-smoothed) ``q`` falls more than
-``margin_db`` below it is judged NLOS, with ``hysteresis_db`` around the
-threshold. Until the history has spread over more than the margin, no LOS
-cluster has been seen and every UAV is judged LOS/OLOS: the LOS-weighted mean
-is then the arithmetic mean, which is the founding paper's rule for the
-all-NLOS case.
+as 20 log10(range), so the range-normalised power ``q = P + 20 log10(r)`` sits
+in one upper cluster for every UAV in LOS/OLOS, whatever its distance; an NLOS
+path loses tens of dB more. A UAV whose (median-smoothed) ``q`` falls more than
+``margin_db`` below the LOS level is judged NLOS, with ``hysteresis_db`` around
+the threshold.
+
+The range comes from an :class:`EmitterReference`: the best fused estimate of
+the emitter there is (the estimation pipeline passes the online factor graph's
+previous estimate, else the per-UAV fixes) with its covariance. The range's
+std, to first order ``σ_r = sqrt(dᵀ P d) / r`` (``d`` the horizontal offset
+emitter→UAV), is a std of ``q`` of ``20/ln 10 · σ_r / r`` dB:
+
+- a row whose ``q`` std exceeds ``max_normalised_std_db`` is not judged (the
+  UAV keeps its previous judgement, or is reported not-yet-judged, ``-1``) and
+  does not feed the LOS level;
+- the rows of the last ``rejudge_window_s`` are judged again when the reference
+  has become better than it was when they were judged (by more than
+  ``rejudge_gain_db`` of ``q`` std), with the emitter taken back along its
+  estimated velocity; the changes are handed out by :meth:`PowerSensor.pop_rejudged`
+  (the pipeline gives the rows re-judged NLOS their bias in the factor graph).
+
+The LOS level is the median of the upper cluster (the values within
+``min_margin_db`` of the k-th largest) of the last ``level_memory`` smoothed confident values: a
+fixed-size ring, so memory stays flat however long the log, and values
+normalised with an uncertain (for a moving emitter, typically over-estimated)
+range never enter it, so it cannot drift up with them. While the values in the
+ring spread over no more than the margin (all LOS, or all NLOS in a long
+spell), the level found last is kept; until one has been found, every judged
+UAV is LOS/OLOS: the LOS-weighted mean is then the arithmetic mean, which is
+the founding paper's rule for the all-NLOS case.
 """
 
 from __future__ import annotations
 
 import statistics
 from collections import defaultdict, deque
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sdftrack.motion import constant_velocity_process_noise, constant_velocity_transition
 from sdftrack.scenario.schema import SensingSpec
 from sdftrack.types import PROPAGATION_UNKNOWN, Propagation
 
-#: Range assumed before any position estimate exists [m]; only shifts q by a constant.
-DEFAULT_RANGE_M = 2000.0
+#: dB of q per unit relative range error: d(20 log10 r)/dr · r = 20 / ln 10 [dB].
+DB_PER_RELATIVE_RANGE = 20.0 / np.log(10.0)
+
+_LOS, _NLOS = int(Propagation.LOS), int(Propagation.NLOS)
+#: Grid step of the threshold search [dB]: a tenth of the kernel width, finer than matters.
+VALLEY_STEP_DB = 0.25
+#: Densities within this of the least count as equally empty [values]: a hundredth of one value's kernel peak.
+VALLEY_TIE = 0.01
 
 
 def normalised_power_db(power_dbm: NDArray[np.float64], range_m: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -34,63 +61,346 @@ def normalised_power_db(power_dbm: NDArray[np.float64], range_m: NDArray[np.floa
     return power_dbm + 20 * np.log10(np.maximum(range_m, 1.0))
 
 
+def normalised_power_std_db(range_m: NDArray[np.float64], range_std_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """First-order std of ``P + 20 log10(r)`` from the range's std: ``20/ln 10 · σ_r / r`` [dB]."""
+    return DB_PER_RELATIVE_RANGE * np.asarray(range_std_m, float) / np.maximum(np.asarray(range_m, float), 1.0)
+
+
+@dataclass(frozen=True)
+class EmitterReference:
+    """Where the emitter is believed to be, for the range normalisation.
+
+    Attributes
+    ----------
+    time_s : float
+        Time of the estimate [s].
+    state : ndarray (4,)
+        ``[x, y, vx, vy]`` [m, m, m/s, m/s]; velocities NaN when unknown (then taken as zero).
+    covariance : ndarray (4, 4)
+        Covariance of ``state``; a NaN velocity block: velocity unknown (the position's alone is
+        used), a NaN position block: position unknown (every row uncertain).
+    altitude_m : float
+        Emitter altitude [m].
+    accel_sigma : float
+        White-acceleration intensity with which the covariance grows away from ``time_s`` [m/s^1.5].
+    source : str
+        Which estimate it is (``graph``, ``windowed``), for the record.
+    """
+
+    time_s: float
+    state: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    altitude_m: float
+    accel_sigma: float = 0.0
+    source: str = ""
+
+    def position_at(self, time_s: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        """Horizontal emitter position carried along the estimated velocity to ``time_s`` [m], shape (..., 2)."""
+        velocity = np.nan_to_num(np.asarray(self.state[2:4], float))
+        dt = np.asarray(time_s, float)[..., None] - self.time_s
+        return self.state[:2] + dt * velocity
+
+    def position_covariance_at(self, time_s: float) -> NDArray[np.float64]:
+        """Horizontal position covariance carried by the CV model to ``time_s`` [m^2] (NaN if unknown)."""
+        dt = float(time_s) - self.time_s
+        covariance = np.asarray(self.covariance, float)
+        process = constant_velocity_process_noise(abs(dt), self.accel_sigma)
+        if np.all(np.isfinite(covariance)):
+            transition = constant_velocity_transition(dt)
+            return (transition @ covariance @ transition.T + process)[:2, :2]
+        return covariance[:2, :2] + process[:2, :2]
+
+    def ranges(
+        self, uav_position_m: NDArray[np.float64], time_s: NDArray[np.float64] | float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Slant ranges from the emitter to UAVs at ``uav_position_m`` (n, 3) at ``time_s`` and their std [m].
+
+        The std is to first order ``sqrt(dᵀ P d) / r`` with ``d`` the horizontal offset
+        emitter→UAV and ``P`` the position covariance at that time; inf where it is unknown.
+        """
+        position = np.asarray(uav_position_m, float)
+        times = np.broadcast_to(np.asarray(time_s, float), (len(position),))
+        offset = position[:, :2] - self.position_at(times)
+        height = position[:, 2] - self.altitude_m
+        range_m = np.sqrt(np.sum(offset**2, axis=1) + height**2)
+        variance = np.empty(len(position))
+        for when in np.unique(times):
+            rows = times == when
+            covariance = self.position_covariance_at(float(when))
+            if not np.all(np.isfinite(covariance)):
+                variance[rows] = np.inf
+                continue
+            variance[rows] = np.einsum("ni,ij,nj->n", offset[rows], covariance, offset[rows])
+        return range_m, np.sqrt(np.maximum(variance, 0.0)) / np.maximum(range_m, 1.0)
+
+
+@dataclass(frozen=True)
+class Rejudgement:
+    """A row of an earlier epoch judged again with a better reference.
+
+    Attributes
+    ----------
+    time_s : float
+        Time of the row [s].
+    uav : str
+        Its UAV.
+    previous : int
+        The judgement it had (:class:`~sdftrack.types.Propagation` value, ``-1`` not judged).
+    state : int
+        The new judgement.
+    """
+
+    time_s: float
+    uav: str
+    previous: int
+    state: int
+
+
+@dataclass
+class _Row:
+    """One UAV's row kept for smoothing and re-judging: raw power, where the UAV was, and its verdict."""
+
+    time_s: float
+    power_dbm: float
+    position_m: NDArray[np.float64] | None
+    level_db: float
+    level_std_db: float
+    state: int
+    counted: bool = False  # its smoothed level is in the ring
+
+
 class PowerSensor:
-    """Causal LOS/NLOS judgement per UAV from the received powers all UAVs share."""
+    """Causal LOS/NLOS judgement per UAV from the received powers all UAVs share.
+
+    :meth:`observe` is the pipeline's entry (ranges from an :class:`EmitterReference`,
+    re-judgement of recent rows); :meth:`update` judges rows whose ranges are given.
+    """
 
     def __init__(self, spec: SensingSpec) -> None:
         self._spec = spec
-        self._recent: dict[str, deque[float]] = defaultdict(lambda: deque(maxlen=spec.smoothing))
-        # Every smoothed level shared so far; a growing buffer, not a list, because each epoch reads it all.
-        self._history = np.empty(1024)
-        self._history_count = 0
+        self._rows: dict[str, deque[_Row]] = defaultdict(deque)
+        # The last `level_memory` smoothed confident levels: a ring, so memory is flat on long logs.
+        self._ring = np.full(spec.level_memory, np.nan)
+        self._ring_next = 0
+        self._ring_count = 0
+        self._los_level: float | None = None
+        self._drop_db = spec.margin_db  # the NLOS threshold's drop below the LOS level [dB]
         self._state: dict[str, int] = {}
+        self._rejudged: list[Rejudgement] = []
+
+    @property
+    def los_level_db(self) -> float | None:
+        """The LOS level of ``q`` found so far [dB(mW m^2)] (None: no LOS cluster seen yet)."""
+        return self._los_level
+
+    @property
+    def retained_values(self) -> int:
+        """Values held now: the level ring's size plus the rows kept per UAV [-]; bounded, whatever the log length."""
+        return len(self._ring) + sum(len(rows) for rows in self._rows.values())
+
+    @property
+    def threshold_drop_db(self) -> float:
+        """How far below the LOS level a smoothed value is judged NLOS (before hysteresis) [dB]."""
+        return self._drop_db
+
+    def pop_rejudged(self) -> list[Rejudgement]:
+        """The rows whose judgement changed when judged again, since the last call (oldest first)."""
+        rejudged, self._rejudged = self._rejudged, []
+        return rejudged
 
     def update(
-        self, uav: NDArray[np.str_], power_dbm: NDArray[np.float64], range_m: NDArray[np.float64] | None
+        self,
+        uav: NDArray[np.str_],
+        power_dbm: NDArray[np.float64],
+        range_m: NDArray[np.float64] | None,
+        range_std_m: NDArray[np.float64] | None = None,
     ) -> NDArray[np.int64]:
-        """Judge one epoch's rows; ``range_m`` predicted per row (None: no estimate yet).
+        """Judge one epoch's rows; ``range_m`` per row (None: no estimate yet), ``range_std_m`` its std [m].
 
-        Returns the sensed :class:`~sdftrack.types.Propagation` per row
-        (``OLOS`` is reported as ``LOS``: power cannot tell them apart), or
-        ``-1`` where the row has no power.
+        Without ``range_std_m`` the ranges are taken as exact; without ``range_m`` every row is
+        uncertain. Returns the sensed :class:`~sdftrack.types.Propagation` per row (``OLOS`` is
+        reported as ``LOS``: power cannot tell them apart), or ``-1`` where the row has no power,
+        or its range is too uncertain and the UAV has not been judged before.
         """
+        count = len(uav)
+        if range_m is None:
+            ranges, stds = np.full(count, 1.0), np.full(count, np.inf)
+        else:
+            ranges = np.asarray(range_m, float)
+            stds = np.zeros(count) if range_std_m is None else np.asarray(range_std_m, float)
+        time_s = self._rows_time() + 1.0
+        return self._judge(time_s, uav, np.asarray(power_dbm, float), None, ranges, stds)
+
+    def observe(
+        self,
+        time_s: float,
+        uav: NDArray[np.str_],
+        power_dbm: NDArray[np.float64],
+        uav_position_m: NDArray[np.float64],
+        reference: EmitterReference | None,
+    ) -> NDArray[np.int64]:
+        """Judge one epoch's rows with ranges from ``reference`` (None: no estimate yet), as :meth:`update`.
+
+        First the recent rows judged with a worse reference are judged again (:meth:`pop_rejudged`).
+        """
+        position = np.asarray(uav_position_m, float)
+        if reference is None:
+            ranges, stds = np.full(len(uav), 1.0), np.full(len(uav), np.inf)
+        else:
+            self._rejudge(time_s, reference)
+            ranges, stds = reference.ranges(position, time_s)
+        return self._judge(float(time_s), uav, np.asarray(power_dbm, float), position, ranges, stds)
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _rows_time(self) -> float:
+        times = [rows[-1].time_s for rows in self._rows.values() if rows]
+        return max(times) if times else 0.0
+
+    def _judge(self, time_s, uav, power_dbm, position, ranges, stds) -> NDArray[np.int64]:
         spec = self._spec
-        ranges = np.full(len(uav), DEFAULT_RANGE_M) if range_m is None else np.asarray(range_m, float)
-        level = normalised_power_db(np.asarray(power_dbm, float), ranges)
+        level = normalised_power_db(power_dbm, ranges)
+        level_std = normalised_power_std_db(ranges, stds)
         smoothed = np.full(len(uav), np.nan)
-        for i, (name, value) in enumerate(zip(uav, level, strict=True)):
-            if np.isfinite(value):
-                self._recent[str(name)].append(float(value))
-                smoothed[i] = statistics.median(self._recent[str(name)])
-        self._append_history(smoothed[np.isfinite(smoothed)])
+        smoothed_std = np.full(len(uav), np.inf)
+        names = [str(name) for name in uav]
+        for i, name in enumerate(names):
+            if not np.isfinite(power_dbm[i]):
+                continue
+            rows = self._rows[name]
+            pos = None if position is None else position[i]
+            rows.append(
+                _Row(time_s, float(power_dbm[i]), pos, float(level[i]), float(level_std[i]), PROPAGATION_UNKNOWN)
+            )
+            self._trim(rows, time_s)
+            smoothed[i], smoothed_std[i] = self._smoothed(rows, len(rows))
+        confident = np.isfinite(smoothed) & (smoothed_std <= spec.max_normalised_std_db)
+        for i in np.flatnonzero(confident):
+            self._rows[names[i]][-1].counted = True
+        self._remember(smoothed[confident])
         states = np.full(len(uav), PROPAGATION_UNKNOWN, dtype=np.int64)
-        if not self._history_count:
-            return states
-        history = self._history[: self._history_count]
+        for i, name in enumerate(names):
+            if not np.isfinite(smoothed[i]):
+                continue
+            if confident[i]:
+                states[i] = self._verdict(self._state.get(name, _LOS), smoothed[i])
+                self._state[name] = int(states[i])
+            else:
+                # Too uncertain a range: abstain, keeping the UAV's previous judgement where it has one.
+                states[i] = self._state.get(name, PROPAGATION_UNKNOWN)
+            self._rows[name][-1].state = int(states[i])
+        return states
+
+    def _verdict(self, previous: int, smoothed_db: float) -> int:
+        """NLOS or LOS for one smoothed level, with hysteresis about the UAV's previous state."""
+        if self._los_level is None:
+            return _LOS
+        spec = self._spec
+        shift = spec.hysteresis_db / 2 if previous != _NLOS else -spec.hysteresis_db / 2
+        return _NLOS if smoothed_db < self._los_level - self._drop_db - shift else _LOS
+
+    def _smoothed(self, rows: deque[_Row], end: int) -> tuple[float, float]:
+        """Median level of the ``smoothing`` rows ending before index ``end``, and the largest std among them."""
+        window = [rows[j] for j in range(max(0, end - self._spec.smoothing), end)]
+        return statistics.median(r.level_db for r in window), max(r.level_std_db for r in window)
+
+    def _trim(self, rows: deque[_Row], time_s: float) -> None:
+        keep = max(self._spec.smoothing, 1)
+        while len(rows) > keep and time_s - rows[0].time_s > self._spec.rejudge_window_s:
+            rows.popleft()
+
+    def _remember(self, values: NDArray[np.float64]) -> None:
+        """Add confident smoothed levels to the ring and update the LOS level from it."""
+        spec = self._spec
+        for value in values:
+            self._ring[self._ring_next] = value
+            self._ring_next = (self._ring_next + 1) % len(self._ring)
+            self._ring_count = min(self._ring_count + 1, len(self._ring))
+        if not self._ring_count:
+            return
+        history = self._ring[: self._ring_count] if self._ring_count < len(self._ring) else self._ring
         # The k-th largest value: the LOS cluster is found as soon as k LOS powers were shared,
         # however many NLOS ones came before, and a single lucky fade-free value does not set it.
         rank = min(spec.reference_rank, len(history))
         top = float(np.partition(history, len(history) - rank)[len(history) - rank])
-        # The LOS level is the median of the upper cluster, robust to the tail of lucky values.
-        los_level = float(np.median(history[history >= top - spec.margin_db]))
-        calibrated = los_level - float(history.min()) > spec.margin_db
-        for i, name in enumerate(map(str, uav)):
-            if not np.isfinite(smoothed[i]):
-                continue
-            if not calibrated:
-                states[i] = Propagation.LOS
-                continue
-            previous = self._state.get(name, Propagation.LOS)
-            shift = spec.hysteresis_db / 2 if previous == Propagation.LOS else -spec.hysteresis_db / 2
-            states[i] = Propagation.NLOS if smoothed[i] < los_level - spec.margin_db - shift else Propagation.LOS
-            self._state[name] = int(states[i])
-        return states
+        # The median of the upper cluster (within the least margin of it, so that an NLOS cluster only
+        # that margin down does not drag it), robust to the tail of lucky values.
+        level = float(np.median(history[history >= top - spec.min_margin_db]))
+        # Only a ring that spans more than the least margin can hold a cluster below the LOS one; otherwise
+        # (all LOS, or all NLOS in a long spell) keep the level found last.
+        if level - float(history.min()) > spec.min_margin_db:
+            self._los_level = level
+            self._drop_db = self._valley(history, level)
 
-    def _append_history(self, values: NDArray[np.float64]) -> None:
-        end = self._history_count + len(values)
-        if end > len(self._history):
-            grown = np.empty(max(2 * len(self._history), end))
-            grown[: self._history_count] = self._history[: self._history_count]
-            self._history = grown
-        self._history[self._history_count : end] = values
-        self._history_count = end
+    def _valley(self, history: NDArray[np.float64], level: float) -> float:
+        """The drop below the LOS level at the emptiest point of the ring's density [dB].
+
+        Searched between ``min_margin_db`` and ``margin_db`` (a Gaussian kernel of
+        ``valley_bandwidth_db``): where the LOS/OLOS cluster ends and the NLOS one begins in
+        this log, rather than a fixed drop. Of a flat empty stretch, its middle.
+        """
+        spec = self._spec
+        drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
+        if len(drops) < 2:
+            return spec.margin_db
+        z = ((level - drops)[:, None] - history[None, :]) / spec.valley_bandwidth_db
+        density = np.exp(-0.5 * z**2).sum(axis=1)
+        emptiest = np.flatnonzero(density <= density.min() + VALLEY_TIE)
+        return float(drops[emptiest[len(emptiest) // 2]])
+
+    def _rejudge(self, time_s: float, reference: EmitterReference) -> None:
+        """Judge again the recent rows whose range was worse known than the reference's now.
+
+        Rows that become confident join the level ring first, so the LOS level can be found from
+        rows that arrived before any good estimate did.
+        """
+        spec = self._spec
+        # Only rows judged with a std above the gain can gain from any reference: most epochs have none.
+        candidates = [
+            (name, j)
+            for name, rows in self._rows.items()
+            for j, row in enumerate(rows)
+            if row.position_m is not None
+            and row.level_std_db > spec.rejudge_gain_db
+            and time_s - row.time_s <= spec.rejudge_window_s
+        ]
+        if not candidates:
+            return
+        positions = np.array([self._rows[name][j].position_m for name, j in candidates])
+        ranges, stds = reference.ranges(positions, np.array([self._rows[name][j].time_s for name, j in candidates]))
+        new_std = normalised_power_std_db(ranges, stds)
+        first_of: dict[str, int] = {}
+        for k, (name, j) in enumerate(candidates):
+            row = self._rows[name][j]
+            if new_std[k] + spec.rejudge_gain_db < row.level_std_db:
+                row.level_db = float(row.power_dbm + 20 * np.log10(max(ranges[k], 1.0)))
+                row.level_std_db = float(new_std[k])
+                first_of[name] = min(first_of.get(name, j), j)
+        affected = list(first_of.items())
+        newly_confident: list[float] = []
+        for name, first in affected:
+            rows = self._rows[name]
+            for j in range(first, len(rows)):
+                smoothed, smoothed_std = self._smoothed(rows, j + 1)
+                if smoothed_std <= spec.max_normalised_std_db and not rows[j].counted:
+                    newly_confident.append(smoothed)
+                    rows[j].counted = True
+        self._remember(np.array(newly_confident))
+        if self._los_level is None:
+            return
+        for name, first in affected:
+            rows = self._rows[name]
+            state = rows[first - 1].state if first else PROPAGATION_UNKNOWN
+            for j in range(first, len(rows)):
+                row = rows[j]
+                smoothed, smoothed_std = self._smoothed(rows, j + 1)
+                if smoothed_std > spec.max_normalised_std_db:
+                    state = row.state if row.state != PROPAGATION_UNKNOWN else state
+                    continue
+                new = self._verdict(_LOS if state == PROPAGATION_UNKNOWN else state, smoothed)
+                if new != row.state:
+                    self._rejudged.append(Rejudgement(row.time_s, name, row.state, new))
+                    row.state = new
+                state = new
+            if state != PROPAGATION_UNKNOWN:
+                self._state[name] = state

@@ -20,12 +20,61 @@ class SensingSpec(StrictModel):
     margin_db: float = Field(
         12.0,
         gt=0,
-        description="A UAV is judged NLOS when its range-normalised power is this far below the LOS level [dB].",
+        description="The largest drop below the LOS level at which the NLOS threshold is put; also the spread the "
+        "level ring must exceed before a LOS level is taken [dB].",
     )
+    min_margin_db: float = Field(
+        7.0,
+        gt=0,
+        description="The smallest drop below the LOS level at which the NLOS threshold is put [dB]: the threshold "
+        "is the emptiest point of the ring's density between this and `margin_db`. Above the OLOS excess loss "
+        "of the suite's scenarios (6 dB), which counts as LOS; chosen on the tune half (docs/suite.md).",
+    )
+    valley_bandwidth_db: float = Field(
+        1.0,
+        gt=0,
+        description="Width of the Gaussian kernel of the ring's density in the threshold search [dB]: below the "
+        "smoothed shadowing spread, so the LOS/OLOS and NLOS clusters stay apart.",
+    )
+
+    @model_validator(mode="after")
+    def _margins_ordered(self) -> SensingSpec:
+        if self.min_margin_db > self.margin_db:
+            raise ValueError(f"min_margin_db ({self.min_margin_db:g}) must not exceed margin_db ({self.margin_db:g})")
+        return self
+
     hysteresis_db: float = Field(3.0, ge=0, description="Hysteresis around the threshold [dB].")
     smoothing: int = Field(3, ge=1, description="Median over this many past epochs of the normalised power [-].")
     reference_rank: int = Field(
-        5, ge=1, description="The k-th largest normalised power seen so far sets the LOS level [-]."
+        5, ge=1, description="The k-th largest normalised power in the level ring sets the LOS level [-]."
+    )
+    max_normalised_std_db: float = Field(
+        1.0,
+        gt=0,
+        description="A row whose range-normalised power has a larger std than this, from the range's std "
+        "(20/ln 10 · σ_r/r), is not judged: its UAV keeps its previous judgement, and the value does not "
+        "feed the LOS level [dB]. Below the smoothed LOS spread (about 1.3 dB for 2 dB shadowing) and the "
+        "hysteresis half-width; chosen on the tune half of scenarios/suite (docs/suite.md).",
+    )
+    rejudge_window_s: float = Field(
+        10.0,
+        ge=0,
+        description="Rows of the last this long are judged again when the emitter estimate has improved [s]; "
+        "twice the graph's `nlos_lookback_s`, so the rows whose factors can still be re-weighted are covered.",
+    )
+    rejudge_gain_db: float = Field(
+        0.5,
+        ge=0,
+        description="A row is judged again when the std of its normalised power, with the current estimate, is "
+        "below the one it was judged with by more than this [dB]; a third of the hysteresis, so a re-judgement "
+        "is made only when it can change the verdict.",
+    )
+    level_memory: int = Field(
+        1000,
+        ge=10,
+        description="Smoothed confident normalised powers kept for the LOS level (a ring: memory stays flat on "
+        "long logs) [-]; 1000 is 200 s of five UAVs at one DFS per second, longer than the suite's all-NLOS "
+        "spells (30-60 s).",
     )
 
 

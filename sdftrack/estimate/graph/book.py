@@ -224,6 +224,8 @@ class FactorBook:
             else:
                 self._stretches.pop(uav, None)
             additive_keys.append(extra)
+        if spec.nlos_bias and epoch.rejudged:
+            stamp_keys.extend(self._rejudged_nlos(epoch.rejudged, bias_factors, new_keys))
         # Stretches of silent UAVs close after a gap; open ones stay alive in the smoother.
         for uav in [u for u, s in self._stretches.items() if time_s - s.last_time_s > self._stretch_gap_s]:
             del self._stretches[uav]
@@ -323,6 +325,41 @@ class FactorBook:
                 self.events.append(event)
                 self._events_of.setdefault(record.index, []).append(event)
                 self._revised.append(record)
+
+    def _rejudged_nlos(self, rejudged, bias_factors, new_keys) -> list[int]:
+        """Give the rows sensing re-judged NLOS (:attr:`EpochInput.rejudged`) a bias, as :class:`BackdatedBias`.
+
+        The bias is the UAV's open stretch's when it has one, else a new one (with a new stretch's
+        prior) for the re-judged rows alone. Rows that already carry a bias are left as they are, and
+        so are rows re-judged LOS (they keep their NLOS weighting: the safe side). Returns the new keys.
+        """
+        times_of: dict[str, set[float]] = {}
+        for judgement in rejudged:
+            if judgement.state == _NLOS:
+                times_of.setdefault(judgement.uav, set()).add(float(judgement.time_s))
+        sigma = self._white_sigma(self.context.spec.noise.nlos_sigma_hz)
+        created: list[int] = []
+        for uav, times in times_of.items():
+            key = None
+            for record in self.records:
+                if record.time_s not in times:
+                    continue
+                rows = np.flatnonzero((record.uav == uav) & ~self.assignment(record).biased)
+                if not len(rows):
+                    continue
+                if key is None:
+                    stretch = self._stretches.get(uav)
+                    key = stretch.key if stretch is not None else self._new_bias_key()
+                    if stretch is None:
+                        new_keys[key] = "bias"
+                        prior = gtsam.noiseModel.Isotropic.Sigma(1, self.spec.nlos_bias_prior_hz)
+                        bias_factors.append(gtsam.PriorFactorDouble(key, 0.0, prior))
+                        created.append(key)
+                event = BackdatedBias(record.index, tuple(int(r) for r in rows), key, sigma)
+                self.events.append(event)
+                self._events_of.setdefault(record.index, []).append(event)
+                self._revised.append(record)
+        return created
 
     def _white_sigma(self, sensed_sigma_hz: float) -> float:
         """DFS std of a row whose bias is a variable [Hz]: the configured one, else the sensed std.
