@@ -126,6 +126,7 @@ class Pipeline:
         # The emitter estimate the next epoch's powers are range-normalised with (see _reference).
         self._reference: EmitterReference | None = None
         self._cue_seen_s: dict[str, float] = {}  # last time each UAV reported its own propagation cue [s]
+        self._last_rejudged: tuple[Rejudgement, ...] = ()
         self._noise = context.spec.noise
         self._epochs_heard: dict[str, int] = {}  # epochs with a row, per UAV id
         self._epochs = 0
@@ -136,6 +137,7 @@ class Pipeline:
         for uav in dict.fromkeys(map(str, rows.uav)):
             self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
         sensed, rejudged = self._sense(time_s, rows)
+        self._last_rejudged = rejudged
         sigma = np.where(
             np.isfinite(rows.doppler_sigma_hz),
             rows.doppler_sigma_hz,
@@ -146,6 +148,11 @@ class Pipeline:
             upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream), rejudged)))
         self._reference = self._reference_from(time_s, upstream) or self._reference
         return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
+
+    @property
+    def rejudged(self) -> tuple[Rejudgement, ...]:
+        """Rows of earlier epochs that sensing judged again at the last :meth:`step` (also handed to the stages)."""
+        return self._last_rejudged
 
     @property
     def retained_records(self) -> int:
@@ -236,7 +243,8 @@ class TrackingResult:
     measurements : MeasurementSet
         The measurements in the order they were processed (time order).
     sensed_state : ndarray (N,)
-        Sensed propagation state per processed measurement row.
+        Sensed propagation state per processed measurement row: its last judgement (a row judged
+        again with a better emitter estimate, :attr:`Pipeline.rejudged`, has the new state).
     no_estimate : dict[str, str]
         Tracks of the requested methods without a single estimate, with the reason.
     """
@@ -252,11 +260,17 @@ def run_methods(measurements: MeasurementSet, context: TrackingContext, methods:
     pipeline = Pipeline(context, validate_methods(methods))
     collected: dict[str, list[Estimate]] = {}
     sensed_parts, row_parts = [], []
+    row_of: dict[tuple[float, str], tuple[int, int]] = {}  # (time, UAV) -> (epoch, row), for re-judgements
     for time_s, rows in measurements.epochs():
         estimates, sensed = pipeline.step(time_s, rows)
         for name, estimate in estimates.items():
             collected.setdefault(name, []).append(estimate)
-        sensed_parts.append(sensed)
+        for judgement in pipeline.rejudged:
+            where = row_of.get((judgement.time_s, judgement.uav))
+            if where is not None:
+                sensed_parts[where[0]][where[1]] = judgement.state
+        row_of.update({(float(time_s), str(uav)): (len(sensed_parts), i) for i, uav in enumerate(rows.uav)})
+        sensed_parts.append(np.array(sensed, dtype=np.int64))
         row_parts.append(rows)
     tracks = {name: Track.from_estimates(name, items) for name, items in collected.items()}
     tracks.update(pipeline.finish())

@@ -282,22 +282,36 @@ class PowerSensor:
         for i, name in enumerate(names):
             if not np.isfinite(smoothed[i]):
                 continue
-            if confident[i]:
-                states[i] = self._verdict(self._state.get(name, _LOS), smoothed[i])
-                self._state[name] = int(states[i])
-            else:
+            verdict = self._verdict(self._state.get(name, _LOS), smoothed[i], smoothed_std[i])
+            if verdict is None:
                 # Too uncertain a range: abstain, keeping the UAV's previous judgement where it has one.
                 states[i] = self._state.get(name, PROPAGATION_UNKNOWN)
+            else:
+                states[i] = self._state[name] = verdict
             self._rows[name][-1].state = int(states[i])
         return states
 
-    def _verdict(self, previous: int, smoothed_db: float) -> int:
-        """NLOS or LOS for one smoothed level, with hysteresis about the UAV's previous state."""
-        if self._los_level is None:
-            return _LOS
+    def _verdict(self, previous: int, smoothed_db: float, std_db: float) -> int | None:
+        """NLOS or LOS for one smoothed level of std ``std_db``, or None to abstain.
+
+        A confident level (std up to ``max_normalised_std_db``) is judged with hysteresis about
+        the UAV's previous state; a less certain one only when it is more than ``uncertain_z``
+        stds clear of the threshold.
+        """
         spec = self._spec
-        shift = spec.hysteresis_db / 2 if previous != _NLOS else -spec.hysteresis_db / 2
-        return _NLOS if smoothed_db < self._los_level - self._drop_db - shift else _LOS
+        confident = std_db <= spec.max_normalised_std_db
+        if self._los_level is None:
+            return _LOS if confident else None
+        threshold = self._los_level - self._drop_db
+        if confident:
+            shift = spec.hysteresis_db / 2 if previous != _NLOS else -spec.hysteresis_db / 2
+            return _NLOS if smoothed_db < threshold - shift else _LOS
+        clearance = spec.uncertain_z * std_db
+        if smoothed_db + clearance < threshold:
+            return _NLOS
+        if smoothed_db - clearance > threshold:
+            return _LOS
+        return None
 
     def _smoothed(self, rows: deque[_Row], end: int) -> tuple[float, float]:
         """Median level of the ``smoothing`` rows ending before index ``end``, and the largest std among them."""
@@ -394,10 +408,10 @@ class PowerSensor:
             for j in range(first, len(rows)):
                 row = rows[j]
                 smoothed, smoothed_std = self._smoothed(rows, j + 1)
-                if smoothed_std > spec.max_normalised_std_db:
+                new = self._verdict(_LOS if state == PROPAGATION_UNKNOWN else state, smoothed, smoothed_std)
+                if new is None:
                     state = row.state if row.state != PROPAGATION_UNKNOWN else state
                     continue
-                new = self._verdict(_LOS if state == PROPAGATION_UNKNOWN else state, smoothed)
                 if new != row.state:
                     self._rejudged.append(Rejudgement(row.time_s, name, row.state, new))
                     row.state = new

@@ -52,15 +52,22 @@ class SensingSpec(StrictModel):
         1.0,
         gt=0,
         description="A row whose range-normalised power has a larger std than this, from the range's std "
-        "(20/ln 10 · σ_r/r), is not judged: its UAV keeps its previous judgement, and the value does not "
-        "feed the LOS level [dB]. Below the smoothed LOS spread (about 1.3 dB for 2 dB shadowing) and the "
-        "hysteresis half-width; chosen on the tune half of scenarios/suite (docs/suite.md).",
+        "(20/ln 10 · σ_r/r), does not feed the LOS level and is judged only when `uncertain_z` stds clear of "
+        "the threshold (else its UAV keeps its previous judgement) [dB]. Below the smoothed LOS spread (about "
+        "1.3 dB for 2 dB shadowing) and the hysteresis half-width; chosen on the tune half of scenarios/suite "
+        "(docs/suite.md).",
+    )
+    uncertain_z: float = Field(
+        2.0,
+        gt=0,
+        description="A row whose normalised power is less certain than `max_normalised_std_db` is still judged "
+        "when it is this many of its stds clear of the threshold [-] (a two-sided 95 % margin).",
     )
     rejudge_window_s: float = Field(
-        10.0,
+        30.0,
         ge=0,
         description="Rows of the last this long are judged again when the emitter estimate has improved [s]; "
-        "twice the graph's `nlos_lookback_s`, so the rows whose factors can still be re-weighted are covered.",
+        "the graph's `lag_s`, so every row whose factors the online graph can still re-weight is covered.",
     )
     rejudge_gain_db: float = Field(
         0.5,
