@@ -3,34 +3,40 @@
 The cue needs no known transmit power. In free space the received power falls
 as 20 log10(range), so the range-normalised power ``q = P + 20 log10(r)`` sits
 in one upper cluster for every UAV in LOS/OLOS, whatever its distance; an NLOS
-path loses tens of dB more. A UAV whose (median-smoothed) ``q`` falls more than
-``margin_db`` below the LOS level is judged NLOS, with ``hysteresis_db`` around
-the threshold.
+path loses more. A UAV whose (median-smoothed) ``q`` falls further below the
+LOS level than the threshold's drop is judged NLOS, with ``hysteresis_db``
+around the threshold. The drop is learned from the data: the emptiest point of
+the density of the remembered values (a Gaussian kernel of
+``valley_bandwidth_db``) between ``min_margin_db`` and ``margin_db`` below the
+level, i.e. where the LOS/OLOS cluster ends and the NLOS one begins in this log.
 
 The range comes from an :class:`EmitterReference`: the best fused estimate of
 the emitter there is (the estimation pipeline passes the online factor graph's
-previous estimate, else the per-UAV fixes) with its covariance. The range's
-std, to first order ``σ_r = sqrt(dᵀ P d) / r`` (``d`` the horizontal offset
+previous estimate, else the per-UAV windowed fixes with their spread as
+covariance) carried to the row's time by the CV model. The range's std, to
+first order ``σ_r = sqrt(dᵀ P d) / r`` (``d`` the horizontal offset
 emitter→UAV), is a std of ``q`` of ``20/ln 10 · σ_r / r`` dB:
 
-- a row whose ``q`` std exceeds ``max_normalised_std_db`` is not judged (the
-  UAV keeps its previous judgement, or is reported not-yet-judged, ``-1``) and
-  does not feed the LOS level;
+- a row whose smoothed ``q`` std exceeds ``max_normalised_std_db`` does not feed
+  the LOS level, and is judged only when ``uncertain_z`` stds clear of the
+  threshold; otherwise sensing abstains (the UAV keeps its previous judgement,
+  or is reported not yet judged, ``-1``);
 - the rows of the last ``rejudge_window_s`` are judged again when the reference
   has become better than it was when they were judged (by more than
   ``rejudge_gain_db`` of ``q`` std), with the emitter taken back along its
   estimated velocity; the changes are handed out by :meth:`PowerSensor.pop_rejudged`
-  (the pipeline gives the rows re-judged NLOS their bias in the factor graph).
+  (the pipeline gives the rows re-judged NLOS their bias in the factor graph,
+  and records each row's last judgement).
 
 The LOS level is the median of the upper cluster (the values within
-``min_margin_db`` of the k-th largest) of the last ``level_memory`` smoothed confident values: a
-fixed-size ring, so memory stays flat however long the log, and values
-normalised with an uncertain (for a moving emitter, typically over-estimated)
-range never enter it, so it cannot drift up with them. While the values in the
-ring spread over no more than the margin (all LOS, or all NLOS in a long
-spell), the level found last is kept; until one has been found, every judged
-UAV is LOS/OLOS: the LOS-weighted mean is then the arithmetic mean, which is
-the founding paper's rule for the all-NLOS case.
+``min_margin_db`` of the k-th largest) of the last ``level_memory`` smoothed
+confident values: a fixed-size ring, so memory stays flat however long the log,
+and values normalised with an uncertain (for a moving emitter, typically
+over-estimated) range never enter it, so it cannot drift up with them. While the
+values in the ring spread over no more than ``min_margin_db`` (all LOS, or all
+NLOS in a long spell), the level found last is kept; until one has been found,
+every confidently judged UAV is LOS/OLOS: the LOS-weighted mean is then the
+arithmetic mean, which is the founding paper's rule for the all-NLOS case.
 """
 
 from __future__ import annotations
