@@ -116,12 +116,13 @@ def test_unknown_power_gives_minus_one():
     np.testing.assert_array_equal(states, [LOS, PROPAGATION_UNKNOWN, PROPAGATION_UNKNOWN])
 
 
-def test_without_a_range_estimate_no_row_is_judged():
-    """No emitter estimate: the range is unknown, so sensing abstains (-1) and learns no level."""
+def test_without_a_range_estimate_the_raw_powers_judge_provisionally():
+    """No emitter estimate: the powers are compared as they are (as if at one range), and no confident
+    LOS level is learned from them."""
     sensor = PowerSensor(SensingSpec())
     for _ in range(10):
         states = sensor.update(np.array(["A", "B"]), np.array([-60.0, -85.0]), None)
-        np.testing.assert_array_equal(states, [PROPAGATION_UNKNOWN, PROPAGATION_UNKNOWN])
+    np.testing.assert_array_equal(states, [LOS, NLOS])
     assert sensor.los_level_db is None
 
 

@@ -175,6 +175,60 @@ class _Row:
     counted: bool = False  # its smoothed level is in the ring
 
 
+class _LevelRing:
+    """The last ``level_memory`` smoothed levels (a fixed-size ring) and the LOS level and threshold they show."""
+
+    def __init__(self, spec: SensingSpec) -> None:
+        self._spec = spec
+        self._values = np.full(spec.level_memory, np.nan)
+        self._next = 0
+        self._count = 0
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def add(self, values: NDArray[np.float64]) -> None:
+        for value in values:
+            self._values[self._next] = value
+            self._next = (self._next + 1) % len(self._values)
+            self._count = min(self._count + 1, len(self._values))
+
+    def level_and_drop(self) -> tuple[float, float] | None:
+        """The LOS level [dB] and the threshold's drop below it [dB]; None while the ring holds no lower cluster."""
+        spec = self._spec
+        if not self._count:
+            return None
+        history = self._values[: self._count] if self._count < len(self._values) else self._values
+        # The k-th largest value: the LOS cluster is found as soon as k LOS powers were shared,
+        # however many NLOS ones came before, and a single lucky fade-free value does not set it.
+        rank = min(spec.reference_rank, len(history))
+        top = float(np.partition(history, len(history) - rank)[len(history) - rank])
+        # The median of the upper cluster (within the least margin of it, so that an NLOS cluster only
+        # that margin down does not drag it), robust to the tail of lucky values.
+        level = float(np.median(history[history >= top - spec.min_margin_db]))
+        # Only a ring that spans more than the least margin can hold a cluster below the LOS one; otherwise
+        # (all LOS, or all NLOS in a long spell) the level found last stands.
+        if level - float(history.min()) <= spec.min_margin_db:
+            return None
+        return level, self._valley(history, level)
+
+    def _valley(self, history: NDArray[np.float64], level: float) -> float:
+        """The drop below the LOS level at the emptiest point of the ring's density [dB].
+
+        Searched between ``min_margin_db`` and ``margin_db`` (a Gaussian kernel of
+        ``valley_bandwidth_db``): where the LOS/OLOS cluster ends and the NLOS one begins in
+        this log, rather than a fixed drop. Of a flat empty stretch, its middle.
+        """
+        spec = self._spec
+        drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
+        if len(drops) < 2:
+            return spec.margin_db
+        z = ((level - drops)[:, None] - history[None, :]) / spec.valley_bandwidth_db
+        density = np.exp(-0.5 * z**2).sum(axis=1)
+        emptiest = np.flatnonzero(density <= density.min() + VALLEY_TIE)
+        return float(drops[emptiest[len(emptiest) // 2]])
+
+
 class PowerSensor:
     """Causal LOS/NLOS judgement per UAV from the received powers all UAVs share.
 
@@ -186,9 +240,11 @@ class PowerSensor:
         self._spec = spec
         self._rows: dict[str, deque[_Row]] = defaultdict(deque)
         # The last `level_memory` smoothed confident levels: a ring, so memory is flat on long logs.
-        self._ring = np.full(spec.level_memory, np.nan)
-        self._ring_next = 0
-        self._ring_count = 0
+        self._ring = _LevelRing(spec)
+        # Until confident values show a LOS level, every value, however uncertain its range, in a ring
+        # of its own: the judgement before the first good estimate (re-judged once there is one).
+        self._provisional: _LevelRing | None = _LevelRing(spec)
+        self._provisional_level: tuple[float, float] | None = None
         self._los_level: float | None = None
         self._drop_db = spec.margin_db  # the NLOS threshold's drop below the LOS level [dB]
         self._state: dict[str, int] = {}
@@ -202,7 +258,8 @@ class PowerSensor:
     @property
     def retained_values(self) -> int:
         """Values held now: the level ring's size plus the rows kept per UAV [-]; bounded, whatever the log length."""
-        return len(self._ring) + sum(len(rows) for rows in self._rows.values())
+        provisional = len(self._provisional) if self._provisional is not None else 0
+        return len(self._ring) + provisional + sum(len(rows) for rows in self._rows.values())
 
     @property
     def threshold_drop_db(self) -> float:
@@ -284,6 +341,9 @@ class PowerSensor:
         for i in np.flatnonzero(confident):
             self._rows[names[i]][-1].counted = True
         self._remember(smoothed[confident])
+        if self._provisional is not None:
+            self._provisional.add(smoothed[np.isfinite(smoothed)])
+            self._provisional_level = self._provisional.level_and_drop() or self._provisional_level
         states = np.full(len(uav), PROPAGATION_UNKNOWN, dtype=np.int64)
         for i, name in enumerate(names):
             if not np.isfinite(smoothed[i]):
@@ -307,8 +367,13 @@ class PowerSensor:
         spec = self._spec
         confident = std_db <= spec.max_normalised_std_db
         if self._los_level is None:
-            return _LOS if confident else None
-        threshold = self._los_level - self._drop_db
+            if self._provisional_level is None:
+                return _LOS
+            # Before the first confident level: judged as before sensing knew its ranges' stds.
+            level, drop = self._provisional_level
+            confident, threshold = True, level - drop
+        else:
+            threshold = self._los_level - self._drop_db
         if confident:
             shift = spec.hysteresis_db / 2 if previous != _NLOS else -spec.hysteresis_db / 2
             return _NLOS if smoothed_db < threshold - shift else _LOS
@@ -330,43 +395,12 @@ class PowerSensor:
             rows.popleft()
 
     def _remember(self, values: NDArray[np.float64]) -> None:
-        """Add confident smoothed levels to the ring and update the LOS level from it."""
-        spec = self._spec
-        for value in values:
-            self._ring[self._ring_next] = value
-            self._ring_next = (self._ring_next + 1) % len(self._ring)
-            self._ring_count = min(self._ring_count + 1, len(self._ring))
-        if not self._ring_count:
-            return
-        history = self._ring[: self._ring_count] if self._ring_count < len(self._ring) else self._ring
-        # The k-th largest value: the LOS cluster is found as soon as k LOS powers were shared,
-        # however many NLOS ones came before, and a single lucky fade-free value does not set it.
-        rank = min(spec.reference_rank, len(history))
-        top = float(np.partition(history, len(history) - rank)[len(history) - rank])
-        # The median of the upper cluster (within the least margin of it, so that an NLOS cluster only
-        # that margin down does not drag it), robust to the tail of lucky values.
-        level = float(np.median(history[history >= top - spec.min_margin_db]))
-        # Only a ring that spans more than the least margin can hold a cluster below the LOS one; otherwise
-        # (all LOS, or all NLOS in a long spell) keep the level found last.
-        if level - float(history.min()) > spec.min_margin_db:
-            self._los_level = level
-            self._drop_db = self._valley(history, level)
-
-    def _valley(self, history: NDArray[np.float64], level: float) -> float:
-        """The drop below the LOS level at the emptiest point of the ring's density [dB].
-
-        Searched between ``min_margin_db`` and ``margin_db`` (a Gaussian kernel of
-        ``valley_bandwidth_db``): where the LOS/OLOS cluster ends and the NLOS one begins in
-        this log, rather than a fixed drop. Of a flat empty stretch, its middle.
-        """
-        spec = self._spec
-        drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
-        if len(drops) < 2:
-            return spec.margin_db
-        z = ((level - drops)[:, None] - history[None, :]) / spec.valley_bandwidth_db
-        density = np.exp(-0.5 * z**2).sum(axis=1)
-        emptiest = np.flatnonzero(density <= density.min() + VALLEY_TIE)
-        return float(drops[emptiest[len(emptiest) // 2]])
+        """Add confident smoothed levels to the ring and update the LOS level and threshold from it."""
+        self._ring.add(values)
+        found = self._ring.level_and_drop()
+        if found is not None:
+            self._los_level, self._drop_db = found
+            self._provisional = None
 
     def _rejudge(self, time_s: float, reference: EmitterReference) -> None:
         """Judge again the recent rows whose range was worse known than the reference's now.
