@@ -28,7 +28,8 @@ class SensingSpec(StrictModel):
         gt=0,
         description="The smallest drop below the LOS level at which the NLOS threshold is put [dB]: the threshold "
         "is the emptiest point of the ring's density between this and `margin_db`. Above the OLOS excess loss "
-        "of the suite's scenarios (6 dB), which counts as LOS; chosen on the tune half (docs/suite.md).",
+        "of the tune half's scenarios (6 dB, the simulator's default), which counts as LOS; not swept, measured "
+        "on the tune half (docs/suite.md).",
     )
     valley_bandwidth_db: float = Field(
         1.0,
@@ -54,8 +55,8 @@ class SensingSpec(StrictModel):
         description="A row whose range-normalised power has a larger std than this, from the range's std "
         "(20/ln 10 · σ_r/r), does not feed the LOS level and is judged only when `uncertain_z` stds clear of "
         "the threshold (else its UAV keeps its previous judgement) [dB]. Below the smoothed LOS spread (about "
-        "1.3 dB for 2 dB shadowing) and the hysteresis half-width; chosen on the tune half of scenarios/suite "
-        "(docs/suite.md).",
+        "1.3 dB for 2 dB shadowing) and the hysteresis half-width; set from those, not swept, and measured on "
+        "the tune half of scenarios/suite (docs/suite.md).",
     )
     uncertain_z: float = Field(
         2.0,
