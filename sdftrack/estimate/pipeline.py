@@ -255,28 +255,45 @@ class TrackingResult:
     no_estimate: dict[str, str] = field(default_factory=dict)
 
 
+class SensedRecord:
+    """Each processed row's last judgement: the epochs' sensed states with the later re-judgements applied."""
+
+    def __init__(self) -> None:
+        self._parts: list[NDArray[np.int64]] = []
+        self._row_of: dict[tuple[float, str], tuple[int, int]] = {}  # (time, UAV) -> (epoch, row)
+
+    def add(
+        self, time_s: float, rows: MeasurementSet, sensed: NDArray[np.int64], rejudged: Iterable[Rejudgement]
+    ) -> None:
+        """Record one epoch's states, after applying ``rejudged`` (:attr:`Pipeline.rejudged`) to earlier rows."""
+        for judgement in rejudged:
+            where = self._row_of.get((judgement.time_s, judgement.uav))
+            if where is not None:
+                self._parts[where[0]][where[1]] = judgement.state
+        self._row_of.update({(float(time_s), str(uav)): (len(self._parts), i) for i, uav in enumerate(rows.uav)})
+        self._parts.append(np.array(sensed, dtype=np.int64))
+
+    def states(self) -> NDArray[np.int64]:
+        """The states of every row recorded, in order."""
+        return np.concatenate(self._parts) if self._parts else np.zeros(0, dtype=np.int64)
+
+
 def run_methods(measurements: MeasurementSet, context: TrackingContext, methods: str | Sequence[str]) -> TrackingResult:
     """Run the requested methods over a whole measurement batch, in time order."""
     pipeline = Pipeline(context, validate_methods(methods))
     collected: dict[str, list[Estimate]] = {}
-    sensed_parts, row_parts = [], []
-    row_of: dict[tuple[float, str], tuple[int, int]] = {}  # (time, UAV) -> (epoch, row), for re-judgements
+    sensed_record = SensedRecord()
+    row_parts = []
     for time_s, rows in measurements.epochs():
         estimates, sensed = pipeline.step(time_s, rows)
         for name, estimate in estimates.items():
             collected.setdefault(name, []).append(estimate)
-        for judgement in pipeline.rejudged:
-            where = row_of.get((judgement.time_s, judgement.uav))
-            if where is not None:
-                sensed_parts[where[0]][where[1]] = judgement.state
-        row_of.update({(float(time_s), str(uav)): (len(sensed_parts), i) for i, uav in enumerate(rows.uav)})
-        sensed_parts.append(np.array(sensed, dtype=np.int64))
+        sensed_record.add(time_s, rows, sensed, pipeline.rejudged)
         row_parts.append(rows)
     tracks = {name: Track.from_estimates(name, items) for name, items in collected.items()}
     tracks.update(pipeline.finish())
     processed = MeasurementSet.concatenate(row_parts) if row_parts else measurements
-    sensed = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
-    return TrackingResult(tracks, processed, sensed, pipeline.no_estimate(tracks))
+    return TrackingResult(tracks, processed, sensed_record.states(), pipeline.no_estimate(tracks))
 
 
 class _InputRecorder:

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.doppler import doppler_shift_hz
-from sdftrack.estimate.pipeline import Pipeline, TrackingResult, validate_methods
+from sdftrack.estimate.pipeline import Pipeline, SensedRecord, TrackingResult, validate_methods
 from sdftrack.evaluate.scoring import tracking_context
 from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED
 from sdftrack.scenario.guidance_schema import GuidanceSpec
@@ -251,7 +251,8 @@ def simulate_closed_loop(
     steering = _Steering(scenario.guidance, flight, preference)
     row_order = np.argsort(uav_ids, kind="stable")  # rows in UAV-id order within an epoch, as `simulate` sorts
     collected: dict[str, list[Estimate]] = {}
-    row_parts, sensed_parts, true_doppler_parts, true_state_parts = [], [], [], []
+    row_parts, true_doppler_parts, true_state_parts = [], [], []
+    sensed_record = SensedRecord()
     states = np.zeros((n_uavs, n_epochs), dtype=np.int64)
     for k, now_s in enumerate(time_s):
         interval_end = flight.index_at(now_s + interval_s / 2)
@@ -300,7 +301,7 @@ def simulate_closed_loop(
             if name.split(":", 1)[0] in requested:
                 collected.setdefault(name, []).append(estimate)
         row_parts.append(rows)
-        sensed_parts.append(sensed)
+        sensed_record.add(float(now_s), rows, sensed, pipeline.rejudged)
         true_doppler_parts.append(
             doppler_shift_hz(
                 np.repeat(emitter_p, n_uavs, axis=0),
@@ -319,7 +320,7 @@ def simulate_closed_loop(
     tracks = {name: Track.from_estimates(name, items) for name, items in collected.items()}
     tracks.update({k: v for k, v in pipeline.finish().items() if k.split(":", 1)[0] in requested})
     measurements = MeasurementSet.concatenate(row_parts)
-    sensed_state = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
+    sensed_state = sensed_record.states()
     uav_states = [flight.trajectory(u).state_at(time_s) for u in range(n_uavs)]
     truth = Truth(
         time_s,
