@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, no_estimate_reason
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
-from sdftrack.measure.sensing import PowerSensor
+from sdftrack.measure.sensing import EmitterReference, PowerSensor, Rejudgement
 from sdftrack.methods import (
     ARITHMETIC,
     ARITHMETIC_EKF,
@@ -123,7 +123,10 @@ class Pipeline:
             if stage.batch_produces and not set(stage.batch_produces) & set(self.methods) and callable(drop):
                 drop()
         self._sensor = PowerSensor(context.spec.sensing)
-        self._reference_xy: NDArray[np.float64] | None = None
+        # The emitter estimate the next epoch's powers are range-normalised with (see _reference).
+        self._reference: EmitterReference | None = None
+        self._cue_seen_s: dict[str, float] = {}  # last time each UAV reported its own propagation cue [s]
+        self._last_rejudged: tuple[Rejudgement, ...] = ()
         self._noise = context.spec.noise
         self._epochs_heard: dict[str, int] = {}  # epochs with a row, per UAV id
         self._epochs = 0
@@ -133,7 +136,8 @@ class Pipeline:
         self._epochs += 1
         for uav in dict.fromkeys(map(str, rows.uav)):
             self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
-        sensed = self._sense(rows)
+        sensed, rejudged = self._sense(time_s, rows)
+        self._last_rejudged = rejudged
         sigma = np.where(
             np.isfinite(rows.doppler_sigma_hz),
             rows.doppler_sigma_hz,
@@ -141,25 +145,60 @@ class Pipeline:
         )
         upstream: dict[str, Estimate] = {}
         for _, estimator in self._stages:
-            upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream))))
-        windowed = [e.position_m for name, e in upstream.items() if method_of(name) == WINDOWED]
-        if windowed:
-            self._reference_xy = np.mean(windowed, axis=0)
+            upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream), rejudged)))
+        self._reference = self._reference_from(time_s, upstream) or self._reference
         return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
+
+    @property
+    def rejudged(self) -> tuple[Rejudgement, ...]:
+        """Rows of earlier epochs that sensing judged again at the last :meth:`step` (also handed to the stages)."""
+        return self._last_rejudged
 
     @property
     def retained_records(self) -> int:
         """Per-epoch records the stages hold now (0 for a stage that keeps none)."""
         return sum(int(getattr(estimator, "retained_records", 0)) for _, estimator in self._stages)
 
-    def _sense(self, rows: MeasurementSet) -> NDArray[np.int64]:
-        ranges = None
-        if self._reference_xy is not None:
-            emitter = np.array([*self._reference_xy, self.context.emitter_altitude_m])
-            ranges = np.linalg.norm(rows.position_m - emitter, axis=1)
-        sensed = self._sensor.update(rows.uav, rows.power_dbm, ranges)
+    def _sense(self, time_s: float, rows: MeasurementSet) -> tuple[NDArray[np.int64], tuple[Rejudgement, ...]]:
+        """The sensed state per row, and the earlier rows judged again (those with a receiver cue left out)."""
+        sensed = self._sensor.observe(time_s, rows.uav, rows.power_dbm, rows.position_m, self._reference)
+        cued = rows.propagation_cue != PROPAGATION_UNKNOWN
+        for uav in rows.uav[cued]:
+            self._cue_seen_s[str(uav)] = float(time_s)
+        window_s = self.context.spec.sensing.rejudge_window_s
+        rejudged = tuple(
+            r
+            for r in self._sensor.pop_rejudged()
+            if r.uav not in self._cue_seen_s or r.time_s - self._cue_seen_s[r.uav] > window_s
+        )
         # A receiver's own signal-based cue, where it reports one, takes precedence over power.
-        return np.where(rows.propagation_cue != PROPAGATION_UNKNOWN, rows.propagation_cue, sensed)
+        return np.where(cued, rows.propagation_cue, sensed), rejudged
+
+    def _reference_from(self, time_s: float, upstream: Mapping[str, Estimate]) -> EmitterReference | None:
+        """The best fused estimate of this epoch, to range-normalise the next epoch's powers.
+
+        The online graph's, with its covariance, when it has one; else the mean of the per-UAV
+        windowed fixes with, as its covariance, their spread about the mean plus their mean
+        covariance (the fixes assume a stationary emitter, so their errors are shared, not
+        averaged out); else None (the previous reference is kept).
+        """
+        altitude, accel = self.context.emitter_altitude_m, self.context.spec.accel_sigma
+        graph = upstream.get(GRAPH)
+        if (
+            graph is not None
+            and np.all(np.isfinite(graph.position_m))
+            and np.all(np.isfinite(graph.covariance[:2, :2]))
+        ):
+            return EmitterReference(graph.time_s, graph.state, graph.covariance, altitude, accel, GRAPH)
+        fixes = [e for name, e in upstream.items() if method_of(name) == WINDOWED and np.all(np.isfinite(e.position_m))]
+        if not fixes:
+            return None
+        positions = np.array([e.position_m for e in fixes])
+        covariance = np.full((4, 4), np.nan)
+        spread = np.cov(positions.T, bias=True) if len(fixes) > 1 else np.zeros((2, 2))
+        covariance[:2, :2] = spread + np.mean([e.covariance[:2, :2] for e in fixes], axis=0)
+        state = np.array([*positions.mean(axis=0), np.nan, np.nan])
+        return EmitterReference(float(time_s), state, covariance, altitude, accel, WINDOWED)
 
     def no_estimate(self, produced: Iterable[str], methods: Sequence[str] | None = None) -> dict[str, str]:
         """The tracks of ``methods`` (default: the requested ones) not in ``produced``, with the reason.
@@ -204,7 +243,8 @@ class TrackingResult:
     measurements : MeasurementSet
         The measurements in the order they were processed (time order).
     sensed_state : ndarray (N,)
-        Sensed propagation state per processed measurement row.
+        Sensed propagation state per processed measurement row: its last judgement (a row judged
+        again with a better emitter estimate, :attr:`Pipeline.rejudged`, has the new state).
     no_estimate : dict[str, str]
         Tracks of the requested methods without a single estimate, with the reason.
     """
@@ -215,22 +255,45 @@ class TrackingResult:
     no_estimate: dict[str, str] = field(default_factory=dict)
 
 
+class SensedRecord:
+    """Each processed row's last judgement: the epochs' sensed states with the later re-judgements applied."""
+
+    def __init__(self) -> None:
+        self._parts: list[NDArray[np.int64]] = []
+        self._row_of: dict[tuple[float, str], tuple[int, int]] = {}  # (time, UAV) -> (epoch, row)
+
+    def add(
+        self, time_s: float, rows: MeasurementSet, sensed: NDArray[np.int64], rejudged: Iterable[Rejudgement]
+    ) -> None:
+        """Record one epoch's states, after applying ``rejudged`` (:attr:`Pipeline.rejudged`) to earlier rows."""
+        for judgement in rejudged:
+            where = self._row_of.get((judgement.time_s, judgement.uav))
+            if where is not None:
+                self._parts[where[0]][where[1]] = judgement.state
+        self._row_of.update({(float(time_s), str(uav)): (len(self._parts), i) for i, uav in enumerate(rows.uav)})
+        self._parts.append(np.array(sensed, dtype=np.int64))
+
+    def states(self) -> NDArray[np.int64]:
+        """The states of every row recorded, in order."""
+        return np.concatenate(self._parts) if self._parts else np.zeros(0, dtype=np.int64)
+
+
 def run_methods(measurements: MeasurementSet, context: TrackingContext, methods: str | Sequence[str]) -> TrackingResult:
     """Run the requested methods over a whole measurement batch, in time order."""
     pipeline = Pipeline(context, validate_methods(methods))
     collected: dict[str, list[Estimate]] = {}
-    sensed_parts, row_parts = [], []
+    sensed_record = SensedRecord()
+    row_parts = []
     for time_s, rows in measurements.epochs():
         estimates, sensed = pipeline.step(time_s, rows)
         for name, estimate in estimates.items():
             collected.setdefault(name, []).append(estimate)
-        sensed_parts.append(sensed)
+        sensed_record.add(time_s, rows, sensed, pipeline.rejudged)
         row_parts.append(rows)
     tracks = {name: Track.from_estimates(name, items) for name, items in collected.items()}
     tracks.update(pipeline.finish())
     processed = MeasurementSet.concatenate(row_parts) if row_parts else measurements
-    sensed = np.concatenate(sensed_parts) if sensed_parts else np.zeros(0, dtype=np.int64)
-    return TrackingResult(tracks, processed, sensed, pipeline.no_estimate(tracks))
+    return TrackingResult(tracks, processed, sensed_record.states(), pipeline.no_estimate(tracks))
 
 
 class _InputRecorder:
