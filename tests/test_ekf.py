@@ -70,6 +70,10 @@ def true_states(simulation: Simulation) -> np.ndarray:
     return np.concatenate([truth.emitter_position_m[:, :2], truth.emitter_velocity_mps[:, :2]], axis=1)
 
 
+#: NIS records per bank built by :func:`run_bank_with_synthetic_start`, keyed by ``id(bank)``.
+bank_nis: dict[int, dict[str, list[tuple[float, float]]]] = {}
+
+
 def run_bank_with_synthetic_start(
     scenario: Scenario,
     simulation: Simulation,
@@ -82,7 +86,10 @@ def run_bank_with_synthetic_start(
     The measurements are LOS (sensed state LOS) and ``sigma_hz`` is the true LOS sigma.
     """
     context = context or tracking_context(scenario)
-    bank = EkfBank(context)
+    nis: dict[str, list[tuple[float, float]]] = {}
+    bank = EkfBank(context, nis_observer=lambda uav, time_s, value: nis.setdefault(uav, []).append((time_s, value)))
+    # The NIS records the caller asked for, beside the bank (which keeps none itself).
+    bank_nis[id(bank)] = nis
     truth = simulation.truth
     sigma_hz = scenario.measurement.los.sigma_hz
     estimates: dict[str, list[Estimate]] = {}
@@ -254,7 +261,8 @@ def tiny_simulation() -> tuple[Scenario, Simulation]:
 
 def test_bank_starts_from_the_windowed_estimate_and_answers_every_epoch(tiny_simulation):
     scenario, simulation = tiny_simulation
-    bank = EkfBank(tracking_context(scenario))
+    nis_times = []
+    bank = EkfBank(tracking_context(scenario), nis_observer=lambda uav, time_s, nis: nis_times.append((uav, time_s)))
     epochs = list(simulation.measurements.epochs())
     sigma = np.full(1, 0.3)
     # No windowed estimate yet: no filter, no answer.
@@ -269,7 +277,12 @@ def test_bank_starts_from_the_windowed_estimate_and_answers_every_epoch(tiny_sim
     start = answer["ekf:A"]
     np.testing.assert_allclose(start.state[:2], truth_position)
     floor_m = scenario.estimation.ekf.windowed_position_floor_m
-    np.testing.assert_allclose(start.covariance[:2, :2], covariance[:2, :2] + floor_m**2 * np.eye(2))
+    for hypothesis in bank.hypotheses("A"):
+        if hypothesis.label == "windowed":
+            start_covariance = hypothesis.filter.covariance[:2, :2]
+            np.testing.assert_allclose(start_covariance, covariance[:2, :2] + floor_m**2 * np.eye(2))
+    # The reported covariance is the mixture's about the best mean: it spans the mirror too.
+    assert np.linalg.eigvalsh(start.covariance[:2, :2])[-1] > 10 * (50.0**2 + floor_m**2)
     assert np.isnan(start.carrier_offset_hz)  # the carrier is known: no offset state
     # Windowed solution and mirror, each split over the tangential velocity.
     assert bank.hypothesis_count("A") == 2 * scenario.estimation.ekf.velocity_hypotheses
@@ -278,7 +291,7 @@ def test_bank_starts_from_the_windowed_estimate_and_answers_every_epoch(tiny_sim
         assert answer["ekf:A"].time_s == time_s
         assert np.all(np.isfinite(answer["ekf:A"].covariance))
     assert bank.hypothesis_count("A") < 2 * scenario.estimation.ekf.velocity_hypotheses
-    assert len(bank.nis_history["A"]) == len(epochs) - 2
+    assert [time_s for _, time_s in nis_times] == [time_s for time_s, _ in epochs[2:]]
     assert bank.finish() == {}
 
 
@@ -363,7 +376,7 @@ def test_ukf_variant_answers_the_same_interface(tiny_simulation):
     bank, estimates = run_bank_with_synthetic_start(scenario, simulation, 50.0, np.random.default_rng(3))
     assert set(estimates) == {"ekf:A"}
     assert mean_position_error_m(estimates["ekf:A"], simulation, after_s=40.0) < 60.0
-    assert len(bank.nis_history["A"]) == len(estimates["ekf:A"]) - 1
+    assert len(bank_nis[id(bank)]["A"]) == len(estimates["ekf:A"]) - 1
 
 
 def test_diverged_filter_is_reinitialised_from_the_windowed_solver(tiny_simulation):
@@ -378,8 +391,8 @@ def test_diverged_filter_is_reinitialised_from_the_windowed_solver(tiny_simulati
         position = truth.emitter_position_m[k, :2] + (800.0 if k == 0 else 0.0)
         windowed = Estimate(time_s, np.array([*position, np.nan, np.nan]), covariance)
         bank.step(EpochInput(time_s, rows, np.zeros(1, int), sigma, {"windowed:A": windowed}))
-    reinitialised = bank.reinitialisation_times_s["A"]
-    assert reinitialised and reinitialised[0] <= 0.5 + 2 * scenario.estimation.ekf.divergence_window
+    assert bank.reinitialisation_count["A"] >= 1
+    assert bank.first_reinitialisation_s["A"] <= 0.5 + 2 * scenario.estimation.ekf.divergence_window
     final = bank.step(EpochInput(time_s, rows.take(slice(0, 0)), np.zeros(0, int), np.zeros(0), {}))["ekf:A"]
     assert np.linalg.norm(final.position_m - truth.emitter_position_m[-1, :2]) < 100.0
 
@@ -413,8 +426,8 @@ def test_nees_and_nis_are_inside_their_chi_square_bands_on_a_los_gaussian_scenar
             states = np.array([e.state for e in track])[keep]
             covariances = np.array([e.covariance for e in track])[keep]
             nees.setdefault(name, []).append(normalized_estimation_error_squared(states, covariances, truth[keep]))
-        for uav, history in bank.nis_history.items():
-            nis.setdefault(uav, []).append(np.array([value for t, value, _ in history if t >= CONVERGED_AFTER_S]))
+        for uav, history in bank_nis.pop(id(bank)).items():
+            nis.setdefault(uav, []).append(np.array([value for t, value in history if t >= CONVERGED_AFTER_S]))
     m = CONSISTENCY_RUNS
     nees_band = chi2.ppf([0.025, 0.975], m * 4) / m
     nis_band = chi2.ppf([0.025, 0.975], m * 1) / m

@@ -10,10 +10,16 @@ from sdftrack.types import Estimate, Propagation, Track
 
 
 def mean_estimate(time_s: float, estimates: list[Estimate]) -> Estimate:
-    """Mean position of several UAVs' estimates, covariance ``sum(P_i) / M^2`` (errors taken as independent)."""
+    """Mean position of several UAVs' estimates, covariance ``sum(P_i) / M``: an upper bound whatever their correlation.
+
+    The per-UAV errors are not independent (every windowed fit absorbs the same emitter motion, every
+    UAV's NLOS stretch the same streets), so ``sum(P_i) / M^2`` was optimistic. Without the cross
+    covariances, ``Cov(mean) = sum_ij C_ij / M^2 <= sum(P_i) / M`` holds for any correlation (the
+    difference is ``sum_i Cov(x_i - mean) / M >= 0``), with equality for fully correlated errors.
+    """
     positions = np.array([e.position_m for e in estimates])
     covariance = np.full((4, 4), np.nan)
-    covariance[:2, :2] = sum(e.covariance[:2, :2] for e in estimates) / len(estimates) ** 2
+    covariance[:2, :2] = sum(e.covariance[:2, :2] for e in estimates) / len(estimates)
     return Estimate(time_s, np.array([*positions.mean(axis=0), np.nan, np.nan]), covariance)
 
 

@@ -22,8 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.windowed_kernel import closed_form_kernel, mirror_kernel, refine_kernel
-from sdftrack.types import Estimate, Track
+from sdftrack.estimate.windowed_kernel import closed_form_kernel, consider_kernel, mirror_kernel, refine_kernel
+from sdftrack.types import Estimate, Propagation, Track
 
 #: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
 MAX_NORMALISED_DOPPLER = 0.995
@@ -44,6 +44,7 @@ class Window:
     velocity_mps: NDArray[np.float64]
     doppler_hz: NDArray[np.float64]
     sigma_hz: NDArray[np.float64]
+    nlos: NDArray[np.float64] | None = None  # 1 where sensing called the DFS NLOS, else 0 [-]
 
 
 @dataclass(frozen=True)
@@ -166,6 +167,42 @@ def refine(
     ]
 
 
+def consider_covariance(
+    window: Window,
+    solution: Solution,
+    carrier_hz: float,
+    emitter_altitude_m: float,
+    offset_prior_sigma_hz: float,
+    speed_sigma_mps: float,
+    nlos_bias_sigma_hz: float,
+) -> NDArray[np.float64]:
+    """What the stationary fit leaves out, as covariance (p, p) of (x, y [m][, offset [Hz]]) to add to its own.
+
+    The emitter's velocity over the window (prior std ``speed_sigma_mps`` per axis [m/s]; the fix is
+    the position at the window's latest DFS) and a bias common to the window's sensed-NLOS DFSs (prior
+    std ``nlos_bias_sigma_hz`` [Hz]) are absorbed by the fit as a shift ``S c``: a Schmidt consider
+    covariance ``S diag(sigma_c^2) S^T`` (:func:`windowed_kernel.consider_kernel`). Zero when both stds are.
+    """
+    with_offset = offset_prior_sigma_hz > 0
+    params = [*solution.position_m, solution.carrier_offset_hz] if with_offset else list(solution.position_m)
+    nlos = window.nlos if window.nlos is not None else np.zeros(len(window.doppler_hz))
+    return consider_kernel(
+        np.array([params], dtype=float),
+        window.position_m[None],
+        window.velocity_mps[None],
+        window.doppler_hz[None],
+        window.sigma_hz[None],
+        (window.time_s - window.time_s[-1])[None],
+        np.asarray(nlos, dtype=float)[None],
+        float(carrier_hz),
+        float(emitter_altitude_m),
+        float(offset_prior_sigma_hz),
+        HUBER_K,
+        float(speed_sigma_mps),
+        float(nlos_bias_sigma_hz),
+    )[0]
+
+
 class WindowedSolver:
     """Classic SDF for one UAV: a solve on its last ``window`` DFSs at every epoch.
 
@@ -183,7 +220,12 @@ class WindowedSolver:
         self._velocity_mps = np.zeros((size, 3))
         self._doppler_hz = np.zeros(size)
         self._sigma_hz = np.zeros(size)
+        self._nlos = np.zeros(size)
         self._count = 0
+        # The unmodelled parts of a stationary fit, priors declared once in the schema: the emitter's
+        # velocity (ekf.initial_speed_sigma_mps, none under the stationary model) and the NLOS bias.
+        self._speed_sigma_mps = 0.0 if context.stationary else context.spec.ekf.initial_speed_sigma_mps
+        self._nlos_bias_sigma_hz = context.spec.ekf.nlos_bias_sigma_hz
         self._window: Window | None = None
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
@@ -191,12 +233,22 @@ class WindowedSolver:
         self._solves = 0  # windows with a start point [-]
         self._unsolvable = 0  # fits that refine could not solve (singular or not finite) [-]
 
-    def add(self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float) -> list[NDArray]:
-        """Buffer one DFS; return the start points of this epoch's solve (empty: no solve)."""
+    def add(
+        self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float, nlos: bool = False
+    ) -> list[NDArray]:
+        """Buffer one DFS (``nlos``: sensing called it NLOS); return the start points of this epoch's solve."""
         self.last_heard_s = time_s
-        for buffer in (self._time_s, self._position_m, self._velocity_mps, self._doppler_hz, self._sigma_hz):
+        for buffer in (
+            self._time_s,
+            self._position_m,
+            self._velocity_mps,
+            self._doppler_hz,
+            self._sigma_hz,
+            self._nlos,
+        ):
             buffer[:-1] = buffer[1:]
         self._time_s[-1], self._doppler_hz[-1], self._sigma_hz[-1] = time_s, doppler_hz, sigma_hz
+        self._nlos[-1] = float(nlos)
         self._position_m[-1] = position_m
         self._velocity_mps[-1] = velocity_mps
         self._count += 1
@@ -232,10 +284,23 @@ class WindowedSolver:
                 previous_x, previous_y = self._previous
                 best = min(valid, key=lambda s: math.hypot(s.position_m[0] - previous_x, s.position_m[1] - previous_y))
             self._previous = best.position_m
+            context = self._context
+            unmodelled = consider_covariance(
+                window,
+                best,
+                context.carrier_hz,
+                context.emitter_altitude_m,
+                context.spec.carrier_offset_sigma_hz,
+                self._speed_sigma_mps,
+                self._nlos_bias_sigma_hz,
+            )
             covariance = np.full((4, 4), np.nan)
-            covariance[:2, :2] = best.covariance
+            covariance[:2, :2] = best.covariance + unmodelled[:2, :2]
             state = np.array([*best.position_m, np.nan, np.nan])
-            self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, best.carrier_offset_std_hz)
+            offset_std = best.carrier_offset_std_hz
+            if len(unmodelled) > 2:
+                offset_std = math.sqrt(offset_std**2 + unmodelled[2, 2])
+            self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, offset_std)
         elif self.last is not None:
             # Hold the last fix: the UAV's current position estimate until the next valid solve.
             last = self.last
@@ -276,6 +341,7 @@ class WindowedSolver:
                 self._velocity_mps[start:].copy(),
                 self._doppler_hz[start:].copy(),
                 self._sigma_hz[start:].copy(),
+                self._nlos[start:].copy(),
             )
         return self._window
 
@@ -312,6 +378,7 @@ class WindowedSolverBank:
                 rows.velocity_mps[i],
                 float(rows.doppler_hz[i]),
                 float(epoch.sigma_hz[i]),
+                nlos=int(epoch.sensed_state[i]) == Propagation.NLOS,
             )
             proposals.append((uav, solver, starts))
         batch = [(solver.window(), start) for _, solver, starts in proposals for start in starts]

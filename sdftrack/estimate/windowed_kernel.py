@@ -18,7 +18,7 @@ from numba import njit
 
 from sdftrack.doppler import SPEED_OF_LIGHT_MPS
 
-__all__ = ["closed_form_kernel", "mirror_kernel", "refine_kernel"]
+__all__ = ["closed_form_kernel", "consider_kernel", "mirror_kernel", "refine_kernel"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -278,3 +278,77 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
         solvable[b] = math.isfinite(determinant) and determinant > 0
         covariance[b] *= inflation
     return params, covariance, cost, solvable
+
+
+@njit(cache=True, error_model="numpy")
+def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time_rel_s, nlos, carrier_hz,
+                    emitter_altitude_m, offset_prior_sigma_hz, huber_k, speed_sigma_mps, nlos_bias_sigma_hz):  # fmt: skip
+    """Covariance (B, p, p) that what a stationary fit leaves out adds to it: a Schmidt consider covariance.
+
+    The stationary model leaves out the emitter's horizontal velocity ``v`` (prior ``N(0, speed_sigma^2)``
+    per axis; the position is the one at the window's latest time, ``time_rel_s = t - t_latest``) and a
+    DFS bias ``b`` common to the window's sensed-NLOS rows (``nlos`` 1, else 0; prior
+    ``N(0, nlos_bias_sigma^2)``). Linearised at the fit ``params`` (B, p: x, y [m], and the offset [Hz]
+    when p = 3), a fit absorbs them as ``dp = S c`` with ``S = A^-1 J_p^T W J_c``, ``A = J_p^T W J_p``
+    (plus the offset prior), ``W`` the Huber weights; the covariance this adds is ``S diag(sigma_c^2) S^T``.
+    The rows of ``J_c``: ``d pred / d v = -u_h / lambda + (d pred / d p_h) t_rel`` and ``d pred / d b = nlos``.
+    """
+    batch, n = doppler_hz.shape
+    p = params.shape[1]
+    with_offset = p == 3
+    inverse_wavelength = carrier_hz / SPEED_OF_LIGHT_MPS
+    considered_variance = np.array([speed_sigma_mps**2, speed_sigma_mps**2, nlos_bias_sigma_hz**2])
+    out = np.zeros((batch, p, p))
+    normal = np.empty((p, p))
+    inverse = np.empty((p, p))
+    cross = np.empty((p, 3))
+    sensitivity = np.empty((p, 3))
+    jp = np.empty(p)
+    jc = np.empty(3)
+    for b in range(batch):
+        normal[:, :] = 0.0
+        cross[:, :] = 0.0
+        for k in range(n):
+            dx = params[b, 0] - position_m[b, k, 0]
+            dy = params[b, 1] - position_m[b, k, 1]
+            dz = emitter_altitude_m - position_m[b, k, 2]
+            inverse_range = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+            ux, uy, uz = dx * inverse_range, dy * inverse_range, dz * inverse_range
+            vx, vy, vz = velocity_mps[b, k, 0], velocity_mps[b, k, 1], velocity_mps[b, k, 2]
+            radial = ux * vx + uy * vy + uz * vz
+            predicted = radial * inverse_wavelength
+            if with_offset:
+                predicted = predicted + params[b, 2]
+            inverse_sigma = 1.0 / sigma_hz[b, k]
+            scale = inverse_wavelength * inverse_range * inverse_sigma
+            jp[0] = scale * (vx - ux * radial)
+            jp[1] = scale * (vy - uy * radial)
+            if with_offset:
+                jp[2] = inverse_sigma
+            jc[0] = -ux * inverse_wavelength * inverse_sigma + jp[0] * time_rel_s[b, k]
+            jc[1] = -uy * inverse_wavelength * inverse_sigma + jp[1] * time_rel_s[b, k]
+            jc[2] = nlos[b, k] * inverse_sigma
+            w = _huber_weight((doppler_hz[b, k] - predicted) * inverse_sigma, huber_k)
+            for i in range(p):
+                for j in range(p):
+                    normal[i, j] += w * jp[i] * jp[j]
+                for j in range(3):
+                    cross[i, j] += w * jp[i] * jc[j]
+        if with_offset:
+            normal[2, 2] += 1.0 / offset_prior_sigma_hz**2
+        for i in range(p):
+            normal[i, i] += 1e-9
+        _symmetric_inverse(normal, inverse)
+        for i in range(p):
+            for j in range(3):
+                total = 0.0
+                for m in range(p):
+                    total += inverse[i, m] * cross[m, j]
+                sensitivity[i, j] = total
+        for i in range(p):
+            for j in range(p):
+                total = 0.0
+                for m in range(3):
+                    total += sensitivity[i, m] * considered_variance[m] * sensitivity[j, m]
+                out[b, i, j] = total
+    return out

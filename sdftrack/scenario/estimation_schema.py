@@ -145,6 +145,17 @@ class EkfSpec(StrictModel):
         "stretch's start (0: no bias state) [Hz].",
     )
     nlos_bias_correlation_s: float = Field(30.0, gt=0, description="Correlation time of that NLOS bias state [s].")
+    consistency_window: int = Field(
+        30,
+        ge=2,
+        description="LOS epochs over which the reported covariance is matched against the windowed fixes: the "
+        "positive part of mean(e e^T - P_filter - P_windowed) is added to its position block (docs/ekf.md) [-].",
+    )
+    consistency_min_epochs: int = Field(
+        5,
+        ge=1,
+        description="Epochs that matching window needs before it adds to the covariance [-].",
+    )
     ukf_alpha: float = Field(
         1.0, gt=0, le=1, description="Spread alpha of the UKF's Merwe scaled sigma points (beta 2, kappa 0) [-]."
     )

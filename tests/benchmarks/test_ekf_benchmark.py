@@ -272,7 +272,7 @@ def test_ekf_bank_over_a_paper_run(benchmark, paper_epochs):
     bank = benchmark.pedantic(run, rounds=3, iterations=1)
     benchmark.extra_info.update(epochs=len(inputs), min_cpu_s=min(cpu_s))
     print(f"EkfBank over a paper run ({len(inputs)} epochs): {min(cpu_s):.3f} s CPU, best of {len(cpu_s)}")
-    assert sorted(bank.nis_history) == [f"U{i}" for i in range(1, 6)]
+    assert sorted(bank.reinitialisation_count) == [f"U{i}" for i in range(1, 6)]
 
 
 def _pass_cpu_s(make, step, stream: Stream, repeats: int = 3) -> tuple[float, object]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,27 +36,37 @@ class EkfBank:
     windowed fix (``windowed_disagreement_sigma``) for ``divergence_window`` LOS
     epochs running.
 
+    The bank's memory per UAV is bounded (issue 16): the hypotheses, each with its last
+    ``divergence_window`` NIS values (all the divergence test needs), and the
+    ``consistency_window`` epochs of covariance matching. A caller that wants every NIS
+    (consistency checks) passes ``nis_observer`` and keeps what it needs.
+
     Parameters
     ----------
     context : TrackingContext
+    nis_observer : callable (uav, time [s], nis [-]) -> None, optional
+        Called with the NIS (dof 1, nominal R) of every DFS update of each UAV's reported
+        hypothesis (chosen before the update).
 
     Attributes
     ----------
-    nis_history : dict str -> list of (time [s], nis [-], dof [-])
-        NIS of every DFS update of each UAV's reported hypothesis (chosen before
-        the update, nominal R), for consistency checks.
-    reinitialisation_times_s : dict str -> list of float
-        Times each UAV's filter was re-initialised after a divergence [s].
+    reinitialisation_count : dict str -> int
+        How often each UAV's filter was re-initialised after a divergence [-].
+    first_reinitialisation_s : dict str -> float
+        Time of each UAV's first re-initialisation [s] (absent: none yet).
     """
 
-    def __init__(self, context: TrackingContext) -> None:
+    def __init__(
+        self, context: TrackingContext, nis_observer: Callable[[str, float, float], None] | None = None
+    ) -> None:
         self.context = context
         self.spec = context.spec.ekf
         self.config = FilterConfig.from_context(context)
         self._fallback_sigma_hz = context.spec.noise.nlos_sigma_hz
         self._trackers: dict[str, UavTracker] = {}
-        self.nis_history: dict[str, list[tuple[float, float, int]]] = {}
-        self.reinitialisation_times_s: dict[str, list[float]] = {}
+        self._nis_observer = nis_observer
+        self.reinitialisation_count: dict[str, int] = {}
+        self.first_reinitialisation_s: dict[str, float] = {}
 
     @staticmethod
     def method_name(uav: str) -> str:
@@ -97,8 +108,7 @@ class EkfBank:
             if candidate.initialise(epoch.time_s, windowed, rows.position_m[row], rows.velocity_mps[row]):
                 # The windowed estimate already holds this epoch's DFS: the filter starts after it.
                 self._trackers[uav] = candidate
-                self.nis_history[uav] = []
-                self.reinitialisation_times_s[uav] = []
+                self.reinitialisation_count[uav] = 0
                 started_now.add(uav)
         if pending:
             self._assimilate(epoch, pending, nlos_mask)
@@ -109,7 +119,7 @@ class EkfBank:
                 tracker.compare_with_windowed(windowed)
             if tracker.diverged:
                 self._reinitialise(tracker, epoch)
-        return {tracker.method_name: tracker.best.filter.estimate(epoch.time_s) for tracker in self._trackers.values()}
+        return {tracker.method_name: tracker.reported_estimate(epoch.time_s) for tracker in self._trackers.values()}
 
     def finish(self) -> dict[str, Track]:
         """The filters answer online only: nothing more at the end."""
@@ -175,7 +185,8 @@ class EkfBank:
             for tracker, _ in round_rows:
                 stop = start + len(tracker.hypotheses)
                 reported = tracker.assimilated(updates[start:stop])
-                self.nis_history[tracker.uav].append((reported.time_s, reported.nis, 1))
+                if self._nis_observer is not None:
+                    self._nis_observer(tracker.uav, reported.time_s, reported.nis)
                 start = stop
 
     def _reinitialise(self, tracker: UavTracker, epoch: EpochInput) -> None:
@@ -187,4 +198,5 @@ class EkfBank:
             return
         row = index[-1]
         if tracker.initialise(epoch.time_s, windowed, rows.position_m[row], rows.velocity_mps[row]):
-            self.reinitialisation_times_s[tracker.uav].append(epoch.time_s)
+            self.reinitialisation_count[tracker.uav] += 1
+            self.first_reinitialisation_s.setdefault(tracker.uav, epoch.time_s)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -37,6 +38,10 @@ class UavTracker:
         self._windowed_floor_m2 = spec.windowed_position_floor_m**2
         # The most likely hypothesis, kept until a log-likelihood or the set of hypotheses changes.
         self._best: Hypothesis | None = None
+        # Covariance matching against the windowed fix: per recent LOS epoch the upper triangles of
+        # e e^T - P_windowed - P_filter [m^2] (e: filter minus windowed position), bounded.
+        self._matching: deque[tuple[float, float, float]] = deque(maxlen=spec.consistency_window)
+        self._matching_sums = [0.0, 0.0, 0.0]
 
     @property
     def best(self) -> Hypothesis:
@@ -77,7 +82,60 @@ class UavTracker:
         self._best = None
         self.diverged = False
         self.disagreeing_epochs = 0
+        self._matching.clear()
+        self._matching_sums = [0.0, 0.0, 0.0]
         return True
+
+    @property
+    def excess_covariance(self) -> np.ndarray:
+        """Position covariance (2, 2) [m^2] the filter's own misses, learned by matching it against the windowed fixes.
+
+        Over the last ``consistency_window`` LOS epochs with a windowed fix, the differences ``e`` of
+        the filter's and the windowed positions should have ``E[e e^T] = P_filter + P_windowed``
+        (independent errors, both honest; the windowed covariance includes what its stationary fit
+        leaves out). The excess ``mean(e e^T - P_filter - P_windowed)``, its positive part, is what the
+        filter's covariance lacks (covariance matching; cf. Watson et al., RA-L 2020). The two share
+        DFSs, so their errors correlate positively and the excess errs low. Zero until the window
+        holds ``consistency_min_epochs``.
+        """
+        count = len(self._matching)
+        if count < self.spec.consistency_min_epochs:
+            return np.zeros((2, 2))
+        xx, xy, yy = (total / count for total in self._matching_sums)
+        values, vectors = np.linalg.eigh(np.array([[xx, xy], [xy, yy]]))
+        return (vectors * np.maximum(values, 0.0)) @ vectors.T
+
+    def reported_estimate(self, time_s: float) -> Estimate:
+        """The most likely hypothesis's estimate at ``time_s`` with the spread of all hypotheses' covariance.
+
+        The mean is the most likely hypothesis's; the covariance is the hypothesis mixture's second
+        moment about it, ``sum_i w_i (P_i + d_i d_i^T)`` (``w_i`` from the accumulated log-likelihoods,
+        ``d_i`` the difference of means), so a mirror or velocity component still alive widens it, then
+        plus :attr:`excess_covariance` on the position.
+        """
+        best = self.best
+        estimate = best.filter.estimate(time_s)
+        covariance, offset_variance = estimate.covariance, estimate.carrier_offset_std_hz**2
+        if len(self.hypotheses) > 1:
+            top = best.log_likelihood
+            weights = np.array([math.exp(h.log_likelihood - top) for h in self.hypotheses])
+            weights /= weights.sum()
+            covariance = np.zeros_like(covariance)
+            offset_variance = 0.0
+            for weight, hypothesis in zip(weights.tolist(), self.hypotheses, strict=True):
+                other = estimate if hypothesis is best else hypothesis.filter.estimate(time_s)
+                difference = other.state - estimate.state
+                covariance += weight * (other.covariance + np.outer(difference, difference))
+                if math.isfinite(offset_variance):
+                    offset_shift = other.carrier_offset_hz - estimate.carrier_offset_hz
+                    offset_variance += weight * (other.carrier_offset_std_hz**2 + offset_shift**2)
+        excess = self.excess_covariance
+        if excess.any():
+            covariance = covariance.copy()
+            covariance[:2, :2] += excess
+        return Estimate(
+            estimate.time_s, estimate.state, covariance, estimate.carrier_offset_hz, math.sqrt(offset_variance)
+        )
 
     def _initial_states(self, position, position_covariance, windowed: Estimate, uav_position_m):
         """Initial (state, covariance, log weight) of each velocity component at one start position.
@@ -205,8 +263,20 @@ class UavTracker:
         floor = self._windowed_floor_m2
         a, b, c, d = p00 + w00 + floor, p01 + w01, p10 + w10, p11 + w11 + floor
         dx, dy = best_x - x, best_y - y
+        self._match((dx * dx - w00 - p00, dx * dy - w01 - p01, dy * dy - w11 - p11))
         distance2 = (d * dx * dx - (b + c) * dx * dy + a * dy * dy) / (a * d - b * c)
         apart = distance2 > self.spec.windowed_disagreement_sigma**2
         self.disagreeing_epochs = self.disagreeing_epochs + 1 if apart else 0
         if self.disagreeing_epochs >= self.spec.divergence_window:
             self.diverged = True
+
+    def _match(self, entry: tuple[float, float, float]) -> None:
+        """Add one epoch's excess (xx, xy, yy) [m^2] to the covariance-matching window (running sums)."""
+        sums = self._matching_sums
+        if len(self._matching) == self._matching.maxlen:
+            old = self._matching[0]
+            for i in range(3):
+                sums[i] -= old[i]
+        self._matching.append(entry)
+        for i in range(3):
+            sums[i] += entry[i]
