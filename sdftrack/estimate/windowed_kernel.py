@@ -282,8 +282,9 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
 
 @njit(cache=True, error_model="numpy")
 def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time_rel_s, nlos, carrier_hz,
-                    emitter_altitude_m, offset_prior_sigma_hz, huber_k, speed_sigma_mps, nlos_bias_sigma_hz):  # fmt: skip
-    """Covariance (B, p, p) that what a stationary fit leaves out adds to it: a Schmidt consider covariance.
+                    emitter_altitude_m, offset_prior_sigma_hz, huber_k, speed_sigma_mps,
+                    nlos_bias_sigma_hz):  # fmt: skip
+    """Covariance (B, p, p) that what a stationary fit leaves out adds to it (a Schmidt consider covariance).
 
     The stationary model leaves out the emitter's horizontal velocity ``v`` (prior ``N(0, speed_sigma^2)``
     per axis; the position is the one at the window's latest time, ``time_rel_s = t - t_latest``) and a
