@@ -175,18 +175,19 @@ def consider_covariance(
     offset_prior_sigma_hz: float,
     speed_sigma_mps: float,
     nlos_bias_sigma_hz: float,
-) -> NDArray[np.float64]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """What the stationary fit leaves out, as covariance (p, p) of (x, y [m][, offset [Hz]]) to add to its own.
 
     The emitter's velocity over the window (prior std ``speed_sigma_mps`` per axis [m/s]; the fix is
     the position at the window's latest DFS) and a bias common to the window's sensed-NLOS DFSs (prior
     std ``nlos_bias_sigma_hz`` [Hz]) are absorbed by the fit as a shift ``S c``: a Schmidt consider
     covariance ``S diag(sigma_c^2) S^T`` (:func:`windowed_kernel.consider_kernel`). Zero when both stds are.
+    Also returns the fit's cross covariance (p, 2) with the emitter velocity ``[m^2/s]`` (and ``[Hz m/s]``).
     """
     with_offset = offset_prior_sigma_hz > 0
     params = [*solution.position_m, solution.carrier_offset_hz] if with_offset else list(solution.position_m)
     nlos = window.nlos if window.nlos is not None else np.zeros(len(window.doppler_hz))
-    return consider_kernel(
+    unmodelled, with_velocity = consider_kernel(
         np.array([params], dtype=float),
         window.position_m[None],
         window.velocity_mps[None],
@@ -200,7 +201,8 @@ def consider_covariance(
         HUBER_K,
         float(speed_sigma_mps),
         float(nlos_bias_sigma_hz),
-    )[0]
+    )
+    return unmodelled[0], with_velocity[0]
 
 
 class WindowedSolver:
@@ -285,7 +287,7 @@ class WindowedSolver:
                 best = min(valid, key=lambda s: math.hypot(s.position_m[0] - previous_x, s.position_m[1] - previous_y))
             self._previous = best.position_m
             context = self._context
-            unmodelled = consider_covariance(
+            unmodelled, with_velocity = consider_covariance(
                 window,
                 best,
                 context.carrier_hz,
@@ -294,8 +296,13 @@ class WindowedSolver:
                 self._speed_sigma_mps,
                 self._nlos_bias_sigma_hz,
             )
+            # The velocity is not estimated (NaN) but its prior is part of the fix's error: the
+            # covariance carries it, so a user (the EKF's start) can condition on a velocity.
             covariance = np.full((4, 4), np.nan)
             covariance[:2, :2] = best.covariance + unmodelled[:2, :2]
+            covariance[:2, 2:] = with_velocity[:2]
+            covariance[2:, :2] = with_velocity[:2].T
+            covariance[2:, 2:] = self._speed_sigma_mps**2 * np.eye(2)
             state = np.array([*best.position_m, np.nan, np.nan])
             offset_std = best.carrier_offset_std_hz
             if len(unmodelled) > 2:

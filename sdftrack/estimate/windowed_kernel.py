@@ -293,6 +293,7 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
     when p = 3), a fit absorbs them as ``dp = S c`` with ``S = A^-1 J_p^T W J_c``, ``A = J_p^T W J_p``
     (plus the offset prior), ``W`` the Huber weights; the covariance this adds is ``S diag(sigma_c^2) S^T``.
     The rows of ``J_c``: ``d pred / d v = -u_h / lambda + (d pred / d p_h) t_rel`` and ``d pred / d b = nlos``.
+    Also returns the cross covariance (B, p, 2) of the fit with the emitter velocity, ``S_v speed_sigma^2``.
     """
     batch, n = doppler_hz.shape
     p = params.shape[1]
@@ -300,6 +301,7 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
     inverse_wavelength = carrier_hz / SPEED_OF_LIGHT_MPS
     considered_variance = np.array([speed_sigma_mps**2, speed_sigma_mps**2, nlos_bias_sigma_hz**2])
     out = np.zeros((batch, p, p))
+    with_velocity = np.zeros((batch, p, 2))
     normal = np.empty((p, p))
     inverse = np.empty((p, p))
     cross = np.empty((p, 3))
@@ -352,4 +354,6 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
                 for m in range(3):
                     total += sensitivity[i, m] * considered_variance[m] * sensitivity[j, m]
                 out[b, i, j] = total
-    return out
+            for j in range(2):
+                with_velocity[b, i, j] = sensitivity[i, j] * considered_variance[j]
+    return out, with_velocity

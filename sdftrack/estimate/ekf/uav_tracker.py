@@ -21,6 +21,24 @@ from sdftrack.scenario.schema import EkfSpec
 from sdftrack.types import Estimate
 
 
+def windowed_velocity_gain(windowed: Estimate) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How the windowed fix depends on the emitter's velocity: ``(K, P_given_v, P_pp)``.
+
+    The windowed solver's covariance holds what its stationary fit leaves out, the emitter's
+    velocity among it: the velocity prior in its velocity block, the cross terms beside it. The
+    fix of an emitter moving at ``v`` is then ``p + K v`` with ``K = P_pv P_vv^-1`` (2, 2) [s], of
+    covariance ``P_pp - K P_vp`` [m^2]; ``P_pp`` is the fix's whole error. Without a usable velocity
+    block ``K = 0`` and both covariances are ``P_pp``.
+    """
+    covariance = np.asarray(windowed.covariance, float)
+    position = covariance[:2, :2]
+    velocity, cross = covariance[2:4, 2:4], covariance[:2, 2:4]
+    if not (np.all(np.isfinite(velocity)) and np.all(np.isfinite(cross))) or np.linalg.det(velocity) <= 0:
+        return np.zeros((2, 2)), position, position
+    gain = np.linalg.solve(velocity, cross.T).T
+    return gain, position - gain @ cross.T, position
+
+
 class UavTracker:
     """The hypotheses of one UAV: windowed solution and mirror, each split over the tangential velocity."""
 
@@ -58,21 +76,25 @@ class UavTracker:
         position = np.asarray(windowed.state[:2], float)
         if not np.all(np.isfinite(position)):
             return False
-        position_covariance = np.asarray(windowed.covariance, float)[:2, :2]
+        gain, position_covariance, _ = windowed_velocity_gain(windowed)
         if not (np.all(np.isfinite(position_covariance)) and np.all(np.linalg.eigvalsh(position_covariance) > 0)):
-            position_covariance = np.eye(2) * self.spec.initial_position_sigma_m**2
+            gain, position_covariance = np.zeros((2, 2)), np.eye(2) * self.spec.initial_position_sigma_m**2
         # The windowed fit assumes a stationary emitter and white DFS errors: its covariance is
         # often optimistic by an order of magnitude, so it is floored before the filter trusts it.
         position_covariance = position_covariance + np.eye(2) * self.spec.windowed_position_floor_m**2
-        starts = [("windowed", position, position_covariance, 0.0)]
+        starts = [("windowed", position, position_covariance, gain, 0.0)]
         mirrored = mirror_about_track(position, position_covariance, uav_position_m, uav_velocity_mps)
         if mirrored is not None:
-            starts.append(("mirror", *mirrored, -self.spec.mirror_prior_log_odds))
+            # The mirror of p + K v is M(p) + R K R v_mirrored (R: the reflection, velocities mirror too).
+            heading = np.asarray(uav_velocity_mps, float)[:2]
+            heading = heading / np.hypot(*heading)
+            reflection = 2.0 * np.outer(heading, heading) - np.eye(2)
+            starts.append(("mirror", *mirrored, reflection @ gain @ reflection, -self.spec.mirror_prior_log_odds))
         filter_class = FILTER_CLASSES[self.spec.variant]
         self.hypotheses = []
-        for label, start_position, start_covariance, start_log_weight in starts:
+        for label, start_position, start_covariance, start_gain, start_log_weight in starts:
             for state, covariance, log_weight in self._initial_states(
-                start_position, start_covariance, windowed, np.asarray(uav_position_m, float)
+                start_position, start_covariance, start_gain, windowed, np.asarray(uav_position_m, float)
             ):
                 hypothesis = Hypothesis(
                     label, filter_class(self.config, state, covariance, time_s), self.spec.divergence_window
@@ -137,8 +159,12 @@ class UavTracker:
             estimate.time_s, estimate.state, covariance, estimate.carrier_offset_hz, math.sqrt(offset_variance)
         )
 
-    def _initial_states(self, position, position_covariance, windowed: Estimate, uav_position_m):
+    def _initial_states(self, position, position_covariance, gain, windowed: Estimate, uav_position_m):
         """Initial (state, covariance, log weight) of each velocity component at one start position.
+
+        ``gain`` (2, 2) [s] is how the start position moves with the emitter's velocity
+        (:func:`windowed_velocity_gain`): a component of velocity mean ``m`` and covariance ``C``
+        starts at ``position + K m``, covariance ``P + K C K^T``, cross covariance ``K C``.
 
         The velocity prior (zero mean, ``initial_speed_sigma_mps``) is split along the
         horizontal direction across the line of sight: the DFS fixes the radial velocity at
@@ -173,6 +199,12 @@ class UavTracker:
             component_state, component_covariance = state.copy(), covariance.copy()
             component_state[2:4] = mean * tangential
             component_covariance[2:4, 2:4] = velocity_covariance
+            if gain.any():
+                component_state[:2] += gain @ component_state[2:4]
+                cross = gain @ velocity_covariance
+                component_covariance[:2, :2] += cross @ gain.T
+                component_covariance[:2, 2:4] = cross
+                component_covariance[2:4, :2] = cross.T
             components.append((component_state, component_covariance, float(log_weight)))
         return components
 
@@ -254,8 +286,10 @@ class UavTracker:
         """
         # In Python floats: on 2x2 blocks numpy's per-call overhead is ten times the arithmetic.
         x, y = np.asarray(windowed.state)[:2].tolist()
-        (w00, w01), (w10, w11) = np.asarray(windowed.covariance)[:2, :2].tolist()
-        if not all(map(math.isfinite, (x, y, w00, w01, w10, w11))):
+        _, given_velocity, whole = windowed_velocity_gain(windowed)
+        (w00, w01), (w10, w11) = given_velocity.tolist()
+        (f00, f01), (_, f11) = whole.tolist()
+        if not all(map(math.isfinite, (x, y, w00, w01, w10, w11, f00, f01, f11))):
             return
         best = self.best.filter
         (p00, p01), (p10, p11) = best.covariance[:2, :2].tolist()
@@ -263,7 +297,7 @@ class UavTracker:
         floor = self._windowed_floor_m2
         a, b, c, d = p00 + w00 + floor, p01 + w01, p10 + w10, p11 + w11 + floor
         dx, dy = best_x - x, best_y - y
-        self._match((dx * dx - w00 - p00, dx * dy - w01 - p01, dy * dy - w11 - p11))
+        self._match((dx * dx - f00 - p00, dx * dy - f01 - p01, dy * dy - f11 - p11))
         distance2 = (d * dx * dx - (b + c) * dx * dy + a * dy * dy) / (a * d - b * c)
         apart = distance2 > self.spec.windowed_disagreement_sigma**2
         self.disagreeing_epochs = self.disagreeing_epochs + 1 if apart else 0
