@@ -551,3 +551,96 @@ def test_refine_rejects_zero_iterations():
     position, velocity, doppler, sigma, starts = random_windows(np.random.default_rng(0), batch=1)
     with pytest.raises(ValueError, match="at least one"):
         refine(position, velocity, doppler, sigma, starts, CARRIER_HZ, EMITTER_ALTITUDE_M, 0.0, iterations=0)
+
+
+# --- honest uncertainty with a moving emitter (issue 14 F) ----------------------------------
+
+
+def moving_emitter_coverage(speed_sigma_mps: float, runs: int = 30) -> tuple[float, float]:
+    """2-sigma coverage and median NEES of the bank's fixes of an emitter in straight, constant-velocity motion.
+
+    One UAV flies north 30 s, turns, then east (a straight leg after the turn, so the mirror side is
+    known); the emitter's velocity per run is drawn from N(0, 3^2) m/s per axis (seeds 0..runs-1), the
+    DFS noise is 0.3 Hz. The solver is told ``ekf.initial_speed_sigma_mps = speed_sigma_mps``.
+    Scored on every epoch from 60 s on (the window entirely on the last leg).
+    """
+    time_s, position, velocity = flight(TURN_LEGS, 90)
+    sigma_hz = 0.3
+    spec = EstimationSpec(ekf={"initial_speed_sigma_mps": speed_sigma_mps})
+    inside, nees = [], []
+    for seed in range(runs):
+        rng = np.random.default_rng(seed)
+        emitter_velocity = np.array([*(3.0 * rng.standard_normal(2)), 0.0])
+        start = np.array([1500.0, 2500.0, EMITTER_ALTITUDE_M]) + rng.uniform(-300, 300, 3) * [1, 1, 0]
+        emitter = start + time_s[:, None] * emitter_velocity
+        doppler = doppler_shift_hz(emitter, emitter_velocity, position, velocity, CARRIER_HZ)
+        doppler = doppler + sigma_hz * rng.standard_normal(len(time_s))
+        bank = WindowedSolverBank(TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, spec))
+        for k, t in enumerate(time_s):
+            out = bank.step(epoch_input(t, ["A"], [position[k]], [velocity[k]], [doppler[k]], sigma=sigma_hz))
+            if t < 60 or "windowed:A" not in out:
+                continue
+            estimate = out["windowed:A"]
+            error = estimate.position_m - emitter[k, :2]
+            value = float(error @ np.linalg.solve(estimate.covariance[:2, :2], error))
+            nees.append(value)
+            inside.append(value <= 5.991)
+    return float(np.mean(inside)), float(np.median(nees))
+
+
+@pytest.mark.accuracy
+def test_windowed_covariance_covers_a_moving_emitter():
+    """With the emitter's velocity prior considered, 80-98 % of the fixes hold the truth in their 2-sigma ellipse."""
+    coverage, median_nees = moving_emitter_coverage(3.0)
+    assert 0.80 <= coverage <= 0.98, coverage
+    assert 0.7 < median_nees < 2.5, median_nees  # chi-square(2): median 1.39
+    # The stationary fit's own covariance (a velocity prior of 1 mm/s) is far too small for this emitter.
+    stationary_coverage, _ = moving_emitter_coverage(1e-3)
+    assert stationary_coverage < 0.5, stationary_coverage
+
+
+def test_windowed_estimate_carries_its_dependence_on_the_emitter_velocity():
+    """The fix's covariance holds the velocity prior and its cross terms: conditioning on v shrinks it.
+
+    Once ``speed_min_fixes`` fixes are in, the fixes of this stationary emitter do not drift, and
+    the velocity allowed for falls far below the prior.
+    """
+    time_s, position, velocity = flight(TURN_LEGS, 70)
+    emitter_xy = (1500.0, 2500.0)
+    doppler = true_doppler(emitter_xy, position, velocity)
+    spec = EstimationSpec(ekf={"initial_speed_sigma_mps": 4.0})
+    bank = WindowedSolverBank(TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, spec))
+    fixes = []
+    for k, t in enumerate(time_s):
+        out = bank.step(epoch_input(t, ["A"], [position[k]], [velocity[k]], [doppler[k]], sigma=0.3))
+        if "windowed:A" in out:
+            fixes.append(out["windowed:A"])
+    assert len(fixes) > spec.windowed.speed_min_fixes
+    first = fixes[0].covariance
+    np.testing.assert_allclose(first[2:, 2:], 16.0 * np.eye(2))
+    assert np.all(np.isnan(fixes[0].state[2:]))  # the velocity is not estimated
+    conditioned = first[:2, :2] - first[:2, 2:] @ np.linalg.solve(first[2:, 2:], first[2:, :2])
+    assert np.all(np.linalg.eigvalsh(conditioned) > 0)
+    assert np.trace(conditioned) < 0.5 * np.trace(first[:2, :2])
+    assert np.all(np.diag(fixes[-1].covariance[2:, 2:]) < 0.01**2)
+
+
+def moving_emitter_runs(speed_sigma_mps: float, runs: int, duration_s: int = 90):
+    """Per seed: the flight, the emitter's true track, and the epochs with the bank's windowed fixes upstream."""
+    time_s, position, velocity = flight(TURN_LEGS, duration_s)
+    sigma_hz = 0.3
+    spec = EstimationSpec(ekf={"initial_speed_sigma_mps": speed_sigma_mps})
+    context_ = TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, spec)
+    for seed in range(runs):
+        rng = np.random.default_rng(seed)
+        emitter_velocity = np.array([*(3.0 * rng.standard_normal(2)), 0.0])
+        start = np.array([1500.0, 2500.0, EMITTER_ALTITUDE_M]) + rng.uniform(-300, 300, 3) * [1, 1, 0]
+        emitter = start + time_s[:, None] * emitter_velocity
+        doppler = doppler_shift_hz(emitter, emitter_velocity, position, velocity, CARRIER_HZ)
+        doppler = doppler + sigma_hz * rng.standard_normal(len(time_s))
+        bank = WindowedSolverBank(context_)
+        epochs = []
+        for k, t in enumerate(time_s):
+            epoch = epoch_input(t, ["A"], [position[k]], [velocity[k]], [doppler[k]], sigma=sigma_hz)
+            epochs.append(EpochInput(t, epoch.measurements, epoch.sensed_state, epoch.sigma_hz, bank.step(epoch)))
+        yield context_, time_s, emitter, epochs

@@ -16,6 +16,7 @@ resolves the mirror ambiguity by misfit, then by continuity.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -228,6 +229,8 @@ class WindowedSolver:
         # velocity (ekf.initial_speed_sigma_mps, none under the stationary model) and the NLOS bias.
         self._speed_sigma_mps = 0.0 if context.stationary else context.spec.ekf.initial_speed_sigma_mps
         self._nlos_bias_sigma_hz = context.spec.ekf.nlos_bias_sigma_hz
+        # The recent fixes (time [s], x [m], y [m]), bounded: their drift measures the emitter's speed.
+        self._fixes: deque[tuple[float, float, float]] = deque(maxlen=self._spec.speed_window)
         self._window: Window | None = None
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
@@ -286,6 +289,8 @@ class WindowedSolver:
                 previous_x, previous_y = self._previous
                 best = min(valid, key=lambda s: math.hypot(s.position_m[0] - previous_x, s.position_m[1] - previous_y))
             self._previous = best.position_m
+            self._fixes.append((time_s, float(best.position_m[0]), float(best.position_m[1])))
+            speed_sigma_mps = self.speed_sigma_mps()
             context = self._context
             unmodelled, with_velocity = consider_covariance(
                 window,
@@ -293,7 +298,7 @@ class WindowedSolver:
                 context.carrier_hz,
                 context.emitter_altitude_m,
                 context.spec.carrier_offset_sigma_hz,
-                self._speed_sigma_mps,
+                speed_sigma_mps,
                 self._nlos_bias_sigma_hz,
             )
             # The velocity is not estimated (NaN) but its prior is part of the fix's error: the
@@ -302,7 +307,7 @@ class WindowedSolver:
             covariance[:2, :2] = best.covariance + unmodelled[:2, :2]
             covariance[:2, 2:] = with_velocity[:2]
             covariance[2:, :2] = with_velocity[:2].T
-            covariance[2:, 2:] = self._speed_sigma_mps**2 * np.eye(2)
+            covariance[2:, 2:] = speed_sigma_mps**2 * np.eye(2)
             state = np.array([*best.position_m, np.nan, np.nan])
             offset_std = best.carrier_offset_std_hz
             if len(unmodelled) > 2:
@@ -315,6 +320,33 @@ class WindowedSolver:
                 time_s, last.state, last.covariance, last.carrier_offset_hz, last.carrier_offset_std_hz
             )
         return self.last
+
+    def speed_sigma_mps(self) -> float:
+        """Std per axis [m/s] of the emitter velocity the fix's covariance allows for, learned from the fixes.
+
+        Until ``speed_min_fixes`` fixes are in, the prior ``ekf.initial_speed_sigma_mps`` (0 under the
+        stationary model). Then the drift of the last ``speed_window`` fixes: a straight line fitted
+        to them by least squares gives a velocity ``v`` with per-axis variances ``var``, and the std is
+        ``sqrt((|v|^2 + var_x + var_y) / 2)`` (the speed shared over two axes), at most the prior. A
+        stationary emitter's fixes do not drift, so its covariance is not widened for a motion it does
+        not have. The drift cannot raise the prior: the stationary fits of a moving emitter drift with
+        it plus with how their bias changes with the geometry, and jump at mirror flips, so the drift
+        errs high (on tests/test_windowed.py's moving emitter, uncapped, it gave median NEES 0.03).
+        """
+        fixes = self._fixes
+        if self._speed_sigma_mps == 0.0 or len(fixes) < self._spec.speed_min_fixes:
+            return self._speed_sigma_mps
+        times, xs, ys = (np.array(column) for column in zip(*fixes, strict=True))
+        centred = times - times.mean()
+        spread = float(centred @ centred)
+        if spread <= 0:
+            return self._speed_sigma_mps
+        vx, vy = float(centred @ xs) / spread, float(centred @ ys) / spread
+        dof = max(len(times) - 2, 1)
+        residual_x = xs - xs.mean() - vx * centred
+        residual_y = ys - ys.mean() - vy * centred
+        variance = (float(residual_x @ residual_x) + float(residual_y @ residual_y)) / dof / spread
+        return min(self._speed_sigma_mps, math.sqrt((vx * vx + vy * vy + variance) / 2))
 
     def no_fix_reason(self) -> str | None:
         """Why this UAV has no fix yet (None once it has one)."""

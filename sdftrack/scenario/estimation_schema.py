@@ -54,6 +54,17 @@ class WindowedSpec(StrictModel):
         1000.0, gt=0, description="A solve whose position std exceeds this is reported as no estimate [m]."
     )
     max_range_m: float = Field(20000.0, gt=0, description="Solutions farther than this from the UAV are rejected [m].")
+    speed_window: int = Field(
+        60,
+        ge=3,
+        description="Most recent fixes whose straight-line drift gives the emitter speed a fix's covariance allows "
+        "for (its stationary fit leaves the motion out; docs/windowed.md): three windows of 20 DFSs [-].",
+    )
+    speed_min_fixes: int = Field(
+        20,
+        ge=3,
+        description="Fixes needed before that drift replaces the prior ekf.initial_speed_sigma_mps: one window [-].",
+    )
 
 
 class EkfSpec(StrictModel):
