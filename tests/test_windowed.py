@@ -644,3 +644,29 @@ def moving_emitter_runs(speed_sigma_mps: float, runs: int, duration_s: int = 90)
             epoch = epoch_input(t, ["A"], [position[k]], [velocity[k]], [doppler[k]], sigma=sigma_hz)
             epochs.append(EpochInput(t, epoch.measurements, epoch.sensed_state, epoch.sigma_hz, bank.step(epoch)))
         yield context_, time_s, emitter, epochs
+
+
+@pytest.mark.accuracy
+def test_ekf_started_from_the_windowed_fixes_keeps_an_honest_covariance_on_a_moving_emitter():
+    """The per-UAV EKF behind the windowed solver, on the moving emitter above (20 seeds, 150 s, from 60 s on).
+
+    Measured: 78 % of the epochs inside the 2-sigma ellipse, median NEES 1.96 (chi-square(2): 1.39);
+    the build before the mixture covariance, the covariance matching and the velocity-conditioned
+    start (commit 3d4ff09) gave 21 % and median NEES 63 on the same runs (docs/ekf.md).
+    """
+    from sdftrack.estimate.ekf import EkfBank
+
+    inside, nees = [], []
+    for context_, time_s, emitter, epochs in moving_emitter_runs(3.0, 20, 150):
+        bank = EkfBank(context_)
+        for k, epoch in enumerate(epochs):
+            out = bank.step(epoch)
+            if epoch.time_s < 60 or "ekf:A" not in out:
+                continue
+            estimate = out["ekf:A"]
+            error = estimate.position_m - emitter[k, :2]
+            value = float(error @ np.linalg.solve(estimate.covariance[:2, :2], error))
+            nees.append(value)
+            inside.append(value <= 5.991)
+    assert 0.72 <= np.mean(inside) <= 0.98, np.mean(inside)
+    assert 0.7 < np.median(nees) < 3.0, np.median(nees)
