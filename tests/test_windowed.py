@@ -657,7 +657,7 @@ def test_ekf_started_from_the_windowed_fixes_keeps_an_honest_covariance_on_a_mov
     from sdftrack.estimate.ekf import EkfBank
 
     inside, nees = [], []
-    for context_, time_s, emitter, epochs in moving_emitter_runs(3.0, 20, 150):
+    for context_, _time_s, emitter, epochs in moving_emitter_runs(3.0, 20, 150):
         bank = EkfBank(context_)
         for k, epoch in enumerate(epochs):
             out = bank.step(epoch)

@@ -76,25 +76,22 @@ class UavTracker:
         position = np.asarray(windowed.state[:2], float)
         if not np.all(np.isfinite(position)):
             return False
-        gain, position_covariance, _ = windowed_velocity_gain(windowed)
+        # Given the velocity: the filter carries the velocity itself (docs/ekf.md).
+        _, position_covariance, _ = windowed_velocity_gain(windowed)
         if not (np.all(np.isfinite(position_covariance)) and np.all(np.linalg.eigvalsh(position_covariance) > 0)):
-            gain, position_covariance = np.zeros((2, 2)), np.eye(2) * self.spec.initial_position_sigma_m**2
+            position_covariance = np.eye(2) * self.spec.initial_position_sigma_m**2
         # The windowed fit assumes a stationary emitter and white DFS errors: its covariance is
         # often optimistic by an order of magnitude, so it is floored before the filter trusts it.
         position_covariance = position_covariance + np.eye(2) * self.spec.windowed_position_floor_m**2
-        starts = [("windowed", position, position_covariance, gain, 0.0)]
+        starts = [("windowed", position, position_covariance, 0.0)]
         mirrored = mirror_about_track(position, position_covariance, uav_position_m, uav_velocity_mps)
         if mirrored is not None:
-            # The mirror of p + K v is M(p) + R K R v_mirrored (R: the reflection, velocities mirror too).
-            heading = np.asarray(uav_velocity_mps, float)[:2]
-            heading = heading / np.hypot(*heading)
-            reflection = 2.0 * np.outer(heading, heading) - np.eye(2)
-            starts.append(("mirror", *mirrored, reflection @ gain @ reflection, -self.spec.mirror_prior_log_odds))
+            starts.append(("mirror", *mirrored, -self.spec.mirror_prior_log_odds))
         filter_class = FILTER_CLASSES[self.spec.variant]
         self.hypotheses = []
-        for label, start_position, start_covariance, start_gain, start_log_weight in starts:
+        for label, start_position, start_covariance, start_log_weight in starts:
             for state, covariance, log_weight in self._initial_states(
-                start_position, start_covariance, start_gain, windowed, np.asarray(uav_position_m, float)
+                start_position, start_covariance, windowed, np.asarray(uav_position_m, float)
             ):
                 hypothesis = Hypothesis(
                     label, filter_class(self.config, state, covariance, time_s), self.spec.divergence_window
@@ -159,12 +156,8 @@ class UavTracker:
             estimate.time_s, estimate.state, covariance, estimate.carrier_offset_hz, math.sqrt(offset_variance)
         )
 
-    def _initial_states(self, position, position_covariance, gain, windowed: Estimate, uav_position_m):
+    def _initial_states(self, position, position_covariance, windowed: Estimate, uav_position_m):
         """Initial (state, covariance, log weight) of each velocity component at one start position.
-
-        ``gain`` (2, 2) [s] is how the start position moves with the emitter's velocity
-        (:func:`windowed_velocity_gain`): a component of velocity mean ``m`` and covariance ``C``
-        starts at ``position + K m``, covariance ``P + K C K^T``, cross covariance ``K C``.
 
         The velocity prior (zero mean, ``initial_speed_sigma_mps``) is split along the
         horizontal direction across the line of sight: the DFS fixes the radial velocity at
@@ -199,12 +192,6 @@ class UavTracker:
             component_state, component_covariance = state.copy(), covariance.copy()
             component_state[2:4] = mean * tangential
             component_covariance[2:4, 2:4] = velocity_covariance
-            if gain.any():
-                component_state[:2] += gain @ component_state[2:4]
-                cross = gain @ velocity_covariance
-                component_covariance[:2, :2] += cross @ gain.T
-                component_covariance[:2, 2:4] = cross
-                component_covariance[2:4, :2] = cross.T
             components.append((component_state, component_covariance, float(log_weight)))
         return components
 
