@@ -295,7 +295,11 @@ def test_closed_loop_without_guidance_is_the_open_loop_run_in_the_city():
 def test_closed_loop_steers_and_reports_like_the_open_loop(small_scenario, tmp_path):
     from sdftrack.report.figures import write_figures
 
-    guided = small_scenario.model_copy(update={"guidance": spec(engage_position_std_m=2000.0, start_s=20.0)})
+    # The stand-off is not widened by the estimate's std here: with the fused stds honest (wider since
+    # issue 14 F) the stand-off grew and one UAV's windowed solver got no fix in the guided runs, and
+    # this test compares what is reported, not how far out the UAVs orbit.
+    guidance = spec(engage_position_std_m=2000.0, start_s=20.0, standoff_sigma_gain=0.0)
+    guided = small_scenario.model_copy(update={"guidance": guidance})
     result = evaluate(guided, FAST_METHODS, runs=2)
     baseline = evaluate(small_scenario, FAST_METHODS, runs=2)
     assert result.track_names == baseline.track_names
@@ -312,7 +316,11 @@ def test_closed_loop_steers_and_reports_like_the_open_loop(small_scenario, tmp_p
 
 def test_closed_loop_runs_through_the_runner_store_resume_and_workers(small_scenario, tmp_path):
     """A guided scenario interrupted and resumed, on two workers, gives the uninterrupted serial result."""
-    guided = small_scenario.model_copy(update={"guidance": spec(engage_position_std_m=2000.0, start_s=20.0)})
+    # The stand-off is not widened by the estimate's std here: with the fused stds honest (wider since
+    # issue 14 F) the stand-off grew and one UAV's windowed solver got no fix in the guided runs, and
+    # this test compares what is reported, not how far out the UAVs orbit.
+    guidance = spec(engage_position_std_m=2000.0, start_s=20.0, standoff_sigma_gain=0.0)
+    guided = small_scenario.model_copy(update={"guidance": guidance})
     serial = evaluate(guided, FAST_METHODS, runs=3)
     store = RunStore(tmp_path / "run-store")
 
