@@ -168,42 +168,48 @@ def refine(
     ]
 
 
-def consider_covariance(
-    window: Window,
-    solution: Solution,
+def consider_covariances(
+    windows: list[Window],
+    solutions: list[Solution],
     carrier_hz: float,
     emitter_altitude_m: float,
     offset_prior_sigma_hz: float,
-    speed_sigma_mps: float,
+    speed_sigmas_mps: list[float],
     nlos_bias_sigma_hz: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """What the stationary fit leaves out, as covariance (p, p) of (x, y [m][, offset [Hz]]) to add to its own.
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """What each stationary fit leaves out, as covariance (p, p) of (x, y [m][, offset [Hz]]) to add to its own.
 
-    The emitter's velocity over the window (prior std ``speed_sigma_mps`` per axis [m/s]; the fix is
-    the position at the window's latest DFS) and a bias common to the window's sensed-NLOS DFSs (prior
-    std ``nlos_bias_sigma_hz`` [Hz]) are absorbed by the fit as a shift ``S c``: a Schmidt consider
-    covariance ``S diag(sigma_c^2) S^T`` (:func:`windowed_kernel.consider_kernel`). Zero when both stds are.
-    Also returns the fit's cross covariance (p, 2) with the emitter velocity ``[m^2/s]`` (and ``[Hz m/s]``).
+    The emitter's velocity over the window (prior std ``speed_sigmas_mps`` per axis [m/s], one per
+    fit; the fix is the position at the window's latest DFS) and a bias common to the window's
+    sensed-NLOS DFSs (prior std ``nlos_bias_sigma_hz`` [Hz]) are absorbed by the fit as a shift
+    ``S c``: a Schmidt consider covariance ``S diag(sigma_c^2) S^T``, ``S`` from one compiled call
+    for the whole batch (:func:`windowed_kernel.consider_kernel`). Also returns each fit's cross
+    covariance (p, 2) with the emitter velocity [m^2/s] (and [Hz m/s]). The windows must be of
+    equal length (full windows).
     """
     with_offset = offset_prior_sigma_hz > 0
-    params = [*solution.position_m, solution.carrier_offset_hz] if with_offset else list(solution.position_m)
-    nlos = window.nlos if window.nlos is not None else np.zeros(len(window.doppler_hz))
-    unmodelled, with_velocity = consider_kernel(
-        np.array([params], dtype=float),
-        window.position_m[None],
-        window.velocity_mps[None],
-        window.doppler_hz[None],
-        window.sigma_hz[None],
-        (window.time_s - window.time_s[-1])[None],
-        np.asarray(nlos, dtype=float)[None],
+    params = [
+        [*s.position_m, s.carrier_offset_hz] if with_offset else [s.position_m[0], s.position_m[1]] for s in solutions
+    ]
+    sensitivity = consider_kernel(
+        np.array(params, dtype=float),
+        np.array([w.position_m for w in windows]),
+        np.array([w.velocity_mps for w in windows]),
+        np.array([w.doppler_hz for w in windows]),
+        np.array([w.sigma_hz for w in windows]),
+        np.array([w.time_s - w.time_s[-1] for w in windows]),
+        np.array([w.nlos if w.nlos is not None else np.zeros(len(w.doppler_hz)) for w in windows], dtype=float),
         float(carrier_hz),
         float(emitter_altitude_m),
         float(offset_prior_sigma_hz),
         HUBER_K,
-        float(speed_sigma_mps),
-        float(nlos_bias_sigma_hz),
     )
-    return unmodelled[0], with_velocity[0]
+    out = []
+    for fit_sensitivity, speed_sigma_mps in zip(sensitivity, speed_sigmas_mps, strict=True):
+        variances = np.array([speed_sigma_mps**2, speed_sigma_mps**2, nlos_bias_sigma_hz**2])
+        scaled = fit_sensitivity * variances
+        out.append((scaled @ fit_sensitivity.T, scaled[:, :2]))
+    return out
 
 
 class WindowedSolver:
@@ -231,6 +237,8 @@ class WindowedSolver:
         self._nlos_bias_sigma_hz = context.spec.ekf.nlos_bias_sigma_hz
         # The recent fixes (time [s], x [m], y [m]), bounded: their drift measures the emitter's speed.
         self._fixes: deque[tuple[float, float, float]] = deque(maxlen=self._spec.speed_window)
+        self._fix_reference: tuple[float, float, float] | None = None
+        self._fix_sums = [0.0] * 8  # sums of t, x, y, tt, tx, ty, xx, yy over the window
         self._window: Window | None = None
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
@@ -278,6 +286,24 @@ class WindowedSolver:
 
     def conclude(self, time_s: float, solutions: list[Solution | None]) -> Estimate | None:
         """Choose among the refined fits; return the UAV's current estimate (the last fix if none is valid)."""
+        best = self.choose(time_s, solutions)
+        if best is not None:
+            context = self._context
+            speed_sigma_mps = self.speed_sigma_mps()
+            ((unmodelled, with_velocity),) = consider_covariances(
+                [self.window()],
+                [best],
+                context.carrier_hz,
+                context.emitter_altitude_m,
+                context.spec.carrier_offset_sigma_hz,
+                [speed_sigma_mps],
+                self._nlos_bias_sigma_hz,
+            )
+            self.publish(time_s, best, unmodelled, with_velocity, speed_sigma_mps)
+        return self.last
+
+    def choose(self, time_s: float, solutions: list[Solution | None]) -> Solution | None:
+        """Pick the fit among the refined ones (None if none is valid: then the last fix is held)."""
         window = self.window()
         self._unsolvable += sum(s is None for s in solutions)
         valid = sorted((s for s in solutions if s is not None and self._plausible(s, window)), key=lambda s: s.cost)
@@ -289,36 +315,30 @@ class WindowedSolver:
                 previous_x, previous_y = self._previous
                 best = min(valid, key=lambda s: math.hypot(s.position_m[0] - previous_x, s.position_m[1] - previous_y))
             self._previous = best.position_m
-            self._fixes.append((time_s, float(best.position_m[0]), float(best.position_m[1])))
-            speed_sigma_mps = self.speed_sigma_mps()
-            context = self._context
-            unmodelled, with_velocity = consider_covariance(
-                window,
-                best,
-                context.carrier_hz,
-                context.emitter_altitude_m,
-                context.spec.carrier_offset_sigma_hz,
-                speed_sigma_mps,
-                self._nlos_bias_sigma_hz,
-            )
-            # The velocity is not estimated (NaN) but its prior is part of the fix's error: the
-            # covariance carries it, so a user (the EKF's start) can condition on a velocity.
-            covariance = np.full((4, 4), np.nan)
-            covariance[:2, :2] = best.covariance + unmodelled[:2, :2]
-            covariance[:2, 2:] = with_velocity[:2]
-            covariance[2:, :2] = with_velocity[:2].T
-            covariance[2:, 2:] = speed_sigma_mps**2 * np.eye(2)
-            state = np.array([*best.position_m, np.nan, np.nan])
-            offset_std = best.carrier_offset_std_hz
-            if len(unmodelled) > 2:
-                offset_std = math.sqrt(offset_std**2 + unmodelled[2, 2])
-            self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, offset_std)
-        elif self.last is not None:
+            self._add_fix(time_s, float(best.position_m[0]), float(best.position_m[1]))
+            return best
+        if self.last is not None:
             # Hold the last fix: the UAV's current position estimate until the next valid solve.
             last = self.last
             self.last = Estimate(
                 time_s, last.state, last.covariance, last.carrier_offset_hz, last.carrier_offset_std_hz
             )
+        return None
+
+    def publish(self, time_s: float, best: Solution, unmodelled, with_velocity, speed_sigma_mps: float) -> Estimate:
+        """The new fix: the chosen fit, its covariance plus what the stationary fit leaves out."""
+        # The velocity is not estimated (NaN) but its prior is part of the fix's error: the
+        # covariance carries it, so a user (the EKF's start) can condition on a velocity.
+        covariance = np.full((4, 4), np.nan)
+        covariance[:2, :2] = best.covariance + unmodelled[:2, :2]
+        covariance[:2, 2:] = with_velocity[:2]
+        covariance[2:, :2] = with_velocity[:2].T
+        covariance[2:, 2:] = speed_sigma_mps**2 * np.eye(2)
+        state = np.array([*best.position_m, np.nan, np.nan])
+        offset_std = best.carrier_offset_std_hz
+        if len(unmodelled) > 2:
+            offset_std = math.sqrt(offset_std**2 + unmodelled[2, 2])
+        self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, offset_std)
         return self.last
 
     def speed_sigma_mps(self) -> float:
@@ -333,20 +353,36 @@ class WindowedSolver:
         it plus with how their bias changes with the geometry, and jump at mirror flips, so the drift
         errs high (on tests/test_windowed.py's moving emitter, uncapped, it gave median NEES 0.03).
         """
-        fixes = self._fixes
-        if self._speed_sigma_mps == 0.0 or len(fixes) < self._spec.speed_min_fixes:
+        count = len(self._fixes)
+        if self._speed_sigma_mps == 0.0 or count < self._spec.speed_min_fixes:
             return self._speed_sigma_mps
-        times, xs, ys = (np.array(column) for column in zip(*fixes, strict=True))
-        centred = times - times.mean()
-        spread = float(centred @ centred)
-        if spread <= 0:
+        # Least squares from the running sums (in Python floats: per fix, numpy's overhead dominates).
+        st, sx, sy, stt, stx, sty, sxx, syy = self._fix_sums
+        spread = stt - st * st / count
+        if not spread > 0:
             return self._speed_sigma_mps
-        vx, vy = float(centred @ xs) / spread, float(centred @ ys) / spread
-        dof = max(len(times) - 2, 1)
-        residual_x = xs - xs.mean() - vx * centred
-        residual_y = ys - ys.mean() - vy * centred
-        variance = (float(residual_x @ residual_x) + float(residual_y @ residual_y)) / dof / spread
+        cross_x, cross_y = stx - st * sx / count, sty - st * sy / count
+        vx, vy = cross_x / spread, cross_y / spread
+        residual = max(sxx - sx * sx / count - vx * cross_x, 0.0) + max(syy - sy * sy / count - vy * cross_y, 0.0)
+        variance = residual / max(count - 2, 1) / spread
         return min(self._speed_sigma_mps, math.sqrt((vx * vx + vy * vy + variance) / 2))
+
+    def _add_fix(self, time_s: float, x_m: float, y_m: float) -> None:
+        """Append a fix to the bounded drift window, keeping the regression's running sums."""
+        if self._fix_reference is None:
+            self._fix_reference = (time_s, x_m, y_m)
+        t0, x0, y0 = self._fix_reference
+        fix = (time_s - t0, x_m - x0, y_m - y0)  # small numbers: the sums stay exact enough
+        if len(self._fixes) == self._fixes.maxlen:
+            self._update_sums(self._fixes[0], -1.0)
+        self._fixes.append(fix)
+        self._update_sums(fix, 1.0)
+
+    def _update_sums(self, fix: tuple[float, float, float], sign: float) -> None:
+        t, x, y = fix
+        sums = self._fix_sums
+        for i, value in enumerate((t, x, y, t * t, t * x, t * y, x * x, y * y)):
+            sums[i] += sign * value
 
     def no_fix_reason(self) -> str | None:
         """Why this UAV has no fix yet (None once it has one)."""
@@ -422,8 +458,25 @@ class WindowedSolverBank:
             proposals.append((uav, solver, starts))
         batch = [(solver.window(), start) for _, solver, starts in proposals for start in starts]
         solutions = iter(self._refine(batch) if batch else [])
+        chosen = []
         for _, solver, starts in proposals:
-            solver.conclude(epoch.time_s, [next(solutions) for _ in starts])
+            best = solver.choose(epoch.time_s, [next(solutions) for _ in starts])
+            if best is not None:
+                chosen.append((solver, best, solver.speed_sigma_mps()))
+        if chosen:
+            # What the stationary fits leave out, for all new fixes of the epoch in one compiled call.
+            context = self._context
+            considered = consider_covariances(
+                [solver.window() for solver, _, _ in chosen],
+                [best for _, best, _ in chosen],
+                context.carrier_hz,
+                context.emitter_altitude_m,
+                context.spec.carrier_offset_sigma_hz,
+                [speed for _, _, speed in chosen],
+                context.spec.ekf.nlos_bias_sigma_hz,
+            )
+            for (solver, best, speed), (unmodelled, with_velocity) in zip(chosen, considered, strict=True):
+                solver.publish(epoch.time_s, best, unmodelled, with_velocity, speed)
         # Every UAV heard within the last window keeps its current fix, so an epoch that
         # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
         horizon_s = self._context.spec.windowed.window * self._context.interval_s

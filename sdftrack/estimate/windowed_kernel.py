@@ -282,9 +282,8 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
 
 @njit(cache=True, error_model="numpy")
 def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time_rel_s, nlos, carrier_hz,
-                    emitter_altitude_m, offset_prior_sigma_hz, huber_k, speed_sigma_mps,
-                    nlos_bias_sigma_hz):  # fmt: skip
-    """Covariance (B, p, p) that what a stationary fit leaves out adds to it (a Schmidt consider covariance).
+                    emitter_altitude_m, offset_prior_sigma_hz, huber_k):  # fmt: skip
+    """Sensitivity (B, p, 3) of stationary fits to what they leave out (for a Schmidt consider covariance).
 
     The stationary model leaves out the emitter's horizontal velocity ``v`` (prior ``N(0, speed_sigma^2)``
     per axis; the position is the one at the window's latest time, ``time_rel_s = t - t_latest``) and a
@@ -292,20 +291,17 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
     ``N(0, nlos_bias_sigma^2)``). Linearised at the fit ``params`` (B, p: x, y [m], and the offset [Hz]
     when p = 3), a fit absorbs them as ``dp = S c`` with ``S = A^-1 J_p^T W J_c``, ``A = J_p^T W J_p``
     (plus the offset prior), ``W`` the Huber weights; the covariance this adds is ``S diag(sigma_c^2) S^T``.
-    The rows of ``J_c``: ``d pred / d v = -u_h / lambda + (d pred / d p_h) t_rel`` and ``d pred / d b = nlos``.
-    Also returns the cross covariance (B, p, 2) of the fit with the emitter velocity, ``S_v speed_sigma^2``.
+    This returns ``S`` (columns v_x, v_y, b). The rows of ``J_c``: ``d pred / d v = -u_h / lambda +
+    (d pred / d p_h) t_rel`` and ``d pred / d b = nlos``.
     """
     batch, n = doppler_hz.shape
     p = params.shape[1]
     with_offset = p == 3
     inverse_wavelength = carrier_hz / SPEED_OF_LIGHT_MPS
-    considered_variance = np.array([speed_sigma_mps**2, speed_sigma_mps**2, nlos_bias_sigma_hz**2])
-    out = np.zeros((batch, p, p))
-    with_velocity = np.zeros((batch, p, 2))
+    sensitivity = np.zeros((batch, p, 3))
     normal = np.empty((p, p))
     inverse = np.empty((p, p))
     cross = np.empty((p, 3))
-    sensitivity = np.empty((p, 3))
     jp = np.empty(p)
     jc = np.empty(3)
     for b in range(batch):
@@ -347,13 +343,5 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
                 total = 0.0
                 for m in range(p):
                     total += inverse[i, m] * cross[m, j]
-                sensitivity[i, j] = total
-        for i in range(p):
-            for j in range(p):
-                total = 0.0
-                for m in range(3):
-                    total += sensitivity[i, m] * considered_variance[m] * sensitivity[j, m]
-                out[b, i, j] = total
-            for j in range(2):
-                with_velocity[b, i, j] = sensitivity[i, j] * considered_variance[j]
-    return out, with_velocity
+                sensitivity[b, i, j] = total
+    return sensitivity
