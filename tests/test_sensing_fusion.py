@@ -168,7 +168,8 @@ def test_mean_estimate():
     assert fused.time_s == 7.0
     np.testing.assert_allclose(fused.position_m, [250.0, 50.0])
     assert np.all(np.isnan(fused.state[2:]))
-    np.testing.assert_allclose(fused.covariance[:2, :2], np.diag([100 + 400, 400 + 1600]) / 4)
+    # sum(P_i) / M: a bound on the mean's covariance whatever the UAVs' correlation (issue 14 F).
+    np.testing.assert_allclose(fused.covariance[:2, :2], np.diag([100 + 400, 400 + 1600]) / 2)
     assert np.all(np.isnan(fused.covariance[2:, :])) and np.all(np.isnan(fused.covariance[:, 2:]))
 
 
@@ -177,7 +178,7 @@ def test_arithmetic_mean_of_all():
     out = fusion.step(epoch(["U1", "U2", "U3"], [LOS, NLOS, NLOS], UPSTREAM))
     assert list(out) == ["arithmetic"]
     np.testing.assert_allclose(out["arithmetic"].position_m, [500.0, 1100.0 / 3])
-    np.testing.assert_allclose(np.diag(out["arithmetic"].covariance)[:2], [(100 + 400 + 900) / 9, 5600 / 9])
+    np.testing.assert_allclose(np.diag(out["arithmetic"].covariance)[:2], [(100 + 400 + 900) / 3, 5600 / 3])
     assert fusion.finish() == {}
 
 
