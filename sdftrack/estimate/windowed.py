@@ -16,14 +16,15 @@ resolves the mirror ambiguity by misfit, then by continuity.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.windowed_kernel import closed_form_kernel, mirror_kernel, refine_kernel
-from sdftrack.types import Estimate, Track
+from sdftrack.estimate.windowed_kernel import closed_form_kernel, consider_kernel, mirror_kernel, refine_kernel
+from sdftrack.types import Estimate, Propagation, Track
 
 #: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
 MAX_NORMALISED_DOPPLER = 0.995
@@ -44,6 +45,7 @@ class Window:
     velocity_mps: NDArray[np.float64]
     doppler_hz: NDArray[np.float64]
     sigma_hz: NDArray[np.float64]
+    nlos: NDArray[np.float64] | None = None  # 1 where sensing called the DFS NLOS, else 0 [-]
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,50 @@ def refine(
     ]
 
 
+def consider_covariances(
+    windows: list[Window],
+    solutions: list[Solution],
+    carrier_hz: float,
+    emitter_altitude_m: float,
+    offset_prior_sigma_hz: float,
+    speed_sigmas_mps: list[float],
+    nlos_bias_sigma_hz: float,
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """What each stationary fit leaves out, as covariance (p, p) of (x, y [m][, offset [Hz]]) to add to its own.
+
+    The emitter's velocity over the window (prior std ``speed_sigmas_mps`` per axis [m/s], one per
+    fit; the fix is the position at the window's latest DFS) and a bias common to the window's
+    sensed-NLOS DFSs (prior std ``nlos_bias_sigma_hz`` [Hz]) are absorbed by the fit as a shift
+    ``S c``: a Schmidt consider covariance ``S diag(sigma_c^2) S^T``, ``S`` from one compiled call
+    for the whole batch (:func:`windowed_kernel.consider_kernel`). Also returns each fit's cross
+    covariance (p, 2) with the emitter velocity [m^2/s] (and [Hz m/s]). The windows must be of
+    equal length (full windows).
+    """
+    with_offset = offset_prior_sigma_hz > 0
+    params = [
+        [*s.position_m, s.carrier_offset_hz] if with_offset else [s.position_m[0], s.position_m[1]] for s in solutions
+    ]
+    sensitivity = consider_kernel(
+        np.array(params, dtype=float),
+        np.array([w.position_m for w in windows]),
+        np.array([w.velocity_mps for w in windows]),
+        np.array([w.doppler_hz for w in windows]),
+        np.array([w.sigma_hz for w in windows]),
+        np.array([w.time_s - w.time_s[-1] for w in windows]),
+        np.array([w.nlos if w.nlos is not None else np.zeros(len(w.doppler_hz)) for w in windows], dtype=float),
+        float(carrier_hz),
+        float(emitter_altitude_m),
+        float(offset_prior_sigma_hz),
+        HUBER_K,
+    )
+    out = []
+    for fit_sensitivity, speed_sigma_mps in zip(sensitivity, speed_sigmas_mps, strict=True):
+        variances = np.array([speed_sigma_mps**2, speed_sigma_mps**2, nlos_bias_sigma_hz**2])
+        scaled = fit_sensitivity * variances
+        out.append((scaled @ fit_sensitivity.T, scaled[:, :2]))
+    return out
+
+
 class WindowedSolver:
     """Classic SDF for one UAV: a solve on its last ``window`` DFSs at every epoch.
 
@@ -183,7 +229,16 @@ class WindowedSolver:
         self._velocity_mps = np.zeros((size, 3))
         self._doppler_hz = np.zeros(size)
         self._sigma_hz = np.zeros(size)
+        self._nlos = np.zeros(size)
         self._count = 0
+        # The unmodelled parts of a stationary fit, priors declared once in the schema: the emitter's
+        # velocity (ekf.initial_speed_sigma_mps, none under the stationary model) and the NLOS bias.
+        self._speed_sigma_mps = 0.0 if context.stationary else context.spec.ekf.initial_speed_sigma_mps
+        self._nlos_bias_sigma_hz = context.spec.ekf.nlos_bias_sigma_hz
+        # The recent fixes (time [s], x [m], y [m]), bounded: their drift measures the emitter's speed.
+        self._fixes: deque[tuple[float, float, float]] = deque(maxlen=self._spec.speed_window)
+        self._fix_reference: tuple[float, float, float] | None = None
+        self._fix_sums = [0.0] * 8  # sums of t, x, y, tt, tx, ty, xx, yy over the window
         self._window: Window | None = None
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
@@ -191,12 +246,22 @@ class WindowedSolver:
         self._solves = 0  # windows with a start point [-]
         self._unsolvable = 0  # fits that refine could not solve (singular or not finite) [-]
 
-    def add(self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float) -> list[NDArray]:
-        """Buffer one DFS; return the start points of this epoch's solve (empty: no solve)."""
+    def add(
+        self, time_s: float, position_m, velocity_mps, doppler_hz: float, sigma_hz: float, nlos: bool = False
+    ) -> list[NDArray]:
+        """Buffer one DFS (``nlos``: sensing called it NLOS); return the start points of this epoch's solve."""
         self.last_heard_s = time_s
-        for buffer in (self._time_s, self._position_m, self._velocity_mps, self._doppler_hz, self._sigma_hz):
+        for buffer in (
+            self._time_s,
+            self._position_m,
+            self._velocity_mps,
+            self._doppler_hz,
+            self._sigma_hz,
+            self._nlos,
+        ):
             buffer[:-1] = buffer[1:]
         self._time_s[-1], self._doppler_hz[-1], self._sigma_hz[-1] = time_s, doppler_hz, sigma_hz
+        self._nlos[-1] = float(nlos)
         self._position_m[-1] = position_m
         self._velocity_mps[-1] = velocity_mps
         self._count += 1
@@ -221,6 +286,24 @@ class WindowedSolver:
 
     def conclude(self, time_s: float, solutions: list[Solution | None]) -> Estimate | None:
         """Choose among the refined fits; return the UAV's current estimate (the last fix if none is valid)."""
+        best = self.choose(time_s, solutions)
+        if best is not None:
+            context = self._context
+            speed_sigma_mps = self.speed_sigma_mps()
+            ((unmodelled, with_velocity),) = consider_covariances(
+                [self.window()],
+                [best],
+                context.carrier_hz,
+                context.emitter_altitude_m,
+                context.spec.carrier_offset_sigma_hz,
+                [speed_sigma_mps],
+                self._nlos_bias_sigma_hz,
+            )
+            self.publish(time_s, best, unmodelled, with_velocity, speed_sigma_mps)
+        return self.last
+
+    def choose(self, time_s: float, solutions: list[Solution | None]) -> Solution | None:
+        """Pick the fit among the refined ones (None if none is valid: then the last fix is held)."""
         window = self.window()
         self._unsolvable += sum(s is None for s in solutions)
         valid = sorted((s for s in solutions if s is not None and self._plausible(s, window)), key=lambda s: s.cost)
@@ -232,17 +315,74 @@ class WindowedSolver:
                 previous_x, previous_y = self._previous
                 best = min(valid, key=lambda s: math.hypot(s.position_m[0] - previous_x, s.position_m[1] - previous_y))
             self._previous = best.position_m
-            covariance = np.full((4, 4), np.nan)
-            covariance[:2, :2] = best.covariance
-            state = np.array([*best.position_m, np.nan, np.nan])
-            self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, best.carrier_offset_std_hz)
-        elif self.last is not None:
+            self._add_fix(time_s, float(best.position_m[0]), float(best.position_m[1]))
+            return best
+        if self.last is not None:
             # Hold the last fix: the UAV's current position estimate until the next valid solve.
             last = self.last
             self.last = Estimate(
                 time_s, last.state, last.covariance, last.carrier_offset_hz, last.carrier_offset_std_hz
             )
+        return None
+
+    def publish(self, time_s: float, best: Solution, unmodelled, with_velocity, speed_sigma_mps: float) -> Estimate:
+        """The new fix: the chosen fit, its covariance plus what the stationary fit leaves out."""
+        # The velocity is not estimated (NaN) but its prior is part of the fix's error: the
+        # covariance carries it, so a user (the EKF's start) can condition on a velocity.
+        covariance = np.full((4, 4), np.nan)
+        covariance[:2, :2] = best.covariance + unmodelled[:2, :2]
+        covariance[:2, 2:] = with_velocity[:2]
+        covariance[2:, :2] = with_velocity[:2].T
+        covariance[2:, 2:] = speed_sigma_mps**2 * np.eye(2)
+        state = np.array([*best.position_m, np.nan, np.nan])
+        offset_std = best.carrier_offset_std_hz
+        if len(unmodelled) > 2:
+            offset_std = math.sqrt(offset_std**2 + unmodelled[2, 2])
+        self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, offset_std)
         return self.last
+
+    def speed_sigma_mps(self) -> float:
+        """Std per axis [m/s] of the emitter velocity the fix's covariance allows for, learned from the fixes.
+
+        Until ``speed_min_fixes`` fixes are in, the prior ``ekf.initial_speed_sigma_mps`` (0 under the
+        stationary model). Then the drift of the last ``speed_window`` fixes: a straight line fitted
+        to them by least squares gives a velocity ``v`` with per-axis variances ``var``, and the std is
+        ``sqrt((|v|^2 + var_x + var_y) / 2)`` (the speed shared over two axes), at most the prior. A
+        stationary emitter's fixes do not drift, so its covariance is not widened for a motion it does
+        not have. The drift cannot raise the prior: the stationary fits of a moving emitter drift with
+        it plus with how their bias changes with the geometry, and jump at mirror flips, so the drift
+        errs high (on tests/test_windowed.py's moving emitter, uncapped, it gave median NEES 0.03).
+        """
+        count = len(self._fixes)
+        if self._speed_sigma_mps == 0.0 or count < self._spec.speed_min_fixes:
+            return self._speed_sigma_mps
+        # Least squares from the running sums (in Python floats: per fix, numpy's overhead dominates).
+        st, sx, sy, stt, stx, sty, sxx, syy = self._fix_sums
+        spread = stt - st * st / count
+        if not spread > 0:
+            return self._speed_sigma_mps
+        cross_x, cross_y = stx - st * sx / count, sty - st * sy / count
+        vx, vy = cross_x / spread, cross_y / spread
+        residual = max(sxx - sx * sx / count - vx * cross_x, 0.0) + max(syy - sy * sy / count - vy * cross_y, 0.0)
+        variance = residual / max(count - 2, 1) / spread
+        return min(self._speed_sigma_mps, math.sqrt((vx * vx + vy * vy + variance) / 2))
+
+    def _add_fix(self, time_s: float, x_m: float, y_m: float) -> None:
+        """Append a fix to the bounded drift window, keeping the regression's running sums."""
+        if self._fix_reference is None:
+            self._fix_reference = (time_s, x_m, y_m)
+        t0, x0, y0 = self._fix_reference
+        fix = (time_s - t0, x_m - x0, y_m - y0)  # small numbers: the sums stay exact enough
+        if len(self._fixes) == self._fixes.maxlen:
+            self._update_sums(self._fixes[0], -1.0)
+        self._fixes.append(fix)
+        self._update_sums(fix, 1.0)
+
+    def _update_sums(self, fix: tuple[float, float, float], sign: float) -> None:
+        t, x, y = fix
+        sums = self._fix_sums
+        for i, value in enumerate((t, x, y, t * t, t * x, t * y, x * x, y * y)):
+            sums[i] += sign * value
 
     def no_fix_reason(self) -> str | None:
         """Why this UAV has no fix yet (None once it has one)."""
@@ -276,6 +416,7 @@ class WindowedSolver:
                 self._velocity_mps[start:].copy(),
                 self._doppler_hz[start:].copy(),
                 self._sigma_hz[start:].copy(),
+                self._nlos[start:].copy(),
             )
         return self._window
 
@@ -312,12 +453,30 @@ class WindowedSolverBank:
                 rows.velocity_mps[i],
                 float(rows.doppler_hz[i]),
                 float(epoch.sigma_hz[i]),
+                nlos=int(epoch.sensed_state[i]) == Propagation.NLOS,
             )
             proposals.append((uav, solver, starts))
         batch = [(solver.window(), start) for _, solver, starts in proposals for start in starts]
         solutions = iter(self._refine(batch) if batch else [])
+        chosen = []
         for _, solver, starts in proposals:
-            solver.conclude(epoch.time_s, [next(solutions) for _ in starts])
+            best = solver.choose(epoch.time_s, [next(solutions) for _ in starts])
+            if best is not None:
+                chosen.append((solver, best, solver.speed_sigma_mps()))
+        if chosen:
+            # What the stationary fits leave out, for all new fixes of the epoch in one compiled call.
+            context = self._context
+            considered = consider_covariances(
+                [solver.window() for solver, _, _ in chosen],
+                [best for _, best, _ in chosen],
+                context.carrier_hz,
+                context.emitter_altitude_m,
+                context.spec.carrier_offset_sigma_hz,
+                [speed for _, _, speed in chosen],
+                context.spec.ekf.nlos_bias_sigma_hz,
+            )
+            for (solver, best, speed), (unmodelled, with_velocity) in zip(chosen, considered, strict=True):
+                solver.publish(epoch.time_s, best, unmodelled, with_velocity, speed)
         # Every UAV heard within the last window keeps its current fix, so an epoch that
         # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
         horizon_s = self._context.spec.windowed.window * self._context.interval_s

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -18,6 +19,24 @@ from sdftrack.estimate.ekf.model import FilterConfig
 from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.scenario.schema import EkfSpec
 from sdftrack.types import Estimate
+
+
+def windowed_velocity_gain(windowed: Estimate) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How the windowed fix depends on the emitter's velocity: ``(K, P_given_v, P_pp)``.
+
+    The windowed solver's covariance holds what its stationary fit leaves out, the emitter's
+    velocity among it: the velocity prior in its velocity block, the cross terms beside it. The
+    fix of an emitter moving at ``v`` is then ``p + K v`` with ``K = P_pv P_vv^-1`` (2, 2) [s], of
+    covariance ``P_pp - K P_vp`` [m^2]; ``P_pp`` is the fix's whole error. Without a usable velocity
+    block ``K = 0`` and both covariances are ``P_pp``.
+    """
+    covariance = np.asarray(windowed.covariance, float)
+    position = covariance[:2, :2]
+    velocity, cross = covariance[2:4, 2:4], covariance[:2, 2:4]
+    if not (np.all(np.isfinite(velocity)) and np.all(np.isfinite(cross))) or np.linalg.det(velocity) <= 0:
+        return np.zeros((2, 2)), position, position
+    gain = np.linalg.solve(velocity, cross.T).T
+    return gain, position - gain @ cross.T, position
 
 
 class UavTracker:
@@ -37,6 +56,10 @@ class UavTracker:
         self._windowed_floor_m2 = spec.windowed_position_floor_m**2
         # The most likely hypothesis, kept until a log-likelihood or the set of hypotheses changes.
         self._best: Hypothesis | None = None
+        # Covariance matching against the windowed fix: per recent LOS epoch the upper triangles of
+        # e e^T - P_windowed - P_filter [m^2] (e: filter minus windowed position), bounded.
+        self._matching: deque[tuple[float, float, float]] = deque(maxlen=spec.consistency_window)
+        self._matching_sums = [0.0, 0.0, 0.0]
 
     @property
     def best(self) -> Hypothesis:
@@ -53,7 +76,8 @@ class UavTracker:
         position = np.asarray(windowed.state[:2], float)
         if not np.all(np.isfinite(position)):
             return False
-        position_covariance = np.asarray(windowed.covariance, float)[:2, :2]
+        # Given the velocity: the filter carries the velocity itself (docs/ekf.md).
+        _, position_covariance, _ = windowed_velocity_gain(windowed)
         if not (np.all(np.isfinite(position_covariance)) and np.all(np.linalg.eigvalsh(position_covariance) > 0)):
             position_covariance = np.eye(2) * self.spec.initial_position_sigma_m**2
         # The windowed fit assumes a stationary emitter and white DFS errors: its covariance is
@@ -77,7 +101,60 @@ class UavTracker:
         self._best = None
         self.diverged = False
         self.disagreeing_epochs = 0
+        self._matching.clear()
+        self._matching_sums = [0.0, 0.0, 0.0]
         return True
+
+    @property
+    def excess_covariance(self) -> np.ndarray:
+        """Position covariance (2, 2) [m^2] the filter's own misses, learned by matching it against the windowed fixes.
+
+        Over the last ``consistency_window`` LOS epochs with a windowed fix, the differences ``e`` of
+        the filter's and the windowed positions should have ``E[e e^T] = P_filter + P_windowed``
+        (independent errors, both honest; the windowed covariance includes what its stationary fit
+        leaves out). The excess ``mean(e e^T - P_filter - P_windowed)``, its positive part, is what the
+        filter's covariance lacks (covariance matching; cf. Watson et al., RA-L 2020). The two share
+        DFSs, so their errors correlate positively and the excess errs low. Zero until the window
+        holds ``consistency_min_epochs``.
+        """
+        count = len(self._matching)
+        if count < self.spec.consistency_min_epochs:
+            return np.zeros((2, 2))
+        xx, xy, yy = (total / count for total in self._matching_sums)
+        values, vectors = np.linalg.eigh(np.array([[xx, xy], [xy, yy]]))
+        return (vectors * np.maximum(values, 0.0)) @ vectors.T
+
+    def reported_estimate(self, time_s: float) -> Estimate:
+        """The most likely hypothesis's estimate at ``time_s`` with the spread of all hypotheses' covariance.
+
+        The mean is the most likely hypothesis's; the covariance is the hypothesis mixture's second
+        moment about it, ``sum_i w_i (P_i + d_i d_i^T)`` (``w_i`` from the accumulated log-likelihoods,
+        ``d_i`` the difference of means), so a mirror or velocity component still alive widens it, then
+        plus :attr:`excess_covariance` on the position.
+        """
+        best = self.best
+        estimate = best.filter.estimate(time_s)
+        covariance, offset_variance = estimate.covariance, estimate.carrier_offset_std_hz**2
+        if len(self.hypotheses) > 1:
+            top = best.log_likelihood
+            weights = np.array([math.exp(h.log_likelihood - top) for h in self.hypotheses])
+            weights /= weights.sum()
+            covariance = np.zeros_like(covariance)
+            offset_variance = 0.0
+            for weight, hypothesis in zip(weights.tolist(), self.hypotheses, strict=True):
+                other = estimate if hypothesis is best else hypothesis.filter.estimate(time_s)
+                difference = other.state - estimate.state
+                covariance += weight * (other.covariance + np.outer(difference, difference))
+                if math.isfinite(offset_variance):
+                    offset_shift = other.carrier_offset_hz - estimate.carrier_offset_hz
+                    offset_variance += weight * (other.carrier_offset_std_hz**2 + offset_shift**2)
+        excess = self.excess_covariance
+        if excess.any():
+            covariance = covariance.copy()
+            covariance[:2, :2] += excess
+        return Estimate(
+            estimate.time_s, estimate.state, covariance, estimate.carrier_offset_hz, math.sqrt(offset_variance)
+        )
 
     def _initial_states(self, position, position_covariance, windowed: Estimate, uav_position_m):
         """Initial (state, covariance, log weight) of each velocity component at one start position.
@@ -196,8 +273,10 @@ class UavTracker:
         """
         # In Python floats: on 2x2 blocks numpy's per-call overhead is ten times the arithmetic.
         x, y = np.asarray(windowed.state)[:2].tolist()
-        (w00, w01), (w10, w11) = np.asarray(windowed.covariance)[:2, :2].tolist()
-        if not all(map(math.isfinite, (x, y, w00, w01, w10, w11))):
+        _, given_velocity, whole = windowed_velocity_gain(windowed)
+        (w00, w01), (w10, w11) = given_velocity.tolist()
+        (f00, f01), (_, f11) = whole.tolist()
+        if not all(map(math.isfinite, (x, y, w00, w01, w10, w11, f00, f01, f11))):
             return
         best = self.best.filter
         (p00, p01), (p10, p11) = best.covariance[:2, :2].tolist()
@@ -205,8 +284,20 @@ class UavTracker:
         floor = self._windowed_floor_m2
         a, b, c, d = p00 + w00 + floor, p01 + w01, p10 + w10, p11 + w11 + floor
         dx, dy = best_x - x, best_y - y
+        self._match((dx * dx - f00 - p00, dx * dy - f01 - p01, dy * dy - f11 - p11))
         distance2 = (d * dx * dx - (b + c) * dx * dy + a * dy * dy) / (a * d - b * c)
         apart = distance2 > self.spec.windowed_disagreement_sigma**2
         self.disagreeing_epochs = self.disagreeing_epochs + 1 if apart else 0
         if self.disagreeing_epochs >= self.spec.divergence_window:
             self.diverged = True
+
+    def _match(self, entry: tuple[float, float, float]) -> None:
+        """Add one epoch's excess (xx, xy, yy) [m^2] to the covariance-matching window (running sums)."""
+        sums = self._matching_sums
+        if len(self._matching) == self._matching.maxlen:
+            old = self._matching[0]
+            for i in range(3):
+                sums[i] -= old[i]
+        self._matching.append(entry)
+        for i in range(3):
+            sums[i] += entry[i]
