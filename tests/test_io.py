@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sdftrack.io import log as log_module
 from sdftrack.io.atomic import atomic_open, atomic_write_text
 from sdftrack.io.errors import InputError
 from sdftrack.io.estimates import read_estimates, write_estimates
@@ -417,6 +418,39 @@ def test_bad_input_raises_input_error_at_the_right_place(tmp_path, text, line, c
     assert message in error.message
     assert str(error).startswith(path)
     assert "\n" not in str(error)
+
+
+@pytest.mark.parametrize("chunk_bytes", [1, 45, 97])
+@pytest.mark.parametrize("text, line, column, message", list(BAD_INPUTS.values()), ids=list(BAD_INPUTS))
+def test_bad_input_read_in_slices_is_reported_at_the_same_place(
+    tmp_path, monkeypatch, chunk_bytes, text, line, column, message
+):
+    # A long log is read a slice of rows at a time: the problem reported must not depend on the slices.
+    monkeypatch.setattr(log_module, "LOG_CHUNK_BYTES", chunk_bytes)
+    path = write_text(tmp_path, text)
+    with pytest.raises(InputError) as caught:
+        read_measurements(path)
+    assert (caught.value.line, caught.value.column) == (line, column)
+    assert message in caught.value.message
+
+
+@pytest.mark.parametrize("ending", ["\n", "\r\n", "\r"])
+@pytest.mark.parametrize("chunk_bytes", [1, 60, 1000])
+def test_a_log_read_in_slices_is_the_log_read_whole(tmp_path, monkeypatch, ending, chunk_bytes):
+    flight = make_flight(n_epochs=30)
+    path = tmp_path / "log.csv"
+    write_measurements(path, flight)
+    lines = path.read_text().splitlines()
+    # Comments, blank lines and a quoted id between the rows; then the line endings replaced.
+    lines[5:5] = ["# a comment", "", "   "]
+    lines[9] = lines[9].replace(",U2,", ',"U2",')
+    path.write_text(ending.join(lines) + ending, newline="")
+    whole = read_measurements(path)
+    monkeypatch.setattr(log_module, "LOG_CHUNK_BYTES", chunk_bytes)
+    sliced = read_measurements(path)
+    assert_same_measurements(sliced.measurements, whole.measurements, position_tolerance_m=0.0)
+    assert_same_measurements(whole.measurements, flight, position_tolerance_m=0.0)
+    assert sliced.warnings == whole.warnings
 
 
 def test_missing_file_raises_input_error(tmp_path):

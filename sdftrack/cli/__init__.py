@@ -423,7 +423,7 @@ def track(
     --geojson and --kml need WGS84 positions: a geodetic log or --origin. The maps
     need the whole tracks: they are written at the end.
     """
-    from sdftrack.estimate.tracker import Tracker
+    from sdftrack.estimate.tracker import Tracker, time_ordered_batches
     from sdftrack.io.estimates import EstimateStream
     from sdftrack.io.log import read_measurements
     from sdftrack.io.paths import check_distinct, check_output_file
@@ -461,15 +461,15 @@ def track(
         writer = EstimateStream(output, origin=log.origin)
     except OSError as error:
         raise OptionError(f"-o/--output: cannot write {output}: {error.strerror}") from None
-    with writer, TrackProgress(quiet, len(log.measurements)) as bar:
+    measurements = log.measurements
+    del log  # the rows are fed from `measurements` alone, so no second copy of them is held
+    with writer, TrackProgress(quiet, len(measurements)) as bar:
         tracker = Tracker(
             carrier_hz, methods=methods, emitter_altitude_m=emitter_altitude_m, settings=spec,
             on_epoch=writer.add_epoch, keep_history=maps.wanted,  # the maps need the whole tracks
         )  # fmt: skip
-        rows_fed = 0
-        for _, rows in log.measurements.epochs():
+        for rows_fed, rows in time_ordered_batches(measurements):
             tracker.add(rows)
-            rows_fed += len(rows)
             bar.update(rows_fed, tracker.epochs_processed)
         # The whole-record tracks (the smoother) only: the online ones are written already.
         streamed = set(tracker.method_names)

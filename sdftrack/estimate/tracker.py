@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -31,6 +31,23 @@ def predict_constant_velocity(estimate: Estimate, time_s: float, accel_sigma: fl
         state = transition @ state
         covariance = transition @ covariance @ transition.T + process
     return Estimate(time_s, state, covariance, estimate.carrier_offset_hz, estimate.carrier_offset_std_hz)
+
+
+def time_ordered_batches(
+    measurements: MeasurementSet, time_tolerance_s: float = 1e-6
+) -> Iterator[tuple[int, MeasurementSet]]:
+    """The rows of each epoch in time order, with the count of rows yielded so far (this epoch's included).
+
+    As :meth:`MeasurementSet.epochs` (times closer than ``time_tolerance_s`` [s] are one epoch),
+    but without a time-sorted copy of the whole set: only the sort order is kept, so feeding a
+    long log to a :class:`Tracker` holds the log's rows once.
+    """
+    order = np.lexsort((measurements.uav, measurements.time_s))
+    if not len(order):
+        return
+    breaks = np.flatnonzero(np.diff(measurements.time_s[order]) > time_tolerance_s) + 1
+    for stop, rows in zip([*breaks.tolist(), len(order)], np.split(order, breaks), strict=True):
+        yield stop, measurements.take(rows)
 
 
 class Tracker:
@@ -89,7 +106,7 @@ class Tracker:
         self.methods = validate_methods(methods)
         self._pipeline = Pipeline(self.context, self.methods)
         self._reorder_window_s = reorder_window_s
-        self._pending: list[Measurement] = []
+        self._pending: list[MeasurementSet] = []  # rows waiting for their epoch, in arrival order
         self._processed_until_s = -np.inf
         self._latest_seen_s = -np.inf
         self._estimates: dict[str, list[Estimate]] = {}
@@ -106,29 +123,37 @@ class Tracker:
         """Feed one measurement, a batch, or any iterable of measurements."""
         if self._finished is not None:
             raise RuntimeError("the tracker has finished; make a new one for new measurements")
-        if isinstance(measurements, Measurement):
-            records = [measurements]
-        elif isinstance(measurements, MeasurementSet):
-            records = measurements.records()
+        if isinstance(measurements, MeasurementSet):
+            rows = measurements
         else:
-            records = list(measurements)
-        for record in records:
-            if record.time_s <= self._processed_until_s:
-                self.late_measurements += 1
-                continue
-            self._pending.append(record)
-            self._latest_seen_s = max(self._latest_seen_s, record.time_s)
+            records = [measurements] if isinstance(measurements, Measurement) else list(measurements)
+            rows = MeasurementSet.from_records(records)
+        # Column arrays throughout: no per-row Python objects on the way to the pipeline.
+        late = rows.time_s <= self._processed_until_s
+        if late.any():
+            self.late_measurements += int(late.sum())
+            rows = rows.take(~late)
+        if len(rows):
+            self._pending.append(rows)
+            self._latest_seen_s = max(self._latest_seen_s, float(np.max(rows.time_s)))
         self._process_until(self._latest_seen_s - self._reorder_window_s)
 
     def _process_until(self, time_s: float) -> None:
-        ready = [m for m in self._pending if m.time_s <= time_s]
-        if not ready:
+        if not self._pending:
             return
-        self._pending = [m for m in self._pending if m.time_s > time_s]
-        for epoch_time, rows in MeasurementSet.from_records(ready).epochs():
+        pending = self._pending[0] if len(self._pending) == 1 else MeasurementSet.concatenate(self._pending)
+        is_ready = pending.time_s <= time_s
+        if not is_ready.any():
+            self._pending = [pending]
+            return
+        ready = pending.take(is_ready)
+        waiting = pending.take(~is_ready)
+        self._pending = [waiting] if len(waiting) else []
+        for epoch_time, rows in ready.epochs():
             estimates, sensed = self._pipeline.step(epoch_time, rows)
-            self._judged_rows.append(rows)
-            self._judged_states.append(np.asarray(sensed, dtype=np.int64))
+            if self.keep_history:  # only the maps read the judgements, and they need the whole history
+                self._judged_rows.append(rows)
+                self._judged_states.append(np.asarray(sensed, dtype=np.int64))
             for name, estimate in estimates.items():
                 history = self._estimates.setdefault(name, [])
                 if self.keep_history:
@@ -190,7 +215,7 @@ class Tracker:
         """The measurement rows processed so far (time order) and the LOS/NLOS judgement made for each.
 
         The judgements are :class:`~sdftrack.types.Propagation` values, -1 for a row
-        without received power.
+        without received power. With ``keep_history=False`` none are kept (empty).
         """
         if not self._judged_rows:
             return MeasurementSet.from_records([]), np.zeros(0, dtype=np.int64)

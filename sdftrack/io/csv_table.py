@@ -9,9 +9,11 @@ counted). A quoted field may not span lines. The first problem found in a file i
 from __future__ import annotations
 
 import csv
+import itertools
 import os
 import re
-from collections.abc import Callable, Sequence
+from array import array
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from itertools import repeat
 from typing import TextIO
@@ -34,6 +36,11 @@ class FirstError:
         key = (row_index, column_position)
         if self._key is None or key < self._key:
             self._key, self.error = key, error
+
+    def merge(self, other: FirstError, row_offset: int) -> None:
+        """Offer ``other``'s problem, its row index shifted by ``row_offset`` (a slice of a file)."""
+        if other._key is not None and other.error is not None:
+            self.offer(other._key[0] + row_offset, other._key[1], other.error)
 
     @property
     def row_index(self) -> int | None:
@@ -63,12 +70,14 @@ class CsvTable:
         Physical line number of the header.
     columns : list of list of str
         Raw fields of each header column, one per kept data row.
-    line_numbers : list of int
+    line_numbers : list of int (or an int array)
         Physical line number of each kept data row.
     errors : FirstError
         The earliest problem found so far.
     has_more_rows : bool
         True when rows were cut at a malformed row.
+    row_offset : int
+        File-wide index of the first row (a slice of a file read by :class:`CsvChunks`; else 0).
     """
 
     path: str
@@ -78,6 +87,7 @@ class CsvTable:
     line_numbers: list[int]
     errors: FirstError = field(default_factory=FirstError)
     has_more_rows: bool = False
+    row_offset: int = 0
 
     def __contains__(self, name: str) -> bool:
         return name in self.header
@@ -226,55 +236,165 @@ def read_csv_table(path: str | os.PathLike[str]) -> CsvTable:
     InputError
         If the file cannot be read, is not UTF-8 text, has no header row or repeats a column.
     """
-    shown_path = os.fspath(path)
-    try:
-        with open(path, "rb") as stream:
-            data = stream.read()
-    except OSError as exc:
-        raise InputError(f"cannot read the file: {exc.strerror or exc}", path=shown_path) from exc
-    try:
-        # utf-8-sig: tolerate the byte-order mark spreadsheet programs write.
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise InputError(f"not UTF-8 text (byte {data[exc.start]:#04x}: {exc.reason})", shown_path, line) from exc
+    chunks = CsvChunks(path, chunk_bytes=None)
+    tables = list(chunks)
+    if tables:
+        return tables[0]
+    return CsvTable(chunks.path, chunks.header, chunks.header_line, [[] for _ in chunks.header], [])
 
-    # LF, CRLF and CR-only (old Mac spreadsheet exports) all end a line.
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
-    # Most lines are data: test the first character and only look closer when it is a space.
-    kept_index = [
-        index
-        for index, line in enumerate(lines)
-        if line and line[0] != "#" and (not line[0].isspace() or _is_data_line(line))
-    ]
-    if not kept_index:
-        raise InputError("empty file: no header row", path=shown_path)
-    kept_lines = [lines[index] for index in kept_index]
-    line_numbers = [index + 1 for index in kept_index]
 
-    if '"' in text:
-        header, columns, cut_at, cut_message = _split_quoted(shown_path, kept_lines, line_numbers)
-    else:
-        header, columns, cut_at, cut_message = _split_plain(kept_lines)
-    header = [name.strip() for name in header]
-    n_rows = len(kept_lines) - 1 if cut_at is None else cut_at
-    table = CsvTable(
-        path=shown_path,
-        header=header,
-        header_line=line_numbers[0],
-        columns=columns,
-        line_numbers=line_numbers[1 : n_rows + 1],
-    )
-    seen: set[str] = set()
-    for name in header:
-        if name and name in seen:
-            raise table.error("column appears more than once in the header", column=name)
-        seen.add(name)
-    if cut_at is not None:
-        cut_error = InputError(cut_message, path=shown_path, line=line_numbers[1 + cut_at])
-        table.errors.offer(cut_at, -1, cut_error)
-        table.has_more_rows = True
-    return table
+class CsvChunks:
+    """A CSV file split a slice of rows at a time, for files too large to hold as text fields.
+
+    Iterating yields one :class:`CsvTable` per slice of about ``chunk_bytes`` bytes (whole
+    lines), each with its own fields, physical line numbers and ``errors`` (row indices
+    local to the slice; ``row_offset`` is the file-wide index of its first row). Slices stop
+    after the one with a malformed row, as :func:`read_csv_table` stops there. After the
+    iteration, :meth:`table` is the whole file without its fields: the header, every kept
+    row's line number, and the earliest problem the slices' parsers recorded (file-wide row
+    indices), so checks across rows (time order) can offer their own problems to it.
+
+    The whole file is checked to be UTF-8 on opening, and the header found, so a bad byte
+    anywhere or a bad header is reported before any row is parsed, as by
+    :func:`read_csv_table`.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+    chunk_bytes : int or None
+        Approximate size of one slice [bytes]; None reads the file as one slice.
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read, is not UTF-8 text, has no header row or repeats a column.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], chunk_bytes: int | None = 1 << 22) -> None:
+        self.path = os.fspath(path)
+        self._file_path = path
+        self._chunk_bytes = chunk_bytes
+        line = 1
+        for start, piece in self._byte_ranges():  # a slice at a time: never the whole file as text
+            try:
+                # utf-8-sig: tolerate the byte-order mark spreadsheet programs write.
+                piece.decode("utf-8-sig" if start == 0 else "utf-8")
+            except UnicodeDecodeError as exc:
+                line += piece.count(b"\n", 0, exc.start)
+                raise InputError(
+                    f"not UTF-8 text (byte {piece[exc.start]:#04x}: {exc.reason})", self.path, line
+                ) from exc
+            line += piece.count(b"\n")
+        self._slices = self._line_slices()
+        self.errors = FirstError()
+        self.line_numbers = array("q")  # 8 bytes a row, not a Python int each
+        self.has_more_rows = False
+        self.header: list[str] = []
+        self.header_line = 0
+        self._header_text = ""
+        self._waiting: tuple[list[str], list[int]] | None = None  # first slice's data lines, read with the header
+        for lines, numbers in self._slices:
+            if lines:
+                self._header_text, self.header_line = lines[0], numbers[0]
+                self._waiting = (lines[1:], numbers[1:])
+                break
+        else:
+            raise InputError("empty file: no header row", path=self.path)
+        header, _, _, _ = _split_lines(self.path, [self._header_text], [self.header_line])
+        self.header = [name.strip() for name in header]
+        seen: set[str] = set()
+        for name in self.header:
+            if name and name in seen:
+                raise InputError(
+                    "column appears more than once in the header", path=self.path, line=self.header_line, column=name
+                )
+            seen.add(name)
+
+    def _byte_ranges(self) -> Iterator[tuple[int, bytes]]:
+        """Offset and bytes of each slice of the file: whole lines of about ``chunk_bytes`` bytes."""
+        try:
+            with open(self._file_path, "rb") as stream:
+                start = 0
+                while True:
+                    piece = stream.read() if self._chunk_bytes is None else stream.read(self._chunk_bytes)
+                    if not piece:
+                        return
+                    if not piece.endswith(b"\n"):
+                        piece += stream.readline()  # to the end of the line: a slice ends after a line feed
+                    yield start, piece
+                    start += len(piece)
+        except OSError as exc:
+            raise InputError(f"cannot read the file: {exc.strerror or exc}", path=self.path) from exc
+
+    def _line_slices(self) -> Iterator[tuple[list[str], list[int]]]:
+        """Kept (data or header) lines of each slice of the file, with their physical line numbers."""
+        line_base = 0
+        for start, piece in self._byte_ranges():
+            text = piece.decode("utf-8-sig" if start == 0 else "utf-8")
+            last = not text.endswith("\n")
+            # LF, CRLF and CR-only (old Mac spreadsheet exports) all end a line.
+            lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+            if not last:
+                lines.pop()  # the empty piece after the slice's last line feed: the next slice's first line
+            # Most lines are data: test the first character and only look closer when it is a space.
+            kept_index = [
+                index
+                for index, line in enumerate(lines)
+                if line and line[0] != "#" and (not line[0].isspace() or _is_data_line(line))
+            ]
+            yield [lines[index] for index in kept_index], [line_base + index + 1 for index in kept_index]
+            line_base += len(lines)
+
+    def __iter__(self) -> Iterator[CsvTable]:
+        pending = [self._waiting] if self._waiting is not None else []
+        self._waiting = None
+        slices = itertools.chain(pending, self._slices)
+        for lines, numbers in slices:
+            if not lines:
+                continue
+            _, columns, cut_at, cut_message = _split_lines(
+                self.path, [self._header_text, *lines], [self.header_line, *numbers]
+            )
+            n_rows = len(lines) if cut_at is None else cut_at
+            table = CsvTable(
+                path=self.path,
+                header=self.header,
+                header_line=self.header_line,
+                columns=columns,
+                line_numbers=numbers[:n_rows],
+                row_offset=len(self.line_numbers),
+            )
+            if cut_at is not None:
+                table.errors.offer(cut_at, -1, InputError(cut_message, path=self.path, line=numbers[cut_at]))
+                table.has_more_rows = True
+            yield table
+            self.errors.merge(table.errors, table.row_offset)
+            self.line_numbers.extend(table.line_numbers)
+            if table.has_more_rows:
+                self.has_more_rows = True
+                return
+
+    def table(self) -> CsvTable:
+        """The whole file read so far, without its fields (``columns`` empty): header, line numbers, errors."""
+        return CsvTable(
+            path=self.path,
+            header=self.header,
+            header_line=self.header_line,
+            columns=[],
+            line_numbers=self.line_numbers,
+            errors=self.errors,
+            has_more_rows=self.has_more_rows,
+        )
+
+
+def _split_lines(
+    path: str, lines: list[str], line_numbers: list[int]
+) -> tuple[list[str], list[list[str]], int | None, str]:
+    """Split kept lines (header first) into header and columns; see :func:`_split_plain`."""
+    if any('"' in line for line in lines):
+        return _split_quoted(path, lines, line_numbers)
+    return _split_plain(lines)
 
 
 def _field_count_message(n_header: int, n_fields: int) -> str:
@@ -300,11 +420,15 @@ def _split_quoted(
     path: str, lines: list[str], line_numbers: list[int]
 ) -> tuple[list[str], list[list[str]], int | None, str]:
     """Split CSV lines that use quoting with the csv module, one record per line."""
-    reader = csv.reader(lines)
+    # An empty line after the last: a quote still open at the end runs into it and is reported
+    # (the lines may be one slice of a file, whose next line is not here).
+    reader = csv.reader([*lines, ""])
     rows: list[list[str]] = []
     cut_at, message = None, ""
     try:
         for row in reader:
+            if reader.line_num > len(lines) and reader.line_num == len(rows) + 1:
+                break  # the empty line alone: every line was one record
             if reader.line_num != len(rows) + 1:
                 message = "quoted field is not closed on this line (a field cannot span lines)"
             elif rows and len(row) != len(rows[0]):

@@ -42,6 +42,7 @@ from sdftrack.io.columns import (
     VELOCITY_COLUMNS,
 )
 from sdftrack.io.csv_table import (
+    CsvChunks,
     CsvTable,
     FirstError,
     check_written_values,
@@ -55,6 +56,10 @@ from sdftrack.io.geodetic import Origin, check_origin, enu_from_geodetic, geodet
 from sdftrack.io.plausibility import check_speeds, time_step_warnings
 from sdftrack.io.truth import read_truth, write_truth
 from sdftrack.types import MeasurementSet
+
+#: Size of the slices a measurement log is read in [bytes] (about 6 000 rows): the peak memory of
+#: reading is one slice's text fields (some 10 MB) plus the whole log's numbers.
+LOG_CHUNK_BYTES = 1 << 20
 
 __all__ = [
     "GEODETIC_COLUMNS",
@@ -123,39 +128,30 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
         If ``origin`` itself is invalid.
     """
     explicit_origin = None if origin is None else check_origin(origin)
-    table = read_csv_table(path)
+    # A slice of rows at a time: the fields of a long log as text would take ten times its numbers.
+    chunks = CsvChunks(path, chunk_bytes=LOG_CHUNK_BYTES)
+    header_table = chunks.table()
 
-    has_enu = any(name in table for name in ENU_COLUMNS)
-    has_geodetic = any(name in table for name in GEODETIC_COLUMNS)
+    has_enu = any(name in header_table for name in ENU_COLUMNS)
+    has_geodetic = any(name in header_table for name in GEODETIC_COLUMNS)
     if has_enu and has_geodetic:
-        raise table.error(
+        raise header_table.error(
             "both ENU (x_m,y_m,z_m) and geodetic (lat_deg,lon_deg,alt_m) position columns are present; give one"
         )
     if not has_enu and not has_geodetic:
-        raise table.error("no position columns: need x_m,y_m,z_m (ENU) or lat_deg,lon_deg,alt_m (geodetic)")
+        raise header_table.error("no position columns: need x_m,y_m,z_m (ENU) or lat_deg,lon_deg,alt_m (geodetic)")
     position_columns = GEODETIC_COLUMNS if has_geodetic else ENU_COLUMNS
-    table.require(("time_s", "uav", *position_columns, *VELOCITY_COLUMNS, "doppler_hz"))
+    header_table.require(("time_s", "uav", *position_columns, *VELOCITY_COLUMNS, "doppler_hz"))
+
+    parts = [_parse_rows(chunk, has_geodetic) for chunk in chunks]
+    table = chunks.table()
     if not len(table) and not table.has_more_rows:
         raise InputError("no data rows after the header", path=table.path)
-
-    time_s = table.float_column("time_s")
-    uav = table.text_column("uav")
-    if has_geodetic:
-        latitude = table.float_column(
-            "lat_deg", valid=lambda v: (v >= -90.0) & (v <= 90.0), valid_text="a latitude in [-90, 90] degrees"
-        )
-        longitude = table.float_column(
-            "lon_deg", valid=lambda v: (v >= -180.0) & (v < 360.0), valid_text="a longitude in [-180, 360) degrees"
-        )
-        altitude = table.float_column("alt_m")
-    else:
-        position_m = np.column_stack([table.float_column(name) for name in ENU_COLUMNS])
-    velocity_mps = np.column_stack([table.float_column(name) for name in VELOCITY_COLUMNS])
-    doppler_hz = table.float_column("doppler_hz")
-    power_dbm = table.float_column("power_dbm", required=False)
-    doppler_sigma_hz = table.float_column(
-        "doppler_sigma_hz", required=False, valid=lambda v: v > 0, valid_text="a standard deviation > 0 [Hz]"
-    )
+    columns = {
+        name: np.concatenate([part[name] for part in parts]) if parts else empty
+        for name, empty in _parse_rows(None, has_geodetic).items()
+    }
+    time_s, uav, velocity_mps = columns["time_s"], columns["uav"], columns["velocity_mps"]
     _check_time_order(table, time_s, uav)
     check_speeds(table, velocity_mps)
     table.errors.raise_if_any()
@@ -163,18 +159,52 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
 
     log_origin = None
     if has_geodetic:
+        latitude, longitude, altitude = columns["lat_deg"], columns["lon_deg"], columns["alt_m"]
         log_origin = explicit_origin or (float(latitude[0]), float(longitude[0]), float(altitude[0]))
         position_m = enu_from_geodetic(latitude, longitude, altitude, log_origin)
+    else:
+        position_m = columns["position_m"]
     measurements = MeasurementSet(
         time_s=time_s,
         uav=uav,
         position_m=position_m.reshape(-1, 3),
         velocity_mps=velocity_mps.reshape(-1, 3),
-        doppler_hz=doppler_hz,
-        power_dbm=power_dbm,
-        doppler_sigma_hz=doppler_sigma_hz,
+        doppler_hz=columns["doppler_hz"],
+        power_dbm=columns["power_dbm"],
+        doppler_sigma_hz=columns["doppler_sigma_hz"],
     )
     return MeasurementLog(measurements=measurements, origin=log_origin, path=table.path, warnings=tuple(warnings))
+
+
+def _parse_rows(table: CsvTable | None, geodetic: bool) -> dict[str, NDArray]:
+    """One slice's columns as arrays (problems recorded in ``table.errors``); None: empty arrays."""
+    if table is None:
+        empty = np.empty(0)
+        positions = (
+            {"lat_deg": empty, "lon_deg": empty, "alt_m": empty} if geodetic else {"position_m": np.empty((0, 3))}
+        )
+        return {
+            "time_s": empty, "uav": np.array([], dtype=str), **positions, "velocity_mps": np.empty((0, 3)),
+            "doppler_hz": empty, "power_dbm": empty, "doppler_sigma_hz": empty,
+        }  # fmt: skip
+    columns: dict[str, NDArray] = {"time_s": table.float_column("time_s"), "uav": table.text_column("uav")}
+    if geodetic:
+        columns["lat_deg"] = table.float_column(
+            "lat_deg", valid=lambda v: (v >= -90.0) & (v <= 90.0), valid_text="a latitude in [-90, 90] degrees"
+        )
+        columns["lon_deg"] = table.float_column(
+            "lon_deg", valid=lambda v: (v >= -180.0) & (v < 360.0), valid_text="a longitude in [-180, 360) degrees"
+        )
+        columns["alt_m"] = table.float_column("alt_m")
+    else:
+        columns["position_m"] = np.column_stack([table.float_column(name) for name in ENU_COLUMNS]).reshape(-1, 3)
+    columns["velocity_mps"] = np.column_stack([table.float_column(name) for name in VELOCITY_COLUMNS]).reshape(-1, 3)
+    columns["doppler_hz"] = table.float_column("doppler_hz")
+    columns["power_dbm"] = table.float_column("power_dbm", required=False)
+    columns["doppler_sigma_hz"] = table.float_column(
+        "doppler_sigma_hz", required=False, valid=lambda v: v > 0, valid_text="a standard deviation > 0 [Hz]"
+    )
+    return columns
 
 
 def _check_time_order(table: CsvTable, time_s: NDArray[np.float64], uav: NDArray[np.str_]) -> None:
