@@ -212,3 +212,26 @@ def test_the_progress_bar_on_a_terminal_and_quiet(long_log, tmp_path, quiet):
         assert text == ""
     else:
         assert "rows" in text and "epochs" in text
+
+
+def test_the_first_estimate_rows_are_written_at_once(small_log, tmp_path):
+    log, scenario = small_log
+    context = tracking_context(scenario)
+    output = tmp_path / "estimates.csv"
+    first_rows: list[str] = []
+    with EstimateStream(output, flush_every_s=3600.0) as writer:  # later rows wait for the end
+
+        def on_epoch(time_s, estimates):
+            writer.add_epoch(time_s, estimates)
+            if estimates and not first_rows:
+                first_rows.extend(output.read_text().splitlines()[1:])
+
+        tracker = Tracker(
+            context.carrier_hz, methods=("windowed",), emitter_altitude_m=context.emitter_altitude_m,
+            settings=context.spec, on_epoch=on_epoch, keep_history=False,
+        )  # fmt: skip
+        for _, rows in read_measurements(log).measurements.epochs():
+            tracker.add(rows)
+        tracker.finish()
+        assert writer.rows_written == len(first_rows) > 0  # nothing after the first epoch's rows yet
+    assert output.read_text().splitlines()[1 : len(first_rows) + 1] == first_rows

@@ -118,7 +118,7 @@ class EstimateStream:
     """The estimates CSV written while the estimates are made (format in the module docstring).
 
     The header is written on opening; :meth:`add_epoch` collects one epoch's estimates
-    and at most every ``flush_every_s`` writes the collected rows, whole lines only, in
+    and writes the first ones at once, then at most every ``flush_every_s`` the collected rows, whole lines only, in
     one write, and flushes them, so a reader (or a run killed at any moment) sees a
     valid CSV: the header and every row up to the last line. :meth:`add_tracks` appends
     whole tracks (the batch smoother) after everything collected so far.
@@ -173,7 +173,8 @@ class EstimateStream:
         for name, estimate in estimates.items():
             self._order.setdefault(name, None)
             self._pending.setdefault(name, []).append(estimate)
-        if time.monotonic() - self._last_write_s >= self._flush_every_s:
+        # The first rows go out at once (a user sees the tracking start), then at most every flush_every_s.
+        if not self.rows_written or time.monotonic() - self._last_write_s >= self._flush_every_s:
             self.flush()
 
     def flush(self) -> None:
