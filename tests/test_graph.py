@@ -328,7 +328,7 @@ def test_constant_velocity_factor_matches_independent_formula():
     values = gtsam.Values()
     values.insert(state_key(0), previous)
     values.insert(state_key(1), current)
-    factor = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None)
+    factor = motion_factor(state_key(0), state_key(1), dt, accel)
     # Independent CV model: x_k = F x_{k-1} + w, w ~ N(0, Q) with white acceleration of density q.
     transition = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], float)
     q = accel**2
@@ -350,16 +350,6 @@ def test_constant_velocity_factor_matches_independent_formula():
     np.testing.assert_allclose(hessian[:8, :8], expected, rtol=1e-8, atol=1e-8)
 
 
-def test_stationary_motion_ties_position_and_velocity():
-    values = gtsam.Values()
-    values.insert(state_key(0), np.array([10.0, 20.0, 0.0, 0.0]))
-    values.insert(state_key(1), np.array([10.0, 20.0, 0.0, 0.0]))
-    factor = motion_factor(state_key(0), state_key(1), 1.0, 0.5, stationary_tie_sigma=1e-3)
-    assert factor.error(values) == pytest.approx(0.0)
-    values.update(state_key(1), np.array([10.1, 20.0, 0.0, 0.0]))
-    assert factor.error(values) > 1e3  # 0.1 m is 100 tie sigmas
-
-
 def test_velocity_jump_covariance_matches_a_monte_carlo_of_jumps():
     # Independent: a velocity jump dv at a uniform time tau in the step moves the position by dv (dt - tau).
     rng = np.random.default_rng(11)
@@ -374,7 +364,7 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     dt, accel, rate, jump = 1.0, 0.1, 0.005, 0.7
     steady, manoeuvre = manoeuvre_components(dt, accel, rate, jump)
     # The steady component is the plain CV factor's whitening.
-    plain = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None)
+    plain = motion_factor(state_key(0), state_key(1), dt, accel)
     values = gtsam.Values()
     values.insert(state_key(0), np.zeros(4))
     values.insert(state_key(1), np.zeros(4))
@@ -389,7 +379,7 @@ def test_manoeuvre_components_are_cv_and_cv_plus_a_jump():
     )
     assert manoeuvre.cost - steady.cost == pytest.approx(expected, rel=1e-9)
     # Manoeuvre step factor of the online graph = the manoeuvre component.
-    swapped = motion_factor(state_key(0), state_key(1), dt, accel, stationary_tie_sigma=None, jump_sigma_mps=jump)
+    swapped = motion_factor(state_key(0), state_key(1), dt, accel, jump_sigma_mps=jump)
     np.testing.assert_allclose(swapped.linearize(values).jacobian()[0][:, 4:], manoeuvre.current_block, atol=1e-12)
 
 
@@ -790,18 +780,18 @@ def test_several_online_iterations_per_epoch():
 def test_a_graph_that_never_starts_says_why():
     scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=30))
     context = context_of(scenario)
-    strict = context.spec.graph.model_copy(update={"init_max_position_std_m": 1e-3})
+    strict = context.spec.graph.model_copy(update={"init_max_relative_std": 1e-6})
     spec = context.spec.model_copy(update={"graph": strict})
     fusion, online = run_graph(TrackingContext(context.carrier_hz, context.emitter_altitude_m, 1.0, spec),
                                epoch_inputs(simulate(scenario, 0)))  # fmt: skip
     assert len(online) == 0 and fusion.finish() == {}
     reason = fusion.no_estimate_reason("smoother")
-    assert reason.startswith("the factor graph never initialised: the multi-start fit's position std")
-    assert "init_max_position_std_m (0.001 m)" in reason
+    assert reason.startswith("the factor graph never initialised: the start fit's position std")
+    assert "init_max_relative_std (1e-06) of its range" in reason
     # Too early to start: the reason says that instead; a started graph gives none.
     early = GraphFusion(context)
     early.step(epoch_inputs(simulate(scenario, 0))[0])
-    assert "fewer than init_min_epochs (10)" in early.no_estimate_reason("graph")
+    assert "fewer than init_min_epochs (10) epochs buffered" in early.no_estimate_reason("graph")
     started, _ = run_graph(context, epoch_inputs(simulate(scenario, 0)))
     assert started.no_estimate_reason("graph") is None and started.no_estimate_reason("windowed:U1") is None
 
@@ -906,23 +896,25 @@ def test_one_factor_per_epoch_gives_the_per_row_graphs_estimates(loss, estimatio
     # The same linear systems summed in another order: equal up to rounding carried through iSAM2
     # (2e-6 m at worst here, in the run with the offset, which trades off against the velocity).
     np.testing.assert_allclose(online.state, online_rows.state, rtol=0, atol=1e-5)  # [m, m/s]
-    np.testing.assert_allclose(online.covariance, online_rows.covariance, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(online.covariance, online_rows.covariance, rtol=1e-6, atol=1e-6)  # [m^2] of up to 5e4
     np.testing.assert_allclose(smoothed.state, smoothed_rows.state, rtol=0, atol=1e-5)
     if estimation:
         np.testing.assert_allclose(online.carrier_offset_hz, online_rows.carrier_offset_hz, rtol=0, atol=1e-6)
 
 
-def test_without_upstream_estimates_it_searches_blind_after_a_while():
+def test_without_upstream_estimates_the_global_search_starts_it():
     scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=70))
     simulation = simulate(scenario, 0)
     inputs = [EpochInput(e.time_s, e.measurements, e.sensed_state, e.sigma_hz, {}) for e in epoch_inputs(simulation)]
     context = context_of(scenario)
     fusion, online = run_graph(context, inputs)
-    assert online.time_s[0] == pytest.approx(inputs[context.spec.graph.init_blind_after_epochs - 1].time_s)
+    # No upstream estimate is needed: it starts as soon as the buffer is long enough and the fit is accepted.
+    assert online.time_s[0] <= inputs[2 * context.spec.graph.init_min_epochs].time_s
+    assert fusion.init_fit.candidate in ("search", "previous")
     errors = errors_on_grid(online, simulation.truth)
     assert np.nanmax(errors[simulation.truth.time_s > 45]) < 10.0
     assert "smoother" in fusion.finish()
-    fusion, online = run_graph(context, inputs[:20])
+    fusion, online = run_graph(context, inputs[: context.spec.graph.init_min_epochs - 1])
     assert len(online) == 0 and fusion.finish() == {}
 
 

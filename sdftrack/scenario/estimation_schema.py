@@ -310,11 +310,13 @@ class GraphSpec(StrictModel):
         description="Those updates stop once the newest state's position moves less than this [m]; since the first "
         "graph, not tuned.",
     )
-    stationary_tie_sigma: float = Field(
+    stationary_velocity_sigma_mps: float = Field(
         1e-3,
         gt=0,
-        description="Stationary emitter: std of the motion factor tying consecutive positions [m] and velocities "
-        "[m/s], and of the initial speed prior [m/s]; 1 mm, tight against any DFS, since the first graph.",
+        description="Stationary emitter: the graph has one state variable for the whole run (no motion factors, "
+        "no tie between epochs), and this is the std of its zero-velocity prior [m/s]; 1 mm/s, tight against any "
+        "DFS yet a single prior (information about 1e6 against the DFSs' 1e2-1e5 per (m/s)^2), not a chain of "
+        "near-singular ties; the value of the tie it replaced (docs/graph.md, initialisation).",
     )
     # Batch smoother.
     batch_max_iterations: int = Field(
@@ -330,28 +332,78 @@ class GraphSpec(StrictModel):
     batch_initial_damping: float = Field(
         1e-5, gt=0, description="Starting Levenberg-Marquardt lambda of the batch smoother [-]; not tuned."
     )
-    # Initialisation.
+    # Initialisation (the global start; docs/graph.md, initialisation).
     init_min_epochs: int = Field(
-        10, ge=1, description="Epochs buffered before the graph initialises from the upstream estimates [-]."
+        10, ge=1, description="Epochs buffered before the graph first tries to start [-]; since the first graph."
     )
-    init_max_position_std_m: float = Field(
-        300.0,
+    init_buffer_s: float = Field(
+        120.0,
         gt=0,
-        description="The graph initialises once the multi-start fit's worst-direction position std is below this [m].",
+        description="The start is fitted to the DFSs of the last this long (more than `lag_s`: a slow start, as "
+        "in the far field, gathers information while it waits) [s]; 4 `lag_s`, the straight-track fit's model "
+        "holds over it only for a stationary emitter, so a moving one starts as soon as the fit "
+        "allows; not swept.",
     )
-    init_grid_points: int = Field(
-        144, ge=0, description="Grid starts added to the upstream estimates in the multi-start fit [-]."
+    init_search_min_range_m: float = Field(
+        100.0, gt=0, description="Least range of the polar start-search grid round the UAVs' centre [m]; not tuned."
     )
-    init_grid_margin_m: float = Field(
-        1000.0,
-        ge=0,
-        description="The start grid's half-width is the candidates' largest offset from their median plus this "
-        "margin [m], clipped to [`init_grid_min_half_width_m`, `init_grid_max_half_width_m`]; since the first "
-        "graph, not tuned.",
+    init_search_max_range_m: float = Field(
+        100000.0,
+        gt=0,
+        description="Largest range of that grid [m]; 100 km, issue #14's reach (the far fields are 30-60 km).",
     )
-    init_grid_min_half_width_m: float = Field(1500.0, gt=0, description="Least half-width of the start grid [m].")
-    init_grid_max_half_width_m: float = Field(
-        8000.0, gt=0, description="Largest half-width of the start grid (upstream fixes may be km off) [m]."
+    init_search_range_ratio: float = Field(
+        1.15,
+        gt=1,
+        description="Ratio of consecutive ranges of that grid [-]: geometric steps, as the Doppler changes on the "
+        "scale of the range; 44 ranges from 100 m to 100 km; not tuned.",
+    )
+    init_search_bearings: int = Field(180, ge=8, description="Bearings of that grid (2 degrees apart) [-]; not tuned.")
+    init_search_candidates: int = Field(
+        12,
+        ge=1,
+        description="The lowest local minima of the coarse grid's cost that are refined (mirror and range "
+        "ambiguities are distinct minima) [-]; not tuned.",
+    )
+    init_search_refine_points: int = Field(
+        7,
+        ge=2,
+        description="Points per axis (range and bearing) of the finer grid over a minimum's neighbouring cells "
+        "[-]; not tuned.",
+    )
+    init_search_every_epochs: int = Field(
+        5,
+        ge=1,
+        description="While the graph waits to start, the whole grid is searched again every this many epochs; in "
+        "between, only the last attempt's solutions are fitted again to the grown buffer [-]; a cost bound, "
+        "not tuned.",
+    )
+    init_max_relative_std: float = Field(
+        0.1,
+        gt=0,
+        description="The start is accepted once the fit's worst-direction position std (scaled by its variance "
+        "factor) is below this fraction of the range to the UAVs' centre [-]: the Doppler curves on the "
+        "scale of the range, so the Gaussian of the fit holds within a tenth of it; not tuned.",
+    )
+    init_ambiguity_cost: float = Field(
+        4.6,
+        gt=0,
+        description="...and once every other solution outside the winner's basin costs at least this much more "
+        "(robust cost, 0.5 chi^2, divided by the fit's variance factor) [-]; ln 100: the runner-up is 100 "
+        "times less likely; not tuned.",
+    )
+    init_basin_chi2: float = Field(
+        9.21,
+        gt=0,
+        description="A solution within this squared Mahalanobis distance of the winner (in the winner's "
+        "position covariance) is the same basin [-]; chi^2_2's 99 % point.",
+    )
+    init_prior_inflation: float = Field(
+        3.0,
+        ge=1,
+        description="The first prior is the accepted fit (its state, its position covariance scaled by its "
+        "variance factor) with its std times this [-]: the prior comes from the DFSs the graph then holds, so "
+        "it is widened to count them about once (1/9 extra information); not tuned.",
     )
     init_fit_iterations: int = Field(
         12, ge=1, description="Levenberg-Marquardt iterations of the multi-start straight-track fit [-]; not tuned."
@@ -359,37 +411,14 @@ class GraphSpec(StrictModel):
     init_fit_huber_threshold: float = Field(
         2.0,
         gt=0,
-        description="Huber threshold of that fit [sigmas]; 2, as the windowed solver's refinement, not tuned.",
-    )
-    init_blind_after_epochs: int = Field(
-        30,
-        ge=1,
-        description="With no upstream estimate after this many epochs, initialise from a grid search round the "
-        "UAVs [-].",
-    )
-    init_search_radius_m: float = Field(
-        5000.0, gt=0, description="Half-width of that blind search square round the UAVs' centre [m]."
-    )
-    init_blind_grid_factor: int = Field(
-        4,
-        ge=1,
-        description="A blind search uses this many times `init_grid_points` starts over its wider square, keeping "
-        "their spacing near a few hundred metres [-]; set with the blind search, not tuned.",
-    )
-    init_blind_prior_fraction: float = Field(
-        0.5,
-        gt=0,
-        description="After a blind search the initial position prior's std is at least this fraction of "
-        "`init_search_radius_m` [-]; set with the blind search, not tuned.",
-    )
-    init_position_std_floor_m: float = Field(
-        200.0, gt=0, description="Smallest position std of the initial prior from the upstream estimates [m]."
+        description="Huber threshold of that fit and of the search [sigmas]; 2, as the windowed solver's "
+        "refinement, not tuned.",
     )
 
     @model_validator(mode="after")
-    def _grid_bounds(self) -> GraphSpec:
-        if self.init_grid_min_half_width_m > self.init_grid_max_half_width_m:
-            raise ValueError("init_grid_min_half_width_m must not exceed init_grid_max_half_width_m")
+    def _search_bounds(self) -> GraphSpec:
+        if self.init_search_min_range_m >= self.init_search_max_range_m:
+            raise ValueError("init_search_min_range_m must be below init_search_max_range_m")
         return self
 
 

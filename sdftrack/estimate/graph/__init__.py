@@ -3,7 +3,8 @@
 :class:`GraphFusion` is the one entry (methods ``graph`` and ``smoother``); the concerns live in:
 
 ``keys``
-    the variables: ``x<k>`` the emitter state ``[x, y, vx, vy]`` at epoch ``k`` [m, m, m/s, m/s];
+    the variables: ``x<k>`` the emitter state ``[x, y, vx, vy]`` at epoch ``k`` [m, m, m/s, m/s] (a
+    stationary emitter: ``x0`` for the whole run);
     ``o<k>`` the carrier offset [Hz] when the carrier is not known (one per epoch as a random
     walk, or one for the whole run when its walk intensity is zero); ``b<j>`` the DFS bias [Hz]
     of one UAV over one sensed NLOS stretch (constant over the stretch, or piecewise constant over
@@ -19,8 +20,9 @@
 ``book``
     each epoch's variables and factors (random walks of the offset and the biases, bias priors), and
     the NLOS stretches' back-dated biases as events.
-``initialise``
-    a multi-start fit from the upstream estimates, the prior on the first online state and on the offset.
+``search``, ``initialise``
+    the global start: a coarse-to-fine search over all UAVs' DFSs out to 100 km, a multi-start robust fit
+    of a straight track, its acceptance against the geometry's own resolution, the first prior (the fit's).
 ``online``, ``manoeuvre``
     :class:`gtsam.IncrementalFixedLagSmoother` (iSAM2 over the last ``lag_s``), whose estimate at ``t``
     uses only the DFSs up to ``t`` (restarted from the buffered epochs if an update is ill-posed), and
@@ -37,7 +39,6 @@ from __future__ import annotations
 import warnings
 
 import gtsam
-import numpy as np
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph.batch import BatchProblem, levenberg_marquardt, smooth
@@ -61,6 +62,7 @@ from sdftrack.estimate.graph.initialise import (
     fit_constant_velocity_track,
     initial_priors,
     multi_start_fit,
+    start_refusal,
     track_values,
     upstream_candidates,
 )
@@ -141,6 +143,9 @@ class GraphFusion:
         self.restarts = 0
         # Why the last attempt to initialise did not (for no_estimate_reason).
         self._not_started = "no epoch with measurements"
+        # The last start attempt's fitted solutions, and the attempts so far (the global search's schedule).
+        self._solutions = None
+        self._attempts = 0
 
     @property
     def online_estimates(self) -> dict[int, Estimate]:
@@ -166,76 +171,93 @@ class GraphFusion:
         """Add one epoch; answer the online estimate ``{"graph": Estimate}`` once initialised."""
         record = self.book.add(epoch)
         if not self._whole_record:
-            self.book.forget_before(record.time_s - max(self.spec.lag_s, self.spec.nlos_lookback_s))
+            keep_s = max(self.spec.lag_s, self.spec.nlos_lookback_s)
+            if not self.online.initialised:
+                keep_s = max(keep_s, self.spec.init_buffer_s)  # the start buffer may grow past the lag
+            self.book.forget_before(record.time_s - keep_s)
         if not self.online.initialised:
             if not self._try_initialise(epoch, record):
                 return {}
-        else:
             try:
-                self.online.add(record, self.book.pop_revised())
+                estimate = self.online.estimate(record)
             except RuntimeError as error:
                 if not is_indeterminate(error):
                     raise
-                # iSAM2 found the system ill-posed (seen with the Gaussian loss and gross outliers): start
-                # afresh from the buffered epochs rather than end the run.
-                self.restarts += 1
-                warnings.warn(
-                    f"graph: iSAM2 found the system indeterminate at t = {record.time_s:g} s; restarting the online "
-                    "graph from the buffered epochs",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
-                self.online = OnlineGraph(self.context, self.book)
-                if not self._try_initialise(epoch, record):
-                    return {}
-        estimate = self.online.estimate(record)
+                return self._restart(epoch, record, "its marginal covariance")
+        else:
+            try:
+                self.online.add(record, self.book.pop_revised())
+                estimate = self.online.estimate(record)
+            except RuntimeError as error:
+                if not is_indeterminate(error):
+                    raise
+                return self._restart(epoch, record, "the update")
+        if self._whole_record:
+            self._online_estimates[record.index] = estimate
+        return {"graph": estimate}
+
+    def _restart(self, epoch: EpochInput, record: EpochRecord, where: str) -> dict[str, Estimate]:
+        """Start the online graph afresh from the buffered epochs after GTSAM found its system indeterminate.
+
+        Seen with the Gaussian loss and gross outliers; the restart is announced (RuntimeWarning) and
+        counted (:attr:`restarts`). If the fresh start is indeterminate too, this epoch has no estimate.
+        """
+        self.restarts += 1
+        warnings.warn(
+            f"graph: GTSAM found the system indeterminate (IndeterminateLinearSystemException) in {where} at "
+            f"t = {record.time_s:g} s; restarting the online graph from the buffered epochs",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        self.online = OnlineGraph(self.context, self.book)
+        if not self._try_initialise(epoch, record):
+            return {}
+        try:
+            estimate = self.online.estimate(record)
+        except RuntimeError as error:
+            if not is_indeterminate(error):
+                raise
+            self.online = OnlineGraph(self.context, self.book)
+            self._not_started = "the restarted graph's marginal covariance was indeterminate (GTSAM)"
+            return {}
         if self._whole_record:
             self._online_estimates[record.index] = estimate
         return {"graph": estimate}
 
     def _buffer(self, now_s: float) -> list[EpochRecord]:
-        return [r for r in self.book.records if now_s - r.time_s < self.spec.lag_s]
+        """The start buffer: the records of the last ``init_buffer_s`` (more than ``lag_s`` when the start is slow)."""
+        return [r for r in self.book.records if now_s - r.time_s < self.spec.init_buffer_s]
 
     def _try_initialise(self, epoch: EpochInput, record: EpochRecord) -> bool:
-        """Initialise the online smoother on the buffered epochs once a multi-start fit is well determined."""
+        """Initialise the online smoother on the start buffer once the global start's fit is accepted."""
         candidates = upstream_candidates(epoch.upstream)
         buffered = self._buffer(record.time_s)
         if len(buffered) < self.spec.init_min_epochs:
-            self._not_started = f"fewer than init_min_epochs ({self.spec.init_min_epochs}) epochs within lag_s"
+            self._not_started = f"fewer than init_min_epochs ({self.spec.init_min_epochs}) epochs buffered"
             return False
-        region = None
-        if not candidates:
-            # No upstream fix at all (e.g. every per-UAV solver defeated by a carrier offset): after a
-            # while, search blind on a grid round the UAVs.
-            if self.book.epoch_count < self.spec.init_blind_after_epochs:
-                self._not_started = (
-                    "no upstream estimate, and fewer than init_blind_after_epochs "
-                    f"({self.spec.init_blind_after_epochs}) epochs for a blind search"
-                )
-                return False
-            centre = np.mean([r.rows.uav_position_m[:, :2].mean(axis=0) for r in buffered if len(r.rows)], axis=0)
-            radius = self.spec.init_search_radius_m
-            region = centre + radius * np.array([[-1.0, -1.0], [1.0, 1.0]])
-        fit = multi_start_fit(self.context, self.book, candidates, buffered, record.time_s, region)
-        if fit is None or fit.position_std_m > self.spec.init_max_position_std_m:
-            self._not_started = (
-                "no usable DFS in the buffered epochs"
-                if fit is None
-                else f"the multi-start fit's position std ({fit.position_std_m:.3g} m) stayed above "
-                f"init_max_position_std_m ({self.spec.init_max_position_std_m:g} m)"
-            )
+        # The whole search every init_search_every_epochs attempts; in between, the last solutions are refit.
+        search = self._solutions is None or self._attempts % self.spec.init_search_every_epochs == 0
+        self._attempts += 1
+        fit = multi_start_fit(
+            self.context, self.book, candidates, buffered, record.time_s, self._solutions, search=search
+        )
+        if fit is not None:
+            self._solutions = fit.solutions
+        refusal = start_refusal(fit, self.spec)
+        if refusal is not None:
+            self._not_started = refusal
             return False
         previous = self.init_fit, self.init_record, self.priors
         self.init_fit = fit
         self.init_record = record
-        self.priors = initial_priors(self.context, candidates, record, fit, blind=region is not None)
+        self.priors = initial_priors(self.context, record, fit)
         values = track_values(fit, buffered, record.time_s)
         try:
             self.online.initialise(buffered, values, self.priors)
         except RuntimeError as error:
             if not is_indeterminate(error):
                 raise
-            # An ill-posed first system (iSAM2's IndeterminateLinearSystem): wait for more data.
+            # An ill-posed first system (GTSAM's IndeterminateLinearSystem): wait for more data.
             self.online = OnlineGraph(self.context, self.book)
             self.init_fit, self.init_record, self.priors = previous
             self._not_started = "the first system was ill-posed (GTSAM IndeterminateLinearSystem)"
@@ -262,8 +284,8 @@ class GraphFusion:
         records = self.book.records
         values = track_values(self.init_fit, records, self.init_record.time_s)
         for index, estimate in self._online_estimates.items():
-            values.update(state_key(index), estimate.state)
             record = records[index]
+            values.update(record.state_key, estimate.state)
             if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
                 values.update(record.offset_key, estimate.carrier_offset_hz)
         return smooth(self.context, self.book, self.priors, values)

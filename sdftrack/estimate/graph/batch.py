@@ -22,7 +22,7 @@ from sdftrack.estimate.graph.factors import (
     DopplerRows,
     robust_loss_and_weight,
 )
-from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, state_key, unit_noise
+from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, unit_noise
 from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components
 from sdftrack.types import Estimate, Track
 
@@ -196,8 +196,8 @@ def smooth(
         if stop_and_go and previous is not None:
             # Max-mixture motion: the batch relinearises every factor at every iteration, so the
             # choice of component is always made at the current estimate.
-            steps[0].append(state_key(previous.index))
-            steps[1].append(state_key(record.index))
+            steps[0].append(previous.state_key)
+            steps[1].append(record.state_key)
             steps[2].append(
                 manoeuvre_components(
                     round(max(record.time_s - previous.time_s, 1e-6), 9), context.spec.accel_sigma,
@@ -246,7 +246,7 @@ def _track_from(problem: BatchProblem, values: gtsam.Values, records: list[Epoch
         )
     estimates = []
     for record in records:
-        key = state_key(record.index)
+        key = record.state_key
         covariance = marginals.marginalCovariance(key) if marginals is not None else np.full((4, 4), np.nan)
         offset, offset_std = float("nan"), float("nan")
         if record.offset_key is not None:

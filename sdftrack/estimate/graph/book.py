@@ -73,7 +73,10 @@ class EpochRecord:
     Attributes
     ----------
     index : int
-        Epoch number (the state key is ``x<index>``).
+        Epoch number.
+    state_key : int
+        The emitter state variable the epoch's DFSs observe: ``x<index>``, or ``x0`` for the whole run when
+        the emitter is stationary (one position, no motion factors).
     time_s : float
         Epoch time [s].
     rows : DopplerRows
@@ -99,6 +102,7 @@ class EpochRecord:
     """
 
     index: int
+    state_key: int
     time_s: float
     rows: DopplerRows
     arrival: RowAssignment
@@ -186,13 +190,13 @@ class FactorBook:
         time_s = float(epoch.time_s)
         previous = self.records[-1] if self.records else None
         dt_s = time_s - previous.time_s if previous is not None else 0.0
-        key = state_key(index)
-        new_keys = {key: "state"}
+        # A stationary emitter is one state variable for the run (kept alive by its stamp), not a chain of ties.
+        key = state_key(0 if context.stationary else index)
+        new_keys = {key: "state"} if index == 0 or not context.stationary else {}
         stamp_keys = [key]
         motion = None
-        if previous is not None:
-            tie = spec.stationary_tie_sigma if context.stationary else None
-            motion = motion_factor(state_key(previous.index), key, max(dt_s, 1e-6), context.spec.accel_sigma, tie)
+        if previous is not None and not context.stationary:
+            motion = motion_factor(previous.state_key, key, max(dt_s, 1e-6), context.spec.accel_sigma)
         # Carrier offset: a per-epoch random walk, or one variable kept alive for the whole run.
         the_offset_key, offset_link = None, None
         if context.estimates_offset:
@@ -230,6 +234,7 @@ class FactorBook:
         stamp_keys.extend(s.key for s in self._stretches.values())
         record = EpochRecord(
             index=index,
+            state_key=key,
             time_s=time_s,
             rows=DopplerRows(
                 [key],

@@ -1,12 +1,15 @@
-"""Starting the graph: a multi-start fit of a straight track to the buffered DFSs, the priors, the initial values.
+"""Starting the graph: a multi-start fit of a straight track to the start buffer, its acceptance, priors, values.
 
-The upstream estimates (fused means, per-UAV EKFs and windowed fixes) and a grid around them (or,
-with none, a blind grid round the UAVs) are each the start of a robust fit of a constant-velocity
-track; the best fit gives the online smoother's initial values, and the upstream fixes its prior.
+The starts are the global search's (:mod:`~sdftrack.estimate.graph.search`), the last attempt's
+solutions and any upstream estimates; each is the start of a robust fit of a straight track (plus
+a constant offset) to every DFS of the start buffer. The lowest cost wins; it is accepted relative
+to the geometry's own resolution (:func:`start_refusal`), and gives the online smoother's initial
+values and its first prior.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import gtsam
@@ -16,14 +19,14 @@ from numpy.typing import NDArray
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
-from sdftrack.estimate.graph.keys import state_key
+from sdftrack.estimate.graph.search import StartRows, search_starts
 from sdftrack.estimate.least_squares import huber_weights, robust_levenberg_marquardt, weighted_normal
 from sdftrack.types import Estimate
 
 
 @dataclass(frozen=True)
 class InitialFit:
-    """Outcome of the multi-start fit of a constant-velocity track to the buffered DFSs.
+    """Outcome of the multi-start fit of a straight track to the start buffer, and what its acceptance reads.
 
     Attributes
     ----------
@@ -34,9 +37,23 @@ class InitialFit:
     cost : float
         Robust (Huber) cost of the winner [-].
     position_std_m : float
-        Worst-direction position std of the winner [m].
+        Worst-direction position std of the winner, its variance factor applied [m].
     candidate : str
-        Name of the start the winner came from (an upstream estimate, ``grid`` or ``graph``).
+        Name of the start the winner came from (an upstream estimate, ``search`` or ``previous``).
+    position_covariance : ndarray (2, 2)
+        The winner's position covariance, its variance factor applied [m^2].
+    variance_factor : float
+        The winner's mean Huber rho per row over its expectation for unit-variance residuals, at least 1 [-]:
+        how much the data scatter more than their stated stds about the straight track.
+    range_m : float
+        Mean slant range from the winner to the buffered rows' UAV positions [m].
+    ambiguity_cost : float
+        Least robust cost above the winner's of a solution outside the winner's basin (``init_basin_chi2``),
+        divided by the variance factor; inf when every solution fell in the winner's basin [-].
+    solutions : ndarray (C, 4 or 5)
+        Every start's fitted parameters (the next attempt refits them to the grown buffer).
+    epochs : int
+        Epochs in the start buffer [-].
     """
 
     state: NDArray[np.float64]
@@ -44,6 +61,19 @@ class InitialFit:
     cost: float
     position_std_m: float
     candidate: str
+    position_covariance: NDArray[np.float64]
+    variance_factor: float
+    range_m: float
+    ambiguity_cost: float
+    solutions: NDArray[np.float64]
+    epochs: int
+
+
+def expected_huber_cost(k: float) -> float:
+    """``E[rho(r)]`` of the Huber loss at threshold ``k`` [sigmas] for ``r ~ N(0, 1)`` [-]."""
+    density = math.exp(-0.5 * k * k) / math.sqrt(2 * math.pi)
+    inside = math.erf(k / math.sqrt(2))  # P(|r| <= k)
+    return 0.5 * (inside - 2 * k * density) + 2 * k * density - 0.5 * k * k * (1 - inside)
 
 
 def fit_constant_velocity_track(
@@ -56,7 +86,7 @@ def fit_constant_velocity_track(
     context: TrackingContext,
     iterations: int,
     huber_k: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Robust Levenberg-Marquardt fit of a straight constant-velocity track from several starts at once.
 
     The track is ``p(t) = p + v t`` (``v = 0`` for a stationary emitter) around the reference time,
@@ -88,6 +118,9 @@ def fit_constant_velocity_track(
         Robust cost per start (sum of Huber rho of the normalised residuals) [-].
     position_std_m : ndarray (C,)
         Position std of each fit along its worst direction [m].
+    covariance : ndarray (C, m, m)
+        Inverse of each fit's final (Huber-weighted) normal matrix over the free parameters, in the order
+        ``x, y, (vx, vy,) (offset)`` [m^2, ...].
     """
     params = np.array(starts, float)
     n_start, n_param = params.shape
@@ -121,30 +154,9 @@ def fit_constant_velocity_track(
     design = design_of(fit.model, fit.residual)
     weight = huber_weights(fit.residual, huber_k)
     normal = weighted_normal(design, weight) + 1e-12 * np.eye(free.sum())
-    position_covariance = np.linalg.inv(normal)[:, 0:2, 0:2]
-    position_std = np.sqrt(np.linalg.eigvalsh(position_covariance)[:, -1])
-    return fit.params, fit.cost, position_std
-
-
-def start_grid(points: NDArray[np.float64], count: int, spec) -> NDArray[np.float64]:
-    """About ``count`` start positions on a square grid covering ``points`` [m] with a margin.
-
-    The half-width is the points' largest offset from their median plus ``spec.init_grid_margin_m``, clipped
-    to ``[spec.init_grid_min_half_width_m, spec.init_grid_max_half_width_m]`` (a
-    :class:`~sdftrack.scenario.schema.GraphSpec`).
-    """
-    if count <= 0 or len(points) == 0:
-        return np.zeros((0, 2))
-    centre = np.median(points, axis=0)
-    half_width = np.clip(
-        np.max(np.abs(points - centre)) + spec.init_grid_margin_m,
-        spec.init_grid_min_half_width_m,
-        spec.init_grid_max_half_width_m,
-    )
-    side = max(int(np.sqrt(count)), 2)
-    axis = np.linspace(-half_width, half_width, side)
-    grid_x, grid_y = np.meshgrid(axis, axis)
-    return centre + np.column_stack([grid_x.ravel(), grid_y.ravel()])
+    covariance = np.linalg.inv(normal)
+    position_std = np.sqrt(np.linalg.eigvalsh(covariance[:, 0:2, 0:2])[:, -1])
+    return fit.params, fit.cost, position_std, covariance
 
 
 def upstream_candidates(upstream: dict[str, Estimate]) -> list[tuple[str, Estimate]]:
@@ -163,15 +175,30 @@ def upstream_candidates(upstream: dict[str, Estimate]) -> list[tuple[str, Estima
     return out
 
 
+def start_rows(book: FactorBook, buffered: list[EpochRecord], now_s: float) -> StartRows | None:
+    """The buffered records' DFS rows with the stds in force, times relative to ``now_s`` (None if none)."""
+    rows = [r for r in buffered if len(r.rows)]
+    if not rows:
+        return None
+    return StartRows(
+        np.concatenate([np.full(len(r.rows), r.time_s - now_s) for r in rows]),
+        np.concatenate([r.rows.uav_position_m for r in rows]),
+        np.concatenate([r.rows.uav_velocity_mps for r in rows]),
+        np.concatenate([r.rows.doppler_hz for r in rows]),
+        np.concatenate([book.assignment(r).sigma_hz for r in rows]),
+    )
+
+
 def multi_start_fit(
     context: TrackingContext,
     book: FactorBook,
     candidates: list[tuple[str, Estimate]],
     buffered: list[EpochRecord],
     now_s: float,
-    region: NDArray[np.float64] | None = None,
+    previous: NDArray[np.float64] | None = None,
+    search: bool = True,
 ) -> InitialFit | None:
-    """Fit a straight track to the buffered DFSs from every candidate and a grid around them; keep the best.
+    """Fit a straight track to the buffered DFSs from the global search's starts and any others; keep the best.
 
     Parameters
     ----------
@@ -179,24 +206,30 @@ def multi_start_fit(
     book : FactorBook
         Gives each buffered record's DFS stds in force.
     candidates : list of (str, Estimate)
-        Upstream starts (:func:`upstream_candidates`).
+        Upstream estimates, used only as further starts (:func:`upstream_candidates`).
     buffered : list of EpochRecord
-        The epochs to fit.
+        The epochs to fit (the start buffer).
     now_s : float
         Reference time of the fitted state [s].
-    region : ndarray (2, 2), optional
-        Corner points of a blind search square [m]; default: the grid covers the candidates.
+    previous : ndarray (C, 4 or 5), optional
+        The solutions of the last attempt (:attr:`InitialFit.solutions`), fitted again.
+    search : bool
+        Run the coarse-to-fine global search (:func:`~sdftrack.estimate.graph.search.search_starts`).
     """
-    rows = [r for r in buffered if len(r.rows)]
-    if not rows:
+    rows = start_rows(book, buffered, now_s)
+    if rows is None:
         return None
-    time_rel = np.concatenate([np.full(len(r.rows), r.time_s - now_s) for r in rows])
-    position = np.concatenate([r.rows.uav_position_m for r in rows])
-    velocity = np.concatenate([r.rows.uav_velocity_mps for r in rows])
-    doppler = np.concatenate([r.rows.doppler_hz for r in rows])
-    sigma = np.concatenate([book.assignment(r).sigma_hz for r in rows])
+    spec = context.spec.graph
     n_param = 5 if context.estimates_offset else 4
     starts, names = [], []
+    if search:
+        for start in search_starts(rows, context)[0]:
+            starts.append(start[:n_param])
+            names.append("search")
+    if previous is not None:
+        for start in previous:
+            starts.append(np.asarray(start, float)[:n_param])
+            names.append("previous")
     for name, estimate in candidates:
         start = np.zeros(n_param)
         start[:2] = estimate.position_m
@@ -206,52 +239,81 @@ def multi_start_fit(
             start[4] = estimate.carrier_offset_hz
         starts.append(start)
         names.append(name)
-    # A grid over the region of the candidates: the upstream fixes may be km off, or mirrored.
-    around = np.array([s[:2] for s in starts]) if region is None else region
-    # A blind search covers a wider square: more starts keep the spacing near a few hundred metres.
-    spec = context.spec.graph
-    count = spec.init_grid_points * (spec.init_blind_grid_factor if region is not None else 1)
-    for point in start_grid(around, count, spec):
-        start = np.zeros(n_param)
-        start[:2] = point
-        starts.append(start)
-        names.append("grid")
-    params, cost, position_std = fit_constant_velocity_track(
-        np.array(starts), time_rel, position, velocity, doppler, sigma, context,
-        spec.init_fit_iterations, spec.init_fit_huber_threshold,
+    if not starts:
+        return None
+    params, cost, _, covariance = fit_constant_velocity_track(
+        np.array(starts), rows.time_from_reference_s, rows.uav_position_m, rows.uav_velocity_mps,
+        rows.doppler_hz, rows.sigma_hz, context, spec.init_fit_iterations, spec.init_fit_huber_threshold,
     )  # fmt: skip
     best = int(np.argmin(cost))
-    offset = float(params[best, 4]) if n_param > 4 else 0.0
-    return InitialFit(params[best, :4].copy(), offset, float(cost[best]), float(position_std[best]), names[best])
+    factor = max(1.0, float(cost[best]) / (len(rows) * expected_huber_cost(spec.init_fit_huber_threshold)))
+    position_covariance = covariance[best, 0:2, 0:2] * factor
+    position_std = float(np.sqrt(np.linalg.eigvalsh(position_covariance)[-1]))
+    # Other basins: solutions outside the winner's (scaled) position ellipse.
+    offset = params[:, 0:2] - params[best, 0:2]
+    distance = np.einsum("ci,ij,cj->c", offset, np.linalg.inv(position_covariance), offset)
+    elsewhere = distance > spec.init_basin_chi2
+    ambiguity = float(np.min(cost[elsewhere]) - cost[best]) / factor if elsewhere.any() else math.inf
+    delta = np.empty((len(rows), 3))
+    delta[:, 0:2] = params[best, 0:2] - rows.uav_position_m[:, 0:2]
+    delta[:, 2] = context.emitter_altitude_m - rows.uav_position_m[:, 2]
+    return InitialFit(
+        state=params[best, :4].copy(),
+        carrier_offset_hz=float(params[best, 4]) if n_param > 4 else 0.0,
+        cost=float(cost[best]),
+        position_std_m=position_std,
+        candidate=names[best],
+        position_covariance=position_covariance,
+        variance_factor=factor,
+        range_m=float(np.mean(np.linalg.norm(delta, axis=1))),
+        ambiguity_cost=ambiguity,
+        solutions=params,
+        epochs=len({float(t) for t in rows.time_from_reference_s}),
+    )
 
 
-def initial_priors(
-    context: TrackingContext,
-    candidates: list[tuple[str, Estimate]],
-    record: EpochRecord,
-    fit: InitialFit,
-    blind: bool = False,
-) -> list[gtsam.NonlinearFactor]:
-    """Prior on the current state: the fused upstream position, its std the reported one plus the spread
-    of the per-UAV fixes around it (floored); after a blind search, the fit with a fraction of the search radius.
-    Also the carrier offset's prior when it is estimated."""
+def start_refusal(fit: InitialFit | None, spec) -> str | None:
+    """Why the fit is not yet a start (None: accept it), relative to the geometry's own resolution.
+
+    Accepted when the fit is well inside its linear regime (worst-direction std, its variance factor
+    applied, below ``init_max_relative_std`` of the range) and unambiguous (every solution outside its
+    basin costs at least ``init_ambiguity_cost`` more). ``spec`` is a
+    :class:`~sdftrack.scenario.estimation_schema.GraphSpec`.
+    """
+    if fit is None:
+        return "no usable DFS in the start buffer"
+    if not np.isfinite(fit.position_std_m) or fit.position_std_m > spec.init_max_relative_std * fit.range_m:
+        return (
+            f"the start fit's position std ({fit.position_std_m:.3g} m over {fit.epochs} epochs) stayed above "
+            f"init_max_relative_std ({spec.init_max_relative_std:g}) of its range ({fit.range_m:.3g} m)"
+        )
+    if fit.ambiguity_cost < spec.init_ambiguity_cost:
+        return (
+            f"the start fit stayed ambiguous: another basin cost only {fit.ambiguity_cost:.3g} more "
+            f"(init_ambiguity_cost {spec.init_ambiguity_cost:g})"
+        )
+    return None
+
+
+def initial_priors(context: TrackingContext, record: EpochRecord, fit: InitialFit) -> list[gtsam.NonlinearFactor]:
+    """Prior on the current state from the accepted fit, and the carrier offset's prior when it is estimated.
+
+    Position: the fit's position and covariance (variance factor applied), its std times
+    ``init_prior_inflation`` (the prior comes from the DFSs the graph then holds). Velocity: the fit's,
+    std ``ekf.initial_speed_sigma_mps``; a stationary emitter: zero, std ``stationary_velocity_sigma_mps``.
+    """
     spec = context.spec.graph
-    named = dict(candidates)
-    fused = named.get("weighted") or named.get("arithmetic")
-    if fused is None:
-        fused = Estimate(record.time_s, fit.state, np.full((4, 4), np.nan))
-    per_uav = np.array([e.position_m for n, e in candidates if ":" in n]).reshape(-1, 2)
-    spread = np.mean(np.sum((per_uav - fused.position_m) ** 2, axis=1)) / 2 if len(per_uav) > 1 else 0.0
-    reported = np.trace(fused.covariance[:2, :2]) / 2
-    variance = spread + (reported if np.isfinite(reported) else 0.0)
-    position_std = max(np.sqrt(variance), spec.init_position_std_floor_m)
-    if blind:
-        position_std = max(position_std, spec.init_blind_prior_fraction * spec.init_search_radius_m)
-    speed_std = spec.stationary_tie_sigma if context.stationary else context.spec.ekf.initial_speed_sigma_mps
-    mean = np.array([*fused.position_m, 0.0, 0.0])
-    sigmas = np.array([position_std, position_std, speed_std, speed_std])
+    covariance = np.zeros((4, 4))
+    covariance[0:2, 0:2] = fit.position_covariance * spec.init_prior_inflation**2
+    if context.stationary:
+        mean = np.array([*fit.state[:2], 0.0, 0.0])
+        speed_std = spec.stationary_velocity_sigma_mps
+    else:
+        mean = fit.state.copy()
+        speed_std = context.spec.ekf.initial_speed_sigma_mps
+    covariance[2, 2] = covariance[3, 3] = speed_std**2
     priors: list[gtsam.NonlinearFactor] = [
-        gtsam.PriorFactorVector(state_key(record.index), mean, gtsam.noiseModel.Diagonal.Sigmas(sigmas))
+        gtsam.PriorFactorVector(record.state_key, mean, gtsam.noiseModel.Gaussian.Covariance(covariance))
     ]
     if record.offset_key is not None:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, context.spec.carrier_offset_sigma_hz)
@@ -271,6 +333,8 @@ def track_values(fit: InitialFit, records: list[EpochRecord], now_s: float) -> g
                 values.insert(key, fit.carrier_offset_hz)
             else:
                 values.insert(key, 0.0)
+        if not values.exists(record.state_key):  # a stationary emitter's one state, created before the buffer
+            values.insert(record.state_key, np.array([*fit.state[:2], 0.0, 0.0]))
         if record.offset_key is not None and not values.exists(record.offset_key):
             values.insert(record.offset_key, fit.carrier_offset_hz)
     return values

@@ -1,5 +1,7 @@
 """The motion factors: constant velocity between epochs, and the stop-and-go max-mixture of CV and a velocity jump.
 
+A stationary emitter has none: it is one state variable for the whole run (no near-singular tie).
+
 The matrices come from the one motion model, :mod:`sdftrack.motion` (``F``, ``Q`` and the velocity
 jump's covariance); this module only whitens them into factors.
 """
@@ -21,10 +23,8 @@ _ZERO4 = np.zeros(STATE_DIM)
 
 
 @functools.lru_cache(maxsize=256)
-def prediction_model(
-    dt_s: float, accel_sigma: float, stationary_tie_sigma: float | None
-) -> tuple[NDArray[np.float64], ...]:
-    """``(F, Q)`` of one prediction step (cached: steps repeat); the stationary tie when one is given.
+def prediction_model(dt_s: float, accel_sigma: float, stationary: bool = False) -> tuple[NDArray[np.float64], ...]:
+    """``(F, Q)`` of one prediction step (cached: steps repeat).
 
     Parameters
     ----------
@@ -32,21 +32,18 @@ def prediction_model(
         Time step [s].
     accel_sigma : float
         CV process noise [m/s^1.5].
-    stationary_tie_sigma : float or None
-        A stationary emitter: ``F = I`` and ``Q`` this tight tie's variance (``GraphSpec.stationary_tie_sigma``)
-        [m, m/s]; None: constant velocity.
+    stationary : bool
+        A stationary emitter: one state for the whole run, so ``F = I`` and ``Q = 0`` exactly.
     """
-    if stationary_tie_sigma is not None:
-        return _IDENTITY4, np.eye(STATE_DIM) * stationary_tie_sigma**2
+    if stationary:
+        return _IDENTITY4, np.zeros((STATE_DIM, STATE_DIM))
     return constant_velocity_model(dt_s, accel_sigma)
 
 
 @functools.lru_cache(maxsize=256)
-def _whitened_motion(
-    dt_s: float, accel_sigma: float, stationary_tie_sigma: float | None
-) -> tuple[NDArray[np.float64], ...]:
-    """``(-W F, W)`` with ``W`` the inverse Cholesky factor of ``Q``: whitened motion Jacobians."""
-    transition, process = prediction_model(dt_s, accel_sigma, stationary_tie_sigma)
+def _whitened_motion(dt_s: float, accel_sigma: float) -> tuple[NDArray[np.float64], ...]:
+    """``(-W F, W)`` with ``W`` the inverse Cholesky factor of the CV ``Q``: whitened motion Jacobians."""
+    transition, process = constant_velocity_model(dt_s, accel_sigma)
     whitening = np.linalg.inv(np.linalg.cholesky(process))
     return -whitening @ transition, whitening
 
@@ -56,17 +53,15 @@ def motion_factor(
     current_key: int,
     dt_s: float,
     accel_sigma: float,
-    stationary_tie_sigma: float | None,
     jump_sigma_mps: float = 0.0,
 ) -> gtsam.LinearContainerFactor:
-    """Motion factor between consecutive states, residual ``x_k - F x_{k-1}`` whitened by ``Q``.
+    """Constant-velocity motion factor between consecutive states, residual ``x_k - F x_{k-1}`` whitened by ``Q``.
 
-    Constant velocity with ``Q(dt, accel_sigma)``, or, for a stationary emitter, ``F = I`` with a
-    tight tie (sigma ``stationary_tie_sigma``) so positions stay equal and velocities stay at
-    their zero prior. The model is linear, so it is a :class:`gtsam.JacobianFactor` (pre-whitened
-    by the Cholesky factor of ``Q``) in a :class:`gtsam.LinearContainerFactor` linearised at zero:
-    exact at any values, and no Python call when GTSAM linearises it. ``jump_sigma_mps > 0`` gives the
-    manoeuvre step of the stop-and-go model: ``Q`` plus :func:`~sdftrack.motion.velocity_jump_covariance`.
+    The model is linear, so it is a :class:`gtsam.JacobianFactor` (pre-whitened by the Cholesky factor
+    of ``Q``) in a :class:`gtsam.LinearContainerFactor` linearised at zero: exact at any values, and no
+    Python call when GTSAM linearises it. ``jump_sigma_mps > 0`` gives the manoeuvre step of the
+    stop-and-go model: ``Q`` plus :func:`~sdftrack.motion.velocity_jump_covariance`. (A stationary emitter
+    has no motion factors: it is one state variable, :class:`~sdftrack.estimate.graph.book.FactorBook`.)
 
     Parameters
     ----------
@@ -76,17 +71,15 @@ def motion_factor(
         Time step [s].
     accel_sigma : float
         CV process noise [m/s^1.5].
-    stationary_tie_sigma : float or None
-        Tie a stationary emitter with this std [m, m/s] instead of CV; None: CV.
     jump_sigma_mps : float
         Std per axis of a velocity jump in the step [m/s]; 0: none.
     """
     # Steps repeat (1 s), so the whitened Jacobians are cached per rounded step.
-    if jump_sigma_mps > 0 and stationary_tie_sigma is None:
+    if jump_sigma_mps > 0:
         component = manoeuvre_components(round(dt_s, 9), accel_sigma, 0.5, jump_sigma_mps)[1]
         previous_block, current_block = component.previous_block, component.current_block
     else:
-        previous_block, current_block = _whitened_motion(round(dt_s, 9), accel_sigma, stationary_tie_sigma)
+        previous_block, current_block = _whitened_motion(round(dt_s, 9), accel_sigma)
     linear = gtsam.JacobianFactor(
         previous_key, previous_block, current_key, current_block, _ZERO4, unit_noise(STATE_DIM)
     )

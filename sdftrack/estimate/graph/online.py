@@ -60,7 +60,7 @@ class OnlineGraph:
         self.warm_start = self.loss in NON_CONVEX_LOSSES and self.spec.warm_start_s > 0
         self.entry_loss = "huber" if self.warm_start else self.loss
         self.entry_threshold = self.spec.warm_start_huber_threshold if self.warm_start else self.threshold
-        self._tie_sigma = self.spec.stationary_tie_sigma if context.stationary else None
+        self._stationary = context.stationary
         self.initialised = False
         self.last_record: EpochRecord | None = None
         self._last_state: NDArray[np.float64] | None = None
@@ -130,6 +130,10 @@ class OnlineGraph:
         for key in graph.keyVector():
             if values.exists(key):
                 continue
+            if gtsam.Symbol(key).chr() == ord("x"):
+                # A stationary emitter's one state, created at the first epoch.
+                values.insert(key, initial_values.atVector(key))
+                continue
             values.insert(key, initial_values.atDouble(key) if initial_values.exists(key) else 0.0)
             if gtsam.Symbol(key).chr() == ord("b"):
                 noise = gtsam.noiseModel.Isotropic.Sigma(1, self.spec.nlos_bias_prior_hz)
@@ -137,7 +141,7 @@ class OnlineGraph:
         # The buffered factors all enter under Huber (the warm start of a non-convex loss).
         self._update(graph, values, stamps, entries, [], records[-1].time_s)
         # iSAM2 takes one Gauss-Newton step per update: iterate the first system to convergence.
-        key = state_key(records[-1].index)
+        key = records[-1].state_key
         self._converge(key)
         if self.warm_start:
             # The first system is solved to convergence anyway: finish its graduated schedule here (the
@@ -214,13 +218,11 @@ class OnlineGraph:
             if factor is not None:
                 graph.add(factor)
         dt_s = record.time_s - self.last_record.time_s
+        predicted = self._last_state.copy()
+        if not self._stationary:
+            predicted[:2] += dt_s * predicted[2:4]
         for key, kind in record.new_keys.items():
             if kind == "state":
-                if self.context.stationary:
-                    predicted = self._last_state
-                else:
-                    predicted = self._last_state.copy()
-                    predicted[:2] += dt_s * predicted[2:4]
                 values.insert(key, predicted)
             elif kind == "offset":
                 values.insert(key, self._last_offset)
@@ -228,7 +230,7 @@ class OnlineGraph:
                 previous = record.bias_previous.get(key)
                 start = self.smoother.calculateEstimateDouble(previous) if previous is not None else 0.0
                 values.insert(key, start)
-        largest_nis = self._track_innovations(record, values.atVector(state_key(record.index)), dt_s)
+        largest_nis = self._track_innovations(record, predicted, dt_s)
         remove: list[int] = []
         # Records still well inside the window (older ones are being marginalised).
         live_after_s = record.time_s - self.spec.lag_s + self.context.interval_s
@@ -254,7 +256,8 @@ class OnlineGraph:
             if current:
                 motion = self._step_factor(record.index, step_s, True)
         motion_position = graph.size()
-        graph.add(motion)
+        if motion is not None:  # none for a stationary emitter (one state)
+            graph.add(motion)
         entries = [self._add_doppler(graph, record)]
         stamps = dict.fromkeys(record.stamp_keys, self._stamp(record.time_s))
         for old in revised:
@@ -283,7 +286,7 @@ class OnlineGraph:
     def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
         """The linear motion factor of the step into record ``index``: steady or manoeuvre component."""
         jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
-        return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, None, jump)
+        return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, jump)
 
     def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
         """Update :attr:`variance_factor` from the normalised innovations of the rows without a bias.
@@ -300,9 +303,9 @@ class OnlineGraph:
         if self._covariance is None or not plain.any():
             return 0.0
         values = gtsam.Values()
-        values.insert(state_key(record.index), predicted)
+        values.insert(record.state_key, predicted)
         model, jacobian = rows.evaluate(values, 0)
-        transition, process = prediction_model(round(dt_s, 9), self.context.spec.accel_sigma, self._tie_sigma)
+        transition, process = prediction_model(round(dt_s, 9), self.context.spec.accel_sigma, self._stationary)
         predicted_covariance = transition @ self._covariance @ transition.T + process
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + assignment.sigma_hz**2
         innovation = rows.doppler_hz - model
@@ -318,14 +321,13 @@ class OnlineGraph:
         return self.manoeuvres.scaled_nis(record.uav[plain], nis, clipped)
 
     def _refresh(self, record: EpochRecord) -> None:
-        self._last_state = self.smoother.calculateEstimateVector(state_key(record.index))
+        self._last_state = self.smoother.calculateEstimateVector(record.state_key)
         if record.offset_key is not None:
             self._last_offset = self.smoother.calculateEstimateDouble(record.offset_key)
 
     def estimate(self, record: EpochRecord) -> Estimate:
         """The current state estimate with its marginal covariance."""
-        key = state_key(record.index)
-        covariance = self.smoother.marginalCovariance(key)
+        covariance = self.smoother.marginalCovariance(record.state_key)
         self._covariance = covariance
         offset, offset_std = float("nan"), float("nan")
         if record.offset_key is not None:
