@@ -115,8 +115,9 @@ def test_first_row_is_the_default_origin(tmp_path):
 
     default = read_measurements(path)
     first_lat, first_lon, first_alt = (v[0] for v in geodetic_from_enu(flight.position_m[:1], ORIGIN))
-    np.testing.assert_allclose(default.origin, (first_lat, first_lon, first_alt), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(default.measurements.position_m[0], 0.0, atol=1e-6)
+    # Under the first row at altitude 0: the UAVs keep their height above the emitter plane (not at z = 0).
+    np.testing.assert_allclose(default.origin, (first_lat, first_lon, 0.0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(default.measurements.position_m[0], [0.0, 0.0, first_alt], atol=1e-6)
 
     explicit = read_measurements(path, origin=ORIGIN)
     assert explicit.origin == ORIGIN

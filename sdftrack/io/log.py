@@ -107,8 +107,9 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
     path : str or path-like
         The CSV file.
     origin : sequence of 3 floats, optional
-        ENU origin (lat [deg], lon [deg], alt [m]) for a geodetic log. Default: the position
-        of the first data row. Not used for an ENU log (whose positions are already local).
+        ENU origin (lat [deg], lon [deg], alt [m]) for a geodetic log. Default: the first data row's
+        latitude and longitude at altitude 0 (of the log's altitude datum, so the emitter plane's height
+        is given in that datum). Not used for an ENU log (whose positions are already local).
 
     Returns
     -------
@@ -163,7 +164,10 @@ def read_measurements(path: str | os.PathLike[str], origin: Sequence[float] | No
 
     log_origin = None
     if has_geodetic:
-        log_origin = explicit_origin or (float(latitude[0]), float(longitude[0]), float(altitude[0]))
+        # Default: under the first row at altitude 0 of the log's own datum, so the UAVs keep their height
+        # above the emitter plane (--emitter-altitude-m, in that datum); at the first row's altitude the
+        # plane would sit at flight height, a degenerate geometry.
+        log_origin = explicit_origin or (float(latitude[0]), float(longitude[0]), 0.0)
         position_m = enu_from_geodetic(latitude, longitude, altitude, log_origin)
     measurements = MeasurementSet(
         time_s=time_s,
