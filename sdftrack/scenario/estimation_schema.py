@@ -315,7 +315,7 @@ class GraphSpec(StrictModel):
         gt=0,
         description="Stationary emitter: the graph has one state variable for the whole run (no motion factors, "
         "no tie between epochs), and this is the std of its zero-velocity prior [m/s]; 1 mm/s, tight against any "
-        "DFS yet a single prior (information about 1e6 against the DFSs' 1e2-1e5 per (m/s)^2), not a chain of "
+        "DFS yet a single prior (information 1e6 per (m/s)^2 against about 1e2 per DFS at 1 GHz and 0.3 Hz), not a chain of "
         "near-singular ties; the value of the tie it replaced (docs/graph.md, initialisation).",
     )
     # Batch smoother.
