@@ -35,20 +35,28 @@ def far_field_dict(duration_s: float = 30.0) -> dict:
 
 
 def test_track_names_a_graph_that_never_starts(tmp_path, write_yaml):
-    """The far field of issue 14: the graph never initialises; `track` says so on stderr, not only an empty CSV."""
-    scenario_path = write_yaml(tmp_path, far_field_dict())
-    log = tmp_path / "far.csv"
-    assert CliRunner().invoke(app, ["simulate", str(scenario_path), "-o", str(log)]).exit_code == 0
-    estimates = tmp_path / "estimates.csv"
-    outcome = CliRunner().invoke(
-        app,
-        ["track", str(log), "--carrier-hz", "1e9", "--method", "graph", "--motion", "stationary",
-         "--carrier-offset-sigma-hz", "50", "-o", str(estimates)],
-    )  # fmt: skip
-    assert outcome.exit_code == 0, outcome.output
-    assert estimates.read_text().strip().count("\n") == 0  # the header only: nothing estimated
-    assert "sdftrack track: graph: no estimate: " in outcome.stderr
-    assert "smoother" not in outcome.stderr  # only the requested method is named
+    """A log too short for the graph to start: `track` says so on stderr, not only an empty CSV. The far field of
+    issue 14 (which used to give the same empty CSV) now estimates."""
+
+    def track_far_field(duration_s):
+        scenario_path = write_yaml(tmp_path, far_field_dict(duration_s))
+        log = tmp_path / "far.csv"
+        assert CliRunner().invoke(app, ["simulate", str(scenario_path), "-o", str(log)]).exit_code == 0
+        estimates = tmp_path / "estimates.csv"
+        outcome = CliRunner().invoke(
+            app,
+            ["track", str(log), "--carrier-hz", "1e9", "--method", "graph", "--motion", "stationary",
+             "--carrier-offset-sigma-hz", "50", "-o", str(estimates)],
+        )  # fmt: skip
+        assert outcome.exit_code == 0, outcome.output
+        return estimates.read_text().strip().count("\n"), outcome.stderr
+
+    rows, stderr = track_far_field(8.0)  # fewer epochs than init_min_epochs (10)
+    assert rows == 0  # the header only: nothing estimated
+    assert "sdftrack track: graph: no estimate: " in stderr and "init_min_epochs" in stderr
+    assert "smoother" not in stderr  # only the requested method is named
+    rows, stderr = track_far_field(30.0)
+    assert rows > 0 and "graph: no estimate" not in stderr
 
 
 def test_evaluate_records_and_shows_tracks_without_estimate(tmp_path, write_yaml):
