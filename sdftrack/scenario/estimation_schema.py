@@ -315,8 +315,8 @@ class GraphSpec(StrictModel):
         gt=0,
         description="Stationary emitter: the graph has one state variable for the whole run (no motion factors, "
         "no tie between epochs), and this is the std of its zero-velocity prior [m/s]; 1 mm/s, tight against any "
-        "DFS yet a single prior (information 1e6 per (m/s)^2 against about 1e2 per DFS at 1 GHz and 0.3 Hz), not a chain of "
-        "near-singular ties; the value of the tie it replaced (docs/graph.md, initialisation).",
+        "DFS yet a single prior (information 1e6 per (m/s)^2 against about 1e2 per DFS at 1 GHz and 0.3 Hz), "
+        "not a chain of near-singular ties; the value of the tie it replaced (docs/graph.md, initialisation).",
     )
     # Batch smoother.
     batch_max_iterations: int = Field(
@@ -379,11 +379,13 @@ class GraphSpec(StrictModel):
         "not tuned.",
     )
     init_max_relative_std: float = Field(
-        0.1,
+        0.03,
         gt=0,
         description="The start is accepted once the fit's worst-direction position std (scaled by its variance "
-        "factor) is below this fraction of the range to the UAVs' centre [-]: the Doppler curves on the "
-        "scale of the range, so the Gaussian of the fit holds within a tenth of it; not tuned.",
+        "factor) is below this fraction of the mean slant range [-]: the Doppler curves on the scale of "
+        "the range, so the fit's Gaussian holds well within it. 0.1 started paper.yaml run 0 at 12 s, 69 m off "
+        "(graph 1.77x the bound); 0.03 at 16 s (1.31x; 1.14x before the global start); t07 run 0 starts at 9 s "
+        "with either (docs/graph.md).",
     )
     init_ambiguity_cost: float = Field(
         4.6,
@@ -399,11 +401,13 @@ class GraphSpec(StrictModel):
         "position covariance) is the same basin [-]; chi^2_2's 99 % point.",
     )
     init_prior_inflation: float = Field(
-        3.0,
+        10.0,
         ge=1,
         description="The first prior is the accepted fit (its state, its position covariance scaled by its "
-        "variance factor) with its std times this [-]: the prior comes from the DFSs the graph then holds, so "
-        "it is widened to count them about once (1/9 extra information); not tuned.",
+        "variance factor) with its std times this [-]: the fit comes from the DFSs the graph then holds, so the "
+        "prior only picks the basin and adds 1 % of their information. 3 (1/9 of it) biased paper.yaml's early "
+        "epochs (runs 0-2: graph 1.91x the bound, smoother 0.129x, against 1.40x and 0.066x before the global "
+        "start; docs/graph.md).",
     )
     init_fit_iterations: int = Field(
         12, ge=1, description="Levenberg-Marquardt iterations of the multi-start straight-track fit [-]; not tuned."
