@@ -379,13 +379,13 @@ class GraphSpec(StrictModel):
         "not tuned.",
     )
     init_max_relative_std: float = Field(
-        0.03,
+        0.01,
         gt=0,
         description="The start is accepted once the fit's worst-direction position std (scaled by its variance "
         "factor) is below this fraction of the mean slant range [-]: the Doppler curves on the scale of "
         "the range, so the fit's Gaussian holds well within it. 0.1 started paper.yaml run 0 at 12 s, 69 m off "
-        "(graph 1.77x the bound); 0.03 at 16 s (1.31x; 1.14x before the global start); t07 run 0 starts at 9 s "
-        "with either (docs/graph.md).",
+        "(graph 1.77x the bound), 0.03 at 11-16 s (runs 0-2: 1.95x); 0.01 at 23 s (runs 1, 2: 1.29x, 1.75x); "
+        "t07 run 0 starts at 9 s with each (docs/graph.md).",
     )
     init_ambiguity_cost: float = Field(
         4.6,
