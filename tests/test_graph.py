@@ -792,7 +792,8 @@ def test_a_graph_that_never_starts_says_why():
     early = GraphFusion(context)
     early.step(epoch_inputs(simulate(scenario, 0))[0])
     assert "fewer than init_min_epochs (10) epochs buffered" in early.no_estimate_reason("graph")
-    started, _ = run_graph(context, epoch_inputs(simulate(scenario, 0)))
+    longer = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=60))  # 3 UAVs need more than 30 s
+    started, _ = run_graph(context, epoch_inputs(simulate(longer, 0)))
     assert started.no_estimate_reason("graph") is None and started.no_estimate_reason("windowed:U1") is None
 
 
