@@ -149,8 +149,11 @@ class OnlineGraph:
             graph = gtsam.NonlinearFactorGraph()
             entries, remove = [], []
             self._pending_switch.clear()
+            live_after_s = records[-1].time_s - self.spec.lag_s + self.context.interval_s
             for record in records:
-                self._replace_doppler(graph, entries, remove, record, True)
+                # Records of a start buffer longer than the lag were marginalised in the first update.
+                if record.time_s > live_after_s:
+                    self._replace_doppler(graph, entries, remove, record, True)
             self._update(graph, gtsam.Values(), {}, entries, remove, records[-1].time_s)
             self._converge(key)
         self.initialised = True
