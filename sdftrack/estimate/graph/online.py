@@ -297,7 +297,7 @@ class OnlineGraph:
         settle_s = self.spec.error_model_settle_s
         while self._to_learn and now_s - self._to_learn[0].time_s >= settle_s:
             record = self._to_learn.popleft()
-            key = state_key(record.index)
+            key = record.state_key  # a stationary emitter has one state for every record
             if not len(record.rows) or now_s - record.time_s > settle_s + self.spec.marginalise_every_s:
                 continue  # old (after a gap): its state may have left the window
             state = self.smoother.calculateEstimateVector(key)
