@@ -708,7 +708,8 @@ def test_reported_covariances_are_calibrated(los_run):
 
 
 def test_non_convex_first_system_ends_its_warm_start_at_once():
-    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=40))
+    # 60 s: the start is accepted at epoch 40 here (its std below 1 % of the range, init_max_relative_std).
+    scenario = scenario_from_dict(los_scenario_dict(n_uav=3, duration_s=60))
     simulation = simulate(scenario, 0)
     spec = scenario.estimation.model_copy(update={"graph": GraphSpec(robust_loss="geman_mcclure")})
     fusion = GraphFusion(TrackingContext(CARRIER_HZ, ALTITUDE_M, 1.0, spec))
@@ -716,7 +717,12 @@ def test_non_convex_first_system_ends_its_warm_start_at_once():
     step = next(i for i, epoch in enumerate(inputs) if fusion.step(epoch))
     # Solved under Huber, then under Geman-McClure before the first estimate: nothing left to switch.
     assert not fusion.online.warm_start_epochs
-    assert all(fusion.online.final_loss_epochs.values())
+    # The start buffer is longer than the lag: its epochs older than lag_s were marginalised at once (under
+    # Huber); every epoch still in the window carries the final loss.
+    # (the window keeps the epochs later than lag_s - one interval before the newest, 1 s apart here).
+    lag_epochs = round(spec.graph.lag_s / 1.0)
+    in_window = {i: final for i, final in fusion.online.final_loss_epochs.items() if i > step - lag_epochs + 1}
+    assert in_window and all(in_window.values())
     fusion.step(inputs[step + 1])
     assert fusion.online.warm_start_epochs == [step + 1]  # a new epoch's factors still enter under Huber
 
