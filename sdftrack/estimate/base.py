@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.measure.sensing import Rejudgement
-from sdftrack.scenario.schema import EstimationSpec
+from sdftrack.scenario.schema import EstimationSpec, NoiseSpec
 from sdftrack.types import Estimate, MeasurementSet, Track
 
 
@@ -53,6 +53,32 @@ class TrackingContext:
         return self.spec.motion == "stationary"
 
 
+def doppler_sigma_hz(
+    reported_hz: NDArray[np.float64], nlos: NDArray[np.bool_], noise: NoiseSpec
+) -> NDArray[np.float64]:
+    """DFS standard deviation the trackers assume per row [Hz].
+
+    A receiver's reported ``doppler_sigma_hz`` is its frequency estimator's own noise (about
+    the Cramér-Rao bound of the tone's frequency, a few mHz at a strong signal), while the
+    DFS also carries errors the estimator cannot see: the UAV's navigation velocity error
+    (``f0/c`` times it), the Doppler's change over the interval, multipath. Those are what
+    ``noise.los_sigma_hz`` / ``noise.nlos_sigma_hz`` stand for, so the two add in variance;
+    where nothing is reported (NaN) the sensed state's value is used alone.
+
+    Parameters
+    ----------
+    reported_hz : ndarray (n,)
+        The rows' ``doppler_sigma_hz`` [Hz] (NaN where not reported).
+    nlos : ndarray (n,) of bool
+        Rows sensed NLOS.
+    noise : NoiseSpec
+        The assumed stds per sensed state [Hz].
+    """
+    model_hz = np.where(nlos, noise.nlos_sigma_hz, noise.los_sigma_hz)
+    reported_hz = np.asarray(reported_hz, float)
+    return np.where(np.isfinite(reported_hz), np.hypot(np.nan_to_num(reported_hz), model_hz), model_hz)
+
+
 @dataclass(frozen=True)
 class EpochInput:
     """One epoch of measurements, with the sensing stage's verdict on each row.
@@ -67,8 +93,9 @@ class EpochInput:
         Propagation state per row as sensing judged it (:class:`~sdftrack.types.Propagation`
         value, ``-1`` when no cue was available).
     sigma_hz : ndarray (n,)
-        DFS standard deviation to assume per row [Hz]: the receiver's own
-        ``doppler_sigma_hz`` when reported, else the value for the sensed state.
+        DFS standard deviation to assume per row [Hz] (:func:`doppler_sigma_hz`): the value for
+        the sensed state, combined in variance with the receiver's own ``doppler_sigma_hz``
+        where it reports one.
     upstream : dict[str, Estimate]
         Estimates already produced at this epoch by the stages that run before
         (``windowed:<uav>``, ``ekf:<uav>``, the mean fusions), used to initialise.

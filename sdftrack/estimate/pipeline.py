@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, no_estimate_reason
+from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, doppler_sigma_hz, no_estimate_reason
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
 from sdftrack.measure.sensing import EmitterReference, PowerSensor, Rejudgement
@@ -138,11 +138,7 @@ class Pipeline:
             self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
         sensed, rejudged = self._sense(time_s, rows)
         self._last_rejudged = rejudged
-        sigma = np.where(
-            np.isfinite(rows.doppler_sigma_hz),
-            rows.doppler_sigma_hz,
-            np.where(sensed == Propagation.NLOS, self._noise.nlos_sigma_hz, self._noise.los_sigma_hz),
-        )
+        sigma = doppler_sigma_hz(rows.doppler_sigma_hz, sensed == Propagation.NLOS, self._noise)
         upstream: dict[str, Estimate] = {}
         for _, estimator in self._stages:
             upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream), rejudged)))

@@ -89,8 +89,19 @@ class SensingSpec(StrictModel):
 class NoiseSpec(StrictModel):
     """DFS standard deviations the trackers assume per sensed propagation state."""
 
-    los_sigma_hz: float = Field(0.4, gt=0, description="Assumed DFS std when sensed LOS/OLOS [Hz].")
-    nlos_sigma_hz: float = Field(5.0, gt=0, description="Assumed DFS std when sensed NLOS [Hz].")
+    los_sigma_hz: float = Field(
+        0.4,
+        gt=0,
+        description="Assumed DFS std when sensed LOS/OLOS [Hz]; where a receiver reports doppler_sigma_hz (its "
+        "frequency estimator's own noise) the two add in variance, this part standing for what the estimator "
+        "cannot see (navigation velocity error, the Doppler's change over the interval, multipath).",
+    )
+    nlos_sigma_hz: float = Field(
+        5.0,
+        gt=0,
+        description="Assumed DFS std when sensed NLOS [Hz]; added in variance to a reported doppler_sigma_hz, "
+        "as the LOS one.",
+    )
 
 
 class BoundSpec(StrictModel):

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.base import EpochInput, TrackingContext, doppler_sigma_hz
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors, epoch_doppler_factor
 from sdftrack.estimate.graph.keys import bias_key, offset_key, state_key
@@ -101,8 +101,9 @@ class EpochRecord:
     bias_previous : dict int -> int
         New bias block -> the block before it in the same stretch.
     los_sigma_hz : ndarray (n,) or None
-        Each row's nominal LOS std [Hz] (the receiver's ``doppler_sigma_hz`` where reported, else
-        ``noise.los_sigma_hz``), which the learned error model scales.
+        Each row's nominal LOS std [Hz] (:func:`~sdftrack.estimate.base.doppler_sigma_hz`: the receiver's
+        ``doppler_sigma_hz`` where reported, in variance with ``noise.los_sigma_hz``, else that alone), which the
+        learned error model scales.
     scaled : ndarray (n,) of bool or None
         Rows sensed LOS (their std is the learned LOS std).
     bias_links : tuple of (int, int, float)
@@ -233,7 +234,7 @@ class FactorBook:
         sensed = np.asarray(epoch.sensed_state)[usable]
         sigma_hz = np.asarray(epoch.sigma_hz, float)[usable].copy()
         reported = np.asarray(measurements.doppler_sigma_hz, float)[usable]
-        los_sigma_hz = np.where(np.isfinite(reported), reported, context.spec.noise.los_sigma_hz)
+        los_sigma_hz = doppler_sigma_hz(reported, np.zeros(len(reported), bool), context.spec.noise)
         scaled = sensed != _NLOS
         if self.error_model.adaptive:
             sigma_hz[scaled] = self.error_model.los_sigma_hz(los_sigma_hz[scaled])
