@@ -267,9 +267,30 @@ def multi_start_fit(
         variance_factor=factor,
         range_m=float(np.mean(np.linalg.norm(delta, axis=1))),
         ambiguity_cost=ambiguity,
-        solutions=params,
+        solutions=_distinct_solutions(params, cost, np.linalg.inv(position_covariance), spec),
         epochs=len({float(t) for t in rows.time_from_reference_s}),
     )
+
+
+def _distinct_solutions(
+    params: NDArray[np.float64], cost: NDArray[np.float64], information: NDArray[np.float64], spec
+) -> NDArray[np.float64]:
+    """The solutions kept for the next attempt: the cheapest of each basin, at most ``init_search_candidates``.
+
+    Every start of an attempt (search minima, the last solutions, the upstream estimates) is refit at the
+    next; without this, the kept set grows by the upstream estimates at every epoch the start waits (an
+    eight-UAV run that waits a minute refits hundreds of copies of a few basins). Two solutions are one
+    basin when their positions are within ``init_basin_chi2`` in the winner's position ``information``.
+    """
+    kept: list[int] = []
+    for index in np.argsort(cost, kind="stable"):
+        offsets = params[kept, 0:2] - params[index, 0:2]
+        if kept and np.min(np.einsum("ci,ij,cj->c", offsets, information, offsets)) <= spec.init_basin_chi2:
+            continue
+        kept.append(int(index))
+        if len(kept) == spec.init_search_candidates:
+            break
+    return params[kept].copy()
 
 
 def start_refusal(fit: InitialFit | None, spec) -> str | None:
