@@ -40,34 +40,28 @@ CHECK_NAMES = [entry.name for entry in load_suite(SUITE_FOLDER, "check")]
 
 
 def _runs_note(values: str) -> str:
-    return f"#14 B-F not built yet: measured {values} on runs 0-{TEST_RUNS - 1} of each check scenario"
+    return f"#14 target not met yet: measured {values} on runs 0-{TEST_RUNS - 1} of each check scenario"
 
 
 #: The graph's 2σ coverage target 85-98 %, asserted with the margin (at most 99 %: 100 % is a
 #: covariance too wide to be honest).
 COVERAGE_RANGE = (0.85 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
-#: Why c07 has no numbers: the online graph raises in the far field (#14 D).
-FAR_FIELD_CRASH = "c07-farfield-5uav raises gtsam IndeterminateLinearSystem (RuntimeError)"
 
 # Measured misses of the current build on runs 0-1 (docs/suite.md has runs 0-9), per target and
 # scenario: "graph in 2σ" and "NLOS recall / false alarms" of suite.json.
 COVERAGE_MISSES: dict[str, str] = {
     "c01-stationary-2uav-unknown-carrier": "100.0% in 2σ",
-    "c02-stopgo-8uav-nlos-heavy": "0.0% in 2σ",
-    "c03-corners-uturn-5uav-spell": "61.9% in 2σ",
-    "c04-fast-3uav-drift": "0.0% in 2σ",
-    "c05-dropouts-4uav": "15.4% in 2σ",
-    "c07-farfield-5uav": FAR_FIELD_CRASH,
-    "c08-signal-5uav-stopgo": "70.1% in 2σ",
+    "c02-stopgo-8uav-nlos-heavy": "1.9% in 2σ",
+    "c03-corners-uturn-5uav-spell": "69.7% in 2σ",
+    "c04-fast-3uav-drift": "6.0% in 2σ",
+    "c05-dropouts-4uav": "29.4% in 2σ",
+    "c07-farfield-5uav": "100.0% in 2σ",
+    "c08-signal-5uav-stopgo": "100.0% in 2σ",
 }
 SENSING_MISSES: dict[str, str] = {
-    "c01-stationary-2uav-unknown-carrier": "recall 92.6%, false alarms 1.8%",
-    "c02-stopgo-8uav-nlos-heavy": "recall 7.9%, false alarms 0.8%",
-    "c03-corners-uturn-5uav-spell": "recall 85.8%, false alarms 2.3%",
-    "c04-fast-3uav-drift": "recall 92.4%, false alarms 10.2%",
-    "c05-dropouts-4uav": "recall 83.6%, false alarms 1.5%",
-    "c06-city-5uav": "recall 93.7%, false alarms 13.3%",
-    "c07-farfield-5uav": FAR_FIELD_CRASH,
+    "c02-stopgo-8uav-nlos-heavy": "recall 24.8%, false alarms 4.1%",
+    "c04-fast-3uav-drift": "recall 92.9%, false alarms 9.0%",
+    "c06-city-5uav": "recall 95.6%, false alarms 7.1%",
 }
 
 
@@ -94,24 +88,23 @@ def _ratio(row: dict, key: str) -> float:
     return float("inf") if value is None else value
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note(FAR_FIELD_CRASH))
 def test_every_check_scenario_evaluates(check_rows):
     failed = {name: row["failed"] for name, row in check_rows.items() if "failed" in row}
     assert not failed
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 5.31 (c07 failed, counted infinite)"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 3.84"))
 def test_graph_median_ratio_to_the_bound(check_rows):
     median = statistics.median(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values())
     assert median <= 1.2 * RATIO_MARGIN
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 45.45 (c04), c07 failed"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 28.35 (c04)"))
 def test_graph_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values()) <= 2.0 * RATIO_MARGIN
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("smoother RMSE/bound worst 11.89 (c04), c07 failed"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("smoother RMSE/bound worst 4.55 (c02)"))
 def test_smoother_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "smoother_rmse_over_bound") for row in check_rows.values()) <= 0.8 * RATIO_MARGIN
 
