@@ -25,22 +25,7 @@ RATE_HZ = 16000.0
 
 
 @pytest.mark.accuracy
-@pytest.mark.parametrize(
-    "run",
-    [
-        pytest.param(
-            0,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="run 0's online graph restarts after an indeterminate iSAM2 system at 21-22 s and lands "
-                "on 103 m from memory but 726 m from the recordings, whose inputs differ by at most 1 cm of "
-                "position and 0.05 Hz of DFS (docs/real-data.md)",
-            ),
-        ),
-        1,
-        2,
-    ],
-)
+@pytest.mark.parametrize("run", [0, 1, 2])
 def test_round_trip_accuracy_within_ten_percent(tmp_path, run):
     base = load_scenario(PAPER)
     scenario = base.model_copy(update={"measurement": base.measurement.model_copy(update={"model": "signal"})})
