@@ -350,10 +350,14 @@ class FactorBook:
             if self.assignment(record).biased[rows].any():
                 break  # the UAV's previous stretch
             if len(rows):
-                event = BackdatedBias(record.index, tuple(int(r) for r in rows), key, sigma)
-                self.events.append(event)
-                self._events_of.setdefault(record.index, []).append(event)
-                self._revised.append(record)
+                self._backdate(record, rows, key, sigma)
+
+    def _backdate(self, record: EpochRecord, rows, key: int, sigma_hz: float) -> None:
+        """Give ``rows`` of an earlier ``record`` the bias ``key``; its factors get revised."""
+        event = BackdatedBias(record.index, tuple(int(r) for r in rows), key, sigma_hz)
+        self.events.append(event)
+        self._events_of.setdefault(record.index, []).append(event)
+        self._revised.append(record)
 
     def _rejudged_nlos(self, rejudged, bias_factors, new_keys) -> list[int]:
         """Give the rows sensing re-judged NLOS (:attr:`EpochInput.rejudged`) a bias, as :class:`BackdatedBias`.
@@ -384,10 +388,7 @@ class FactorBook:
                         new_keys[key] = "bias"
                         bias_factors.append(self.bias_prior(key))
                         created.append(key)
-                event = BackdatedBias(record.index, tuple(int(r) for r in rows), key, sigma)
-                self.events.append(event)
-                self._events_of.setdefault(record.index, []).append(event)
-                self._revised.append(record)
+                self._backdate(record, rows, key, sigma)
         return created
 
     def _white_sigma(self, sensed_sigma_hz: float, los_sigma_hz: float) -> float:
