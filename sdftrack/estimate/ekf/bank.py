@@ -169,8 +169,8 @@ class EkfBank:
                 # H P H^T of every hypothesis in one call, for the gates.
                 covariances = np.array([f.covariance for f in filters])
                 variances = np.einsum("ij,ijk,ik->i", jacobians, covariances, jacobians).tolist()
-                # Per hypothesis: h as a float, and the (1, dim) Jacobian row filterpy takes as its H.
-                predictions = zip(values.tolist(), jacobians[:, None, :], variances, strict=True)
+                # Per hypothesis: h as a float and its Jacobian row (dim,), filterpy's H.
+                predictions = zip(values.tolist(), jacobians, variances, strict=True)
             else:
                 values = self.config.doppler_hz(points, uav_position, uav_velocity, nlos)
                 predictions = ((part, None, None) for part in np.split(values, np.cumsum(counts)[:-1]))

@@ -45,9 +45,47 @@ class UpdateRecord(NamedTuple):
     log_likelihood: float
 
 
-def _return_precomputed(_state, value):
-    """``HJacobian``/``Hx`` for filterpy that hands back what the bank computed in one batched call."""
-    return value
+class ScalarDopplerEkf(ExtendedKalmanFilter):
+    """filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` with a cheaper path for one scalar DFS.
+
+    :meth:`update_scalar` is filterpy's ``update`` for ``dim_z = 1`` written out on 1-D arrays, the
+    same numbers to the last bit: filterpy's ``linalg.inv`` of the 1x1 ``S`` is ``1 / S``, and its
+    products with a (1, 1) or a rank-one operand are single multiplications, so they are written as
+    such; the gemv/gemm products (``P H^T``, ``H P H^T``, ``(I - K H) P (I - K H)^T``) are the same
+    numpy calls. What it skips is what sdftrack never reads: the ``deepcopy`` of ``z``, and the
+    copies into ``x_post``/``P_post`` (and, in :meth:`predict`, ``x_prior``/``P_prior``), which
+    here refer to the arrays themselves: ``x`` and ``P`` are replaced at every step, never modified
+    in place. ``y``, ``S``, ``SI`` and ``K`` are set as filterpy sets them (``K`` as a 1-D array).
+    The profile on a one-hour five-UAV log: filterpy's ``update`` (``scipy.linalg.inv`` of a 1x1
+    matrix with its input checks, the deepcopy, two isinstance tests per call) was 1.7 s of
+    34k calls; the bank's filters no longer take the callback route.
+
+    ``B`` stays 0 (no control input): :meth:`predict` is ``x = F x``, ``P = F P F^T + Q``.
+    """
+
+    def predict(self, u=None) -> None:
+        if u is not None:  # a control input: filterpy's own predict (sdftrack never passes one)
+            super().predict(u)
+            return
+        self.x = self.F.dot(self.x)
+        self.P = self.F.dot(self.P).dot(self.F.T) + self.Q
+        self.x_prior, self.P_prior = self.x, self.P
+
+    def update_scalar(self, z: float, jacobian: NDArray[np.float64], hx: float, r: float) -> None:
+        """Assimilate one scalar measurement ``z`` with ``H = jacobian`` (dim,), ``h(x) = hx`` and variance ``r``."""
+        p = self.P
+        pht = p.dot(jacobian)
+        s = float(jacobian.dot(pht)) + r
+        si = 1.0 / s
+        gain = pht * si
+        y = z - hx
+        self.x = self.x + gain * y
+        # Outer products by broadcasting (np.outer's own Python costs more than the product).
+        i_kh = self._I - gain[:, None] * jacobian
+        self.P = i_kh.dot(p).dot(i_kh.T) + (gain * r)[:, None] * gain
+        self.y, self.S, self.SI, self.K, self.z = y, s, si, gain, z
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        self.x_post, self.P_post = self.x, self.P
 
 
 def _next_precomputed(_sigma_point, values):
@@ -115,7 +153,7 @@ class GatedFilter:
         if self.needs_jacobian:
             # One filter alone: the EKF's single point as a 1-D state (cheaper in numpy than a 1-row batch).
             value, jacobian = self.config.doppler_and_jacobian(self.state, uav_position_m, uav_velocity_mps, nlos)
-            return self.update(float(doppler_hz), sigma_hz, float(value), jacobian[None, :])
+            return self.update(float(doppler_hz), sigma_hz, float(value), jacobian)
         values = self.config.doppler_hz(self.measurement_points(), uav_position_m, uav_velocity_mps, nlos)
         return self.update(doppler_hz, sigma_hz, values)
 
@@ -155,13 +193,11 @@ class DopplerEkf(GatedFilter):
     def __init__(self, config: FilterConfig, state: ArrayLike, covariance: ArrayLike, time_s: float) -> None:
         super().__init__(config, time_s)
         n = config.layout.dim
-        kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
+        kf = ScalarDopplerEkf(dim_x=n, dim_z=1)
         kf.x = np.array(state, float).reshape(n)
         kf.P = np.array(covariance, float).reshape(n, n)
         kf.F, kf.Q = config.motion.matrices(0.0)
         self._kf = kf
-        # Reused for filterpy's R (it does not keep R): one array build per DFS saved.
-        self._r = np.zeros((1, 1))
 
     @property
     def state(self) -> NDArray[np.float64]:
@@ -200,20 +236,17 @@ class DopplerEkf(GatedFilter):
             Measured DFS and its standard deviation [Hz].
         predicted_hz : float
             ``h`` at :meth:`measurement_points` [Hz].
-        jacobian : ndarray (1, dim)
-            ``dh/dx`` there, handed to filterpy as its ``H`` as it is.
+        jacobian : ndarray (dim,) or (1, dim)
+            ``dh/dx`` there (filterpy's ``H``).
         predicted_variance_hz2 : float, optional
             ``H P H^T`` [Hz^2] when the caller has it (the bank computes it for all hypotheses in one call).
         """
         kf = self._kf
+        h = jacobian.reshape(-1)
         if predicted_variance_hz2 is None:
-            h = jacobian[0]
             predicted_variance_hz2 = float(h.dot(kf.P.dot(h)))  # .dot: less call overhead than @
         used_r, record = self._gate(doppler_hz - predicted_hz, predicted_variance_hz2, sigma_hz)
-        r = self._r
-        r[0, 0] = used_r
-        # z as a float: filterpy's scalar path for dim_z = 1 costs less than its test of an array.
-        kf.update(doppler_hz, _return_precomputed, _return_precomputed, R=r, args=(jacobian,), hx_args=(predicted_hz,))
+        kf.update_scalar(doppler_hz, h, predicted_hz, used_r)
         return record
 
     def _set(self, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
