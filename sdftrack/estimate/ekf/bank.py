@@ -9,9 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.ekf.filters import DopplerEkf, UpdateRecord
 from sdftrack.estimate.ekf.hypotheses import Hypothesis
 from sdftrack.estimate.ekf.model import FilterConfig
-from sdftrack.estimate.ekf.uav_tracker import UavTracker
+from sdftrack.estimate.ekf.uav_tracker import UavTracker, excess_covariances, windowed_position_covariances
 from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.types import Estimate, Propagation, Track
 
@@ -113,13 +114,25 @@ class EkfBank:
         if pending:
             self._assimilate(epoch, pending, nlos_mask)
         sensed_nlos = {uav for uav, nlos in zip(uavs, nlos_rows, strict=True) if nlos}
+        compared = []
         for uav, tracker in self._trackers.items():
             windowed = epoch.upstream.get(tracker.windowed_name)
             if windowed is not None and uav not in started_now and uav not in sensed_nlos:
-                tracker.compare_with_windowed(windowed)
+                compared.append((tracker, windowed))
+        if compared:
+            # The windowed fixes' 2x2 solves of every UAV in one batched call (same numbers, fewer calls).
+            gains = windowed_position_covariances([windowed for _, windowed in compared])
+            for (tracker, windowed), covariances in zip(compared, gains, strict=True):
+                tracker.compare_with_windowed(windowed, covariances)
+        for tracker in self._trackers.values():
             if tracker.diverged:
                 self._reinitialise(tracker, epoch)
-        return {tracker.method_name: tracker.reported_estimate(epoch.time_s) for tracker in self._trackers.values()}
+        trackers = list(self._trackers.values())
+        stale = [tracker for tracker in trackers if tracker.excess_is_stale]
+        if stale:
+            for tracker, excess in zip(stale, excess_covariances(stale), strict=True):
+                tracker.set_excess(excess)
+        return {tracker.method_name: tracker.reported_estimate(epoch.time_s) for tracker in trackers}
 
     def finish(self) -> dict[str, Track]:
         """The filters answer online only: nothing more at the end."""
@@ -133,8 +146,7 @@ class EkfBank:
         A round holds at most one DFS per UAV; a UAV with several DFSs in one epoch takes several rounds.
         ``nlos_mask`` tells per row whether sensing called it NLOS.
         """
-        rows = epoch.measurements
-        times_s, doppler_hz = rows.time_s.tolist(), rows.doppler_hz.tolist()
+        times_s = epoch.measurements.time_s.tolist()
         sigmas_hz = np.asarray(epoch.sigma_hz, float).tolist()
         nlos_rows = nlos_mask.tolist()
         while pending:
@@ -143,43 +155,26 @@ class EkfBank:
                 (later if tracker.uav in in_round else round_rows).append((tracker, row))
                 in_round.add(tracker.uav)
             pending = later
-            # Every hypothesis's filter of the round, predicted, with its DFS row and sigma.
+            # Every hypothesis's filter of the round with its DFS row and sigma.
             filters, filter_rows, filter_sigmas = [], [], []
+            batched = self.spec.variant == "ekf"
             for tracker, row in round_rows:
                 sigma = sigmas_hz[row]
                 if not (math.isfinite(sigma) and sigma > 0):
                     sigma = self._fallback_sigma_hz
-                filters += tracker.predict(times_s[row], nlos_rows[row])
+                if batched:
+                    filters += tracker.enter_dfs(nlos_rows[row])
+                else:
+                    filters += tracker.predict(times_s[row], nlos_rows[row])
                 count = len(tracker.hypotheses)
                 filter_rows += [row] * count
                 filter_sigmas += [sigma] * count
             if not filters:
                 return
-            if self.spec.variant == "ekf":
-                # One point per hypothesis, its prior mean: stacked directly (no concatenate, no np.repeat).
-                points, row_of_point = np.array([f.state for f in filters]), np.array(filter_rows)
+            if batched:
+                updates = self._update_ekfs(epoch, filters, filter_rows, filter_sigmas, nlos_mask)
             else:
-                point_sets = [f.measurement_points() for f in filters]
-                counts = [len(points) for points in point_sets]
-                points, row_of_point = np.concatenate(point_sets), np.repeat(filter_rows, counts)
-            uav_position, uav_velocity = rows.position_m[row_of_point], rows.velocity_mps[row_of_point]
-            nlos = nlos_mask[row_of_point]
-            if self.spec.variant == "ekf":
-                values, jacobians = self.config.doppler_and_jacobian(points, uav_position, uav_velocity, nlos)
-                # H P H^T of every hypothesis in one call, for the gates.
-                covariances = np.array([f.covariance for f in filters])
-                variances = np.einsum("ij,ijk,ik->i", jacobians, covariances, jacobians).tolist()
-                # Per hypothesis: h as a float and its Jacobian row (dim,), filterpy's H.
-                predictions = zip(values.tolist(), jacobians, variances, strict=True)
-            else:
-                values = self.config.doppler_hz(points, uav_position, uav_velocity, nlos)
-                predictions = ((part, None, None) for part in np.split(values, np.cumsum(counts)[:-1]))
-            updates = [
-                f.update(doppler_hz[row], sigma, predicted, jacobian, variance)
-                for f, row, sigma, (predicted, jacobian, variance) in zip(
-                    filters, filter_rows, filter_sigmas, predictions, strict=True
-                )
-            ]
+                updates = self._update_ukfs(epoch, filters, filter_rows, filter_sigmas, nlos_mask)
             # Each tracker's hypotheses are consecutive in the round, in their order.
             start = 0
             for tracker, _ in round_rows:
@@ -188,6 +183,39 @@ class EkfBank:
                 if self._nis_observer is not None:
                     self._nis_observer(tracker.uav, reported.time_s, reported.nis)
                 start = stop
+
+    def _update_ekfs(self, epoch, filters, filter_rows, filter_sigmas, nlos_mask) -> list[UpdateRecord]:
+        """Predict and update the round's EKFs: the model, ``H P H^T`` and filterpy's algebra each in one stacked call.
+
+        One point per hypothesis, its prior mean (the stacked predicted states).
+        """
+        rows = epoch.measurements
+        times_s, doppler_hz = rows.time_s.tolist(), rows.doppler_hz.tolist()
+        row_of_point = np.array(filter_rows)
+        states, covariances = DopplerEkf.predict_many(filters, [times_s[row] for row in filter_rows])
+        uav_position, uav_velocity = rows.position_m[row_of_point], rows.velocity_mps[row_of_point]
+        values, jacobians = self.config.doppler_and_jacobian(states, uav_position, uav_velocity, nlos_mask[row_of_point])
+        # H P H^T of every hypothesis in one call, for the gates.
+        variances = np.einsum("ij,ijk,ik->i", jacobians, covariances, jacobians).tolist()
+        measured = [doppler_hz[row] for row in filter_rows]
+        return DopplerEkf.update_many(
+            filters, states, covariances, measured, filter_sigmas, values, jacobians, variances
+        )
+
+    def _update_ukfs(self, epoch, filters, filter_rows, filter_sigmas, nlos_mask) -> list[UpdateRecord]:
+        """Update the round's (predicted) UKFs, the model at every sigma point of the round in one call."""
+        rows = epoch.measurements
+        doppler_hz = rows.doppler_hz.tolist()
+        point_sets = [f.measurement_points() for f in filters]
+        counts = [len(points) for points in point_sets]
+        points, row_of_point = np.concatenate(point_sets), np.repeat(filter_rows, counts)
+        uav_position, uav_velocity = rows.position_m[row_of_point], rows.velocity_mps[row_of_point]
+        values = self.config.doppler_hz(points, uav_position, uav_velocity, nlos_mask[row_of_point])
+        parts = np.split(values, np.cumsum(counts)[:-1])
+        return [
+            f.update(doppler_hz[row], sigma, part)
+            for f, row, sigma, part in zip(filters, filter_rows, filter_sigmas, parts, strict=True)
+        ]
 
     def _reinitialise(self, tracker: UavTracker, epoch: EpochInput) -> None:
         """Restart a diverged UAV from this epoch's windowed estimate (kept diverged until one exists)."""

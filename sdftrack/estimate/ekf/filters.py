@@ -87,6 +87,62 @@ class ScalarDopplerEkf(ExtendedKalmanFilter):
         self._log_likelihood = self._likelihood = self._mahalanobis = None
         self.x_post, self.P_post = self.x, self.P
 
+    @staticmethod
+    def predict_many(
+        filters: list[ScalarDopplerEkf],
+        transitions: list[NDArray[np.float64]],
+        noises: list[NDArray[np.float64]],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict` of several filters of one dimension with their own ``F`` and ``Q``, in stacked calls.
+
+        ``np.matmul`` on a stack runs the BLAS product of each matrix, the one ``dot`` runs on it
+        alone: the numbers are :meth:`predict`'s (checked bit for bit in tests/test_ekf.py).
+        Returns the stacked predicted states (N, dim) and covariances (N, dim, dim); each filter's
+        ``x`` and ``P`` are rows of them.
+        """
+        transition = np.array(transitions)
+        states = np.matmul(transition, np.array([f.x for f in filters])[:, :, None])[:, :, 0]
+        covariances = np.matmul(np.matmul(transition, np.array([f.P for f in filters])), transition.transpose(0, 2, 1))
+        covariances += np.array(noises)
+        for f, x, p, f_matrix, q_matrix in zip(filters, states, covariances, transitions, noises, strict=True):
+            f.x = f.x_prior = x
+            f.P = f.P_prior = p
+            f.F, f.Q = f_matrix, q_matrix
+        return states, covariances
+
+    @staticmethod
+    def update_many(
+        filters: list[ScalarDopplerEkf],
+        states: NDArray[np.float64],
+        covariances: NDArray[np.float64],
+        z: list[float],
+        jacobians: NDArray[np.float64],
+        hx: NDArray[np.float64],
+        r: list[float],
+    ) -> None:
+        """:meth:`update_scalar` of several filters in stacked calls (the same numbers, as :meth:`predict_many`).
+
+        ``states``, ``covariances``: the filters' ``x`` and ``P`` stacked (N, dim), (N, dim, dim);
+        ``z``, ``hx``, ``r`` per filter; ``jacobians`` (N, dim).
+        """
+        r_array = np.array(r)
+        pht = np.matmul(covariances, jacobians[:, :, None])
+        s = np.matmul(jacobians[:, None, :], pht)[:, 0, 0] + r_array
+        pht = pht[:, :, 0]
+        si = 1.0 / s
+        gain = pht * si[:, None]
+        y = np.array(z) - hx
+        states = states + gain * y[:, None]
+        i_kh = np.eye(states.shape[1]) - gain[:, :, None] * jacobians[:, None, :]
+        covariances = np.matmul(np.matmul(i_kh, covariances), i_kh.transpose(0, 2, 1))
+        covariances += (gain * r_array[:, None])[:, :, None] * gain[:, None, :]
+        rows = zip(filters, states, covariances, gain, y.tolist(), s.tolist(), si.tolist(), z, strict=True)
+        for f, x, p, k, y_f, s_f, si_f, z_f in rows:
+            f.x = f.x_post = x
+            f.P = f.P_post = p
+            f.y, f.S, f.SI, f.K, f.z = y_f, s_f, si_f, k, z_f
+            f._log_likelihood = f._likelihood = f._mahalanobis = None
+
 
 def _next_precomputed(_sigma_point, values):
     """UKF ``hx``: filterpy visits the sigma points in order, so hand back the batched values in turn."""
@@ -251,6 +307,49 @@ class DopplerEkf(GatedFilter):
 
     def _set(self, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
         self._kf.x, self._kf.P = state, covariance
+
+    @staticmethod
+    def predict_many(
+        filters: list[DopplerEkf], times_s: list[float]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict` of each filter to its DFS time [s], in stacked calls; their states and covariances stacked.
+
+        A filter already at (or past) its time is not predicted, as in :meth:`predict`.
+        """
+        moving = [(f, time_s) for f, time_s in zip(filters, times_s, strict=True) if time_s - f.time_s > 0]
+        if moving:
+            matrices = [f.config.motion.matrices(time_s - f.time_s) for f, time_s in moving]
+            ScalarDopplerEkf.predict_many(
+                [f._kf for f, _ in moving], [m[0] for m in matrices], [m[1] for m in matrices]
+            )
+            for f, time_s in moving:
+                f.time_s = float(time_s)
+        if len(moving) == len(filters):
+            return np.array([f._kf.x for f in filters]), np.array([f._kf.P for f in filters])
+        return np.array([f.state for f in filters]), np.array([f.covariance for f in filters])
+
+    @staticmethod
+    def update_many(
+        filters: list[DopplerEkf],
+        states: NDArray[np.float64],
+        covariances: NDArray[np.float64],
+        doppler_hz: list[float],
+        sigmas_hz: list[float],
+        predicted_hz: NDArray[np.float64],
+        jacobians: NDArray[np.float64],
+        predicted_variances_hz2: list[float],
+    ) -> list[UpdateRecord]:
+        """:meth:`update` of several filters (their ``states``, ``covariances`` stacked), filterpy's part in stacked calls."""
+        gated = [
+            f._gate(z - h, variance, sigma)
+            for f, z, sigma, h, variance in zip(
+                filters, doppler_hz, sigmas_hz, predicted_hz.tolist(), predicted_variances_hz2, strict=True
+            )
+        ]
+        ScalarDopplerEkf.update_many(
+            [f._kf for f in filters], states, covariances, doppler_hz, jacobians, predicted_hz, [g[0] for g in gated]
+        )
+        return [g[1] for g in gated]
 
 
 class DopplerUkf(GatedFilter):

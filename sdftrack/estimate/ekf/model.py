@@ -84,6 +84,16 @@ class StateLayout:
         full[..., self.full_index] = state[..., : len(self.full_index)]
         return full
 
+    def kinematics(
+        self, states: NDArray[np.float64], covariances: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The ``[x, y, vx, vy]`` states ``(..., 4)`` and covariances ``(..., 4, 4)`` of filter states (zero velocity when stationary)."""
+        if self.moving:
+            return states[..., :4], covariances[..., :4, :4]
+        full_states, full_covariances = np.zeros(states.shape[:-1] + (4,)), np.zeros(states.shape[:-1] + (4, 4))
+        full_states[..., :2], full_covariances[..., :2, :2] = states[..., :2], covariances[..., :2, :2]
+        return full_states, full_covariances
+
     def estimate(self, time_s: float, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> Estimate:
         """The :class:`Estimate` of a filter state: kinematics [m, m/s] and carrier offset [Hz]."""
         if self.moving:

@@ -39,6 +39,47 @@ def windowed_velocity_gain(windowed: Estimate) -> tuple[np.ndarray, np.ndarray, 
     return gain, position - gain @ cross.T, position
 
 
+def windowed_position_covariances(windowed: list[Estimate]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(P_given_v, P_pp)`` of :func:`windowed_velocity_gain` for several windowed fixes, in batched calls.
+
+    numpy's ``det``, ``solve`` and ``matmul`` on a stack run the same LAPACK/BLAS call per matrix
+    as on one matrix, so the numbers are :func:`windowed_velocity_gain`'s; the stack saves
+    numpy.linalg's per-call checks (most of the cost on 2x2 blocks).
+    """
+    covariances = np.array([estimate.covariance for estimate in windowed], float)
+    positions = covariances[:, :2, :2]
+    velocities, crosses = covariances[:, 2:4, 2:4], covariances[:, :2, 2:4]
+    finite = np.isfinite(velocities).all(axis=(1, 2)) & np.isfinite(crosses).all(axis=(1, 2))
+    usable = np.zeros(len(windowed), bool)
+    if finite.any():
+        usable[finite] = np.linalg.det(velocities[finite]) > 0
+    given_velocity = positions.copy()
+    if usable.any():
+        cross = crosses[usable]
+        gains = np.linalg.solve(velocities[usable], cross.transpose(0, 2, 1)).transpose(0, 2, 1)
+        given_velocity[usable] = positions[usable] - gains @ cross.transpose(0, 2, 1)
+    return list(zip(given_velocity, positions, strict=True))
+
+
+def excess_covariances(trackers: list[UavTracker]) -> list[np.ndarray]:
+    """:attr:`UavTracker.excess_covariance` of several trackers, the eigendecompositions in one batched call.
+
+    The positive part of each window's mean ``(e e^T - P_filter - P_windowed)`` (2, 2) [m^2]; numpy's
+    ``eigh`` and ``matmul`` on a stack run the same LAPACK/BLAS call per matrix as on one matrix.
+    """
+    zero = np.zeros((2, 2))
+    zero.flags.writeable = False
+    means = [tracker.matching_mean for tracker in trackers]
+    known = [mean for mean in means if mean is not None]
+    if not known:
+        return [zero] * len(trackers)
+    values, vectors = np.linalg.eigh(np.array([[[xx, xy], [xy, yy]] for xx, xy, yy in known]))
+    excess = list((vectors * np.maximum(values, 0.0)[:, None, :]) @ vectors.transpose(0, 2, 1))
+    for matrix in excess:
+        matrix.flags.writeable = False
+    return [zero if mean is None else excess.pop(0) for mean in means]
+
+
 class UavTracker:
     """The hypotheses of one UAV: windowed solution and mirror, each split over the tangential velocity."""
 
@@ -60,6 +101,7 @@ class UavTracker:
         # e e^T - P_windowed - P_filter [m^2] (e: filter minus windowed position), bounded.
         self._matching: deque[tuple[float, float, float]] = deque(maxlen=spec.consistency_window)
         self._matching_sums = [0.0, 0.0, 0.0]
+        self._excess: np.ndarray | None = None
 
     @property
     def best(self) -> Hypothesis:
@@ -103,6 +145,7 @@ class UavTracker:
         self.disagreeing_epochs = 0
         self._matching.clear()
         self._matching_sums = [0.0, 0.0, 0.0]
+        self._excess = None
         return True
 
     @property
@@ -115,14 +158,28 @@ class UavTracker:
         leaves out). The excess ``mean(e e^T - P_filter - P_windowed)``, its positive part, is what the
         filter's covariance lacks (covariance matching; cf. Watson et al., RA-L 2020). The two share
         DFSs, so their errors correlate positively and the excess errs low. Zero until the window
-        holds ``consistency_min_epochs``.
+        holds ``consistency_min_epochs``. Kept until the window changes (read-only, shared).
         """
+        if self._excess is None:
+            self._excess = excess_covariances([self])[0]
+        return self._excess
+
+    @property
+    def excess_is_stale(self) -> bool:
+        """The covariance-matching window changed since :attr:`excess_covariance` was last computed."""
+        return self._excess is None
+
+    def set_excess(self, excess: np.ndarray) -> None:
+        """Store :attr:`excess_covariance` computed by the caller (:func:`excess_covariances`, batched)."""
+        self._excess = excess
+
+    @property
+    def matching_mean(self) -> tuple[float, float, float] | None:
+        """Mean (xx, xy, yy) [m^2] of the covariance-matching window; None while it holds too few epochs."""
         count = len(self._matching)
         if count < self.spec.consistency_min_epochs:
-            return np.zeros((2, 2))
-        xx, xy, yy = (total / count for total in self._matching_sums)
-        values, vectors = np.linalg.eigh(np.array([[xx, xy], [xy, yy]]))
-        return (vectors * np.maximum(values, 0.0)) @ vectors.T
+            return None
+        return tuple(total / count for total in self._matching_sums)
 
     def reported_estimate(self, time_s: float) -> Estimate:
         """The most likely hypothesis's estimate at ``time_s`` with the spread of all hypotheses' covariance.
@@ -131,30 +188,72 @@ class UavTracker:
         moment about it, ``sum_i w_i (P_i + d_i d_i^T)`` (``w_i`` from the accumulated log-likelihoods,
         ``d_i`` the difference of means), so a mirror or velocity component still alive widens it, then
         plus :attr:`excess_covariance` on the position.
+
+        The mixture is summed over stacked arrays, one numpy call per term for all hypotheses
+        (the same sums, in the same order, as one :class:`Estimate` per hypothesis gave).
         """
         best = self.best
-        estimate = best.filter.estimate(time_s)
-        covariance, offset_variance = estimate.covariance, estimate.carrier_offset_std_hz**2
-        if len(self.hypotheses) > 1:
-            top = best.log_likelihood
-            weights = np.array([math.exp(h.log_likelihood - top) for h in self.hypotheses])
-            weights /= weights.sum()
-            covariance = np.zeros_like(covariance)
-            offset_variance = 0.0
-            for weight, hypothesis in zip(weights.tolist(), self.hypotheses, strict=True):
-                other = estimate if hypothesis is best else hypothesis.filter.estimate(time_s)
-                difference = other.state - estimate.state
-                covariance += weight * (other.covariance + np.outer(difference, difference))
-                if math.isfinite(offset_variance):
-                    offset_shift = other.carrier_offset_hz - estimate.carrier_offset_hz
-                    offset_variance += weight * (other.carrier_offset_std_hz**2 + offset_shift**2)
+        hypotheses = self.hypotheses
+        if len(hypotheses) > 1 and all(h.filter.time_s >= time_s for h in hypotheses):
+            state, covariance, offset, offset_std = self._mixture(best)
+            time_s = best.filter.time_s
+        else:
+            estimate = best.filter.estimate(time_s)
+            time_s, state, covariance = estimate.time_s, estimate.state, estimate.covariance
+            offset, offset_std = estimate.carrier_offset_hz, estimate.carrier_offset_std_hz
+            if len(hypotheses) > 1:
+                covariance, offset_std = self._predicted_mixture(best, estimate, time_s)
+            else:
+                offset_std = math.sqrt(offset_std**2)  # as the mixture's variance gave it (can differ by an ulp)
         excess = self.excess_covariance
         if excess.any():
             covariance = covariance.copy()
             covariance[:2, :2] += excess
-        return Estimate(
-            estimate.time_s, estimate.state, covariance, estimate.carrier_offset_hz, math.sqrt(offset_variance)
-        )
+        return Estimate(time_s, state, covariance, offset, offset_std)
+
+    def _weights(self, best: Hypothesis) -> list[float]:
+        """Normalised mixture weights of the hypotheses from their accumulated log-likelihoods."""
+        top = best.log_likelihood
+        weights = np.array([math.exp(h.log_likelihood - top) for h in self.hypotheses])
+        weights /= weights.sum()
+        return weights.tolist()
+
+    def _mixture(self, best: Hypothesis) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """State, mixture covariance, offset and offset std [Hz] about ``best``, every filter at its own time."""
+        layout = self.config.layout
+        states = np.array([h.filter.state for h in self.hypotheses])
+        covariances = np.array([h.filter.covariance for h in self.hypotheses])
+        weights = self._weights(best)
+        index = self.hypotheses.index(best)
+        full_states, full_covariances = layout.kinematics(states, covariances)
+        state = full_states[index]
+        difference = full_states - state
+        terms = np.array(weights)[:, None, None] * (full_covariances + difference[:, :, None] * difference[:, None, :])
+        covariance = terms.sum(axis=0)
+        if not layout.has_offset:
+            return state, covariance, math.nan, math.nan
+        i = layout.offset_index
+        offsets = states[:, i].tolist()
+        stds = [math.sqrt(max(v, 0.0)) for v in covariances[:, i, i].tolist()]
+        offset, offset_std = offsets[index], stds[index]
+        offset_variance = 0.0
+        for weight, other_offset, other_std in zip(weights, offsets, stds, strict=True):
+            shift = other_offset - offset
+            offset_variance += weight * (other_std**2 + shift**2)
+        return state, covariance, offset, math.sqrt(offset_variance)
+
+    def _predicted_mixture(self, best: Hypothesis, estimate: Estimate, time_s: float) -> tuple[np.ndarray, float]:
+        """Mixture covariance and offset std [Hz] with the hypotheses predicted to ``time_s`` one by one."""
+        covariance = np.zeros_like(estimate.covariance)
+        offset_variance = 0.0
+        for weight, hypothesis in zip(self._weights(best), self.hypotheses, strict=True):
+            other = estimate if hypothesis is best else hypothesis.filter.estimate(time_s)
+            difference = other.state - estimate.state
+            covariance += weight * (other.covariance + np.outer(difference, difference))
+            if math.isfinite(offset_variance):
+                offset_shift = other.carrier_offset_hz - estimate.carrier_offset_hz
+                offset_variance += weight * (other.carrier_offset_std_hz**2 + offset_shift**2)
+        return covariance, math.sqrt(offset_variance)
 
     def _initial_states(self, position, position_covariance, windowed: Estimate, uav_position_m):
         """Initial (state, covariance, log weight) of each velocity component at one start position.
@@ -194,6 +293,18 @@ class UavTracker:
             component_covariance[2:4, 2:4] = velocity_covariance
             components.append((component_state, component_covariance, float(log_weight)))
         return components
+
+    def enter_dfs(self, nlos: bool) -> list[GatedFilter]:
+        """Before a DFS (``nlos``: sensed NLOS): reset the NLOS bias on a new NLOS stretch; the filters, in order.
+
+        The caller predicts them (:meth:`DopplerEkf.predict_many`); :meth:`predict` does both.
+        """
+        starts_nlos = nlos and not self.in_nlos
+        self.in_nlos = nlos
+        if starts_nlos:
+            for hypothesis in self.hypotheses:
+                hypothesis.filter.reset_nlos_bias()
+        return [hypothesis.filter for hypothesis in self.hypotheses]
 
     def predict(self, time_s: float, nlos: bool) -> list[GatedFilter]:
         """Predict every hypothesis's filter to a DFS at ``time_s`` [s], in order, and return the filters.
@@ -263,17 +374,23 @@ class UavTracker:
         if len(recent) == recent.maxlen and sum(recent) / len(recent) > self.spec.divergence_nis:
             self.diverged = True
 
-    def compare_with_windowed(self, windowed: Estimate) -> None:
+    def compare_with_windowed(
+        self, windowed: Estimate, position_covariances: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> None:
         """Test 2: the reported position sits outside the windowed fix for ``divergence_window`` LOS epochs running.
 
         A Doppler-only filter far off can still fit every DFS (the rotation and mirror families of
         SDF geometry), so its NIS stays small: this test catches it. The distance is the Mahalanobis
         distance under both position covariances, the windowed one floored by
         ``windowed_position_floor_m``; only epochs the caller judged LOS/OLOS count.
+        ``position_covariances``: the fix's ``(P_given_v, P_pp)`` when the caller has them
+        (:func:`windowed_position_covariances`, batched over the UAVs).
         """
         # In Python floats: on 2x2 blocks numpy's per-call overhead is ten times the arithmetic.
         x, y = np.asarray(windowed.state)[:2].tolist()
-        _, given_velocity, whole = windowed_velocity_gain(windowed)
+        if position_covariances is None:
+            position_covariances = windowed_velocity_gain(windowed)[1:]
+        given_velocity, whole = position_covariances
         (w00, w01), (w10, w11) = given_velocity.tolist()
         (f00, f01), (_, f11) = whole.tolist()
         if not all(map(math.isfinite, (x, y, w00, w01, w10, w11, f00, f01, f11))):
@@ -301,3 +418,4 @@ class UavTracker:
         self._matching.append(entry)
         for i in range(3):
             sums[i] += entry[i]
+        self._excess = None
