@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from sdftrack.doppler import planar_doppler_hz
@@ -19,6 +20,7 @@ from sdftrack.estimate.ekf import (
     EkfBank,
     FilterConfig,
     MotionModel,
+    ScalarDopplerEkf,
     StateLayout,
     close_pairs,
     mirror_about_track,
@@ -26,6 +28,7 @@ from sdftrack.estimate.ekf import (
     normalized_innovation_squared,
     tangential_velocity_components,
 )
+from sdftrack.estimate.ekf.uav_tracker import windowed_position_covariances, windowed_velocity_gain
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
 from sdftrack.scenario.schema import EkfSpec, Scenario
@@ -221,6 +224,76 @@ def test_tangential_velocity_components_keep_the_prior_variance():
     assert 0.8 * 64.0 < np.sum(weights * means**2) + sigma**2 < 64.0
     assert np.all(np.isfinite(tangential_velocity_components(8.0, 3, 2.0)[2]))
     assert tangential_velocity_components(8.0, 1, 2.0) == (pytest.approx([0.0]), 8.0, pytest.approx([0.0]))
+
+
+def _random_filter_states(rng: np.random.Generator, count: int, dim: int):
+    """Random states, covariances, Jacobian rows, transitions (CV-like) and process noises of ``count`` filters."""
+    factors = rng.normal(size=(count, dim, dim))
+    covariances = factors @ factors.transpose(0, 2, 1) * rng.lognormal(0, 3, (count, 1, 1)) + np.eye(dim)
+    states = rng.normal(size=(count, dim)) * 100
+    jacobians = rng.normal(size=(count, dim)) * rng.lognormal(0, 2, (count, 1))
+    transitions = np.tile(np.eye(dim), (count, 1, 1))
+    transitions[:, 0, 2] = transitions[:, 1, 3] = rng.uniform(0.2, 3.0, count)
+    noises = np.array([np.diag(rng.uniform(0.0, 1.0, dim)) for _ in range(count)])
+    return states, covariances, jacobians, transitions, noises
+
+
+@pytest.mark.parametrize("dim", [4, 5, 6])
+def test_scalar_update_is_filterpys_update_bit_for_bit(dim: int):
+    """``ScalarDopplerEkf`` predicts and updates to exactly filterpy's numbers (its own update as the reference)."""
+    rng = np.random.default_rng(dim)
+    states, covariances, jacobians, transitions, noises = _random_filter_states(rng, 40, dim)
+    for x, p, h, f, q in zip(states, covariances, jacobians, transitions, noises, strict=True):
+        z, hx, r = rng.normal() * 50, rng.normal() * 50, rng.lognormal()
+        ours, theirs = ScalarDopplerEkf(dim, 1), ExtendedKalmanFilter(dim, 1)
+        for kf in (ours, theirs):
+            kf.x, kf.P, kf.F, kf.Q = x.copy(), p.copy(), f, q
+            kf.predict()
+        ours.update_scalar(z, h, hx, r)
+        theirs.update(z, lambda _x, h=h: h[None, :], lambda _x, hx=hx: hx, R=np.array([[r]]))
+        assert np.array_equal(ours.x, theirs.x) and np.array_equal(ours.P, theirs.P)
+        assert theirs.S[0, 0] == ours.S and theirs.y[0] == ours.y
+        np.testing.assert_array_equal(ours.K, theirs.K[:, 0])
+
+
+def test_stacked_predict_and_update_give_each_filters_own_numbers():
+    """``predict_many``/``update_many`` on a stack equal ``predict``/``update_scalar`` filter by filter, bit for bit."""
+    rng = np.random.default_rng(11)
+    count, dim = 17, 5
+    states, covariances, jacobians, transitions, noises = _random_filter_states(rng, count, dim)
+    z, hx, r = rng.normal(size=count) * 50, rng.normal(size=count) * 50, rng.lognormal(size=count)
+
+    def fresh():
+        filters = [ScalarDopplerEkf(dim, 1) for _ in range(count)]
+        for kf, x, p in zip(filters, states, covariances, strict=True):
+            kf.x, kf.P = x.copy(), p.copy()
+        return filters
+
+    alone, stacked = fresh(), fresh()
+    for kf, f, q, row in zip(alone, transitions, noises, range(count), strict=True):
+        kf.F, kf.Q = f, q
+        kf.predict()
+        kf.update_scalar(z[row], jacobians[row], hx[row], r[row])
+    predicted_x, predicted_p = ScalarDopplerEkf.predict_many(stacked, list(transitions), list(noises))
+    ScalarDopplerEkf.update_many(stacked, predicted_x, predicted_p, z.tolist(), jacobians, hx, r.tolist())
+    for one, many in zip(alone, stacked, strict=True):
+        assert np.array_equal(one.x, many.x) and np.array_equal(one.P, many.P)
+
+
+def test_batched_windowed_covariances_are_the_one_by_one_ones():
+    rng = np.random.default_rng(5)
+    fixes = []
+    for k in range(6):
+        factor = rng.normal(size=(4, 4))
+        covariance = factor @ factor.T * 100
+        if k == 2:
+            covariance[2:, :] = covariance[:, 2:] = np.nan  # no velocity block
+        if k == 4:
+            covariance[2:4, 2:4] = -np.eye(2)  # not positive: K = 0
+        fixes.append(Estimate(0.0, np.zeros(4), covariance))
+    for fix, (given_velocity, whole) in zip(fixes, windowed_position_covariances(fixes), strict=True):
+        _, expected_given_velocity, expected_whole = windowed_velocity_gain(fix)
+        assert np.array_equal(given_velocity, expected_given_velocity) and np.array_equal(whole, expected_whole)
 
 
 def test_nees_and_nis_helpers():

@@ -25,7 +25,14 @@ from __future__ import annotations
 
 from sdftrack.estimate.ekf.bank import EkfBank
 from sdftrack.estimate.ekf.consistency import normalized_estimation_error_squared, normalized_innovation_squared
-from sdftrack.estimate.ekf.filters import FILTER_CLASSES, DopplerEkf, DopplerUkf, GatedFilter, UpdateRecord
+from sdftrack.estimate.ekf.filters import (
+    FILTER_CLASSES,
+    DopplerEkf,
+    DopplerUkf,
+    GatedFilter,
+    ScalarDopplerEkf,
+    UpdateRecord,
+)
 from sdftrack.estimate.ekf.hypotheses import (
     Hypothesis,
     close_pairs,
@@ -44,6 +51,7 @@ __all__ = [
     "GatedFilter",
     "Hypothesis",
     "MotionModel",
+    "ScalarDopplerEkf",
     "StateLayout",
     "UavTracker",
     "UpdateRecord",

@@ -194,7 +194,9 @@ class EkfBank:
         row_of_point = np.array(filter_rows)
         states, covariances = DopplerEkf.predict_many(filters, [times_s[row] for row in filter_rows])
         uav_position, uav_velocity = rows.position_m[row_of_point], rows.velocity_mps[row_of_point]
-        values, jacobians = self.config.doppler_and_jacobian(states, uav_position, uav_velocity, nlos_mask[row_of_point])
+        values, jacobians = self.config.doppler_and_jacobian(
+            states, uav_position, uav_velocity, nlos_mask[row_of_point]
+        )
         # H P H^T of every hypothesis in one call, for the gates.
         variances = np.einsum("ij,ijk,ik->i", jacobians, covariances, jacobians).tolist()
         measured = [doppler_hz[row] for row in filter_rows]

@@ -133,7 +133,7 @@ class ScalarDopplerEkf(ExtendedKalmanFilter):
         gain = pht * si[:, None]
         y = np.array(z) - hx
         states = states + gain * y[:, None]
-        i_kh = np.eye(states.shape[1]) - gain[:, :, None] * jacobians[:, None, :]
+        i_kh = filters[0]._I - gain[:, :, None] * jacobians[:, None, :]
         covariances = np.matmul(np.matmul(i_kh, covariances), i_kh.transpose(0, 2, 1))
         covariances += (gain * r_array[:, None])[:, :, None] * gain[:, None, :]
         rows = zip(filters, states, covariances, gain, y.tolist(), s.tolist(), si.tolist(), z, strict=True)
@@ -317,15 +317,16 @@ class DopplerEkf(GatedFilter):
         A filter already at (or past) its time is not predicted, as in :meth:`predict`.
         """
         moving = [(f, time_s) for f, time_s in zip(filters, times_s, strict=True) if time_s - f.time_s > 0]
-        if moving:
-            matrices = [f.config.motion.matrices(time_s - f.time_s) for f, time_s in moving]
-            ScalarDopplerEkf.predict_many(
-                [f._kf for f, _ in moving], [m[0] for m in matrices], [m[1] for m in matrices]
-            )
-            for f, time_s in moving:
-                f.time_s = float(time_s)
+        if not moving:
+            return np.array([f.state for f in filters]), np.array([f.covariance for f in filters])
+        matrices = [f.config.motion.matrices(time_s - f.time_s) for f, time_s in moving]
+        stacks = ScalarDopplerEkf.predict_many(
+            [f._kf for f, _ in moving], [m[0] for m in matrices], [m[1] for m in matrices]
+        )
+        for f, time_s in moving:
+            f.time_s = float(time_s)
         if len(moving) == len(filters):
-            return np.array([f._kf.x for f in filters]), np.array([f._kf.P for f in filters])
+            return stacks
         return np.array([f.state for f in filters]), np.array([f.covariance for f in filters])
 
     @staticmethod
@@ -339,7 +340,7 @@ class DopplerEkf(GatedFilter):
         jacobians: NDArray[np.float64],
         predicted_variances_hz2: list[float],
     ) -> list[UpdateRecord]:
-        """:meth:`update` of several filters (their ``states``, ``covariances`` stacked), filterpy's part in stacked calls."""
+        """:meth:`update` of several filters (``states``, ``covariances`` stacked), filterpy's part in stacked calls."""
         gated = [
             f._gate(z - h, variance, sigma)
             for f, z, sigma, h, variance in zip(

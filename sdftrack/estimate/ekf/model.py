@@ -87,7 +87,7 @@ class StateLayout:
     def kinematics(
         self, states: NDArray[np.float64], covariances: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The ``[x, y, vx, vy]`` states ``(..., 4)`` and covariances ``(..., 4, 4)`` of filter states (zero velocity when stationary)."""
+        """``[x, y, vx, vy]`` (..., 4) and covariances (..., 4, 4) of filter states (zero velocity if stationary)."""
         if self.moving:
             return states[..., :4], covariances[..., :4, :4]
         full_states, full_covariances = np.zeros(states.shape[:-1] + (4,)), np.zeros(states.shape[:-1] + (4, 4))

@@ -49,7 +49,8 @@ def windowed_position_covariances(windowed: list[Estimate]) -> list[tuple[np.nda
     covariances = np.array([estimate.covariance for estimate in windowed], float)
     positions = covariances[:, :2, :2]
     velocities, crosses = covariances[:, 2:4, 2:4], covariances[:, :2, 2:4]
-    finite = np.isfinite(velocities).all(axis=(1, 2)) & np.isfinite(crosses).all(axis=(1, 2))
+    # Rows 0-3 of columns 2-3: the cross and the velocity blocks, checked in one call.
+    finite = np.isfinite(covariances[:, :4, 2:4]).all(axis=(1, 2))
     usable = np.zeros(len(windowed), bool)
     if finite.any():
         usable[finite] = np.linalg.det(velocities[finite]) > 0
@@ -235,7 +236,7 @@ class UavTracker:
         i = layout.offset_index
         offsets = states[:, i].tolist()
         stds = [math.sqrt(max(v, 0.0)) for v in covariances[:, i, i].tolist()]
-        offset, offset_std = offsets[index], stds[index]
+        offset = offsets[index]
         offset_variance = 0.0
         for weight, other_offset, other_std in zip(weights, offsets, stds, strict=True):
             shift = other_offset - offset
