@@ -122,9 +122,12 @@ def sum_of_tones(
     grid_index = nearest[..., None] + offsets
     kernel = np.exp(-((omega[..., None] - grid_index * spacing) ** 2) / (4 * tau))
     flat = (np.arange(n_rows)[:, None, None] * grid_size + np.mod(grid_index, grid_size)).ravel()
-    weights = (shifted[..., None] * kernel).ravel()
     length = n_rows * grid_size
-    grid = np.bincount(flat, weights.real, length) + 1j * np.bincount(flat, weights.imag, length)
+    # The real and imaginary parts gridded apart, straight into one complex grid: the values of
+    # ``bincount(re) + 1j * bincount(im)`` without its complex temporaries (half the time).
+    grid = np.empty(length, np.complex128)
+    grid.real = np.bincount(flat, (shifted.real[..., None] * kernel).ravel(), length)
+    grid.imag = np.bincount(flat, (shifted.imag[..., None] * kernel).ravel(), length)
     transformed = np.fft.ifft(grid.reshape(n_rows, grid_size), axis=-1)
     k = np.arange(n_samples) - n_samples // 2
     deconvolution = np.sqrt(np.pi / tau) * np.exp(k**2 * tau)
@@ -147,7 +150,10 @@ def direct_path_phase_rad(
     """
     uav_position, _ = uav.state_at(sample_time_s)
     emitter_position, _ = emitter.state_at(sample_time_s)
-    range_m = np.linalg.norm(emitter_position - uav_position, axis=-1)
+    difference = emitter_position - uav_position
+    # sqrt(dx^2 + dy^2 + dz^2) summed in norm's order, a fifth of np.linalg.norm's time on (K, N, 3).
+    dx, dy, dz = difference[..., 0], difference[..., 1], difference[..., 2]
+    range_m = np.sqrt(dx * dx + dy * dy + dz * dz)
     return -2 * np.pi * (range_m - range_m[..., :1]) / wavelength_m(carrier_hz)
 
 
@@ -397,7 +403,9 @@ def simulate_samples(
     noise_dbm = noise_power_dbm(spec)
     noise_scale = np.sqrt(0.5 * 10 ** (noise_dbm / 10))
     noise = noise_rng.standard_normal((n_rows, 2 * n))
-    samples += noise_scale * (noise[:, :n] + 1j * noise[:, n:])
+    # In-phase and quadrature added apart: the sums of ``noise_scale * (a + 1j b)``, no complex temporaries.
+    samples.real += noise_scale * noise[:, :n]
+    samples.imag += noise_scale * noise[:, n:]
     return ChannelSamples(samples, signal_power_dbm, noise_dbm, fs)
 
 
