@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import math
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -62,6 +63,22 @@ class ScalarDopplerEkf(ExtendedKalmanFilter):
 
     ``B`` stays 0 (no control input): :meth:`predict` is ``x = F x``, ``P = F P F^T + Q``.
     """
+
+    #: One freshly constructed filter per state dimension, copied by :meth:`new`.
+    _fresh: ClassVar[dict[int, ScalarDopplerEkf]] = {}
+
+    @classmethod
+    def new(cls, dim_x: int) -> ScalarDopplerEkf:
+        """A filter as ``ScalarDopplerEkf(dim_x, 1)`` constructs it, as a shallow copy of a constructed one.
+
+        filterpy's constructor builds a dozen arrays (a re-initialisation makes dozens of filters);
+        sharing them is safe because this class, like filterpy's own ``predict``/``update``, replaces
+        its arrays at every step and never writes into them.
+        """
+        fresh = cls._fresh.get(dim_x)
+        if fresh is None:
+            fresh = cls._fresh[dim_x] = cls(dim_x=dim_x, dim_z=1)
+        return copy.copy(fresh)
 
     def predict(self, u=None) -> None:
         if u is not None:  # a control input: filterpy's own predict (sdftrack never passes one)
@@ -249,7 +266,7 @@ class DopplerEkf(GatedFilter):
     def __init__(self, config: FilterConfig, state: ArrayLike, covariance: ArrayLike, time_s: float) -> None:
         super().__init__(config, time_s)
         n = config.layout.dim
-        kf = ScalarDopplerEkf(dim_x=n, dim_z=1)
+        kf = ScalarDopplerEkf.new(n)
         kf.x = np.array(state, float).reshape(n)
         kf.P = np.array(covariance, float).reshape(n, n)
         kf.F, kf.Q = config.motion.matrices(0.0)

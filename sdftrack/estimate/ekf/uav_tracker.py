@@ -103,6 +103,7 @@ class UavTracker:
         self._matching: deque[tuple[float, float, float]] = deque(maxlen=spec.consistency_window)
         self._matching_sums = [0.0, 0.0, 0.0]
         self._excess: np.ndarray | None = None
+        self._has_excess = False  # any nonzero entry in _excess (kept with it)
 
     @property
     def best(self) -> Hypothesis:
@@ -162,7 +163,7 @@ class UavTracker:
         holds ``consistency_min_epochs``. Kept until the window changes (read-only, shared).
         """
         if self._excess is None:
-            self._excess = excess_covariances([self])[0]
+            self.set_excess(excess_covariances([self])[0])
         return self._excess
 
     @property
@@ -173,6 +174,7 @@ class UavTracker:
     def set_excess(self, excess: np.ndarray) -> None:
         """Store :attr:`excess_covariance` computed by the caller (:func:`excess_covariances`, batched)."""
         self._excess = excess
+        self._has_excess = bool(excess.any())
 
     @property
     def matching_mean(self) -> tuple[float, float, float] | None:
@@ -207,7 +209,7 @@ class UavTracker:
             else:
                 offset_std = math.sqrt(offset_std**2)  # as the mixture's variance gave it (can differ by an ulp)
         excess = self.excess_covariance
-        if excess.any():
+        if self._has_excess:
             covariance = covariance.copy()
             covariance[:2, :2] += excess
         return Estimate(time_s, state, covariance, offset, offset_std)
