@@ -148,12 +148,17 @@ def direct_path_phase_rad(
     carrier_hz : float
         Nominal carrier f0 [Hz].
     """
-    uav_position, _ = uav.state_at(sample_time_s)
-    emitter_position, _ = emitter.state_at(sample_time_s)
-    difference = emitter_position - uav_position
-    # sqrt(dx^2 + dy^2 + dz^2) summed in norm's order, a fifth of np.linalg.norm's time on (K, N, 3).
-    dx, dy, dz = difference[..., 0], difference[..., 1], difference[..., 2]
-    range_m = np.sqrt(dx * dx + dy * dy + dz * dz)
+    # Positions only, per axis (what SampledTrajectory.state_at interpolates, without the velocities and the
+    # (K, N, 3) stacks): on every sample of a run this was a fifth of the signal simulation.
+    times = np.asarray(sample_time_s, float).ravel()
+    squared = None
+    for axis in range(3):
+        along = np.interp(times, emitter.time_s, emitter.position_m[:, axis]) - np.interp(
+            times, uav.time_s, uav.position_m[:, axis]
+        )
+        squared = along * along if squared is None else squared + along * along
+    # sqrt(dx^2 + dy^2 + dz^2), summed in np.linalg.norm's order.
+    range_m = np.sqrt(squared).reshape(np.shape(sample_time_s))
     return -2 * np.pi * (range_m - range_m[..., :1]) / wavelength_m(carrier_hz)
 
 
