@@ -131,7 +131,13 @@ def sum_of_tones(
     transformed = np.fft.ifft(grid.reshape(n_rows, grid_size), axis=-1)
     k = np.arange(n_samples) - n_samples // 2
     deconvolution = np.sqrt(np.pi / tau) * np.exp(k**2 * tau)
-    return transformed[:, np.mod(k, grid_size)] * deconvolution
+    # Output k < 0 sits at the grid's end, k >= 0 at its start: the two slices multiplied straight
+    # into the output (the values of ``transformed[:, k mod grid] * deconvolution``, without the gather).
+    negative = n_samples // 2
+    out = np.empty((n_rows, n_samples), np.complex128)
+    np.multiply(transformed[:, grid_size - negative :], deconvolution[:negative], out=out[:, :negative])
+    np.multiply(transformed[:, : n_samples - negative], deconvolution[negative:], out=out[:, negative:])
+    return out
 
 
 def direct_path_phase_rad(
