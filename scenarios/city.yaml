@@ -107,7 +107,7 @@ estimation:
 
 # Closed-loop guidance (off: the paper's open loop). When on, once the fused estimate's
 # worst-direction std is below 300 m, each UAV orbits it clockwise outside a stand-off of
-# 300 m + 2 sigma, flying abeam of it, the UAVs spreading their bearings round it.
+# 300 m + 0.5 sigma, flying abeam of it, the UAVs spreading their bearings round it.
 guidance:
   enabled: false
   steering_method: auto
@@ -115,7 +115,7 @@ guidance:
   engage_position_std_m: 300
   update_interval_s: 1
   standoff_m: 300
-  standoff_sigma_gain: 2
+  standoff_sigma_gain: 0.5
   orbit_factor: 1.25
   spread_gain: 0.3
   orbit_direction: clockwise

@@ -358,11 +358,6 @@ def test_closed_loop_takes_the_signal_level_source(small_scenario_dict):
 
 
 @pytest.mark.accuracy
-@pytest.mark.xfail(
-    strict=True,
-    reason="a regression after session 5's #14 merges (sensing from the fusion, honest windowed/mean stds, "
-    "global start): the closed loop's arithmetic mean error 379 m against the open loop's 280 m; not yet traced",
-)
 def test_closed_loop_beats_open_loop_in_the_city():
     """Same seeds, a shortened city scenario: the steered UAVs reach a lower time-averaged error."""
     scenario = load_scenario(CITY_YAML).model_copy(update={"duration_s": 300.0, "seed": 5})

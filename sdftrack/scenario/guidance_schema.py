@@ -67,10 +67,14 @@ class GuidanceSpec(StrictModel):
         "effective stand-off flies straight away from the estimate.",
     )
     standoff_sigma_gain: float = Field(
-        2.0,
+        0.5,
         ge=0,
         description="The effective stand-off is `standoff_m` plus this many stds of the estimate along its worst "
-        "direction, so that the UAVs keep the stand-off from the true emitter too [-].",
+        "direction, so that the UAVs keep the stand-off from the true emitter too [-]. 0.5 was chosen on "
+        "city.yaml cut to 300 s, seeds 6 and 7, 2 runs each (docs/city.md, 'Stand-off gain'): the mean "
+        "errors of arithmetic/weighted fell from 372/425 and 359/389 m at 2 to 244/248 and 221/224 m; "
+        "2 dated from when the fused stds were 5-10x too small, and with honest stds it put the UAVs "
+        "1.1 km out, in more NLOS.",
     )
     orbit_factor: float = Field(
         1.25,
