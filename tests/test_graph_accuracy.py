@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from sdftrack.estimate.graph import GraphFusion
+from sdftrack.estimate.pipeline import SensedRecord
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.evaluate.runner import tracking_context
@@ -120,7 +121,11 @@ def _score(scenario, variants: bool, runs=RUNS) -> Runs:
         offset = np.full(len(truth.time_s), np.nan)
         offset[index] = online.carrier_offset_hz - truth.carrier_offset_hz[index]
         offsets.append(offset)
-        counts = confusion_counts(simulation.true_propagation, np.concatenate([e.sensed_state for e in inputs]))
+        # Each row's last judgement (later re-judgements applied), as metrics.json counts it.
+        sensed = SensedRecord()
+        for e in inputs:
+            sensed.add(e.time_s, e.measurements, e.sensed_state, e.rejudged)
+        counts = confusion_counts(simulation.true_propagation, sensed.states())
         confusion = {key: confusion[key] + counts[key] for key in confusion}
     as_array = {name: np.array(v) for name, v in errors.items()}
     inside_array = {name: np.array(v) for name, v in inside.items()}
@@ -197,17 +202,12 @@ def test_los_only_online_within_one_point_two_pcrlb(los):
 # --- sensing, calibration, robustness, carrier offset --------------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="false alarms 2.005 % on runs 0-3 (limit 2 %, was 1.48 %) since #14 B's sensing from the fused "
-    "estimate (recall 97.7 % held); #14's own target is <= 3 %",
-)
 def test_power_cue_detects_nlos(paper):
     c = paper.confusion
     recall = c["nlos_sensed_nlos"] / (c["nlos_sensed_nlos"] + c["nlos_sensed_los"])
     false_alarms = c["los_sensed_nlos"] / (c["los_sensed_nlos"] + c["los_sensed_los"])
-    assert recall >= 0.95  # measured 97.7 % on runs 0-3 (97.7 % over runs 0-9)
-    assert false_alarms <= 0.02  # measured 1.48 % on runs 0-3 (1.30 % over runs 0-9)
+    assert recall >= 0.95  # measured 100.0 % on runs 0-3 (the centred re-judgement; 97.7 % before)
+    assert false_alarms <= 0.02  # measured 0.1 % on runs 0-3 (2.005 % before the centred re-judgement)
 
 
 def test_online_two_sigma_ellipses_are_calibrated(paper, los):

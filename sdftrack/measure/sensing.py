@@ -213,19 +213,34 @@ class _LevelRing:
         return level, self._valley(history, level)
 
     def _valley(self, history: NDArray[np.float64], level: float) -> float:
-        """The drop below the LOS level at the emptiest point of the ring's density [dB].
+        """The drop below the LOS level at the emptiest point between the LOS/OLOS and the NLOS cluster [dB].
 
-        Searched between ``min_margin_db`` and ``margin_db`` (a Gaussian kernel of
-        ``valley_bandwidth_db``): where the LOS/OLOS cluster ends and the NLOS one begins in
-        this log, rather than a fixed drop. Of a flat empty stretch, its middle.
+        The ring's density (a Gaussian kernel of ``valley_bandwidth_db``) is searched for the NLOS
+        cluster's mode between ``min_margin_db`` and ``nlos_search_db`` below the level: its
+        densest point there, if that is a peak (denser than the search's shallow end, so not
+        merely the LOS/OLOS cluster's tail). The threshold is then the emptiest point between
+        ``min_margin_db`` and that mode, capped at ``margin_db``: it lies between the two
+        clusters whatever the NLOS margin, where an emptiest point searched over a fixed band
+        can land beyond a shallow NLOS cluster (a 10 dB margin against a band of 7-12 dB).
+        Without such a peak, the emptiest point between ``min_margin_db`` and ``margin_db``.
+        Of a flat empty stretch, its middle.
         """
         spec = self._spec
-        drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
+        deepest = max(spec.nlos_search_db, spec.margin_db)
+        drops = np.arange(spec.min_margin_db, deepest + 1e-9, VALLEY_STEP_DB)
         if len(drops) < 2:
             return spec.margin_db
         z = ((level - drops)[:, None] - history[None, :]) / spec.valley_bandwidth_db
         density = np.exp(-0.5 * z**2).sum(axis=1)
-        emptiest = np.flatnonzero(density <= density.min() + VALLEY_TIE)
+        mode = int(np.argmax(density))
+        if mode > 0 and density[mode] > density[0] + VALLEY_TIE:
+            end = min(mode, int(np.searchsorted(drops, spec.margin_db + 1e-9)) - 1)
+        else:
+            end = int(np.searchsorted(drops, spec.margin_db + 1e-9)) - 1
+        if end < 1:
+            return float(drops[max(end, 0)])
+        band = density[: end + 1]
+        emptiest = np.flatnonzero(band <= band.min() + VALLEY_TIE)
         return float(drops[emptiest[len(emptiest) // 2]])
 
 
@@ -355,7 +370,30 @@ class PowerSensor:
             else:
                 states[i] = self._state[name] = verdict
             self._rows[name][-1].state = int(states[i])
+        for name in dict.fromkeys(names):
+            self._settle(name)
         return states
+
+    def _settle(self, name: str) -> None:
+        """Judge again, with a centred median, the row ``smoothing // 2`` rows back of UAV ``name``.
+
+        A row is first judged on the median of the rows up to it (causal), which lags a change of
+        state by ``smoothing // 2`` rows: on tune scenario t06 (a city, where the state changes
+        every few seconds) every false alarm was the first row after an NLOS stretch and every miss
+        the first row of one. Once the rows after it are in, the median centred on it has no lag;
+        a changed judgement is handed out as a :class:`Rejudgement`.
+        """
+        delay = self._spec.smoothing // 2
+        rows = self._rows[name]
+        index = len(rows) - 1 - delay
+        if delay < 1 or index < 0 or rows[index].state == PROPAGATION_UNKNOWN:
+            return
+        before = rows[index - 1].state if index > 0 else PROPAGATION_UNKNOWN
+        smoothed, smoothed_std = self._smoothed(rows, len(rows))
+        new = self._verdict(_LOS if before == PROPAGATION_UNKNOWN else before, smoothed, smoothed_std)
+        if new is not None and new != rows[index].state:
+            self._rejudged.append(Rejudgement(rows[index].time_s, name, rows[index].state, new))
+            rows[index].state = new
 
     def _verdict(self, previous: int, smoothed_db: float, std_db: float) -> int | None:
         """NLOS or LOS for one smoothed level of std ``std_db``, or None to abstain.

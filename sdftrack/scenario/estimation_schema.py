@@ -32,6 +32,12 @@ class SensingSpec(StrictModel):
         "of the tune half's scenarios (6 dB, the simulator's default), which counts as LOS; not swept, measured "
         "on the tune half (docs/suite.md).",
     )
+    nlos_search_db: float = Field(
+        30.0,
+        gt=0,
+        description="The deepest drop below the LOS level searched for the NLOS cluster's mode, the far end of "
+        "the threshold's valley [dB]: beyond the largest NLOS excess loss of the regimes of issue #14 (10-25 dB).",
+    )
     valley_bandwidth_db: float = Field(
         1.0,
         gt=0,
