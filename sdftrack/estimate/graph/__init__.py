@@ -44,6 +44,7 @@ import warnings
 import gtsam
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.graph.archive import EpochRecords, EstimateColumns, RecordArchive
 from sdftrack.estimate.graph.batch import BatchProblem, levenberg_marquardt, smooth
 from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
@@ -65,6 +66,7 @@ from sdftrack.estimate.graph.initialise import (
     InitialFit,
     fit_constant_velocity_track,
     initial_priors,
+    insert_track_values,
     multi_start_fit,
     start_refusal,
     track_values,
@@ -93,7 +95,9 @@ __all__ = [
     "DopplerErrorModel",
     "DopplerRows",
     "EpochRecord",
+    "EpochRecords",
     "EpochRowsPlan",
+    "EstimateColumns",
     "FactorBook",
     "GraphFusion",
     "InitialFit",
@@ -103,6 +107,7 @@ __all__ = [
     "MotionComponent",
     "MotionStep",
     "OnlineGraph",
+    "RecordArchive",
     "RowAssignment",
     "bias_key",
     "component_costs",
@@ -113,6 +118,7 @@ __all__ = [
     "epoch_doppler_error",
     "epoch_doppler_factor",
     "fit_constant_velocity_track",
+    "insert_track_values",
     "levenberg_marquardt",
     "manoeuvre_components",
     "manoeuvre_motion_factor",
@@ -142,7 +148,7 @@ class GraphFusion:
         self.priors: list[gtsam.NonlinearFactor] = []
         self.init_fit: InitialFit | None = None
         self.init_record: EpochRecord | None = None
-        self._online_estimates: dict[int, Estimate] = {}
+        self._online_estimates = EstimateColumns()  # compact: kept for the whole run (the smoother's start)
         self._whole_record = True
         #: Times the online smoother was restarted after an ill-posed update [-].
         self.restarts = 0
@@ -156,7 +162,7 @@ class GraphFusion:
     def online_estimates(self) -> dict[int, Estimate]:
         """The online estimate of every epoch answered so far, by epoch index (a copy; empty after
         :meth:`drop_whole_record`)."""
-        return dict(self._online_estimates)
+        return dict(self._online_estimates.items())
 
     def drop_whole_record(self) -> None:
         """Keep only what the online smoother needs: :meth:`finish` (the smoother) will not be called.
@@ -175,10 +181,12 @@ class GraphFusion:
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         """Add one epoch; answer the online estimate ``{"graph": Estimate}`` once initialised."""
         record = self.book.add(epoch)
-        if not self._whole_record:
-            keep_s = max(self.spec.lag_s, self.spec.nlos_lookback_s)
-            if not self.online.initialised:
-                keep_s = max(keep_s, self.spec.init_buffer_s)  # the start buffer may grow past the lag
+        keep_s = max(self.spec.lag_s, self.spec.nlos_lookback_s)
+        if not self.online.initialised:
+            keep_s = max(keep_s, self.spec.init_buffer_s)  # the start buffer may grow past the lag
+        if self._whole_record:
+            self.book.archive_before(record.time_s - keep_s)  # kept for the smoother, compact
+        else:
             self.book.forget_before(record.time_s - keep_s)
         if not self.online.initialised:
             if not self._try_initialise(epoch, record):
@@ -231,7 +239,13 @@ class GraphFusion:
 
     def _buffer(self, now_s: float) -> list[EpochRecord]:
         """The start buffer: the records of the last ``init_buffer_s`` (more than ``lag_s`` when the start is slow)."""
-        return [r for r in self.book.records if now_s - r.time_s < self.spec.init_buffer_s]
+        # The newest records, read from the end (older ones may be archived: building them costs time).
+        buffered = []
+        for record in reversed(self.book.records):
+            if now_s - record.time_s >= self.spec.init_buffer_s:
+                break
+            buffered.append(record)
+        return buffered[::-1]
 
     def _try_initialise(self, epoch: EpochInput, record: EpochRecord) -> bool:
         """Initialise the online smoother on the start buffer once the global start's fit is accepted."""
@@ -286,11 +300,15 @@ class GraphFusion:
 
     def smooth(self) -> Track:
         """Levenberg-Marquardt over every factor, from the online estimates; marginals at every epoch."""
-        records = self.book.records
-        values = track_values(self.init_fit, records, self.init_record.time_s)
-        for index, estimate in self._online_estimates.items():
-            record = records[index]
-            values.update(record.state_key, estimate.state)
-            if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
-                values.update(record.offset_key, estimate.carrier_offset_hz)
+        values = gtsam.Values()
+        online = iter(self._online_estimates.items())
+        index, estimate = next(online, (None, None))
+        # One pass over the records (the archived ones are built as they are read).
+        for record in self.book.records:
+            insert_track_values(values, self.init_fit, record, self.init_record.time_s)
+            if record.index == index:
+                values.update(record.state_key, estimate.state)
+                if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
+                    values.update(record.offset_key, estimate.carrier_offset_hz)
+                index, estimate = next(online, (None, None))
         return smooth(self.context, self.book, self.priors, values)

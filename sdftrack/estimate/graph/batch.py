@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
-from sdftrack.estimate.graph.book import EpochRecord, FactorBook
+from sdftrack.estimate.graph.book import FactorBook
 from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
     NON_CONVEX_LOSSES,
@@ -187,12 +187,19 @@ def smooth(
     covariance at every epoch.
     """
     spec = context.spec.graph
-    records = book.records
     base = gtsam.NonlinearFactorGraph()
     stop_and_go = spec.manoeuvre_rate_per_s > 0 and not context.stationary
     steps: tuple[list, list, list] = ([], [], [])
     row_sigma: list = []
-    for previous, record in zip([None, *records[:-1]], records, strict=True):
+    # One pass over the records (the archived ones are built as they are read, and not kept).
+    parts: list[DopplerRows] = []
+    additive: list[tuple[int, ...]] = []
+    epochs: list[tuple[float, int, int | None]] = []
+    previous = None
+    for record in book.records:
+        parts.append(record.rows)
+        additive.extend(book.assignment(record).additive_keys)
+        epochs.append((record.time_s, record.state_key, record.offset_key))
         motion = record.motion
         if stop_and_go and previous is not None:
             # Max-mixture motion: the batch relinearises every factor at every iteration, so the
@@ -212,6 +219,7 @@ def smooth(
         for factor in (motion, record.offset_link, *bias_factors):
             if factor is not None:
                 base.add(factor)
+        previous = record
     mixture = MixtureMotion(*steps) if stop_and_go else None
     for factor in priors:
         base.add(factor)
@@ -219,10 +227,9 @@ def smooth(
     if spec.robust_loss in NON_CONVEX_LOSSES:
         schedule.insert(0, ("huber", spec.warm_start_huber_threshold))
     # One model evaluation over every row of the record per pass, and no Python callback per DFS.
-    rows = DopplerRows.concatenate([r.rows for r in records])
-    assignments = [book.assignment(r) for r in records]
+    rows = DopplerRows.concatenate(parts)
+    del parts
     sigma = np.concatenate(row_sigma)
-    additive = [extra for a in assignments for extra in a.additive_keys]
     for loss, threshold in schedule:
         problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)
         values, _ = levenberg_marquardt(
@@ -232,10 +239,11 @@ def smooth(
             relative_tolerance=spec.batch_relative_tolerance,
             initial_damping=spec.batch_initial_damping,
         )
-    return _track_from(problem, values, records)
+    return _track_from(problem, values, epochs)
 
 
-def _track_from(problem: BatchProblem, values: gtsam.Values, records: list[EpochRecord]) -> Track:
+def _track_from(problem: BatchProblem, values: gtsam.Values, epochs: list[tuple[float, int, int | None]]) -> Track:
+    """The smoother's track at every epoch ``(time [s], state key, offset key or None)``."""
     try:
         marginals = gtsam.Marginals(problem.linearize(values), values)
     except RuntimeError as error:
@@ -249,13 +257,12 @@ def _track_from(problem: BatchProblem, values: gtsam.Values, records: list[Epoch
             stacklevel=2,
         )
     estimates = []
-    for record in records:
-        key = record.state_key
+    for time_s, key, offset_key in epochs:
         covariance = marginals.marginalCovariance(key) if marginals is not None else np.full((4, 4), np.nan)
         offset, offset_std = float("nan"), float("nan")
-        if record.offset_key is not None:
-            offset = values.atDouble(record.offset_key)
+        if offset_key is not None:
+            offset = values.atDouble(offset_key)
             if marginals is not None:
-                offset_std = float(np.sqrt(marginals.marginalCovariance(record.offset_key)[0, 0]))
-        estimates.append(Estimate(record.time_s, values.atVector(key), covariance, offset, offset_std))
+                offset_std = float(np.sqrt(marginals.marginalCovariance(offset_key)[0, 0]))
+        estimates.append(Estimate(time_s, values.atVector(key), covariance, offset, offset_std))
     return Track.from_estimates("smoother", estimates)

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext, doppler_sigma_hz
+from sdftrack.estimate.graph.archive import EpochRecords
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors, epoch_doppler_factor
 from sdftrack.estimate.graph.keys import bias_key, offset_key, state_key
@@ -146,7 +147,8 @@ class FactorBook:
     def __init__(self, context: TrackingContext) -> None:
         self.context = context
         self.spec = context.spec.graph
-        self.records: list[EpochRecord] = []
+        #: Every record kept, in epoch order: those past the online window compact (:meth:`archive_before`).
+        self.records = EpochRecords(context)
         self._epoch_count = 0
         #: Every :class:`BackdatedBias` so far (of the records kept, after :meth:`forget_before`), in order.
         self.events: list[BackdatedBias] = []
@@ -313,6 +315,15 @@ class FactorBook:
         if self.events and self.events[0].record_index < oldest:
             self.events = [event for event in self.events if event.record_index >= oldest]
 
+    def archive_before(self, time_s: float) -> None:
+        """Keep the records older than ``time_s`` [s] compact (:class:`~sdftrack.estimate.graph.archive.RecordArchive`).
+
+        For runs with the batch smoother: the records past what the online smoother and the look-back of
+        new stretches still touch are read again only by the smoother, and cost a tenth of the memory as
+        columns. They read back equal; the newest record always stays an object.
+        """
+        self.records.archive_before(time_s)
+
     def _stretch_for(self, uav, time_s, bias_factors, new_keys, bias_previous) -> _Stretch:
         spec = self.spec
         stretch = self._stretches.get(uav)
@@ -375,7 +386,7 @@ class FactorBook:
         created: list[int] = []
         for uav, times in times_of.items():
             key = None
-            for record in self.records:
+            for record in self.records.from_time(min(times)):
                 if record.time_s not in times:
                     continue
                 rows = np.flatnonzero((record.uav == uav) & ~self.assignment(record).biased)

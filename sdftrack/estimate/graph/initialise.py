@@ -346,16 +346,21 @@ def track_values(fit: InitialFit, records: list[EpochRecord], now_s: float) -> g
     """Initial values along the fitted straight track (biases at zero)."""
     values = gtsam.Values()
     for record in records:
-        for key, kind in record.new_keys.items():
-            if kind == "state":
-                dt = record.time_s - now_s
-                values.insert(key, np.array([*(fit.state[:2] + dt * fit.state[2:4]), *fit.state[2:4]]))
-            elif kind == "offset":
-                values.insert(key, fit.carrier_offset_hz)
-            else:
-                values.insert(key, 0.0)
-        if not values.exists(record.state_key):  # a stationary emitter's one state, created before the buffer
-            values.insert(record.state_key, np.array([*fit.state[:2], 0.0, 0.0]))
-        if record.offset_key is not None and not values.exists(record.offset_key):
-            values.insert(record.offset_key, fit.carrier_offset_hz)
+        insert_track_values(values, fit, record, now_s)
     return values
+
+
+def insert_track_values(values: gtsam.Values, fit: InitialFit, record: EpochRecord, now_s: float) -> None:
+    """Insert one record's initial values along the fitted straight track into ``values`` (biases at zero)."""
+    for key, kind in record.new_keys.items():
+        if kind == "state":
+            dt = record.time_s - now_s
+            values.insert(key, np.array([*(fit.state[:2] + dt * fit.state[2:4]), *fit.state[2:4]]))
+        elif kind == "offset":
+            values.insert(key, fit.carrier_offset_hz)
+        else:
+            values.insert(key, 0.0)
+    if not values.exists(record.state_key):  # a stationary emitter's one state, created before the buffer
+        values.insert(record.state_key, np.array([*fit.state[:2], 0.0, 0.0]))
+    if record.offset_key is not None and not values.exists(record.offset_key):
+        values.insert(record.offset_key, fit.carrier_offset_hz)

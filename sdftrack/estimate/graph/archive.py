@@ -1,0 +1,404 @@
+"""The whole record for the batch smoother, kept compact: epochs past the online window as columns of arrays.
+
+The batch smoother needs every epoch's variables and factors, the online smoother only those of its
+window. A :class:`~sdftrack.estimate.graph.book.EpochRecord` is a dozen small numpy arrays, dicts and
+GTSAM factor objects (about 5 KB an epoch of five DFSs); once an epoch is older than what the online
+smoother and the NLOS look-back still touch, :class:`RecordArchive` keeps its contents as rows of
+growing arrays instead (about 0.5 KB an epoch) and builds the record again, equal field by field
+(tests/test_graph_archive.py), when it is read. :class:`EpochRecords` is the book's sequence of
+records: the archive, then the live records.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from sdftrack.estimate.graph.factors import DopplerRows
+from sdftrack.estimate.graph.motion_factors import motion_factor
+
+#: Variable kinds of ``EpochRecord.new_keys``, by code.
+_KINDS = ("state", "offset", "bias")
+_KIND_CODE = {kind: code for code, kind in enumerate(_KINDS)}
+#: Bias factor kinds: a stretch's prior (one key), a block's random walk (two keys).
+_PRIOR, _WALK = 0, 1
+#: Most additive keys a row carries when its epoch arrives (the offset, then an NLOS bias).
+_MAX_ADDITIVE = 2
+
+
+class _Column:
+    """A growing numpy array (rows of a fixed shape), doubling its capacity."""
+
+    __slots__ = ("_data", "size")
+
+    def __init__(self, dtype, shape: tuple[int, ...] = ()) -> None:
+        self._data = np.empty((256, *shape), dtype)
+        self.size = 0
+
+    def extend(self, values) -> None:
+        values = np.asarray(values, self._data.dtype).reshape(-1, *self._data.shape[1:])
+        end = self.size + len(values)
+        if end > len(self._data):
+            grown = np.empty((max(end, 2 * len(self._data)), *self._data.shape[1:]), self._data.dtype)
+            grown[: self.size] = self._data[: self.size]
+            self._data = grown
+        self._data[self.size : end] = values
+        self.size = end
+
+    def __getitem__(self, index):
+        return self._data[: self.size][index]
+
+    @property
+    def nbytes(self) -> int:
+        return self._data.nbytes
+
+
+class _Table:
+    """Variable-length rows per epoch (compressed sparse rows): columns and each epoch's offsets."""
+
+    __slots__ = ("columns", "offsets")
+
+    def __init__(self, *columns: _Column) -> None:
+        self.columns = columns
+        self.offsets = _Column(np.int64)
+        self.offsets.extend([0])
+
+    def append(self, *values) -> None:
+        for column, value in zip(self.columns, values, strict=True):
+            column.extend(value)
+        self.offsets.extend([self.columns[0].size])
+
+    def rows(self, epoch: int) -> list[NDArray]:
+        start, stop = self.offsets[epoch], self.offsets[epoch + 1]
+        return [column[start:stop] for column in self.columns]
+
+    @property
+    def nbytes(self) -> int:
+        return self.offsets.nbytes + sum(c.nbytes for c in self.columns)
+
+
+class RecordArchive:
+    """Epoch records as columns: appended in order from the run's first epoch, rebuilt on reading.
+
+    Parameters
+    ----------
+    context : TrackingContext
+        Carrier, emitter altitude and the motion model (to rebuild the motion factors).
+    """
+
+    def __init__(self, context) -> None:
+        self.context = context
+        self._uav_names: list[str] = []
+        self._uav_code: dict[str, int] = {}
+        self._uav_dtype = np.dtype("<U1")
+        # Per epoch.
+        self._index = _Column(np.int64)
+        self._time_s = _Column(np.float64)
+        self._state_key = _Column(np.uint64)
+        self._offset_key = _Column(np.uint64)
+        self._has_offset = _Column(np.bool_)
+        self._has_motion = _Column(np.bool_)
+        self._offset_link_sigma = _Column(np.float64)  # NaN: no offset link
+        self._has_los = _Column(np.bool_)  # los_sigma_hz and scaled are recorded
+        # Per DFS row.
+        self._rows = _Table(
+            _Column(np.float64, (3,)),  # UAV position [m]
+            _Column(np.float64, (3,)),  # UAV velocity [m/s]
+            _Column(np.float64),  # DFS [Hz]
+            _Column(np.float64),  # std on arrival [Hz]
+            _Column(np.uint64, (_MAX_ADDITIVE,)),  # additive keys on arrival
+            _Column(np.int8),  # how many of them
+            _Column(np.bool_),  # biased on arrival
+            _Column(np.int32),  # UAV code
+            _Column(np.float64),  # nominal LOS std [Hz]
+            _Column(np.bool_),  # sensed LOS
+        )
+        # Per epoch, variable length.
+        self._new_keys = _Table(_Column(np.uint64), _Column(np.int8))
+        self._stamp_keys = _Table(_Column(np.uint64))
+        self._bias_previous = _Table(_Column(np.uint64), _Column(np.uint64))
+        self._bias_links = _Table(_Column(np.uint64), _Column(np.uint64), _Column(np.float64))
+        self._bias_factors = _Table(_Column(np.int8), _Column(np.uint64), _Column(np.uint64), _Column(np.float64))
+
+    def __len__(self) -> int:
+        return self._index.size
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the archive's arrays (their capacity) [B]."""
+        columns = (self._index, self._time_s, self._state_key, self._offset_key, self._has_offset,
+                   self._has_motion, self._offset_link_sigma, self._has_los)  # fmt: skip
+        tables = (self._rows, self._new_keys, self._stamp_keys, self._bias_previous, self._bias_links,
+                  self._bias_factors)  # fmt: skip
+        return sum(c.nbytes for c in columns) + sum(t.nbytes for t in tables)
+
+    @property
+    def times_s(self) -> NDArray[np.float64]:
+        """Epoch times of the archived records [s]."""
+        return self._time_s[:]
+
+    def append(self, record) -> None:
+        """Archive ``record``, the epoch after the last archived one."""
+        if record.index != len(self):
+            raise ValueError(f"the archive holds epochs 0..{len(self) - 1}: cannot append epoch {record.index}")
+        self._index.extend([record.index])
+        self._time_s.extend([record.time_s])
+        self._state_key.extend([record.state_key])
+        self._has_offset.extend([record.offset_key is not None])
+        self._offset_key.extend([record.offset_key if record.offset_key is not None else 0])
+        self._has_motion.extend([record.motion is not None])
+        link = record.offset_link
+        self._offset_link_sigma.extend([_sigma(link) if link is not None else np.nan])
+        n = len(record.rows)
+        arrival = record.arrival
+        keys = np.zeros((n, _MAX_ADDITIVE), np.uint64)
+        counts = np.zeros(n, np.int8)
+        for row, extra in enumerate(arrival.additive_keys):
+            if len(extra) > _MAX_ADDITIVE:
+                raise ValueError(f"a row carries {len(extra)} additive keys on arrival (the archive keeps two)")
+            keys[row, : len(extra)] = extra
+            counts[row] = len(extra)
+        has_los = record.los_sigma_hz is not None and record.scaled is not None
+        self._has_los.extend([has_los])
+        for name in map(str, record.uav):
+            if name not in self._uav_code:
+                self._uav_code[name] = len(self._uav_names)
+                self._uav_names.append(name)
+        if len(record.uav) and record.uav.dtype.itemsize > self._uav_dtype.itemsize:
+            self._uav_dtype = record.uav.dtype
+        rows = record.rows
+        self._rows.append(
+            rows.uav_position_m,
+            rows.uav_velocity_mps,
+            rows.doppler_hz,
+            arrival.sigma_hz,
+            keys,
+            counts,
+            arrival.biased,
+            [self._uav_code[name] for name in map(str, record.uav)],
+            record.los_sigma_hz if has_los else np.full(n, np.nan),
+            record.scaled if has_los else np.zeros(n, bool),
+        )
+        self._new_keys.append(list(record.new_keys), [_KIND_CODE[kind] for kind in record.new_keys.values()])
+        self._stamp_keys.append(record.stamp_keys)
+        self._bias_previous.append(list(record.bias_previous), list(record.bias_previous.values()))
+        links = record.bias_links
+        self._bias_links.append([p for p, _, _ in links], [k for _, k, _ in links], [s for _, _, s in links])
+        kinds, first, second, sigmas = [], [], [], []
+        for factor in record.bias_factors:
+            keys_of = list(factor.keys())
+            if isinstance(factor, gtsam.PriorFactorDouble) and factor.prior() == 0.0:
+                kinds.append(_PRIOR)
+                first.append(keys_of[0])
+                second.append(0)
+            elif isinstance(factor, gtsam.BetweenFactorDouble) and factor.measured() == 0.0:
+                kinds.append(_WALK)
+                first.append(keys_of[0])
+                second.append(keys_of[1])
+            else:
+                raise TypeError(f"the archive cannot keep a bias factor {type(factor).__name__} (zero prior or walk)")
+            sigmas.append(_sigma(factor))
+        self._bias_factors.append(kinds, first, second, sigmas)
+
+    def record(self, position: int, previous=None):
+        """The archived record at ``position`` (its epoch index), built again; ``previous``: the record before it.
+
+        ``previous`` (the record at ``position - 1``) is only needed for the motion and offset-link factors;
+        it is built too when not given.
+        """
+        from sdftrack.estimate.graph.book import EpochRecord, RowAssignment
+
+        if position < 0 or position >= len(self):
+            raise IndexError(f"archived record {position} of {len(self)}")
+        state_key = int(self._state_key[position])
+        time_s = float(self._time_s[position])
+        offset_key = int(self._offset_key[position]) if self._has_offset[position] else None
+        motion = offset_link = None
+        if self._has_motion[position] or np.isfinite(self._offset_link_sigma[position]):
+            if previous is None:
+                previous = self.record(position - 1)
+            if self._has_motion[position]:
+                dt_s = time_s - previous.time_s
+                motion = motion_factor(previous.state_key, state_key, max(dt_s, 1e-6), self.context.spec.accel_sigma)
+            sigma = float(self._offset_link_sigma[position])
+            if np.isfinite(sigma):
+                noise = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
+                offset_link = gtsam.BetweenFactorDouble(previous.offset_key, offset_key, 0.0, noise)
+        position_m, velocity_mps, doppler_hz, sigma_hz, keys, counts, biased, uav, los_sigma, scaled = self._rows.rows(
+            position
+        )
+        additive_keys = tuple(tuple(int(k) for k in row[:count]) for row, count in zip(keys, counts, strict=True))
+        has_los = bool(self._has_los[position])
+        new_keys, kinds = self._new_keys.rows(position)
+        (stamp_keys,) = self._stamp_keys.rows(position)
+        bias_new, bias_old = self._bias_previous.rows(position)
+        link_previous, link_key, link_span = self._bias_links.rows(position)
+        factor_kinds, first, second, sigmas = self._bias_factors.rows(position)
+        bias_factors: list[gtsam.NonlinearFactor] = []
+        for kind, a, b, sigma in zip(factor_kinds, first, second, sigmas, strict=True):
+            noise = gtsam.noiseModel.Isotropic.Sigma(1, float(sigma))
+            if kind == _PRIOR:
+                bias_factors.append(gtsam.PriorFactorDouble(int(a), 0.0, noise))
+            else:
+                bias_factors.append(gtsam.BetweenFactorDouble(int(a), int(b), 0.0, noise))
+        return EpochRecord(
+            index=int(self._index[position]),
+            state_key=state_key,
+            time_s=time_s,
+            rows=DopplerRows(
+                [state_key],
+                np.zeros(len(doppler_hz), np.int64),
+                position_m.copy(),
+                velocity_mps.copy(),
+                doppler_hz.copy(),
+                self.context.carrier_hz,
+                self.context.emitter_altitude_m,
+            ),
+            arrival=RowAssignment(sigma_hz.copy(), additive_keys, biased.copy()),
+            uav=np.array(self._uav_names or [""], self._uav_dtype)[uav],
+            offset_key=offset_key,
+            motion=motion,
+            offset_link=offset_link,
+            bias_factors=bias_factors,
+            new_keys={int(k): _KINDS[c] for k, c in zip(new_keys, kinds, strict=True)},
+            stamp_keys=[int(k) for k in stamp_keys],
+            bias_previous={int(k): int(p) for k, p in zip(bias_new, bias_old, strict=True)},
+            los_sigma_hz=los_sigma.copy() if has_los else None,
+            scaled=scaled.copy() if has_los else None,
+            bias_links=tuple(
+                (int(p), int(k), float(s)) for p, k, s in zip(link_previous, link_key, link_span, strict=True)
+            ),
+        )
+
+
+def _sigma(factor) -> float:
+    """The std of a one-dimensional factor's isotropic noise model [its unit]."""
+    sigmas = factor.noiseModel().sigmas()
+    if len(sigmas) != 1:
+        raise TypeError(f"the archive keeps one-dimensional factors only, not {len(sigmas)}-dimensional")
+    return float(sigmas[0])
+
+
+class EpochRecords(Sequence):
+    """The book's records in epoch order: the archived ones (built on reading), then the live ones (objects).
+
+    Parameters
+    ----------
+    context : TrackingContext
+    """
+
+    def __init__(self, context) -> None:
+        self.archive = RecordArchive(context)
+        self.live: list = []
+
+    def __len__(self) -> int:
+        return len(self.archive) + len(self.live)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        if index < 0:
+            index += len(self)
+        archived = len(self.archive)
+        if index < archived:
+            return self.archive.record(index)
+        return self.live[index - archived]
+
+    def __iter__(self) -> Iterator:
+        previous = None
+        for position in range(len(self.archive)):
+            previous = self.archive.record(position, previous)
+            yield previous
+        yield from list(self.live)
+
+    def __reversed__(self) -> Iterator:
+        yield from reversed(list(self.live))
+        for position in reversed(range(len(self.archive))):
+            yield self.archive.record(position)
+
+    def append(self, record) -> None:
+        self.live.append(record)
+
+    def __delitem__(self, index) -> None:
+        """Drop the oldest live records (``del records[:count]``; the run keeps no archive then)."""
+        if not isinstance(index, slice) or index.start not in (None, 0) or index.step not in (None, 1):
+            raise TypeError("only the oldest records can be dropped (del records[:count])")
+        if len(self.archive):
+            raise ValueError("archived records cannot be dropped")
+        del self.live[index]
+
+    def from_time(self, time_s: float) -> Iterator:
+        """The records at or after ``time_s`` [s], in order (only those are built)."""
+        times = self.archive.times_s
+        start = int(np.searchsorted(times, time_s, side="left"))
+        previous = None
+        for position in range(start, len(self.archive)):
+            previous = self.archive.record(position, previous)
+            yield previous
+        yield from (r for r in list(self.live) if r.time_s >= time_s)
+
+    def archive_before(self, time_s: float) -> None:
+        """Move the live records older than ``time_s`` [s] into the archive (the newest always stays live)."""
+        count = 0
+        while count < len(self.live) - 1 and self.live[count].time_s < time_s:
+            count += 1
+        for record in self.live[:count]:
+            self.archive.append(record)
+        del self.live[:count]
+
+
+class EstimateColumns:
+    """Estimates by epoch index, kept as columns (the online estimates the batch smoother starts from).
+
+    Indices are added in increasing order; each reads back as the :class:`~sdftrack.types.Estimate` stored.
+    """
+
+    def __init__(self) -> None:
+        self._index = _Column(np.int64)
+        self._time_s = _Column(np.float64)
+        self._state = _Column(np.float64, (4,))
+        self._covariance = _Column(np.float64, (4, 4))
+        self._offset = _Column(np.float64, (2,))  # carrier offset and its std [Hz]
+
+    def __len__(self) -> int:
+        return self._index.size
+
+    def __setitem__(self, index: int, estimate) -> None:
+        if len(self) and index <= self._index[len(self) - 1]:
+            raise ValueError(f"estimates are added in epoch order: {index} after {self._index[len(self) - 1]}")
+        self._index.extend([index])
+        self._time_s.extend([estimate.time_s])
+        self._state.extend(estimate.state)
+        self._covariance.extend(estimate.covariance)
+        self._offset.extend([estimate.carrier_offset_hz, estimate.carrier_offset_std_hz])
+
+    def _estimate(self, position: int):
+        from sdftrack.types import Estimate
+
+        offset, offset_std = self._offset[position]
+        return Estimate(
+            float(self._time_s[position]),
+            self._state[position].copy(),
+            self._covariance[position].copy(),
+            float(offset),
+            float(offset_std),
+        )
+
+    def get(self, index: int):
+        """The estimate of epoch ``index``, or None."""
+        indices = self._index[:]
+        position = int(np.searchsorted(indices, index))
+        if position < len(indices) and indices[position] == index:
+            return self._estimate(position)
+        return None
+
+    def items(self) -> Iterator:
+        """``(epoch index, Estimate)`` in epoch order."""
+        for position in range(len(self)):
+            yield int(self._index[position]), self._estimate(position)
+
+    def clear(self) -> None:
+        self.__init__()
