@@ -70,7 +70,7 @@ STAGES: tuple[Stage, ...] = (
     Stage(WEIGHTED, _mean(WINDOWED, WEIGHTED, True), (WINDOWED,), (WEIGHTED,)),
     Stage(ARITHMETIC_EKF, _mean(EKF, ARITHMETIC_EKF, False), (EKF,), (ARITHMETIC_EKF,)),
     Stage(WEIGHTED_EKF, _mean(EKF, WEIGHTED_EKF, True), (EKF,), (WEIGHTED_EKF,)),
-    Stage(GRAPH, _graph, (WINDOWED, EKF, ARITHMETIC, WEIGHTED), (GRAPH, SMOOTHER), (SMOOTHER,)),
+    Stage(GRAPH, _graph, (WINDOWED, ARITHMETIC, WEIGHTED), (GRAPH, SMOOTHER), (SMOOTHER,)),
 )
 #: The stage that produces each method.
 _STAGE_OF_METHOD: dict[str, str] = {method: stage.name for stage in STAGES for method in stage.produces}
