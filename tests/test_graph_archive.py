@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from test_graph import context_of, epoch_inputs, los_scenario_dict
 
+import sdftrack.estimate.graph.archive as archive_module
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph import EstimateColumns, FactorBook, GraphFusion, RecordArchive, bias_key
 from sdftrack.measure.sensing import Rejudgement
@@ -79,6 +80,9 @@ def test_archived_records_read_back_as_made():
     assert any(r.bias_previous for r in made) and book.events
     before = [book.assignment(r) for r in made]
     book.archive_before(made[-2].time_s + 0.1)
+    assert book.records[3] is made[3]  # archived, not yet packed into the columns
+    book.records.archive.pack()
+    assert book.records[3] is not made[3]
     assert len(book.records.archive) == len(made) - 1 and len(book.records.live) == 1
     assert len(book.records) == len(made)
     for position, original in enumerate(made):
@@ -103,6 +107,7 @@ def test_a_book_with_an_archive_goes_on_as_without():
         a = plain.add(_epoch(t + 0.5, states, rejudged=rejudged))
         b = archived.add(_epoch(t + 0.5, states, rejudged=rejudged))
         archived.archive_before(t + 0.5 - 1.0)
+        archived.records.archive.pack()
         assert_same_record(b, a)
         assert [r.index for r in archived.pop_revised()] == [r.index for r in plain.pop_revised()]
     assert len(archived.records.archive) > 5
@@ -146,6 +151,7 @@ def test_estimate_columns_read_back_the_estimates():
 
 
 def test_the_smoother_is_the_same_with_the_record_archived(monkeypatch):
+    monkeypatch.setattr(archive_module, "_BLOCK", 7)  # packed into the columns in blocks of 7 records
     scenario = scenario_from_dict(los_scenario_dict(duration_s=90))
     simulation = simulate(scenario, 0)
     context = context_of(scenario)

@@ -12,6 +12,7 @@ records: the archive, then the live records.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from itertools import chain
 
 import gtsam
 import numpy as np
@@ -27,6 +28,8 @@ _KIND_CODE = {kind: code for code, kind in enumerate(_KINDS)}
 _PRIOR, _WALK = 0, 1
 #: Most additive keys a row carries when its epoch arrives (the offset, then an NLOS bias).
 _MAX_ADDITIVE = 2
+#: Records archived together into the columns (one numpy call per column and block, not per record).
+_BLOCK = 256
 
 
 class _Column:
@@ -55,6 +58,15 @@ class _Column:
     def nbytes(self) -> int:
         return self._data.nbytes
 
+    @property
+    def dtype(self) -> np.dtype:
+        return self._data.dtype
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The shape of one row."""
+        return self._data.shape[1:]
+
 
 class _Table:
     """Variable-length rows per epoch (compressed sparse rows): columns and each epoch's offsets."""
@@ -66,10 +78,20 @@ class _Table:
         self.offsets = _Column(np.int64)
         self.offsets.extend([0])
 
-    def append(self, *values) -> None:
-        for column, value in zip(self.columns, values, strict=True):
-            column.extend(value)
-        self.offsets.extend([self.columns[0].size])
+    def extend(self, epochs: list[tuple]) -> None:
+        """Append the rows of several epochs: ``epochs[i]`` holds one sequence per column."""
+        counts = [len(values[0]) for values in epochs]
+        total = sum(counts)
+        for position, column in enumerate(self.columns):
+            parts = [values[position] for values in epochs]
+            if not total:
+                continue
+            if column.shape or isinstance(parts[0], np.ndarray):
+                joined = np.concatenate([np.asarray(part).reshape(-1, *column.shape) for part in parts])
+                column.extend(joined)
+            else:
+                column.extend(np.fromiter(chain.from_iterable(parts), column.dtype, total))
+        self.offsets.extend(self.offsets[self.offsets.size - 1] + np.cumsum(counts))
 
     def rows(self, epoch: int) -> list[NDArray]:
         start, stop = self.offsets[epoch], self.offsets[epoch + 1]
@@ -91,6 +113,7 @@ class RecordArchive:
 
     def __init__(self, context) -> None:
         self.context = context
+        self._pending: list = []  # archived, not yet packed into the columns
         self._uav_names: list[str] = []
         self._uav_code: dict[str, int] = {}
         self._uav_dtype = np.dtype("<U1")
@@ -124,7 +147,7 @@ class RecordArchive:
         self._bias_factors = _Table(_Column(np.int8), _Column(np.uint64), _Column(np.uint64), _Column(np.float64))
 
     def __len__(self) -> int:
-        return self._index.size
+        return self._index.size + len(self._pending)
 
     @property
     def nbytes(self) -> int:
@@ -138,70 +161,69 @@ class RecordArchive:
     @property
     def times_s(self) -> NDArray[np.float64]:
         """Epoch times of the archived records [s]."""
-        return self._time_s[:]
+        return np.concatenate([self._time_s[:], [r.time_s for r in self._pending]])
 
     def append(self, record) -> None:
-        """Archive ``record``, the epoch after the last archived one."""
+        """Archive ``record``, the epoch after the last archived one (packed into the columns in blocks)."""
         if record.index != len(self):
             raise ValueError(f"the archive holds epochs 0..{len(self) - 1}: cannot append epoch {record.index}")
-        self._index.extend([record.index])
-        self._time_s.extend([record.time_s])
-        self._state_key.extend([record.state_key])
-        self._has_offset.extend([record.offset_key is not None])
-        self._offset_key.extend([record.offset_key if record.offset_key is not None else 0])
-        self._has_motion.extend([record.motion is not None])
-        link = record.offset_link
-        self._offset_link_sigma.extend([_sigma(link) if link is not None else np.nan])
-        n = len(record.rows)
-        arrival = record.arrival
-        keys = np.zeros((n, _MAX_ADDITIVE), np.uint64)
-        counts = np.zeros(n, np.int8)
-        for row, extra in enumerate(arrival.additive_keys):
-            if len(extra) > _MAX_ADDITIVE:
-                raise ValueError(f"a row carries {len(extra)} additive keys on arrival (the archive keeps two)")
-            keys[row, : len(extra)] = extra
-            counts[row] = len(extra)
-        has_los = record.los_sigma_hz is not None and record.scaled is not None
-        self._has_los.extend([has_los])
-        for name in map(str, record.uav):
-            if name not in self._uav_code:
-                self._uav_code[name] = len(self._uav_names)
-                self._uav_names.append(name)
-        if len(record.uav) and record.uav.dtype.itemsize > self._uav_dtype.itemsize:
-            self._uav_dtype = record.uav.dtype
-        rows = record.rows
-        self._rows.append(
-            rows.uav_position_m,
-            rows.uav_velocity_mps,
-            rows.doppler_hz,
-            arrival.sigma_hz,
-            keys,
-            counts,
-            arrival.biased,
-            [self._uav_code[name] for name in map(str, record.uav)],
-            record.los_sigma_hz if has_los else np.full(n, np.nan),
-            record.scaled if has_los else np.zeros(n, bool),
+        self._pending.append(record)
+        if len(self._pending) >= _BLOCK:
+            self.pack()
+
+    def pack(self) -> None:
+        """Move the records archived since the last block into the columns now."""
+        records, self._pending = self._pending, []
+        if not records:
+            return
+        self._index.extend([r.index for r in records])
+        self._time_s.extend([r.time_s for r in records])
+        self._state_key.extend([r.state_key for r in records])
+        self._has_offset.extend([r.offset_key is not None for r in records])
+        self._offset_key.extend([r.offset_key if r.offset_key is not None else 0 for r in records])
+        self._has_motion.extend([r.motion is not None for r in records])
+        self._offset_link_sigma.extend(
+            [_sigma(r.offset_link) if r.offset_link is not None else np.nan for r in records]
         )
-        self._new_keys.append(list(record.new_keys), [_KIND_CODE[kind] for kind in record.new_keys.values()])
-        self._stamp_keys.append(record.stamp_keys)
-        self._bias_previous.append(list(record.bias_previous), list(record.bias_previous.values()))
-        links = record.bias_links
-        self._bias_links.append([p for p, _, _ in links], [k for _, k, _ in links], [s for _, _, s in links])
-        kinds, first, second, sigmas = [], [], [], []
-        for factor in record.bias_factors:
-            keys_of = list(factor.keys())
-            if isinstance(factor, gtsam.PriorFactorDouble) and factor.prior() == 0.0:
-                kinds.append(_PRIOR)
-                first.append(keys_of[0])
-                second.append(0)
-            elif isinstance(factor, gtsam.BetweenFactorDouble) and factor.measured() == 0.0:
-                kinds.append(_WALK)
-                first.append(keys_of[0])
-                second.append(keys_of[1])
-            else:
-                raise TypeError(f"the archive cannot keep a bias factor {type(factor).__name__} (zero prior or walk)")
-            sigmas.append(_sigma(factor))
-        self._bias_factors.append(kinds, first, second, sigmas)
+        has_los = [r.los_sigma_hz is not None and r.scaled is not None for r in records]
+        self._has_los.extend(has_los)
+        rows, new_keys, stamp_keys, bias_previous, bias_links, bias_factors = [], [], [], [], [], []
+        for record, los in zip(records, has_los, strict=True):
+            n = len(record.rows)
+            arrival = record.arrival
+            keys = np.zeros((n, _MAX_ADDITIVE), np.uint64)
+            counts = np.zeros(n, np.int8)
+            for row, extra in enumerate(arrival.additive_keys):
+                if extra:
+                    if len(extra) > _MAX_ADDITIVE:
+                        raise ValueError(f"a row carries {len(extra)} additive keys on arrival (the archive keeps two)")
+                    keys[row, : len(extra)] = extra
+                    counts[row] = len(extra)
+            names = [str(name) for name in record.uav]
+            for name in names:
+                if name not in self._uav_code:
+                    self._uav_code[name] = len(self._uav_names)
+                    self._uav_names.append(name)
+            if n and record.uav.dtype.itemsize > self._uav_dtype.itemsize:
+                self._uav_dtype = record.uav.dtype
+            doppler_rows = record.rows
+            rows.append((
+                doppler_rows.uav_position_m, doppler_rows.uav_velocity_mps, doppler_rows.doppler_hz,
+                arrival.sigma_hz, keys, counts, arrival.biased, [self._uav_code[name] for name in names],
+                record.los_sigma_hz if los else np.full(n, np.nan), record.scaled if los else np.zeros(n, bool),
+            ))  # fmt: skip
+            new_keys.append((list(record.new_keys), [_KIND_CODE[kind] for kind in record.new_keys.values()]))
+            stamp_keys.append((record.stamp_keys,))
+            bias_previous.append((list(record.bias_previous), list(record.bias_previous.values())))
+            links = record.bias_links
+            bias_links.append(([p for p, _, _ in links], [k for _, k, _ in links], [s for _, _, s in links]))
+            bias_factors.append(_bias_factor_columns(record.bias_factors))
+        self._rows.extend(rows)
+        self._new_keys.extend(new_keys)
+        self._stamp_keys.extend(stamp_keys)
+        self._bias_previous.extend(bias_previous)
+        self._bias_links.extend(bias_links)
+        self._bias_factors.extend(bias_factors)
 
     def record(self, position: int, previous=None):
         """The archived record at ``position`` (its epoch index), built again; ``previous``: the record before it.
@@ -213,6 +235,8 @@ class RecordArchive:
 
         if position < 0 or position >= len(self):
             raise IndexError(f"archived record {position} of {len(self)}")
+        if position >= self._index.size:
+            return self._pending[position - self._index.size]  # not packed yet: the record itself
         state_key = int(self._state_key[position])
         time_s = float(self._time_s[position])
         offset_key = int(self._offset_key[position]) if self._has_offset[position] else None
@@ -272,6 +296,25 @@ class RecordArchive:
                 (int(p), int(k), float(s)) for p, k, s in zip(link_previous, link_key, link_span, strict=True)
             ),
         )
+
+
+def _bias_factor_columns(factors) -> tuple[list, list, list, list]:
+    """``(kinds, first keys, second keys, stds)`` of a record's bias factors (zero-mean priors and walks)."""
+    kinds, first, second, sigmas = [], [], [], []
+    for factor in factors:
+        keys = list(factor.keys())
+        if isinstance(factor, gtsam.PriorFactorDouble) and factor.prior() == 0.0:
+            kinds.append(_PRIOR)
+            first.append(keys[0])
+            second.append(0)
+        elif isinstance(factor, gtsam.BetweenFactorDouble) and factor.measured() == 0.0:
+            kinds.append(_WALK)
+            first.append(keys[0])
+            second.append(keys[1])
+        else:
+            raise TypeError(f"the archive cannot keep a bias factor {type(factor).__name__} (zero prior or walk)")
+        sigmas.append(_sigma(factor))
+    return kinds, first, second, sigmas
 
 
 def _sigma(factor) -> float:
@@ -353,7 +396,8 @@ class EpochRecords(Sequence):
 class EstimateColumns:
     """Estimates by epoch index, kept as columns (the online estimates the batch smoother starts from).
 
-    Indices are added in increasing order; each reads back as the :class:`~sdftrack.types.Estimate` stored.
+    Indices are added in increasing order; each reads back as the :class:`~sdftrack.types.Estimate` stored
+    (the last few are held as they are until a block of them is packed into the columns).
     """
 
     def __init__(self) -> None:
@@ -362,18 +406,33 @@ class EstimateColumns:
         self._state = _Column(np.float64, (4,))
         self._covariance = _Column(np.float64, (4, 4))
         self._offset = _Column(np.float64, (2,))  # carrier offset and its std [Hz]
+        self._pending: list[tuple[int, object]] = []
 
     def __len__(self) -> int:
-        return self._index.size
+        return self._index.size + len(self._pending)
+
+    def _last_index(self) -> int | None:
+        if self._pending:
+            return self._pending[-1][0]
+        return int(self._index[self._index.size - 1]) if self._index.size else None
 
     def __setitem__(self, index: int, estimate) -> None:
-        if len(self) and index <= self._index[len(self) - 1]:
-            raise ValueError(f"estimates are added in epoch order: {index} after {self._index[len(self) - 1]}")
-        self._index.extend([index])
-        self._time_s.extend([estimate.time_s])
-        self._state.extend(estimate.state)
-        self._covariance.extend(estimate.covariance)
-        self._offset.extend([estimate.carrier_offset_hz, estimate.carrier_offset_std_hz])
+        last = self._last_index()
+        if last is not None and index <= last:
+            raise ValueError(f"estimates are added in epoch order: {index} after {last}")
+        self._pending.append((index, estimate))
+        if len(self._pending) >= _BLOCK:
+            self._pack()
+
+    def _pack(self) -> None:
+        pending, self._pending = self._pending, []
+        if not pending:
+            return
+        self._index.extend([index for index, _ in pending])
+        self._time_s.extend([e.time_s for _, e in pending])
+        self._state.extend(np.array([e.state for _, e in pending], float))
+        self._covariance.extend(np.array([e.covariance for _, e in pending], float))
+        self._offset.extend([(e.carrier_offset_hz, e.carrier_offset_std_hz) for _, e in pending])
 
     def _estimate(self, position: int):
         from sdftrack.types import Estimate
@@ -389,6 +448,7 @@ class EstimateColumns:
 
     def get(self, index: int):
         """The estimate of epoch ``index``, or None."""
+        self._pack()
         indices = self._index[:]
         position = int(np.searchsorted(indices, index))
         if position < len(indices) and indices[position] == index:
@@ -397,6 +457,7 @@ class EstimateColumns:
 
     def items(self) -> Iterator:
         """``(epoch index, Estimate)`` in epoch order."""
+        self._pack()
         for position in range(len(self)):
             yield int(self._index[position]), self._estimate(position)
 

@@ -73,8 +73,9 @@ class DopplerErrorModel:
         # pseudo-pairs of the prior's large variogram into the bins' means would bias them for long).
         bins = max(2, round(spec.error_model_variogram_lag_s / self._interval_s))
         self._lags_s = self._interval_s * np.arange(1, bins + 1)
-        self._pairs = np.zeros(bins)
-        self._gamma_sum = np.zeros(bins)
+        # Per lag bin: the forgotten count of pairs and sum of half squared differences (lists of floats).
+        self._pairs = [0.0] * bins
+        self._gamma_sum = [0.0] * bins
         self._min_pairs = prior_rows
         self._max_lag_s = float(self._lags_s[-1]) + 0.5 * self._interval_s
         self._history: dict[str, deque[tuple[float, float]]] = {}
@@ -189,6 +190,9 @@ class DopplerErrorModel:
         """
         residual = np.asarray(residual_hz, float)
         changed = False
+        # The lag bins as Python floats while pairs are added (the same arithmetic as on numpy scalars, cheaper).
+        pairs, gamma_sum = self._pairs, self._gamma_sum
+        forget, interval_s, bins = self._forget, self._interval_s, len(pairs)
         for name, is_biased, value in zip(map(str, uav), biased, residual, strict=True):
             if not is_biased or not np.isfinite(value):
                 self._history.pop(name, None)
@@ -197,26 +201,27 @@ class DopplerErrorModel:
             while history and time_s - history[0][0] > self._max_lag_s:
                 history.popleft()
             for then_s, then_value in history:
-                lag = round((time_s - then_s) / self._interval_s) - 1
-                if 0 <= lag < len(self._pairs):
-                    self._pairs[lag] = self._forget * self._pairs[lag] + 1.0
-                    self._gamma_sum[lag] = self._forget * self._gamma_sum[lag] + 0.5 * (value - then_value) ** 2
+                lag = round((time_s - then_s) / interval_s) - 1
+                if 0 <= lag < bins:
+                    pairs[lag] = forget * pairs[lag] + 1.0
+                    gamma_sum[lag] = forget * gamma_sum[lag] + float(0.5 * (value - then_value) ** 2)
                     changed = True
             history.append((time_s, float(value)))
             self._square_rows = self._forget * self._square_rows + 1.0
             self._square_sum = self._forget * self._square_sum + float(value) ** 2
-        if changed and self._pairs.sum() >= self._min_pairs and np.count_nonzero(self._pairs) >= 2:
+        if changed and np.sum(pairs) >= self._min_pairs and np.count_nonzero(pairs) >= 2:
             self._fit_variogram()
 
     def _fit_variogram(self) -> None:
         """Weighted least squares of ``gamma(tau) = w^2 + (q^2 / 2) tau`` over the lag bins, both terms >= 0."""
-        filled = self._pairs > 0
-        gamma = self._gamma_sum[filled] / self._pairs[filled]
+        pairs = np.array(self._pairs)
+        filled = pairs > 0
+        gamma = np.array(self._gamma_sum)[filled] / pairs[filled]
         lags = self._lags_s[filled]
         # The variance of a bin's mean squared difference grows with gamma^2 / pairs; gamma from the last fit
         # (weights from the bins' own noisy means would favour the low ones, and bias the fit down).
         model = self._white_sigma_hz**2 + 0.5 * self._walk**2 * lags
-        weight = self._pairs[filled] / np.maximum(model, 1e-12) ** 2
+        weight = pairs[filled] / np.maximum(model, 1e-12) ** 2
         design = np.stack([np.ones_like(lags), lags], axis=1)
         root = np.sqrt(weight)
         (white2, slope), *_ = np.linalg.lstsq(design * root[:, None], gamma * root, rcond=None)
