@@ -302,13 +302,17 @@ class GraphFusion:
         """Levenberg-Marquardt over every factor, from the online estimates; marginals at every epoch."""
         values = gtsam.Values()
         online = iter(self._online_estimates.items())
-        index, estimate = next(online, (None, None))
-        # One pass over the records (the archived ones are built as they are read).
-        for record in self.book.records:
+        upcoming = next(online, None)
+
+        def start_from(record: EpochRecord) -> None:
+            # In the smoother's one pass over the records (the archived ones are built as they are read).
+            nonlocal upcoming
             insert_track_values(values, self.init_fit, record, self.init_record.time_s)
-            if record.index == index:
+            if upcoming is not None and record.index == upcoming[0]:
+                estimate = upcoming[1]
                 values.update(record.state_key, estimate.state)
                 if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
                     values.update(record.offset_key, estimate.carrier_offset_hz)
-                index, estimate = next(online, (None, None))
-        return smooth(self.context, self.book, self.priors, values)
+                upcoming = next(online, None)
+
+        return smooth(self.context, self.book, self.priors, values, visit=start_from)

@@ -54,6 +54,14 @@ class _Column:
     def __getitem__(self, index):
         return self._data[: self.size][index]
 
+    def at(self, position: int):
+        """Row ``position`` (``0 <= position < size``, not checked: the archive's own reads)."""
+        return self._data[position]
+
+    def between(self, start: int, stop: int) -> NDArray:
+        """Rows ``start:stop`` within the size (not checked)."""
+        return self._data[start:stop]
+
     @property
     def nbytes(self) -> int:
         return self._data.nbytes
@@ -94,8 +102,9 @@ class _Table:
         self.offsets.extend(self.offsets[self.offsets.size - 1] + np.cumsum(counts))
 
     def rows(self, epoch: int) -> list[NDArray]:
-        start, stop = self.offsets[epoch], self.offsets[epoch + 1]
-        return [column[start:stop] for column in self.columns]
+        offsets = self.offsets._data
+        start, stop = offsets[epoch], offsets[epoch + 1]
+        return [column._data[start:stop] for column in self.columns]
 
     @property
     def nbytes(self) -> int:
@@ -117,6 +126,7 @@ class RecordArchive:
         self._uav_names: list[str] = []
         self._uav_code: dict[str, int] = {}
         self._uav_dtype = np.dtype("<U1")
+        self._uav_array: NDArray[np.str_] | None = None
         # Per epoch.
         self._index = _Column(np.int64)
         self._time_s = _Column(np.float64)
@@ -171,6 +181,12 @@ class RecordArchive:
         if len(self._pending) >= _BLOCK:
             self.pack()
 
+    def _uav_lookup(self) -> NDArray[np.str_]:
+        """The UAV names by code, as an array of the records' string type (cached until a new name)."""
+        if self._uav_array is None or len(self._uav_array) != len(self._uav_names):
+            self._uav_array = np.array(self._uav_names or [""], self._uav_dtype)
+        return self._uav_array
+
     def pack(self) -> None:
         """Move the records archived since the last block into the columns now."""
         records, self._pending = self._pending, []
@@ -206,6 +222,7 @@ class RecordArchive:
                     self._uav_names.append(name)
             if n and record.uav.dtype.itemsize > self._uav_dtype.itemsize:
                 self._uav_dtype = record.uav.dtype
+                self._uav_array = None
             doppler_rows = record.rows
             rows.append((
                 doppler_rows.uav_position_m, doppler_rows.uav_velocity_mps, doppler_rows.doppler_hz,
@@ -237,25 +254,27 @@ class RecordArchive:
             raise IndexError(f"archived record {position} of {len(self)}")
         if position >= self._index.size:
             return self._pending[position - self._index.size]  # not packed yet: the record itself
-        state_key = int(self._state_key[position])
-        time_s = float(self._time_s[position])
-        offset_key = int(self._offset_key[position]) if self._has_offset[position] else None
+        state_key = int(self._state_key.at(position))
+        time_s = float(self._time_s.at(position))
+        offset_key = int(self._offset_key.at(position)) if self._has_offset.at(position) else None
         motion = offset_link = None
-        if self._has_motion[position] or np.isfinite(self._offset_link_sigma[position]):
+        has_motion, sigma = bool(self._has_motion.at(position)), float(self._offset_link_sigma.at(position))
+        if has_motion or np.isfinite(sigma):
             if previous is None:
                 previous = self.record(position - 1)
-            if self._has_motion[position]:
+            if has_motion:
                 dt_s = time_s - previous.time_s
                 motion = motion_factor(previous.state_key, state_key, max(dt_s, 1e-6), self.context.spec.accel_sigma)
-            sigma = float(self._offset_link_sigma[position])
             if np.isfinite(sigma):
                 noise = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
                 offset_link = gtsam.BetweenFactorDouble(previous.offset_key, offset_key, 0.0, noise)
         position_m, velocity_mps, doppler_hz, sigma_hz, keys, counts, biased, uav, los_sigma, scaled = self._rows.rows(
             position
         )
-        additive_keys = tuple(tuple(int(k) for k in row[:count]) for row, count in zip(keys, counts, strict=True))
-        has_los = bool(self._has_los[position])
+        additive_keys = tuple(
+            tuple(row[:count]) if count else () for row, count in zip(keys.tolist(), counts.tolist(), strict=True)
+        )
+        has_los = bool(self._has_los.at(position))
         new_keys, kinds = self._new_keys.rows(position)
         (stamp_keys,) = self._stamp_keys.rows(position)
         bias_new, bias_old = self._bias_previous.rows(position)
@@ -269,7 +288,7 @@ class RecordArchive:
             else:
                 bias_factors.append(gtsam.BetweenFactorDouble(int(a), int(b), 0.0, noise))
         return EpochRecord(
-            index=int(self._index[position]),
+            index=int(self._index.at(position)),
             state_key=state_key,
             time_s=time_s,
             rows=DopplerRows(
@@ -282,14 +301,14 @@ class RecordArchive:
                 self.context.emitter_altitude_m,
             ),
             arrival=RowAssignment(sigma_hz.copy(), additive_keys, biased.copy()),
-            uav=np.array(self._uav_names or [""], self._uav_dtype)[uav],
+            uav=self._uav_lookup()[uav],
             offset_key=offset_key,
             motion=motion,
             offset_link=offset_link,
             bias_factors=bias_factors,
-            new_keys={int(k): _KINDS[c] for k, c in zip(new_keys, kinds, strict=True)},
-            stamp_keys=[int(k) for k in stamp_keys],
-            bias_previous={int(k): int(p) for k, p in zip(bias_new, bias_old, strict=True)},
+            new_keys={k: _KINDS[c] for k, c in zip(new_keys.tolist(), kinds.tolist(), strict=True)},
+            stamp_keys=stamp_keys.tolist(),
+            bias_previous=dict(zip(bias_new.tolist(), bias_old.tolist(), strict=True)),
             los_sigma_hz=los_sigma.copy() if has_los else None,
             scaled=scaled.copy() if has_los else None,
             bias_links=tuple(

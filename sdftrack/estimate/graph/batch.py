@@ -8,6 +8,7 @@ Driven from Python, from the online estimates, with the DFSs evaluated and linea
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 
 import gtsam
 import numpy as np
@@ -15,7 +16,7 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
-from sdftrack.estimate.graph.book import FactorBook
+from sdftrack.estimate.graph.book import EpochRecord, FactorBook
 from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
     NON_CONVEX_LOSSES,
@@ -179,12 +180,17 @@ def levenberg_marquardt(
 
 
 def smooth(
-    context: TrackingContext, book: FactorBook, priors: list[gtsam.NonlinearFactor], values: gtsam.Values
+    context: TrackingContext,
+    book: FactorBook,
+    priors: list[gtsam.NonlinearFactor],
+    values: gtsam.Values,
+    visit: Callable[[EpochRecord], None] | None = None,
 ) -> Track:
     """Levenberg-Marquardt over every factor of ``book``'s records and ``priors``, from ``values``.
 
     Non-convex losses are solved under Huber first. Returns the ``smoother`` track with the marginal
-    covariance at every epoch.
+    covariance at every epoch. ``visit`` is called with each record, in order, in the one pass that
+    reads them (before the solve: it may fill ``values``).
     """
     spec = context.spec.graph
     base = gtsam.NonlinearFactorGraph()
@@ -197,6 +203,8 @@ def smooth(
     epochs: list[tuple[float, int, int | None]] = []
     previous = None
     for record in book.records:
+        if visit is not None:
+            visit(record)
         parts.append(record.rows)
         additive.extend(book.assignment(record).additive_keys)
         epochs.append((record.time_s, record.state_key, record.offset_key))
