@@ -8,7 +8,15 @@ from test_graph import context_of, epoch_inputs, los_scenario_dict
 
 import sdftrack.estimate.graph.archive as archive_module
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.graph import EstimateColumns, FactorBook, GraphFusion, RecordArchive, bias_key
+from sdftrack.estimate.graph import (
+    EpochRecord,
+    EstimateColumns,
+    FactorBook,
+    GraphFusion,
+    RecordArchive,
+    RowAssignment,
+    bias_key,
+)
 from sdftrack.measure.sensing import Rejudgement
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.scenario.schema import EstimationSpec, GraphSpec
@@ -120,7 +128,7 @@ def test_a_book_with_an_archive_goes_on_as_without():
 def test_the_archive_takes_epochs_in_order_only():
     book = _book()
     records = [book.add(_epoch(t + 0.5, (LOS, LOS, LOS))) for t in range(3)]
-    archive = RecordArchive(book.context)
+    archive = RecordArchive(book.context, EpochRecord, RowAssignment)
     with pytest.raises(ValueError, match="cannot append epoch 1"):
         archive.append(records[1])
     archive.append(records[0])

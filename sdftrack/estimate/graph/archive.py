@@ -118,10 +118,14 @@ class RecordArchive:
     ----------
     context : TrackingContext
         Carrier, emitter altitude and the motion model (to rebuild the motion factors).
+    record_type, assignment_type : type
+        :class:`~sdftrack.estimate.graph.book.EpochRecord` and its ``RowAssignment`` (given by the book, which
+        imports this module).
     """
 
-    def __init__(self, context) -> None:
+    def __init__(self, context, record_type, assignment_type) -> None:
         self.context = context
+        self._record_type, self._assignment_type = record_type, assignment_type
         self._pending: list = []  # archived, not yet packed into the columns
         self._uav_names: list[str] = []
         self._uav_code: dict[str, int] = {}
@@ -248,8 +252,6 @@ class RecordArchive:
         ``previous`` (the record at ``position - 1``) is only needed for the motion and offset-link factors;
         it is built too when not given.
         """
-        from sdftrack.estimate.graph.book import EpochRecord, RowAssignment
-
         if position < 0 or position >= len(self):
             raise IndexError(f"archived record {position} of {len(self)}")
         if position >= self._index.size:
@@ -287,7 +289,7 @@ class RecordArchive:
                 bias_factors.append(gtsam.PriorFactorDouble(int(a), 0.0, noise))
             else:
                 bias_factors.append(gtsam.BetweenFactorDouble(int(a), int(b), 0.0, noise))
-        return EpochRecord(
+        return self._record_type(
             index=int(self._index.at(position)),
             state_key=state_key,
             time_s=time_s,
@@ -300,7 +302,7 @@ class RecordArchive:
                 self.context.carrier_hz,
                 self.context.emitter_altitude_m,
             ),
-            arrival=RowAssignment(sigma_hz.copy(), additive_keys, biased.copy()),
+            arrival=self._assignment_type(sigma_hz.copy(), additive_keys, biased.copy()),
             uav=self._uav_lookup()[uav],
             offset_key=offset_key,
             motion=motion,
@@ -350,10 +352,12 @@ class EpochRecords(Sequence):
     Parameters
     ----------
     context : TrackingContext
+    record_type, assignment_type : type
+        As for :class:`RecordArchive`.
     """
 
-    def __init__(self, context) -> None:
-        self.archive = RecordArchive(context)
+    def __init__(self, context, record_type, assignment_type) -> None:
+        self.archive = RecordArchive(context, record_type, assignment_type)
         self.live: list = []
 
     def __len__(self) -> int:

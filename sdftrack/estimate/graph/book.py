@@ -148,7 +148,7 @@ class FactorBook:
         self.context = context
         self.spec = context.spec.graph
         #: Every record kept, in epoch order: those past the online window compact (:meth:`archive_before`).
-        self.records = EpochRecords(context)
+        self.records = EpochRecords(context, EpochRecord, RowAssignment)
         self._epoch_count = 0
         #: Every :class:`BackdatedBias` so far (of the records kept, after :meth:`forget_before`), in order.
         self.events: list[BackdatedBias] = []
