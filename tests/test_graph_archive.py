@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from test_graph import context_of, epoch_inputs, los_scenario_dict
@@ -137,6 +139,15 @@ def test_the_archive_takes_epochs_in_order_only():
     book.archive_before(10.0)
     with pytest.raises(ValueError, match="archived records cannot be dropped"):
         book.forget_before(10.0)
+
+
+def test_the_archive_refuses_a_record_with_fields_it_does_not_keep():
+    @dataclasses.dataclass(frozen=True)
+    class Grown(EpochRecord):
+        new_field: int = 0
+
+    with pytest.raises(TypeError, match="new_field"):
+        RecordArchive(_book().context, Grown, RowAssignment)
 
 
 def test_estimate_columns_read_back_the_estimates():

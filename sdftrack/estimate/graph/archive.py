@@ -11,6 +11,7 @@ records: the archive, then the live records.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Sequence
 from itertools import chain
 
@@ -30,6 +31,10 @@ _PRIOR, _WALK = 0, 1
 _MAX_ADDITIVE = 2
 #: Records archived together into the columns (one numpy call per column and block, not per record).
 _BLOCK = 256
+#: The fields of an EpochRecord the archive keeps and rebuilds (a new field must be added here too).
+ARCHIVED_FIELDS = ("index", "state_key", "time_s", "rows", "arrival", "uav", "offset_key", "motion", "offset_link",
+                   "bias_factors", "new_keys", "stamp_keys", "bias_previous", "los_sigma_hz", "scaled",
+                   "bias_links")  # fmt: skip
 
 
 class _Column:
@@ -125,6 +130,12 @@ class RecordArchive:
 
     def __init__(self, context, record_type, assignment_type) -> None:
         self.context = context
+        fields = tuple(field.name for field in dataclasses.fields(record_type))
+        if set(fields) != set(ARCHIVED_FIELDS):
+            raise TypeError(
+                f"the archive keeps the record fields {ARCHIVED_FIELDS}, the record has {fields}: "
+                "teach RecordArchive the new ones (pack and record)"
+            )
         self._record_type, self._assignment_type = record_type, assignment_type
         self._pending: list = []  # archived, not yet packed into the columns
         self._uav_names: list[str] = []
