@@ -50,6 +50,22 @@ class GraphSpec(StrictModel):
     manoeuvre_velocity_sigma_mps: float = Field(
         0.7, gt=0, description="Std per axis of the velocity change of one manoeuvre [m/s]."
     )
+    manoeuvre_turn_rate_per_s: float = Field(
+        0.005,
+        ge=0,
+        description="Rate of turns (corners, U-turns) in the graph's motion model: a third max-mixture component, "
+        "CV plus a velocity change whose std scales with the speed (`manoeuvre_turn_speed_ratio`); 0: none, the "
+        "two components of the stop-and-go model only [1/s]. The stop-and-go rate, not tuned; the component's "
+        "prior enters the max-mixture cost only as its log (docs/graph.md, 2026-12-21).",
+    )
+    manoeuvre_turn_speed_ratio: float = Field(
+        1.0,
+        gt=0,
+        description="Std per axis of a turn's velocity change over the speed before it, added in variance to "
+        "`manoeuvre_velocity_sigma_mps` [-]. 1: a turn to a uniformly random heading changes the velocity by "
+        "|dv|^2 = 2 v^2 on average, v^2 per axis (a 90-degree corner: exactly that; a U-turn: twice); derived, "
+        "not tuned.",
+    )
     manoeuvre_nis_threshold: float = Field(
         6.0,
         gt=0,

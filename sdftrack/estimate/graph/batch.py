@@ -23,7 +23,7 @@ from sdftrack.estimate.graph.factors import (
     robust_loss_and_weight,
 )
 from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, unit_noise
-from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components
+from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components, turn_sigma_mps
 from sdftrack.types import Estimate, Track
 
 _EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
@@ -199,12 +199,7 @@ def smooth(
             # choice of component is always made at the current estimate.
             steps[0].append(previous.state_key)
             steps[1].append(record.state_key)
-            steps[2].append(
-                manoeuvre_components(
-                    round(max(record.time_s - previous.time_s, 1e-6), 9), context.spec.accel_sigma,
-                    spec.manoeuvre_rate_per_s, spec.manoeuvre_velocity_sigma_mps,
-                )
-            )  # fmt: skip
+            steps[2].append(round(max(record.time_s - previous.time_s, 1e-6), 9))
             motion = None
         # The error model as learned by the end of the run (the fixed one: as recorded).
         sigma_hz, bias_factors = book.current_model(record)
@@ -212,7 +207,7 @@ def smooth(
         for factor in (motion, record.offset_link, *bias_factors):
             if factor is not None:
                 base.add(factor)
-    mixture = MixtureMotion(*steps) if stop_and_go else None
+    mixture = _mixture(context, steps, None) if stop_and_go else None
     for factor in priors:
         base.add(factor)
     schedule = [(spec.robust_loss, spec.robust_threshold)]
@@ -232,7 +227,42 @@ def smooth(
             relative_tolerance=spec.batch_relative_tolerance,
             initial_damping=spec.batch_initial_damping,
         )
+    if stop_and_go and spec.manoeuvre_turn_rate_per_s > 0:
+        # The turn component, whose std scales with the speed, joins once the stop-and-go solution is in, and only
+        # if some step prefers it there: started from the online estimates, a component that wide takes kinks of
+        # the online track as turns and keeps them (max-mixture has no way back from a cut chain).
+        turning = _mixture(context, steps, values)
+        if np.any(turning.chosen(values)[0] == 2):
+            loss, threshold = schedule[-1]
+            problem = BatchProblem(base, rows, sigma, additive, loss, threshold, turning)
+            values, _ = levenberg_marquardt(
+                problem,
+                values,
+                max_iterations=spec.batch_max_iterations,
+                relative_tolerance=spec.batch_relative_tolerance,
+                initial_damping=spec.batch_initial_damping,
+            )
     return _track_from(problem, values, records)
+
+
+def _mixture(context: TrackingContext, steps, values: gtsam.Values | None) -> MixtureMotion:
+    """The max-mixture motion of the steps ``(previous keys, current keys, dt)``: steady and jump, and with
+    ``values`` the turn too, its std from the speed before each step at ``values``."""
+    spec = context.spec.graph
+    components = []
+    for previous, dt_s in zip(steps[0], steps[2], strict=True):
+        turn_rate, turn = 0.0, 0.0
+        if values is not None:
+            speed = float(np.hypot(*values.atVector(previous)[2:4]))
+            turn_rate = spec.manoeuvre_turn_rate_per_s
+            turn = turn_sigma_mps(spec.manoeuvre_velocity_sigma_mps, spec.manoeuvre_turn_speed_ratio, speed)
+        components.append(
+            manoeuvre_components(
+                dt_s, context.spec.accel_sigma, spec.manoeuvre_rate_per_s, spec.manoeuvre_velocity_sigma_mps,
+                turn_rate, turn,
+            )
+        )  # fmt: skip
+    return MixtureMotion(steps[0], steps[1], components)
 
 
 def _track_from(problem: BatchProblem, values: gtsam.Values, records: list[EpochRecord]) -> Track:

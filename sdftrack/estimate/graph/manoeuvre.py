@@ -15,8 +15,10 @@ probation and the keep-or-drop decision; the online graph only carries out the s
   unseen: its steps (and the one into the last quiet epoch) are tried as a group whatever the NIS,
   at most ``manoeuvre_search_steps``;
 * *keep or drop*: once a tried step is ``manoeuvre_probation_s`` old, it keeps the manoeuvre
-  component while max-mixture prefers it at the current estimate (``0.5 |r|^2 + cost`` lower); of a
-  group, only the likeliest step stays a candidate.
+  component max-mixture prefers at the current estimate (``0.5 |r|^2 + cost`` lowest: the jump, or the
+  turn whose velocity change scales with the speed), or returns to the steady one; of a group, only the
+  likeliest step stays a candidate. A step is tried with the jump: the turn, much wider, is taken when the
+  estimate after the probation prefers it (a corner: the jump cannot explain the step).
 
 The settings are :class:`~sdftrack.scenario.schema.GraphSpec`'s (``manoeuvre_*``, ``nis_level_s``).
 """
@@ -29,7 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.graph.motion_factors import component_costs, manoeuvre_components
+from sdftrack.estimate.graph.motion_factors import (
+    MotionComponent,
+    component_costs,
+    manoeuvre_components,
+    turn_sigma_mps,
+)
 from sdftrack.scenario.schema import GraphSpec
 
 
@@ -43,13 +50,18 @@ class MotionStep:
         Time of the epoch the step leads into [s].
     dt_s : float
         Length of the step [s].
-    manoeuvre : bool
-        Whether its factor is the manoeuvre component (else the steady CV one).
+    component : int
+        Its factor's component: 0 steady (CV), 1 the stop-and-go jump, 2 the turn.
     """
 
     time_s: float
     dt_s: float
-    manoeuvre: bool
+    component: int
+
+    @property
+    def manoeuvre(self) -> bool:
+        """Whether its factor is a manoeuvre component (else the steady CV one)."""
+        return self.component > 0
 
 
 @dataclass(frozen=True)
@@ -58,15 +70,15 @@ class ManoeuvreDecision:
 
     Attributes
     ----------
-    swaps : list of (int, bool)
-        Steps (by the index of the epoch they lead into) whose factor is to be replaced, and whether the
-        new one is the manoeuvre component; in this order.
-    current : bool
-        Whether the new epoch's own step takes the manoeuvre component.
+    swaps : list of (int, int)
+        Steps (by the index of the epoch they lead into) whose factor is to be replaced, and the new one's
+        component (0 steady, 1 jump, 2 turn; :attr:`MotionStep.component`); in this order.
+    current : int
+        The component of the new epoch's own step (0: steady).
     """
 
-    swaps: list[tuple[int, bool]]
-    current: bool
+    swaps: list[tuple[int, int]]
+    current: int
 
 
 class ManoeuvreSearch:
@@ -98,6 +110,8 @@ class ManoeuvreSearch:
         self._blind_epochs = 0
         self._nis_level: dict[str, float] = {}
         self._group: list[int] = []
+        #: The component a step is tried with: the stop-and-go jump (a turn is taken only once the estimate prefers it).
+        self.try_component = 1
 
     @property
     def alarm_epoch(self) -> int | None:
@@ -130,17 +144,36 @@ class ManoeuvreSearch:
             self._nis_level[name] = (1 - level_weight) * level + level_weight * float(bounded)
         return scaled
 
+    def jump_sigma_mps(self, component: int, previous_state: NDArray[np.float64]) -> float:
+        """Std per axis of the velocity change of ``component`` for a step from ``previous_state`` [m/s] (0: steady)."""
+        spec = self.spec
+        if component == 0:
+            return 0.0
+        if component == 1:
+            return spec.manoeuvre_velocity_sigma_mps
+        speed = float(np.hypot(previous_state[2], previous_state[3]))
+        return turn_sigma_mps(spec.manoeuvre_velocity_sigma_mps, spec.manoeuvre_turn_speed_ratio, speed)
+
+    def components(self, dt_s: float, previous_state: NDArray[np.float64]) -> tuple[MotionComponent, ...]:
+        """The mixture's components for a step of ``dt_s`` from ``previous_state`` (the turn's std from its speed)."""
+        spec = self.spec
+        turn = self.jump_sigma_mps(2, previous_state) if spec.manoeuvre_turn_rate_per_s > 0 else 0.0
+        return manoeuvre_components(
+            round(dt_s, 9), self.accel_sigma, spec.manoeuvre_rate_per_s, spec.manoeuvre_velocity_sigma_mps,
+            spec.manoeuvre_turn_rate_per_s, turn,
+        )  # fmt: skip
+
+    def costs(self, index: int, state_of: Callable[[int], NDArray[np.float64]]) -> list[float]:
+        """``0.5 |r|^2 + cost`` of each component for the step into epoch ``index`` at the states ``state_of``."""
+        previous = state_of(index - 1)
+        costs, _ = component_costs(self.components(self.steps[index].dt_s, previous), previous, state_of(index))
+        return costs
+
     def advantage(self, index: int, state_of: Callable[[int], NDArray[np.float64]]) -> float:
-        """How much lower the manoeuvre component's cost is than the steady one's for the step into epoch
-        ``index`` at the states ``state_of(epoch)`` (``0.5 |r|^2 + cost`` of each) [-]."""
-        components = manoeuvre_components(
-            round(self.steps[index].dt_s, 9),
-            self.accel_sigma,
-            self.spec.manoeuvre_rate_per_s,
-            self.spec.manoeuvre_velocity_sigma_mps,
-        )
-        costs, _ = component_costs(components, state_of(index - 1), state_of(index))
-        return costs[0] - costs[1]
+        """How much lower the likeliest manoeuvre component's cost is than the steady one's for the step into
+        epoch ``index`` at the states ``state_of(epoch)`` (``0.5 |r|^2 + cost`` of each) [-]."""
+        costs = self.costs(index, state_of)
+        return costs[0] - min(costs[1:])
 
     def decide(
         self,
@@ -168,37 +201,43 @@ class ManoeuvreSearch:
         state_of : callable
             The current state estimate of an epoch, ``[x, y, vx, vy]``.
         """
-        drops = self._keep_or_drop(time_s, live_after_s, state_of)
+        changes = self._keep_or_drop(time_s, live_after_s, state_of)
         tries, current = self._try(index, time_s, largest_nis, seen, live_after_s)
-        swaps = [(step_index, False) for step_index in drops] + [(step_index, True) for step_index in tries]
+        swaps = changes + [(step_index, self.try_component) for step_index in tries]
         # The swaps take effect now: both phases chose from the components before them.
-        for step_index, manoeuvre in swaps:
-            self.steps[step_index].manoeuvre = manoeuvre
-        return ManoeuvreDecision(swaps, current)
+        for step_index, component in swaps:
+            self.steps[step_index].component = component
+        return ManoeuvreDecision(swaps, self.try_component if current else 0)
 
     def _keep_or_drop(
         self, time_s: float, live_after_s: float, state_of: Callable[[int], NDArray[np.float64]]
-    ) -> list[int]:
-        """The tried steps past their probation that max-mixture no longer prefers as manoeuvres (to drop)."""
+    ) -> list[tuple[int, int]]:
+        """The tried steps past their probation whose component max-mixture no longer prefers, with the one it
+        prefers (0: drop to steady)."""
         steps = self.steps
         decide_before_s = time_s - self.spec.manoeuvre_probation_s
         live = {
             i for i, step in steps.items()
             if step.manoeuvre and live_after_s < step.time_s <= decide_before_s
         }  # fmt: skip
-        advantage = {i: self.advantage(i, state_of) for i in live}
+        costs = {i: self.costs(i, state_of) for i in live}
+        advantage = {i: c[0] - min(c[1:]) for i, c in costs.items()}
         # A group is decided at once, when its last step has had its probation.
         group = [i for i in self._group if i in steps and steps[i].time_s > live_after_s]
         best = None
         if group and all(i in live for i in group):
             best, self._group = max(group, key=advantage.get), []
-        drops = []
-        for step_index in live:
+        changes = []
+        for step_index in sorted(live):
             if step_index in self._group:
                 continue
             if (step_index in group and step_index != best) or advantage[step_index] <= 0:
-                drops.append(step_index)
-        return drops
+                changes.append((step_index, 0))
+                continue
+            preferred = 1 + int(np.argmin(costs[step_index][1:]))
+            if preferred != steps[step_index].component:
+                changes.append((step_index, preferred))
+        return changes
 
     def _try(
         self, index: int, time_s: float, largest_nis: float, seen: bool, live_after_s: float
@@ -238,9 +277,9 @@ class ManoeuvreSearch:
             self._quiet_record = index
         return tries, current
 
-    def add_step(self, index: int, time_s: float, dt_s: float, manoeuvre: bool) -> None:
-        """Record the new step into epoch ``index`` (``time_s`` [s], ``dt_s`` [s]) and its component."""
-        self.steps[index] = MotionStep(time_s, dt_s, manoeuvre)
+    def add_step(self, index: int, time_s: float, dt_s: float, component: int) -> None:
+        """Record the new step into epoch ``index`` (``time_s`` [s], ``dt_s`` [s]) and its component (0 steady)."""
+        self.steps[index] = MotionStep(time_s, dt_s, int(component))
 
     def forget_before(self, index: int) -> None:
         """Drop the steps into epochs before ``index`` (marginalised)."""

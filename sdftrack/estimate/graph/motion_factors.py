@@ -106,11 +106,16 @@ class MotionComponent:
     cost: float
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=1024)
 def manoeuvre_components(
-    dt_s: float, accel_sigma: float, probability_per_s: float, jump_sigma_mps: float
-) -> tuple[MotionComponent, MotionComponent]:
-    """The steady (CV) and the manoeuvre (CV plus a velocity jump) components of one step.
+    dt_s: float,
+    accel_sigma: float,
+    probability_per_s: float,
+    jump_sigma_mps: float,
+    turn_rate_per_s: float = 0.0,
+    turn_sigma_mps: float = 0.0,
+) -> tuple[MotionComponent, ...]:
+    """The steady (CV), the manoeuvre (CV plus a velocity jump) and, optionally, the turn component of one step.
 
     Parameters
     ----------
@@ -119,23 +124,51 @@ def manoeuvre_components(
     accel_sigma : float
         CV process noise [m/s^1.5].
     probability_per_s : float
-        Rate of abrupt velocity changes (start, stop, turn) [1/s]; the step's manoeuvre probability is
+        Rate of abrupt velocity changes (start, stop) [1/s]; the step's manoeuvre probability is
         ``1 - exp(-rate dt)``.
     jump_sigma_mps : float
         Std of the velocity change per axis [m/s].
+    turn_rate_per_s : float
+        Rate of turns [1/s]; 0: no turn component (two components).
+    turn_sigma_mps : float
+        Std per axis of a turn's velocity change [m/s] (:func:`turn_sigma_mps`).
     """
     transition, process = constant_velocity_model(dt_s, accel_sigma)
     jump = -np.expm1(-probability_per_s * dt_s)
-    components = []
-    for covariance, probability in (
-        (process, 1.0 - jump),
+    turn = -np.expm1(-turn_rate_per_s * dt_s) if turn_rate_per_s > 0 and turn_sigma_mps > 0 else 0.0
+    options = [
+        (process, 1.0 - jump - turn),
         (process + velocity_jump_covariance(dt_s, jump_sigma_mps), jump),
-    ):
+    ]
+    if turn > 0:
+        options.append((process + velocity_jump_covariance(dt_s, turn_sigma_mps), turn))
+    components = []
+    for covariance, probability in options:
         cholesky = np.linalg.cholesky(covariance)
         whitening = np.linalg.inv(cholesky)
         cost = float(np.sum(np.log(np.diag(cholesky))) - np.log(probability))
         components.append(MotionComponent(-whitening @ transition, whitening, cost))
-    return components[0], components[1]
+    return tuple(components)
+
+
+def turn_sigma_mps(jump_sigma_mps: float, speed_ratio: float, speed_mps: float) -> float:
+    """Std per axis of a turn's velocity change: ``hypot(jump_sigma, ratio * speed)`` [m/s], to 0.01 m/s.
+
+    A turn changes the velocity by an amount that scales with the speed before it (a 90-degree corner at
+    speed ``v``: ``|dv| = sqrt(2) v``, ``v`` per axis), unlike a start or a stop of a slow vehicle. Rounded so
+    that the components of nearby speeds are shared (:func:`manoeuvre_components` is cached).
+
+    Parameters
+    ----------
+    jump_sigma_mps : float
+        The stop-and-go jump's std per axis [m/s] (the floor at standstill).
+    speed_ratio : float
+        Std per axis over the speed [-].
+    speed_mps : float
+        Estimated speed at the start of the step [m/s].
+    """
+    speed = float(speed_mps) if np.isfinite(speed_mps) else 0.0
+    return round(float(np.hypot(jump_sigma_mps, speed_ratio * speed)), 2)
 
 
 def component_costs(

@@ -242,7 +242,7 @@ class OnlineGraph:
         motion = record.motion
         manoeuvres = self.manoeuvres
         step_s = max(dt_s, 1e-6)
-        current = False
+        current = 0
         if manoeuvres is not None:
             decision = manoeuvres.decide(
                 record.index,
@@ -252,13 +252,13 @@ class OnlineGraph:
                 live_after_s,
                 lambda index: self.smoother.calculateEstimateVector(state_key(index)),
             )
-            for index, manoeuvre in decision.swaps:
+            for index, component in decision.swaps:
                 remove.append(self._motion_indices[index])
                 switched.append((index, graph.size()))
-                graph.add(self._step_factor(index, manoeuvres.steps[index].dt_s, manoeuvre))
+                graph.add(self._step_factor(index, manoeuvres.steps[index].dt_s, component))
             current = decision.current
             if current:
-                motion = self._step_factor(record.index, step_s, True)
+                motion = self._step_factor(record.index, step_s, current)
         motion_position = graph.size()
         if motion is not None:  # none for a stationary emitter (one state)
             graph.add(motion)
@@ -318,9 +318,11 @@ class OnlineGraph:
                 model.observe_los(residual[los], share / assignment.sigma_hz[los] ** 2, record.los_sigma_hz[los])
             model.observe_nlos(record.time_s, record.uav, biased, residual)
 
-    def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
-        """The linear motion factor of the step into record ``index``: steady or manoeuvre component."""
-        jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
+    def _step_factor(self, index: int, dt_s: float, component: int) -> gtsam.LinearContainerFactor:
+        """The linear motion factor of the step into record ``index``: the steady, jump or turn component (the
+        turn's std from the current estimate of the speed before the step)."""
+        previous = self.smoother.calculateEstimateVector(state_key(index - 1)) if component == 2 else None
+        jump = self.manoeuvres.jump_sigma_mps(component, previous)
         return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, jump)
 
     def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
