@@ -220,6 +220,24 @@ class GraphSpec(StrictModel):
         description="The online smoother marginalises the epochs older than `lag_s` in blocks this long; "
         "0: every epoch [s].",
     )
+    # The carrier's drift (when the offset is estimated).
+    carrier_drift_sigma_hz_per_s: float = Field(
+        0.1,
+        ge=0,
+        description="Prior std of the carrier offset's drift rate [Hz/s]: with an unknown carrier the offset is "
+        "then a per-epoch variable that moves by the rate, itself a slow random walk (the two-state oscillator "
+        "model), on top of `carrier_offset_walk_hz_per_sqrt_s`; 0: the offset is a random walk only, as before. "
+        "0.1 Hz/s (1.1e-10/s at 900 MHz) is twice t03-corners-uturn-3uav's drift, the one drifting tune "
+        "scenario (0.02 and 0.05 gave the same there and on t02, t07: docs/graph.md, 2026-12-21).",
+    )
+    carrier_drift_walk_hz_per_s_per_sqrt_s: float = Field(
+        0.001,
+        gt=0,
+        description="Random-walk intensity of that drift rate [Hz/s/sqrt(s)]: the rate wanders by 0.03 Hz/s in "
+        "15 minutes. The rate's step and the offset's are two independent rows: the exact "
+        "discretisation's correlation, (q_d^2 dt^2 / 2) over the root of the two variances, is 0.025 at 1 s with "
+        "the defaults, and is left out. Not tuned (t03's true drift rate is constant).",
+    )
     relinearize_position_m: float = Field(
         3.0, gt=0, description="iSAM2 relinearises a state whose position moved more than this [m]."
     )

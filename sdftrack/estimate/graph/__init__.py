@@ -6,7 +6,8 @@
     the variables: ``x<k>`` the emitter state ``[x, y, vx, vy]`` at epoch ``k`` [m, m, m/s, m/s] (a
     stationary emitter: ``x0`` for the whole run);
     ``o<k>`` the carrier offset [Hz] when the carrier is not known (one per epoch as a random
-    walk, or one for the whole run when its walk intensity is zero); ``b<j>`` the DFS bias [Hz]
+    walk, with a drift rate ``d<k>`` [Hz/s] when ``carrier_drift_sigma_hz_per_s > 0``, or one for the whole
+    run when neither walks nor drifts); ``b<j>`` the DFS bias [Hz]
     of one UAV over one sensed NLOS stretch (constant over the stretch, or piecewise constant over
     blocks linked by a random walk).
 ``factors``
@@ -15,8 +16,9 @@
     from sensing, wrapped in a robust M-estimator (Huber by default; non-convex ones warm-started
     from Huber).
 ``motion_factors``
-    linear constant-velocity motion factors between consecutive epochs (:mod:`sdftrack.motion`), and
-    the stop-and-go max-mixture of CV and a velocity jump.
+    linear constant-velocity motion factors between consecutive epochs (:mod:`sdftrack.motion`), the
+    max-mixture of CV, a stop-and-go velocity jump and a turn scaled by the speed, and the carrier's
+    offset-and-drift step.
 ``book``
     each epoch's variables and factors (random walks of the offset and the biases, bias priors), and
     the NLOS stretches' back-dated biases as events.
@@ -70,16 +72,18 @@ from sdftrack.estimate.graph.initialise import (
     track_values,
     upstream_candidates,
 )
-from sdftrack.estimate.graph.keys import STATE_DIM, bias_key, offset_key, state_key
+from sdftrack.estimate.graph.keys import STATE_DIM, bias_key, drift_key, offset_key, state_key
 from sdftrack.estimate.graph.manoeuvre import ManoeuvreDecision, ManoeuvreSearch, MotionStep
 from sdftrack.estimate.graph.motion_factors import (
     MixtureMotion,
     MotionComponent,
+    carrier_drift_link,
     component_costs,
     manoeuvre_components,
     manoeuvre_motion_factor,
     mixture_motion_error,
     motion_factor,
+    turn_sigma_mps,
 )
 from sdftrack.estimate.graph.online import OnlineGraph, relinearize_thresholds
 from sdftrack.types import Estimate, Track
@@ -105,11 +109,13 @@ __all__ = [
     "OnlineGraph",
     "RowAssignment",
     "bias_key",
+    "carrier_drift_link",
     "component_costs",
     "doppler_error",
     "doppler_factor",
     "doppler_factors",
     "doppler_noise_model",
+    "drift_key",
     "epoch_doppler_error",
     "epoch_doppler_factor",
     "fit_constant_velocity_track",
@@ -122,6 +128,7 @@ __all__ = [
     "relinearize_thresholds",
     "robust_loss_and_weight",
     "state_key",
+    "turn_sigma_mps",
 ]
 
 

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 from sdftrack.estimate.base import EpochInput, TrackingContext, doppler_sigma_hz
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors, epoch_doppler_factor
-from sdftrack.estimate.graph.keys import bias_key, offset_key, state_key
-from sdftrack.estimate.graph.motion_factors import motion_factor
+from sdftrack.estimate.graph.keys import bias_key, drift_key, offset_key, state_key
+from sdftrack.estimate.graph.motion_factors import carrier_drift_link, motion_factor
 from sdftrack.types import Propagation
 
 #: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
@@ -91,7 +91,8 @@ class EpochRecord:
     motion : gtsam factor or None
         Motion factor from the previous epoch (None at the first epoch).
     offset_link : gtsam factor or None
-        Offset random-walk factor from the previous epoch.
+        Offset random-walk factor from the previous epoch (with a drift state: the offset's and the drift
+        rate's step, one factor).
     bias_factors : list
         Priors of the NLOS stretches opened here and random-walk factors of new bias blocks.
     new_keys : dict int -> str
@@ -108,6 +109,8 @@ class EpochRecord:
         Rows sensed LOS (their std is the learned LOS std).
     bias_links : tuple of (int, int, float)
         The random-walk links opened here: (previous block, new block, the previous block's length [s]).
+    drift_key : int or None
+        Carrier drift-rate key at this epoch (``carrier_drift_sigma_hz_per_s > 0`` and an unknown carrier).
     """
 
     index: int
@@ -126,6 +129,7 @@ class EpochRecord:
     los_sigma_hz: NDArray[np.float64] | None = None
     scaled: NDArray[np.bool_] | None = None
     bias_links: tuple[tuple[int, int, float], ...] = ()
+    drift_key: int | None = None
 
 
 @dataclass
@@ -212,14 +216,24 @@ class FactorBook:
         motion = None
         if previous is not None and not context.stationary:
             motion = motion_factor(previous.state_key, key, max(dt_s, 1e-6), context.spec.accel_sigma)
-        # Carrier offset: a per-epoch random walk, or one variable kept alive for the whole run.
-        the_offset_key, offset_link = None, None
+        # Carrier offset: a per-epoch random walk (with a drift rate when modelled), or one variable for the run.
+        the_offset_key, offset_link, the_drift_key = None, None, None
         if context.estimates_offset:
             walk = context.spec.carrier_offset_walk_hz_per_sqrt_s
-            if walk > 0:
+            drifts = spec.carrier_drift_sigma_hz_per_s > 0
+            if walk > 0 or drifts:
                 the_offset_key = offset_key(index)
                 new_keys[the_offset_key] = "offset"
-                if previous is not None:
+                if drifts:
+                    the_drift_key = drift_key(index)
+                    new_keys[the_drift_key] = "drift"
+                    stamp_keys.append(the_drift_key)
+                if previous is not None and drifts:
+                    offset_link = carrier_drift_link(
+                        previous.offset_key, previous.drift_key, the_offset_key, the_drift_key, max(dt_s, 1e-6),
+                        walk, spec.carrier_drift_walk_hz_per_s_per_sqrt_s,
+                    )  # fmt: skip
+                elif previous is not None:
                     noise = gtsam.noiseModel.Isotropic.Sigma(1, walk * np.sqrt(max(dt_s, 1e-6)))
                     offset_link = gtsam.BetweenFactorDouble(previous.offset_key, the_offset_key, 0.0, noise)
             else:
@@ -283,6 +297,7 @@ class FactorBook:
             los_sigma_hz=los_sigma_hz,
             scaled=scaled,
             bias_links=tuple(self._new_links),
+            drift_key=the_drift_key,
         )
         self._new_links = []
         self.records.append(record)

@@ -317,7 +317,8 @@ def start_refusal(fit: InitialFit | None, spec) -> str | None:
 
 
 def initial_priors(context: TrackingContext, record: EpochRecord, fit: InitialFit) -> list[gtsam.NonlinearFactor]:
-    """Prior on the current state from the accepted fit, and the carrier offset's prior when it is estimated.
+    """Prior on the current state from the accepted fit, and the carrier offset's (and drift rate's) prior when
+    it is estimated.
 
     Position: the fit's position and covariance (variance factor applied), its std times
     ``init_prior_inflation`` (the prior comes from the DFSs the graph then holds). Velocity: the fit's,
@@ -339,6 +340,9 @@ def initial_priors(context: TrackingContext, record: EpochRecord, fit: InitialFi
     if record.offset_key is not None:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, context.spec.carrier_offset_sigma_hz)
         priors.append(gtsam.PriorFactorDouble(record.offset_key, 0.0, noise))
+    if record.drift_key is not None:
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, spec.carrier_drift_sigma_hz_per_s)
+        priors.append(gtsam.PriorFactorDouble(record.drift_key, 0.0, noise))
     return priors
 
 

@@ -2,7 +2,8 @@
 
 ``x<k>``: the emitter state ``[x, y, vx, vy]`` at epoch ``k`` (a Vector4) [m, m, m/s, m/s];
 ``o<k>``: a carrier offset [Hz] (one per epoch as a random walk, or ``o0`` for the whole run);
-``b<j>``: the DFS bias [Hz] of one UAV over one sensed NLOS stretch (or one block of it).
+``b<j>``: the DFS bias [Hz] of one UAV over one sensed NLOS stretch (or one block of it);
+``d<k>``: the carrier offset's drift rate [Hz/s] at epoch ``k`` (with ``carrier_drift_sigma_hz_per_s > 0``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import gtsam
 
 from sdftrack.motion import STATE_DIM
 
-__all__ = ["STATE_DIM", "bias_key", "key_dimension", "offset_key", "state_key", "unit_noise"]
+__all__ = ["STATE_DIM", "bias_key", "drift_key", "key_dimension", "offset_key", "state_key", "unit_noise"]
 
 
 def state_key(epoch_index: int) -> int:
@@ -24,6 +25,11 @@ def state_key(epoch_index: int) -> int:
 def offset_key(index: int) -> int:
     """GTSAM key of a carrier-offset variable."""
     return gtsam.symbol("o", index)
+
+
+def drift_key(index: int) -> int:
+    """GTSAM key of a carrier-drift-rate variable."""
+    return gtsam.symbol("d", index)
 
 
 def bias_key(index: int) -> int:

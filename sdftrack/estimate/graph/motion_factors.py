@@ -89,6 +89,58 @@ def motion_factor(
     return gtsam.LinearContainerFactor(linear, zero)
 
 
+def carrier_drift_link(
+    previous_offset_key: int,
+    previous_drift_key: int,
+    offset_key: int,
+    drift_key: int,
+    dt_s: float,
+    offset_walk_hz_per_sqrt_s: float,
+    drift_walk: float,
+) -> gtsam.LinearContainerFactor:
+    """The carrier's two-state step: ``o_k = o_{k-1} + dt d_{k-1} + w_o``, ``d_k = d_{k-1} + w_d``, one linear factor.
+
+    ``w_o`` has variance ``q_o^2 dt + q_d^2 dt^3 / 3`` and ``w_d`` ``q_d^2 dt`` (the integrated random walk of
+    an oscillator's offset and drift rate); their correlation ``q_d^2 dt^2 / 2`` is left out (0.025 at 1 s with
+    the schema's defaults; the Python JacobianFactor takes at most three keys per row block, so a whitened row on
+    all four variables cannot be built). Two whitened rows stacked into one :class:`gtsam.JacobianFactor`
+    inside a :class:`gtsam.LinearContainerFactor` linearised at zero: exact, as :func:`motion_factor`.
+
+    Parameters
+    ----------
+    previous_offset_key, previous_drift_key, offset_key, drift_key : int
+        The offset [Hz] and drift-rate [Hz/s] variables at the step's ends.
+    dt_s : float
+        Time step [s].
+    offset_walk_hz_per_sqrt_s : float
+        Random walk of the offset on top of the drift [Hz/sqrt(s)].
+    drift_walk : float
+        Random walk of the drift rate [Hz/s/sqrt(s)], > 0.
+    """
+    offset_sigma = float(np.sqrt(offset_walk_hz_per_sqrt_s**2 * dt_s + drift_walk**2 * dt_s**3 / 3.0))
+    drift_sigma = float(drift_walk * np.sqrt(dt_s))
+    unit = unit_noise(1)
+    rows = gtsam.GaussianFactorGraph()
+    rows.add(
+        gtsam.JacobianFactor(
+            previous_offset_key, np.array([[-1.0 / offset_sigma]]),
+            previous_drift_key, np.array([[-dt_s / offset_sigma]]),
+            offset_key, np.array([[1.0 / offset_sigma]]),
+            np.zeros(1), unit,
+        )
+    )  # fmt: skip
+    rows.add(
+        gtsam.JacobianFactor(
+            previous_drift_key, np.array([[-1.0 / drift_sigma]]), drift_key, np.array([[1.0 / drift_sigma]]),
+            np.zeros(1), unit,
+        )
+    )  # fmt: skip
+    zero = gtsam.Values()
+    for key in (previous_offset_key, previous_drift_key, offset_key, drift_key):
+        zero.insert(key, 0.0)
+    return gtsam.LinearContainerFactor(gtsam.JacobianFactor(rows), zero)
+
+
 @dataclass(frozen=True)
 class MotionComponent:
     """One component of a mixture motion factor: whitened Jacobians and its constant cost.

@@ -34,6 +34,7 @@ def relinearize_thresholds(spec) -> gtsam.ISAM2ThresholdMap:
     thresholds.insert(("x", np.array([position, position, velocity, velocity])))
     thresholds.insert(("o", np.array([spec.relinearize_frequency_hz])))
     thresholds.insert(("b", np.array([spec.relinearize_frequency_hz])))
+    thresholds.insert(("d", np.array([spec.relinearize_frequency_hz])))  # linear: any threshold is exact
     return thresholds
 
 
@@ -65,6 +66,7 @@ class OnlineGraph:
         self.last_record: EpochRecord | None = None
         self._last_state: NDArray[np.float64] | None = None
         self._last_offset = 0.0
+        self._last_drift = 0.0
         # (time the Huber factors entered, record): due for the chosen loss ``warm_start_s`` later
         self._pending_switch: deque[tuple[float, EpochRecord]] = deque()
         # record index -> (iSAM2 indices of its Doppler factors, whether they carry the chosen loss)
@@ -229,7 +231,9 @@ class OnlineGraph:
             if kind == "state":
                 values.insert(key, predicted)
             elif kind == "offset":
-                values.insert(key, self._last_offset)
+                values.insert(key, self._last_offset + dt_s * self._last_drift)
+            elif kind == "drift":
+                values.insert(key, self._last_drift)
             else:
                 previous = record.bias_previous.get(key)
                 start = self.smoother.calculateEstimateDouble(previous) if previous is not None else 0.0
@@ -347,7 +351,7 @@ class OnlineGraph:
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + assignment.sigma_hz**2
         innovation = rows.doppler_hz - model
         if record.offset_key is not None:
-            innovation -= self._last_offset
+            innovation -= self._last_offset + dt_s * self._last_drift
         nis = (innovation**2 / (variance + self._offset_variance))[plain]
         weight = min(1.0, self.context.interval_s / self.spec.lag_s)
         clipped = np.minimum(nis, self.spec.nis_clip)
@@ -361,6 +365,8 @@ class OnlineGraph:
         self._last_state = self.smoother.calculateEstimateVector(record.state_key)
         if record.offset_key is not None:
             self._last_offset = self.smoother.calculateEstimateDouble(record.offset_key)
+        if record.drift_key is not None:
+            self._last_drift = self.smoother.calculateEstimateDouble(record.drift_key)
 
     def estimate(self, record: EpochRecord) -> Estimate:
         """The current state estimate with its marginal covariance."""
