@@ -20,10 +20,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.graph.factors import DopplerRows
-from sdftrack.estimate.graph.motion_factors import motion_factor
+from sdftrack.estimate.graph.motion_factors import carrier_drift_link, motion_factor
 
 #: Variable kinds of ``EpochRecord.new_keys``, by code.
-_KINDS = ("state", "offset", "bias")
+_KINDS = ("state", "offset", "bias", "drift")
 _KIND_CODE = {kind: code for code, kind in enumerate(_KINDS)}
 #: Bias factor kinds: a stretch's prior (one key), a block's random walk (two keys).
 _PRIOR, _WALK = 0, 1
@@ -34,7 +34,7 @@ _BLOCK = 256
 #: The fields of an EpochRecord the archive keeps and rebuilds (a new field must be added here too).
 ARCHIVED_FIELDS = ("index", "state_key", "time_s", "rows", "arrival", "uav", "offset_key", "motion", "offset_link",
                    "bias_factors", "new_keys", "stamp_keys", "bias_previous", "los_sigma_hz", "scaled",
-                   "bias_links")  # fmt: skip
+                   "bias_links", "drift_key")  # fmt: skip
 
 
 class _Column:
@@ -149,7 +149,9 @@ class RecordArchive:
         self._offset_key = _Column(np.uint64)
         self._has_offset = _Column(np.bool_)
         self._has_motion = _Column(np.bool_)
-        self._offset_link_sigma = _Column(np.float64)  # NaN: no offset link
+        self._offset_link_sigma = _Column(np.float64)  # NaN: no offset random-walk link
+        self._drift_key = _Column(np.uint64)
+        self._has_drift = _Column(np.bool_)  # a drift-rate variable (then the offset link is the two-state step)
         self._has_los = _Column(np.bool_)  # los_sigma_hz and scaled are recorded
         # Per DFS row.
         self._rows = _Table(
@@ -178,7 +180,8 @@ class RecordArchive:
     def nbytes(self) -> int:
         """Bytes held by the archive's arrays (their capacity) [B]."""
         columns = (self._index, self._time_s, self._state_key, self._offset_key, self._has_offset,
-                   self._has_motion, self._offset_link_sigma, self._has_los)  # fmt: skip
+                   self._has_motion, self._offset_link_sigma, self._has_los, self._drift_key,
+                   self._has_drift)  # fmt: skip
         tables = (self._rows, self._new_keys, self._stamp_keys, self._bias_previous, self._bias_links,
                   self._bias_factors)  # fmt: skip
         return sum(c.nbytes for c in columns) + sum(t.nbytes for t in tables)
@@ -213,8 +216,15 @@ class RecordArchive:
         self._has_offset.extend([r.offset_key is not None for r in records])
         self._offset_key.extend([r.offset_key if r.offset_key is not None else 0 for r in records])
         self._has_motion.extend([r.motion is not None for r in records])
+        has_drift = [r.drift_key is not None for r in records]
+        self._has_drift.extend(has_drift)
+        self._drift_key.extend([r.drift_key if r.drift_key is not None else 0 for r in records])
+        # The two-state step is rebuilt from the keys and the schema; a plain walk from its std.
         self._offset_link_sigma.extend(
-            [_sigma(r.offset_link) if r.offset_link is not None else np.nan for r in records]
+            [
+                _sigma(r.offset_link) if r.offset_link is not None and not d else np.nan
+                for r, d in zip(records, has_drift, strict=True)
+            ]
         )
         has_los = [r.los_sigma_hz is not None and r.scaled is not None for r in records]
         self._has_los.extend(has_los)
@@ -270,11 +280,19 @@ class RecordArchive:
         state_key = int(self._state_key.at(position))
         time_s = float(self._time_s.at(position))
         offset_key = int(self._offset_key.at(position)) if self._has_offset.at(position) else None
+        drift_key = int(self._drift_key.at(position)) if self._has_drift.at(position) else None
         motion = offset_link = None
         has_motion, sigma = bool(self._has_motion.at(position)), float(self._offset_link_sigma.at(position))
-        if has_motion or np.isfinite(sigma):
+        drift_link = drift_key is not None and position > 0
+        if has_motion or np.isfinite(sigma) or drift_link:
             if previous is None:
                 previous = self.record(position - 1)
+            if drift_link:
+                spec = self.context.spec
+                offset_link = carrier_drift_link(
+                    previous.offset_key, previous.drift_key, offset_key, drift_key, max(time_s - previous.time_s, 1e-6),
+                    spec.carrier_offset_walk_hz_per_sqrt_s, spec.graph.carrier_drift_walk_hz_per_s_per_sqrt_s,
+                )  # fmt: skip
             if has_motion:
                 dt_s = time_s - previous.time_s
                 motion = motion_factor(previous.state_key, state_key, max(dt_s, 1e-6), self.context.spec.accel_sigma)
@@ -316,6 +334,7 @@ class RecordArchive:
             arrival=self._assignment_type(sigma_hz.copy(), additive_keys, biased.copy()),
             uav=self._uav_lookup()[uav],
             offset_key=offset_key,
+            drift_key=drift_key,
             motion=motion,
             offset_link=offset_link,
             bias_factors=bias_factors,

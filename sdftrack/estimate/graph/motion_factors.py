@@ -89,6 +89,58 @@ def motion_factor(
     return gtsam.LinearContainerFactor(linear, zero)
 
 
+def carrier_drift_link(
+    previous_offset_key: int,
+    previous_drift_key: int,
+    offset_key: int,
+    drift_key: int,
+    dt_s: float,
+    offset_walk_hz_per_sqrt_s: float,
+    drift_walk: float,
+) -> gtsam.LinearContainerFactor:
+    """The carrier's two-state step: ``o_k = o_{k-1} + dt d_{k-1} + w_o``, ``d_k = d_{k-1} + w_d``, one linear factor.
+
+    ``w_o`` has variance ``q_o^2 dt + q_d^2 dt^3 / 3`` and ``w_d`` ``q_d^2 dt`` (the integrated random walk of
+    an oscillator's offset and drift rate); their correlation ``q_d^2 dt^2 / 2`` is left out (0.025 at 1 s with
+    the schema's defaults; the Python JacobianFactor takes at most three keys per row block, so a whitened row on
+    all four variables cannot be built). Two whitened rows stacked into one :class:`gtsam.JacobianFactor`
+    inside a :class:`gtsam.LinearContainerFactor` linearised at zero: exact, as :func:`motion_factor`.
+
+    Parameters
+    ----------
+    previous_offset_key, previous_drift_key, offset_key, drift_key : int
+        The offset [Hz] and drift-rate [Hz/s] variables at the step's ends.
+    dt_s : float
+        Time step [s].
+    offset_walk_hz_per_sqrt_s : float
+        Random walk of the offset on top of the drift [Hz/sqrt(s)].
+    drift_walk : float
+        Random walk of the drift rate [Hz/s/sqrt(s)], > 0.
+    """
+    offset_sigma = float(np.sqrt(offset_walk_hz_per_sqrt_s**2 * dt_s + drift_walk**2 * dt_s**3 / 3.0))
+    drift_sigma = float(drift_walk * np.sqrt(dt_s))
+    unit = unit_noise(1)
+    rows = gtsam.GaussianFactorGraph()
+    rows.add(
+        gtsam.JacobianFactor(
+            previous_offset_key, np.array([[-1.0 / offset_sigma]]),
+            previous_drift_key, np.array([[-dt_s / offset_sigma]]),
+            offset_key, np.array([[1.0 / offset_sigma]]),
+            np.zeros(1), unit,
+        )
+    )  # fmt: skip
+    rows.add(
+        gtsam.JacobianFactor(
+            previous_drift_key, np.array([[-1.0 / drift_sigma]]), drift_key, np.array([[1.0 / drift_sigma]]),
+            np.zeros(1), unit,
+        )
+    )  # fmt: skip
+    zero = gtsam.Values()
+    for key in (previous_offset_key, previous_drift_key, offset_key, drift_key):
+        zero.insert(key, 0.0)
+    return gtsam.LinearContainerFactor(gtsam.JacobianFactor(rows), zero)
+
+
 @dataclass(frozen=True)
 class MotionComponent:
     """One component of a mixture motion factor: whitened Jacobians and its constant cost.
@@ -106,11 +158,16 @@ class MotionComponent:
     cost: float
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=1024)
 def manoeuvre_components(
-    dt_s: float, accel_sigma: float, probability_per_s: float, jump_sigma_mps: float
-) -> tuple[MotionComponent, MotionComponent]:
-    """The steady (CV) and the manoeuvre (CV plus a velocity jump) components of one step.
+    dt_s: float,
+    accel_sigma: float,
+    probability_per_s: float,
+    jump_sigma_mps: float,
+    turn_rate_per_s: float = 0.0,
+    turn_sigma_mps: float = 0.0,
+) -> tuple[MotionComponent, ...]:
+    """The steady (CV), the manoeuvre (CV plus a velocity jump) and, optionally, the turn component of one step.
 
     Parameters
     ----------
@@ -119,23 +176,51 @@ def manoeuvre_components(
     accel_sigma : float
         CV process noise [m/s^1.5].
     probability_per_s : float
-        Rate of abrupt velocity changes (start, stop, turn) [1/s]; the step's manoeuvre probability is
+        Rate of abrupt velocity changes (start, stop) [1/s]; the step's manoeuvre probability is
         ``1 - exp(-rate dt)``.
     jump_sigma_mps : float
         Std of the velocity change per axis [m/s].
+    turn_rate_per_s : float
+        Rate of turns [1/s]; 0: no turn component (two components).
+    turn_sigma_mps : float
+        Std per axis of a turn's velocity change [m/s] (:func:`turn_sigma_mps`).
     """
     transition, process = constant_velocity_model(dt_s, accel_sigma)
     jump = -np.expm1(-probability_per_s * dt_s)
-    components = []
-    for covariance, probability in (
-        (process, 1.0 - jump),
+    turn = -np.expm1(-turn_rate_per_s * dt_s) if turn_rate_per_s > 0 and turn_sigma_mps > 0 else 0.0
+    options = [
+        (process, 1.0 - jump - turn),
         (process + velocity_jump_covariance(dt_s, jump_sigma_mps), jump),
-    ):
+    ]
+    if turn > 0:
+        options.append((process + velocity_jump_covariance(dt_s, turn_sigma_mps), turn))
+    components = []
+    for covariance, probability in options:
         cholesky = np.linalg.cholesky(covariance)
         whitening = np.linalg.inv(cholesky)
         cost = float(np.sum(np.log(np.diag(cholesky))) - np.log(probability))
         components.append(MotionComponent(-whitening @ transition, whitening, cost))
-    return components[0], components[1]
+    return tuple(components)
+
+
+def turn_sigma_mps(jump_sigma_mps: float, speed_ratio: float, speed_mps: float) -> float:
+    """Std per axis of a turn's velocity change: ``hypot(jump_sigma, ratio * speed)`` [m/s], to 0.01 m/s.
+
+    A turn changes the velocity by an amount that scales with the speed before it (a 90-degree corner at
+    speed ``v``: ``|dv| = sqrt(2) v``, ``v`` per axis), unlike a start or a stop of a slow vehicle. Rounded so
+    that the components of nearby speeds are shared (:func:`manoeuvre_components` is cached).
+
+    Parameters
+    ----------
+    jump_sigma_mps : float
+        The stop-and-go jump's std per axis [m/s] (the floor at standstill).
+    speed_ratio : float
+        Std per axis over the speed [-].
+    speed_mps : float
+        Estimated speed at the start of the step [m/s].
+    """
+    speed = float(speed_mps) if np.isfinite(speed_mps) else 0.0
+    return round(float(np.hypot(jump_sigma_mps, speed_ratio * speed)), 2)
 
 
 def component_costs(
