@@ -81,3 +81,28 @@ def velocity_jump_covariance(dt_s: float, jump_sigma_mps: float) -> NDArray[np.f
     """
     eye = np.eye(2)
     return jump_sigma_mps**2 * np.block([[dt_s**2 / 3 * eye, dt_s / 2 * eye], [dt_s / 2 * eye, eye]])
+
+
+def constant_velocity_transitions(dt_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`constant_velocity_transition` for each of the steps ``dt_s`` (m,) [s] at once, shape (m, 4, 4)."""
+    dt = np.asarray(dt_s, float).reshape(-1)
+    transition = np.zeros((len(dt), STATE_DIM, STATE_DIM))
+    transition[:, range(STATE_DIM), range(STATE_DIM)] = 1.0
+    transition[:, 0, 2] = transition[:, 1, 3] = dt
+    return transition
+
+
+def constant_velocity_process_noises(dt_s: NDArray[np.float64], accel_sigma: float) -> NDArray[np.float64]:
+    """:func:`constant_velocity_process_noise` for each of the steps ``dt_s`` (m,) [s] at once, shape (m, 4, 4).
+
+    Entry for entry the same numbers: the powers of the step are taken on Python floats, as
+    there (numpy's vectorised power may differ from them in the last bit).
+    """
+    dt = np.asarray(dt_s, float).reshape(-1)
+    steps = dt.tolist()
+    q = accel_sigma**2
+    process = np.zeros((len(dt), STATE_DIM, STATE_DIM))
+    process[:, 0, 0] = process[:, 1, 1] = [q * step**3 / 3 for step in steps]
+    process[:, 0, 2] = process[:, 2, 0] = process[:, 1, 3] = process[:, 3, 1] = [q * step**2 / 2 for step in steps]
+    process[:, 2, 2] = process[:, 3, 3] = q * dt
+    return process

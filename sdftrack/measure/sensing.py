@@ -41,14 +41,13 @@ arithmetic mean, which is the founding paper's rule for the all-NLOS case.
 
 from __future__ import annotations
 
-import statistics
-from collections import defaultdict, deque
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.motion import constant_velocity_process_noise, constant_velocity_transition
+from sdftrack.measure.sensing_history import RowHistory
+from sdftrack.motion import constant_velocity_process_noises, constant_velocity_transitions
 from sdftrack.scenario.schema import SensingSpec
 from sdftrack.types import PROPAGATION_UNKNOWN, Propagation
 
@@ -100,21 +99,29 @@ class EmitterReference:
     accel_sigma: float = 0.0
     source: str = ""
 
+    def __post_init__(self) -> None:
+        # The velocity the position is carried along (NaN: unknown, taken as zero), once.
+        object.__setattr__(self, "_velocity", np.nan_to_num(np.asarray(self.state[2:4], float)))
+
     def position_at(self, time_s: NDArray[np.float64] | float) -> NDArray[np.float64]:
         """Horizontal emitter position carried along the estimated velocity to ``time_s`` [m], shape (..., 2)."""
-        velocity = np.nan_to_num(np.asarray(self.state[2:4], float))
         dt = np.asarray(time_s, float)[..., None] - self.time_s
-        return self.state[:2] + dt * velocity
+        return self.state[:2] + dt * self._velocity
 
     def position_covariance_at(self, time_s: float) -> NDArray[np.float64]:
         """Horizontal position covariance carried by the CV model to ``time_s`` [m^2] (NaN if unknown)."""
-        dt = float(time_s) - self.time_s
+        return self.position_covariances_at(np.array([float(time_s)]))[0]
+
+    def position_covariances_at(self, time_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`position_covariance_at` at each of the times ``time_s`` (m,) at once [m^2], shape (m, 2, 2)."""
+        dt = np.asarray(time_s, float).reshape(-1) - self.time_s
+        # The process noise grows with the step's length, either way in time.
+        process = constant_velocity_process_noises(np.abs(dt), self.accel_sigma)
         covariance = np.asarray(self.covariance, float)
-        process = constant_velocity_process_noise(abs(dt), self.accel_sigma)
-        if np.all(np.isfinite(covariance)):
-            transition = constant_velocity_transition(dt)
-            return (transition @ covariance @ transition.T + process)[:2, :2]
-        return covariance[:2, :2] + process[:2, :2]
+        if np.isfinite(covariance).all():
+            transition = constant_velocity_transitions(dt)
+            return (transition @ covariance @ transition.transpose(0, 2, 1) + process)[:, :2, :2]
+        return covariance[:2, :2] + process[:, :2, :2]
 
     def ranges(
         self, uav_position_m: NDArray[np.float64], time_s: NDArray[np.float64] | float
@@ -123,20 +130,25 @@ class EmitterReference:
 
         The std is to first order ``sqrt(dᵀ P d) / r`` with ``d`` the horizontal offset
         emitter→UAV and ``P`` the position covariance at that time; inf where it is unknown.
+        One covariance per distinct time, all in one stacked product.
         """
         position = np.asarray(uav_position_m, float)
-        times = np.broadcast_to(np.asarray(time_s, float), (len(position),))
+        times = np.asarray(time_s, float)
+        times = np.full(len(position), times) if times.ndim == 0 else times
         offset = position[:, :2] - self.position_at(times)
         height = position[:, 2] - self.altitude_m
         range_m = np.sqrt(np.sum(offset**2, axis=1) + height**2)
-        variance = np.empty(len(position))
-        for when in np.unique(times):
-            rows = times == when
-            covariance = self.position_covariance_at(float(when))
-            if not np.all(np.isfinite(covariance)):
-                variance[rows] = np.inf
-                continue
-            variance[rows] = np.einsum("ni,ij,nj->n", offset[rows], covariance, offset[rows])
+        ordered = np.sort(times)
+        distinct = ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])]
+        which = np.searchsorted(distinct, times)
+        covariances = self.position_covariances_at(distinct)
+        known = np.isfinite(covariances).all(axis=(1, 2))[which]
+        variance = np.full(len(position), np.inf)
+        c, d = covariances[which[known]], offset[known]
+        # dᵀ P d summed in the order np.einsum("ni,ij,nj->n") sums it (row by row of P).
+        variance[known] = (
+            (d[:, 0] * c[:, 0, 0] * d[:, 0] + d[:, 0] * c[:, 0, 1] * d[:, 1]) + d[:, 1] * c[:, 1, 0] * d[:, 0]
+        ) + d[:, 1] * c[:, 1, 1] * d[:, 1]
         return range_m, np.sqrt(np.maximum(variance, 0.0)) / np.maximum(range_m, 1.0)
 
 
@@ -162,17 +174,20 @@ class Rejudgement:
     state: int
 
 
-@dataclass
-class _Row:
-    """One UAV's row kept for smoothing and re-judging: raw power, where the UAV was, and its verdict."""
+def _median(values: list[float]) -> float:
+    """The median as :func:`statistics.median` gives it (the mean of the middle two of an even count)."""
+    ordered = sorted(values)
+    middle = len(ordered) // 2
+    return ordered[middle] if len(ordered) % 2 else (ordered[middle - 1] + ordered[middle]) / 2
 
-    time_s: float
-    power_dbm: float
-    position_m: NDArray[np.float64] | None
-    level_db: float
-    level_std_db: float
-    state: int
-    counted: bool = False  # its smoothed level is in the ring
+
+def _array_median(values: NDArray[np.float64]) -> float:
+    """:func:`numpy.median` of a 1-d array without NaN, without its overhead (the same number)."""
+    half = len(values) // 2
+    if len(values) % 2:
+        return float(np.partition(values, half)[half])
+    middle = np.partition(values, [half - 1, half])
+    return float((middle[half - 1] + middle[half]) / 2)
 
 
 class _LevelRing:
@@ -183,15 +198,22 @@ class _LevelRing:
         self._values = np.full(spec.level_memory, np.nan)
         self._next = 0
         self._count = 0
+        self._drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
+        self._work = np.empty(len(self._drops) * spec.level_memory)  # the density's terms, reused
 
     def __len__(self) -> int:
         return len(self._values)
 
     def add(self, values: NDArray[np.float64]) -> None:
-        for value in values:
-            self._values[self._next] = value
-            self._next = (self._next + 1) % len(self._values)
-            self._count = min(self._count + 1, len(self._values))
+        """Write ``values`` over the oldest ones, in order (of more than the ring holds, the last ones stay)."""
+        size, count = len(self._values), len(values)
+        if not count:
+            return
+        if count > size:
+            values, self._next, count = values[count - size :], (self._next + count - size) % size, size
+        self._values[(self._next + np.arange(count)) % size] = values
+        self._next = (self._next + count) % size
+        self._count = min(self._count + count, size)
 
     def level_and_drop(self) -> tuple[float, float] | None:
         """The LOS level [dB] and the threshold's drop below it [dB]; None while the ring holds no lower cluster."""
@@ -205,7 +227,7 @@ class _LevelRing:
         top = float(np.partition(history, len(history) - rank)[len(history) - rank])
         # The median of the upper cluster (within the least margin of it, so that an NLOS cluster only
         # that margin down does not drag it), robust to the tail of lucky values.
-        level = float(np.median(history[history >= top - spec.min_margin_db]))
+        level = _array_median(history[history >= top - spec.min_margin_db])
         # Only a ring that spans more than the least margin can hold a cluster below the LOS one; otherwise
         # (all LOS, or all NLOS in a long spell) the level found last stands.
         if level - float(history.min()) <= spec.min_margin_db:
@@ -219,12 +241,16 @@ class _LevelRing:
         ``valley_bandwidth_db``): where the LOS/OLOS cluster ends and the NLOS one begins in
         this log, rather than a fixed drop. Of a flat empty stretch, its middle.
         """
-        spec = self._spec
-        drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
+        spec, drops = self._spec, self._drops
         if len(drops) < 2:
             return spec.margin_db
-        z = ((level - drops)[:, None] - history[None, :]) / spec.valley_bandwidth_db
-        density = np.exp(-0.5 * z**2).sum(axis=1)
+        # exp(-z^2 / 2) of z = (level - drop - value) / bandwidth, in place in one reused buffer.
+        z = self._work[: len(drops) * len(history)].reshape(len(drops), len(history))
+        np.subtract.outer(level - drops, history, out=z)
+        z /= spec.valley_bandwidth_db
+        np.square(z, out=z)
+        z *= -0.5
+        density = np.exp(z, out=z).sum(axis=1)
         emptiest = np.flatnonzero(density <= density.min() + VALLEY_TIE)
         return float(drops[emptiest[len(emptiest) // 2]])
 
@@ -238,7 +264,7 @@ class PowerSensor:
 
     def __init__(self, spec: SensingSpec) -> None:
         self._spec = spec
-        self._rows: dict[str, deque[_Row]] = defaultdict(deque)
+        self._rows = RowHistory()
         # The last `level_memory` smoothed confident levels: a ring, so memory is flat on long logs.
         self._ring = _LevelRing(spec)
         # Until confident values show a LOS level, every value, however uncertain its range, in a ring
@@ -259,7 +285,7 @@ class PowerSensor:
     def retained_values(self) -> int:
         """Values held now: the level ring's size plus the rows kept per UAV [-]; bounded, whatever the log length."""
         provisional = len(self._provisional) if self._provisional is not None else 0
-        return len(self._ring) + provisional + sum(len(rows) for rows in self._rows.values())
+        return len(self._ring) + provisional + self._rows.retained
 
     @property
     def threshold_drop_db(self) -> float:
@@ -291,7 +317,7 @@ class PowerSensor:
         else:
             ranges = np.asarray(range_m, float)
             stds = np.zeros(count) if range_std_m is None else np.asarray(range_std_m, float)
-        time_s = self._rows_time() + 1.0
+        time_s = (self._rows.latest_time() or 0.0) + 1.0
         return self._judge(time_s, uav, np.asarray(power_dbm, float), None, ranges, stds)
 
     def observe(
@@ -310,15 +336,18 @@ class PowerSensor:
         if reference is None:
             ranges, stds = np.full(len(uav), 1.0), np.full(len(uav), np.inf)
         else:
-            self._rejudge(time_s, reference)
-            ranges, stds = reference.ranges(position, time_s)
+            # One call of the reference for the rows to judge again and this epoch's rows.
+            picked = self._rejudge_candidates(time_s)
+            ranges, stds = reference.ranges(
+                np.concatenate([self._rows.position_m[picked], position]),
+                np.concatenate([self._rows.time_s[picked], np.full(len(position), float(time_s))]),
+            )
+            count = len(picked[0])
+            self._rejudge(picked, ranges[:count], stds[:count])
+            ranges, stds = ranges[count:], stds[count:]
         return self._judge(float(time_s), uav, np.asarray(power_dbm, float), position, ranges, stds)
 
     # --- internals ---------------------------------------------------------------------------
-
-    def _rows_time(self) -> float:
-        times = [rows[-1].time_s for rows in self._rows.values() if rows]
-        return max(times) if times else 0.0
 
     def _judge(self, time_s, uav, power_dbm, position, ranges, stds) -> NDArray[np.int64]:
         spec = self._spec
@@ -327,25 +356,27 @@ class PowerSensor:
         smoothed = np.full(len(uav), np.nan)
         smoothed_std = np.full(len(uav), np.inf)
         names = [str(name) for name in uav]
-        for i, name in enumerate(names):
-            if not np.isfinite(power_dbm[i]):
-                continue
-            rows = self._rows[name]
-            pos = None if position is None else position[i]
-            rows.append(
-                _Row(time_s, float(power_dbm[i]), pos, float(level[i]), float(level_std[i]), PROPAGATION_UNKNOWN)
-            )
-            self._trim(rows, time_s)
-            smoothed[i], smoothed_std[i] = self._smoothed(rows, len(rows))
+        heard = np.flatnonzero(np.isfinite(power_dbm)).tolist()
+        keep = max(spec.smoothing, 1)
+        history = self._rows
+        for i in heard:
+            u = history.row_of(names[i])
+            history.append(u, time_s, power_dbm[i], None if position is None else position[i], level[i], level_std[i])
+            history.trim(u, time_s, keep, spec.rejudge_window_s)
+            smoothed[i], smoothed_std[i] = self._smoothed(u, history.stop[u])
         confident = np.isfinite(smoothed) & (smoothed_std <= spec.max_normalised_std_db)
-        for i in np.flatnonzero(confident):
-            self._rows[names[i]][-1].counted = True
+        for i in np.flatnonzero(confident).tolist():
+            u = history.index[names[i]]
+            history.counted[u, history.stop[u] - 1] = True
         self._remember(smoothed[confident])
         if self._provisional is not None:
-            self._provisional.add(smoothed[np.isfinite(smoothed)])
-            self._provisional_level = self._provisional.level_and_drop() or self._provisional_level
+            values = smoothed[np.isfinite(smoothed)]
+            if len(values):  # an unchanged ring shows the level it showed
+                self._provisional.add(values)
+                self._provisional_level = self._provisional.level_and_drop() or self._provisional_level
         states = np.full(len(uav), PROPAGATION_UNKNOWN, dtype=np.int64)
-        for i, name in enumerate(names):
+        for i in heard:
+            name = names[i]
             if not np.isfinite(smoothed[i]):
                 continue
             verdict = self._verdict(self._state.get(name, _LOS), smoothed[i], smoothed_std[i])
@@ -354,7 +385,8 @@ class PowerSensor:
                 states[i] = self._state.get(name, PROPAGATION_UNKNOWN)
             else:
                 states[i] = self._state[name] = verdict
-            self._rows[name][-1].state = int(states[i])
+            u = history.index[name]
+            history.state[u, history.stop[u] - 1] = states[i]
         return states
 
     def _verdict(self, previous: int, smoothed_db: float, std_db: float) -> int | None:
@@ -384,77 +416,80 @@ class PowerSensor:
             return _LOS
         return None
 
-    def _smoothed(self, rows: deque[_Row], end: int) -> tuple[float, float]:
-        """Median level of the ``smoothing`` rows ending before index ``end``, and the largest std among them."""
-        window = [rows[j] for j in range(max(0, end - self._spec.smoothing), end)]
-        return statistics.median(r.level_db for r in window), max(r.level_std_db for r in window)
-
-    def _trim(self, rows: deque[_Row], time_s: float) -> None:
-        keep = max(self._spec.smoothing, 1)
-        while len(rows) > keep and time_s - rows[0].time_s > self._spec.rejudge_window_s:
-            rows.popleft()
+    def _smoothed(self, u: int, end: int) -> tuple[float, float]:
+        """UAV ``u``'s median level of the ``smoothing`` rows before column ``end``, and their largest std."""
+        window = slice(max(self._rows.start[u], end - self._spec.smoothing), end)
+        return _median(self._rows.level_db[u, window].tolist()), max(self._rows.level_std_db[u, window].tolist())
 
     def _remember(self, values: NDArray[np.float64]) -> None:
         """Add confident smoothed levels to the ring and update the LOS level and threshold from it."""
+        if not len(values):  # an unchanged ring shows the level and threshold it showed
+            return
         self._ring.add(values)
         found = self._ring.level_and_drop()
         if found is not None:
             self._los_level, self._drop_db = found
             self._provisional = None
 
-    def _rejudge(self, time_s: float, reference: EmitterReference) -> None:
-        """Judge again the recent rows whose range was worse known than the reference's now.
+    def _rejudge_candidates(self, time_s: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The rows that could be judged again at ``time_s``: (UAV rows, columns), UAV by UAV, oldest first.
 
-        Rows that become confident join the level ring first, so the LOS level can be found from
-        rows that arrived before any good estimate did.
+        Only rows judged with a std above the gain can gain from any reference.
         """
-        spec = self._spec
-        # Only rows judged with a std above the gain can gain from any reference: most epochs have none.
-        candidates = [
-            (name, j)
-            for name, rows in self._rows.items()
-            for j, row in enumerate(rows)
-            if row.position_m is not None
-            and row.level_std_db > spec.rejudge_gain_db
-            and time_s - row.time_s <= spec.rejudge_window_s
-        ]
-        if not candidates:
+        spec, history = self._spec, self._rows
+        chosen = history.live() & history.located & (history.level_std_db > spec.rejudge_gain_db)
+        chosen &= time_s - history.time_s <= spec.rejudge_window_s
+        return np.nonzero(chosen)
+
+    def _rejudge(
+        self,
+        picked: tuple[NDArray[np.int64], NDArray[np.int64]],
+        ranges: NDArray[np.float64],
+        range_stds: NDArray[np.float64],
+    ) -> None:
+        """Judge again the ``picked`` rows (:meth:`_rejudge_candidates`) whose range is now better known.
+
+        ``ranges`` and ``range_stds`` are theirs from the new reference [m]. Rows that become
+        confident join the level ring first, so the LOS level can be found from rows that
+        arrived before any good estimate did.
+        """
+        spec, history = self._spec, self._rows
+        if not len(ranges):
             return
-        positions = np.array([self._rows[name][j].position_m for name, j in candidates])
-        ranges, stds = reference.ranges(positions, np.array([self._rows[name][j].time_s for name, j in candidates]))
-        new_std = normalised_power_std_db(ranges, stds)
-        first_of: dict[str, int] = {}
-        for k, (name, j) in enumerate(candidates):
-            row = self._rows[name][j]
-            if new_std[k] + spec.rejudge_gain_db < row.level_std_db:
-                row.level_db = float(row.power_dbm + 20 * np.log10(max(ranges[k], 1.0)))
-                row.level_std_db = float(new_std[k])
-                first_of[name] = min(first_of.get(name, j), j)
-        affected = list(first_of.items())
+        new_std = normalised_power_std_db(ranges, range_stds)
+        better = new_std + spec.rejudge_gain_db < history.level_std_db[picked]
+        if not better.any():
+            return
+        uavs, columns = picked[0][better], picked[1][better]
+        history.level_db[uavs, columns] = history.power_dbm[uavs, columns] + 20 * np.log10(
+            np.maximum(ranges[better], 1.0)
+        )
+        history.level_std_db[uavs, columns] = new_std[better]
+        # Each affected UAV from its first improved row on (the picked rows are in UAV, then time order).
+        affected = [(int(u), int(columns[np.argmax(uavs == u)])) for u in np.unique(uavs)]
+        names = history.names
+        smoothed_of: list[list[tuple[float, float]]] = []
         newly_confident: list[float] = []
-        for name, first in affected:
-            rows = self._rows[name]
-            for j in range(first, len(rows)):
-                smoothed, smoothed_std = self._smoothed(rows, j + 1)
-                if smoothed_std <= spec.max_normalised_std_db and not rows[j].counted:
+        for u, first in affected:
+            smoothed_of.append([self._smoothed(u, j + 1) for j in range(first, history.stop[u])])
+            for j, (smoothed, smoothed_std) in enumerate(smoothed_of[-1], start=first):
+                if smoothed_std <= spec.max_normalised_std_db and not history.counted[u, j]:
                     newly_confident.append(smoothed)
-                    rows[j].counted = True
+                    history.counted[u, j] = True
         self._remember(np.array(newly_confident))
         if self._los_level is None:
             return
-        for name, first in affected:
-            rows = self._rows[name]
-            state = rows[first - 1].state if first else PROPAGATION_UNKNOWN
-            for j in range(first, len(rows)):
-                row = rows[j]
-                smoothed, smoothed_std = self._smoothed(rows, j + 1)
+        for (u, first), smoothed_rows in zip(affected, smoothed_of, strict=True):
+            state = int(history.state[u, first - 1]) if first > history.start[u] else PROPAGATION_UNKNOWN
+            for j, (smoothed, smoothed_std) in enumerate(smoothed_rows, start=first):
+                row_state = int(history.state[u, j])
                 new = self._verdict(_LOS if state == PROPAGATION_UNKNOWN else state, smoothed, smoothed_std)
                 if new is None:
-                    state = row.state if row.state != PROPAGATION_UNKNOWN else state
+                    state = row_state if row_state != PROPAGATION_UNKNOWN else state
                     continue
-                if new != row.state:
-                    self._rejudged.append(Rejudgement(row.time_s, name, row.state, new))
-                    row.state = new
+                if new != row_state:
+                    self._rejudged.append(Rejudgement(float(history.time_s[u, j]), names[u], row_state, new))
+                    history.state[u, j] = new
                 state = new
             if state != PROPAGATION_UNKNOWN:
-                self._state[name] = state
+                self._state[names[u]] = state
