@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from math import isfinite
 
 import numpy as np
 from numpy.typing import NDArray
@@ -130,11 +131,12 @@ class Pipeline:
         self._noise = context.spec.noise
         self._epochs_heard: dict[str, int] = {}  # epochs with a row, per UAV id
         self._epochs = 0
+        self._method_of: dict[str, str] = {}  # track name -> its method (the names recur every epoch)
 
     def step(self, time_s: float, rows: MeasurementSet) -> tuple[dict[str, Estimate], NDArray[np.int64]]:
         """Run one epoch; return the estimates of the requested methods and the sensed state per row."""
         self._epochs += 1
-        for uav in dict.fromkeys(map(str, rows.uav)):
+        for uav in dict.fromkeys(np.asarray(rows.uav).tolist()):
             self._epochs_heard[uav] = self._epochs_heard.get(uav, 0) + 1
         sensed, rejudged = self._sense(time_s, rows)
         self._last_rejudged = rejudged
@@ -142,8 +144,16 @@ class Pipeline:
         upstream: dict[str, Estimate] = {}
         for _, estimator in self._stages:
             upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream), rejudged)))
-        self._reference = self._reference_from(time_s, upstream) or self._reference
-        return {name: e for name, e in upstream.items() if method_of(name) in self.methods}, sensed
+        methods = self._methods_of(upstream)
+        self._reference = self._reference_from(time_s, upstream, methods) or self._reference
+        return {name: e for name, e in upstream.items() if methods[name] in self.methods}, sensed
+
+    def _methods_of(self, estimates: Mapping[str, Estimate]) -> dict[str, str]:
+        """The method of each track name (:func:`~sdftrack.methods.method_of`), kept as the names recur."""
+        known = self._method_of
+        for name in estimates.keys() - known.keys():
+            known[name] = method_of(name)
+        return known
 
     @property
     def rejudged(self) -> tuple[Rejudgement, ...]:
@@ -170,30 +180,37 @@ class Pipeline:
         # A receiver's own signal-based cue, where it reports one, takes precedence over power.
         return np.where(cued, rows.propagation_cue, sensed), rejudged
 
-    def _reference_from(self, time_s: float, upstream: Mapping[str, Estimate]) -> EmitterReference | None:
+    def _reference_from(
+        self, time_s: float, upstream: Mapping[str, Estimate], methods: Mapping[str, str]
+    ) -> EmitterReference | None:
         """The best fused estimate of this epoch, to range-normalise the next epoch's powers.
 
         The online graph's, with its covariance, when it has one; else the mean of the per-UAV
         windowed fixes with, as its covariance, their spread about the mean plus their mean
         covariance (the fixes assume a stationary emitter, so their errors are shared, not
-        averaged out); else None (the previous reference is kept).
+        averaged out); else None (the previous reference is kept). ``methods`` gives each track's method.
         """
         altitude, accel = self.context.emitter_altitude_m, self.context.spec.accel_sigma
         graph = upstream.get(GRAPH)
-        if (
-            graph is not None
-            and np.all(np.isfinite(graph.position_m))
-            and np.all(np.isfinite(graph.covariance[:2, :2]))
-        ):
+        if graph is not None and np.isfinite(graph.position_m).all() and np.isfinite(graph.covariance[:2, :2]).all():
             return EmitterReference(graph.time_s, graph.state, graph.covariance, altitude, accel, GRAPH)
-        fixes = [e for name, e in upstream.items() if method_of(name) == WINDOWED and np.all(np.isfinite(e.position_m))]
+        fixes = [
+            e for name, e in upstream.items() if methods[name] == WINDOWED and all(map(isfinite, e.position_m.tolist()))
+        ]
         if not fixes:
             return None
+        # np.cov(positions.T, bias=True) and the means, step by step as numpy takes them (the same numbers).
+        count = len(fixes)
         positions = np.array([e.position_m for e in fixes])
+        centre = np.add.reduce(positions, axis=0) / count
         covariance = np.full((4, 4), np.nan)
-        spread = np.cov(positions.T, bias=True) if len(fixes) > 1 else np.zeros((2, 2))
-        covariance[:2, :2] = spread + np.mean([e.covariance[:2, :2] for e in fixes], axis=0)
-        state = np.array([*positions.mean(axis=0), np.nan, np.nan])
+        spread = np.zeros((2, 2))
+        if count > 1:
+            centred = positions.T - centre[:, None]
+            spread = np.dot(centred, centred.T)
+            spread *= 1.0 / count
+        covariance[:2, :2] = spread + np.add.reduce(np.array([e.covariance[:2, :2] for e in fixes]), axis=0) / count
+        state = np.array([*centre.tolist(), np.nan, np.nan])
         return EmitterReference(float(time_s), state, covariance, altitude, accel, WINDOWED)
 
     def no_estimate(self, produced: Iterable[str], methods: Sequence[str] | None = None) -> dict[str, str]:
