@@ -60,3 +60,16 @@ def test_velocity_jump_covariance_matches_a_monte_carlo():
     displacement = np.hstack([jump * (dt - tau)[:, None], jump])
     sample = displacement.T @ displacement / n
     np.testing.assert_allclose(velocity_jump_covariance(dt, sigma), sample, atol=0.02 * sigma**2 * dt**2)
+
+
+def test_stacked_cv_matrices_are_the_one_step_ones_entry_for_entry():
+    """The stacked builders (one call for many steps) give exactly the one-step functions' numbers."""
+    from sdftrack.motion import constant_velocity_process_noises, constant_velocity_transitions
+
+    steps = np.array([0.0, 1.0, 0.37, 13.25, 29.999, 2.0e3])
+    transitions = constant_velocity_transitions(steps)
+    processes = constant_velocity_process_noises(steps, 0.7)
+    assert transitions.shape == processes.shape == (len(steps), STATE_DIM, STATE_DIM)
+    for k, step in enumerate(steps.tolist()):
+        np.testing.assert_array_equal(transitions[k], constant_velocity_transition(step))
+        np.testing.assert_array_equal(processes[k], constant_velocity_process_noise(step, 0.7))

@@ -268,6 +268,55 @@ def test_reference_range_std_matches_the_range_jacobian():
     np.testing.assert_allclose(normalised_power_std_db(ranges, stds), 20 / np.log(10) * stds / ranges)
 
 
+def test_reference_ranges_at_many_times_are_those_of_each_time_alone():
+    """One call for rows at several times gives each row what a call at its own time gives, and the
+    carried covariance is F P Fᵀ + Q of the CV model (an unknown velocity block: P + Q of the position)."""
+    rng = np.random.default_rng(10)
+    root = rng.normal(0, 1, (4, 4))
+    known = EmitterReference(10.0, np.array([120.0, -40.0, 6.0, -3.0]), root @ root.T * 50.0, 2.0, 0.5)
+    unknown_velocity = np.full((4, 4), np.nan)
+    unknown_velocity[:2, :2] = np.diag([400.0, 900.0])
+    spread = EmitterReference(10.0, np.array([100.0, 0.0, np.nan, np.nan]), unknown_velocity, 2.0, 0.5)
+    times = np.array([-18.0, -5.0, -5.0, 3.0, 10.0, 12.5, 12.5, 12.5])
+    uav = rng.normal(0, 1000, (len(times), 3)) + [0, 0, 300]
+    for reference in (known, spread):
+        ranges, stds = reference.ranges(uav, 10.0 + times)
+        for i, when in enumerate(10.0 + times):
+            alone = reference.ranges(uav[i : i + 1], when)
+            assert ranges[i] == alone[0][0]
+            assert stds[i] == pytest.approx(alone[1][0], rel=1e-15)
+            transition, _ = constant_velocity_model(float(when) - 10.0, 0.5)
+            _, grown = constant_velocity_model(abs(float(when) - 10.0), 0.5)
+            if np.isfinite(reference.covariance).all():
+                expected = (transition @ reference.covariance @ transition.T + grown)[:2, :2]
+            else:
+                expected = reference.covariance[:2, :2] + grown[:2, :2]
+            np.testing.assert_allclose(reference.position_covariance_at(float(when)), expected, rtol=1e-12)
+    lost = EmitterReference(0.0, np.zeros(4), np.full((4, 4), np.nan), 2.0)
+    assert np.isinf(lost.ranges(uav, times)[1]).all()
+
+
+def test_the_row_history_keeps_each_uavs_rows_in_order_through_compaction_and_growth():
+    """Rows appended past the arrays' end are moved to the front, or the arrays grown, in order."""
+    from sdftrack.measure.sensing_history import RowHistory
+
+    history = RowHistory(capacity=4)
+    kept: dict[str, list[float]] = {"A": [], "B": []}
+    for step in range(40):
+        for name, keep_s in (("A", 2.5), ("B", 100.0)):  # B keeps every row: its arrays must grow
+            u = history.row_of(name)
+            history.append(u, float(step), -60.0, None, float(step), 0.1)
+            history.trim(u, float(step), keep=1, window_s=keep_s)
+            kept[name] = [t for t in [*kept[name], float(step)] if step - t <= keep_s]
+    for name, times in kept.items():
+        u = history.index[name]
+        live = history.time_s[u, history.start[u] : history.stop[u]].tolist()
+        assert live == times
+        assert history.live()[u].sum() == len(times)
+    assert history.retained == sum(len(times) for times in kept.values())
+    assert history.latest_time() == 39.0
+
+
 def test_the_threshold_is_put_in_the_valley_between_olos_and_nlos():
     """LOS at 0, OLOS 6 dB down, NLOS 11 dB down: the threshold lands between, not at a fixed 12 dB."""
     rng = np.random.default_rng(9)
@@ -377,3 +426,19 @@ def test_fusion_of_another_source(los_only, name):
     }
     out = MeanFusion(CONTEXT, "ekf", name, los_only).step(epoch(["U1", "U2"], [LOS, LOS], upstream))
     np.testing.assert_allclose(out[name].position_m, [5.0, 10.0])
+
+
+def test_mean_estimate_is_numpys_mean_and_the_covariance_sum_over_m():
+    """The fused position is numpy's mean of the positions and the covariance sum(P_i)/M, to the bit."""
+    rng = np.random.default_rng(12)
+    for count in (1, 2, 5, 11):
+        estimates = []
+        for _ in range(count):
+            root = rng.normal(0, 30, (4, 4))
+            estimates.append(Estimate(4.0, rng.normal(0, 1e3, 4), root @ root.T))
+        fused = mean_estimate(4.0, estimates)
+        np.testing.assert_array_equal(fused.position_m, np.mean([e.position_m for e in estimates], axis=0))
+        np.testing.assert_array_equal(
+            fused.covariance[:2, :2], sum(e.covariance[:2, :2] for e in estimates) / len(estimates)
+        )
+        assert np.isnan(fused.state[2:]).all() and np.isnan(fused.covariance[2:]).all()

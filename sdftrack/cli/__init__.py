@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
 
+# Help texts are rich markup: a bracket that reads as a tag is escaped (\[m]).
 from sdftrack.cli.common import (
     METHODS_LIST_HELP,
     FreshOption,
@@ -385,17 +385,17 @@ def _parse_utc(option: str, text: str | None):
 @reports_bad_input
 def track(
     log_path: Annotated[Path, typer.Argument(metavar="LOG.csv", help="DFS measurement log.")],
-    carrier_hz: Annotated[float, typer.Option("--carrier-hz", help=escape("Nominal carrier f0 [Hz]."))],
+    carrier_hz: Annotated[float, typer.Option("--carrier-hz", help="Nominal carrier f0 [Hz].")],
     method: Annotated[str, typer.Option("--method", help=methods_help() + ". Several: separated by commas.")] = "all",
     emitter_altitude_m: Annotated[
-        float, typer.Option("--emitter-altitude-m", help=escape("Emitter plane height [m]."))
+        float, typer.Option("--emitter-altitude-m", help=r"Emitter plane height \[m].")
     ] = 0.0,
     carrier_offset_sigma_hz: Annotated[
-        float, typer.Option("--carrier-offset-sigma-hz", help=escape("Prior std of an unknown carrier offset [Hz]."))
+        float, typer.Option("--carrier-offset-sigma-hz", help="Prior std of an unknown carrier offset [Hz].")
     ] = 0.0,
     motion: Annotated[str, typer.Option("--motion", help="cv (nearly constant velocity) or stationary.")] = "cv",
     accel_sigma: Annotated[
-        float | None, typer.Option("--accel-sigma", help=escape("sqrt of the cv white-acceleration density [m/s^1.5]."))
+        float | None, typer.Option("--accel-sigma", help=r"sqrt of the cv white-acceleration density \[m/s^1.5].")
     ] = None,
     origin: Annotated[
         str | None, typer.Option("--origin", help="LAT,LON,ALT of the ENU origin (geodetic logs).")

@@ -10,9 +10,12 @@ import typer
 
 
 class _DelayedBar:
-    """A rich bar on stderr, started once the work has taken ``delay_s``; nothing with ``quiet`` or no terminal."""
+    """A rich bar on stderr, started once the work has taken ``delay_s``; nothing with ``quiet`` or no terminal.
 
-    def __init__(self, quiet: bool, delay_s: float, *columns) -> None:
+    ``columns()`` gives the bar's columns: rich is imported only when a bar is drawn.
+    """
+
+    def __init__(self, quiet: bool, delay_s: float, columns) -> None:
         self._bar = None
         self._timer = None
         if quiet or not sys.stderr.isatty():
@@ -20,7 +23,7 @@ class _DelayedBar:
         from rich.console import Console
         from rich.progress import Progress
 
-        self._bar = Progress(*columns, console=Console(stderr=True), transient=True)
+        self._bar = Progress(*columns(), console=Console(stderr=True), transient=True)
         self._timer = threading.Timer(delay_s, self._bar.start)
         self._timer.daemon = True
 
@@ -44,12 +47,14 @@ class RunProgress(_DelayedBar):
     """
 
     def __init__(self, quiet: bool, label: str = "runs", delay_s: float = 2.0) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn, TimeRemainingColumn
+        def columns():
+            from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        super().__init__(
-            quiet, delay_s,
-            label, BarColumn(), MofNCompleteColumn(), "elapsed", TimeElapsedColumn(), "left", TimeRemainingColumn(),
-        )  # fmt: skip
+            return (
+                label, BarColumn(), MofNCompleteColumn(), "elapsed", TimeElapsedColumn(), "left", TimeRemainingColumn()
+            )  # fmt: skip
+
+        super().__init__(quiet, delay_s, columns)
         self._first = True
         self._task = None if self._bar is None else self._bar.add_task(label, total=None)
 
@@ -84,13 +89,15 @@ class TrackProgress(_DelayedBar):
     """
 
     def __init__(self, quiet: bool, total_rows: int, delay_s: float = 1.0) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+        def columns():
+            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
-        super().__init__(
-            quiet, delay_s,
-            "track", BarColumn(), MofNCompleteColumn(), "rows", TextColumn("{task.fields[epochs]}"),
-            "elapsed", TimeElapsedColumn(),
-        )  # fmt: skip
+            return (
+                "track", BarColumn(), MofNCompleteColumn(), "rows", TextColumn("{task.fields[epochs]}"),
+                "elapsed", TimeElapsedColumn(),
+            )  # fmt: skip
+
+        super().__init__(quiet, delay_s, columns)
         self._clock = time.monotonic
         self._start_s = self._clock()
         self._task = None if self._bar is None else self._bar.add_task("track", total=total_rows, epochs="")

@@ -50,6 +50,15 @@ def time_ordered_batches(
         yield stop, measurements.take(rows)
 
 
+def _epochs(rows: MeasurementSet) -> Iterator[tuple[float, MeasurementSet]]:
+    """:meth:`MeasurementSet.epochs` of ``rows``; one epoch already in its order is given as it is, not copied."""
+    times = rows.time_s
+    if len(times) and (times == times[0]).all() and (len(times) < 2 or (rows.uav[:-1] <= rows.uav[1:]).all()):
+        yield float(times[0]), rows
+        return
+    yield from rows.epochs()
+
+
 class Tracker:
     """Online tracking of one emitter from a stream of DFS measurements.
 
@@ -139,17 +148,24 @@ class Tracker:
         self._process_until(self._latest_seen_s - self._reorder_window_s)
 
     def _process_until(self, time_s: float) -> None:
-        if not self._pending:
+        # Each waiting batch is split, not the whole of them joined first: a batch is usually one epoch.
+        ready_parts: list[MeasurementSet] = []
+        waiting: list[MeasurementSet] = []
+        for part in self._pending:
+            times = part.time_s
+            if times.max() <= time_s:
+                ready_parts.append(part)
+            elif times.min() > time_s:
+                waiting.append(part)
+            else:  # split (a NaN time is never ready, as with the mask alone)
+                is_ready = times <= time_s
+                ready_parts.append(part.take(is_ready))
+                waiting.append(part.take(~is_ready))
+        self._pending = waiting
+        if not ready_parts:
             return
-        pending = self._pending[0] if len(self._pending) == 1 else MeasurementSet.concatenate(self._pending)
-        is_ready = pending.time_s <= time_s
-        if not is_ready.any():
-            self._pending = [pending]
-            return
-        ready = pending.take(is_ready)
-        waiting = pending.take(~is_ready)
-        self._pending = [waiting] if len(waiting) else []
-        for epoch_time, rows in ready.epochs():
+        ready = ready_parts[0] if len(ready_parts) == 1 else MeasurementSet.concatenate(ready_parts)
+        for epoch_time, rows in _epochs(ready):
             estimates, sensed = self._pipeline.step(epoch_time, rows)
             if self.keep_history:  # only the maps read the judgements, and they need the whole history
                 self._judged_rows.append(rows)

@@ -24,6 +24,7 @@ from collections.abc import Mapping, Sequence
 from typing import TextIO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sdftrack.io.csv_table import format_floats, read_csv_table, write_csv_file, write_csv_rows
 from sdftrack.io.geodetic import geodetic_from_enu
@@ -77,30 +78,47 @@ def _estimate_table(
     """Header and column-wise fields of the tracks' rows, sorted by time, then track order."""
     named_tracks = list(tracks.items()) if isinstance(tracks, Mapping) else [(t.method, t) for t in tracks]
     time_parts, method_order, row_in_track, method_names = [], [], [], []
-    state_parts, std_parts = [], []
+    state_parts, variance_parts = [], []
     for method_index, (method, track) in enumerate(named_tracks):
         k = len(track)
-        time_s = np.asarray(track.time_s, float).reshape(k)
-        if not np.all(np.isfinite(time_s)):
-            raise ValueError(f"track {method!r} has a non-finite estimate time")
-        time_parts.append(time_s)
+        time_parts.append(_finite_times(method, np.asarray(track.time_s, float).reshape(k)))
         method_order.append(np.full(k, method_index))
         row_in_track.append(np.arange(k))
         method_names.append(str(method))
         state_parts.append(np.asarray(track.state, float).reshape(k, 4))
-        with np.errstate(invalid="ignore"):  # a negative variance reads as an unknown std
-            std_parts.append(np.asarray(track.position_std_m, float).reshape(k, 2))
+        covariance = np.asarray(track.covariance, float)
+        variance_parts.append(np.stack([covariance[:, 0, 0], covariance[:, 1, 1]], axis=-1).reshape(k, 2))
+    if not named_tracks:
+        return _estimate_rows(
+            np.empty(0), np.empty(0, int), np.empty(0, int), [], np.empty((0, 4)), np.empty((0, 2)), origin
+        )
+    return _estimate_rows(
+        np.concatenate(time_parts), np.concatenate(method_order), np.concatenate(row_in_track), method_names,
+        np.concatenate(state_parts), np.concatenate(variance_parts), origin,
+    )  # fmt: skip
 
-    if named_tracks:
-        time_s = np.concatenate(time_parts)
-        method_index = np.concatenate(method_order)
-        state = np.concatenate(state_parts)
-        std_m = np.concatenate(std_parts)
-        order = np.lexsort((np.concatenate(row_in_track), method_index, time_s))
-        time_s, method_index, state, std_m = time_s[order], method_index[order], state[order], std_m[order]
-    else:
-        time_s, method_index, state, std_m = np.empty(0), np.empty(0, int), np.empty((0, 4)), np.empty((0, 2))
 
+def _finite_times(method: str, time_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    if not np.all(np.isfinite(time_s)):
+        raise ValueError(f"track {method!r} has a non-finite estimate time")
+    return time_s
+
+
+def _estimate_rows(
+    time_s: NDArray[np.float64],
+    method_index: NDArray[np.int64],
+    arrival: NDArray[np.int64],
+    method_names: Sequence[str],
+    state: NDArray[np.float64],
+    variance: NDArray[np.float64],
+    origin: Sequence[float] | None,
+) -> tuple[list[str], list[list[str]]]:
+    """Header and fields of estimate rows (time, track index, arrival order within the track, state,
+    position variances), sorted by time, then track index, then arrival."""
+    order = np.lexsort((arrival, method_index, time_s))
+    time_s, method_index, state = time_s[order], method_index[order], state[order]
+    with np.errstate(invalid="ignore"):  # a negative variance reads as an unknown std
+        std_m = np.sqrt(variance[order])
     columns = [
         format_floats(time_s),
         [method_names[i] for i in method_index.tolist()],
@@ -153,8 +171,12 @@ class EstimateStream:
         self._flush_every_s = flush_every_s
         self._file = None if path is None else open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
         self._stream = (sys.stdout if stream is None else stream) if path is None else None
-        self._pending: dict[str, list[Estimate]] = {}
-        self._order: dict[str, None] = {}  # track names in order of first appearance
+        self._index: dict[str, int] = {}  # track name -> its place in the order of first appearance
+        # The collected rows, a list entry each: time, track index, state, position variances.
+        self._times: list[float] = []
+        self._tracks: list[int] = []
+        self._states: list[NDArray[np.float64]] = []
+        self._variances: list[tuple[float, float]] = []
         self._last_write_s = time.monotonic()
         #: Estimate rows written so far [-].
         self.rows_written = 0
@@ -170,21 +192,35 @@ class EstimateStream:
         """Collect one epoch's estimates ``{track name: Estimate}`` (rows written at most ``flush_every_s`` later)."""
         if not np.isfinite(time_s):
             raise ValueError(f"epoch time must be finite, got {time_s!r}")
+        index = self._index
         for name, estimate in estimates.items():
-            self._order.setdefault(name, None)
-            self._pending.setdefault(name, []).append(estimate)
+            track = index.get(name)
+            if track is None:
+                track = index[name] = len(index)
+            covariance = estimate.covariance
+            self._times.append(estimate.time_s)
+            self._tracks.append(track)
+            self._states.append(estimate.state)
+            self._variances.append((covariance[0, 0], covariance[1, 1]))
         # The first rows go out at once (a user sees the tracking start), then at most every flush_every_s.
         if not self.rows_written or time.monotonic() - self._last_write_s >= self._flush_every_s:
             self.flush()
 
     def flush(self) -> None:
         """Write the collected rows now."""
-        if self._pending:
-            tracks = {
-                name: Track.from_estimates(name, self._pending[name]) for name in self._order if name in self._pending
-            }
-            self._pending = {}
-            self._write_tracks(tracks)
+        if self._times:
+            count = len(self._times)
+            tracks = np.array(self._tracks, dtype=np.int64)
+            time_s = np.array(self._times, float)
+            if not np.all(np.isfinite(time_s)):
+                names = list(self._index)
+                _finite_times(names[int(tracks[np.argmin(np.isfinite(time_s))])], time_s)
+            state = np.array(self._states, float).reshape(count, 4)
+            variance = np.array(self._variances, float).reshape(count, 2)
+            self._times, self._tracks, self._states, self._variances = [], [], [], []
+            self._write_table(
+                *_estimate_rows(time_s, tracks, np.arange(count), list(self._index), state, variance, self._origin)
+            )
         self._last_write_s = time.monotonic()
 
     def add_tracks(self, tracks: Mapping[str, Track]) -> None:
@@ -205,7 +241,9 @@ class EstimateStream:
             self._file = self._stream = None
 
     def _write_tracks(self, tracks: Mapping[str, Track]) -> None:
-        header, columns = _estimate_table(tracks, self._origin)
+        self._write_table(*_estimate_table(tracks, self._origin))
+
+    def _write_table(self, header: list[str], columns: list[list[str]]) -> None:
         text = io.StringIO()
         write_csv_rows(text, header, columns)
         # Drop the header line (fixed column names, never quoted): the rows follow the one written on opening.

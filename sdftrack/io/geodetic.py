@@ -6,7 +6,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import pymap3d
 from numpy.typing import ArrayLike, NDArray
 
 Origin = tuple[float, float, float]
@@ -100,6 +99,8 @@ def enu_from_geodetic(lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike, 
     lat = np.atleast_1d(np.asarray(lat_deg, float))
     lon = np.atleast_1d(np.asarray(lon_deg, float))
     alt = np.atleast_1d(np.asarray(alt_m, float))
+    import pymap3d  # only for geodetic files: an ENU log needs none
+
     east, north, up = pymap3d.geodetic2enu(lat, lon, alt, lat0, lon0, alt0)
     return np.column_stack([east, north, up]).astype(float, copy=False)
 
@@ -123,6 +124,8 @@ def geodetic_from_enu(enu_m: ArrayLike, origin: Sequence[float]) -> tuple[NDArra
     """
     lat0, lon0, alt0 = check_origin(origin)
     enu = np.asarray(enu_m, float).reshape(-1, 3)
+    import pymap3d
+
     lat, lon, alt = pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], lat0, lon0, alt0)
     return (
         np.atleast_1d(np.asarray(lat, float)),
