@@ -26,7 +26,7 @@ STAGES = (
     ("read and check the log", "io/log.py", "read_measurements"),
     ("tracker: feeding and epochs (all below)", "estimate/tracker.py", "add"),
     ("  pipeline step", "estimate/pipeline.py", "step"),
-    ("    sensing (power history, LOS/NLOS)", "measure/sensing.py", "update"),
+    ("    sensing (power history, LOS/NLOS)", "measure/sensing.py", "observe"),
     ("    windowed bank", "estimate/windowed.py", "step"),
     ("    EKF bank", "ekf/bank.py", "step"),
     ("    mean fusions", "estimate/fusion.py", "step"),
