@@ -138,6 +138,8 @@ class EmitterReference:
         offset = position[:, :2] - self.position_at(times)
         height = position[:, 2] - self.altitude_m
         range_m = np.sqrt(np.sum(offset**2, axis=1) + height**2)
+        if not len(times):
+            return range_m, np.empty(0)
         ordered = np.sort(times)
         distinct = ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])]
         which = np.searchsorted(distinct, times)
