@@ -200,7 +200,8 @@ class _LevelRing:
         self._values = np.full(spec.level_memory, np.nan)
         self._next = 0
         self._count = 0
-        self._drops = np.arange(spec.min_margin_db, spec.margin_db + 1e-9, VALLEY_STEP_DB)
+        deepest = max(spec.nlos_search_db, spec.margin_db)
+        self._drops = np.arange(spec.min_margin_db, deepest + 1e-9, VALLEY_STEP_DB)
         self._work = np.empty(len(self._drops) * spec.level_memory)  # the density's terms, reused
 
     def __len__(self) -> int:
@@ -237,11 +238,17 @@ class _LevelRing:
         return level, self._valley(history, level)
 
     def _valley(self, history: NDArray[np.float64], level: float) -> float:
-        """The drop below the LOS level at the emptiest point of the ring's density [dB].
+        """The drop below the LOS level at the emptiest point between the LOS/OLOS and the NLOS cluster [dB].
 
-        Searched between ``min_margin_db`` and ``margin_db`` (a Gaussian kernel of
-        ``valley_bandwidth_db``): where the LOS/OLOS cluster ends and the NLOS one begins in
-        this log, rather than a fixed drop. Of a flat empty stretch, its middle.
+        The ring's density (a Gaussian kernel of ``valley_bandwidth_db``) is searched for the NLOS
+        cluster's mode between ``min_margin_db`` and ``nlos_search_db`` below the level: its
+        densest point there, if that is a peak (denser than the search's shallow end, so not
+        merely the LOS/OLOS cluster's tail). The threshold is then the emptiest point between
+        ``min_margin_db`` and that mode, capped at ``margin_db``: it lies between the two
+        clusters whatever the NLOS margin, where an emptiest point searched over a fixed band
+        can land beyond a shallow NLOS cluster (a 10 dB margin against a band of 7-12 dB).
+        Without such a peak, the emptiest point between ``min_margin_db`` and ``margin_db``.
+        Of a flat empty stretch, its middle.
         """
         spec, drops = self._spec, self._drops
         if len(drops) < 2:
@@ -253,7 +260,15 @@ class _LevelRing:
         np.square(z, out=z)
         z *= -0.5
         density = np.exp(z, out=z).sum(axis=1)
-        emptiest = np.flatnonzero(density <= density.min() + VALLEY_TIE)
+        mode = int(np.argmax(density))
+        if mode > 0 and density[mode] > density[0] + VALLEY_TIE:
+            end = min(mode, int(np.searchsorted(drops, spec.margin_db + 1e-9)) - 1)
+        else:
+            end = int(np.searchsorted(drops, spec.margin_db + 1e-9)) - 1
+        if end < 1:
+            return float(drops[max(end, 0)])
+        band = density[: end + 1]
+        emptiest = np.flatnonzero(band <= band.min() + VALLEY_TIE)
         return float(drops[emptiest[len(emptiest) // 2]])
 
 
@@ -389,7 +404,32 @@ class PowerSensor:
                 states[i] = self._state[name] = verdict
             u = history.index[name]
             history.state[u, history.stop[u] - 1] = states[i]
+        for name in dict.fromkeys(names):
+            self._settle(name)
         return states
+
+    def _settle(self, name: str) -> None:
+        """Judge again, with a centred median, the row ``smoothing // 2`` rows back of UAV ``name``.
+
+        A row is first judged on the median of the rows up to it (causal), which lags a change of
+        state by ``smoothing // 2`` rows: on tune scenario t06 (a city, where the state changes
+        every few seconds) every false alarm was the first row after an NLOS stretch and every miss
+        the first row of one. Once the rows after it are in, the median centred on it has no lag;
+        a changed judgement is handed out as a :class:`Rejudgement`.
+        """
+        delay = self._spec.smoothing // 2
+        history = self._rows
+        u = history.row_of(name)  # (a UAV heard without power has a row too, as it had an entry)
+        index = history.stop[u] - 1 - delay
+        if delay < 1 or index < history.start[u] or history.state[u, index] == PROPAGATION_UNKNOWN:
+            return
+        before = int(history.state[u, index - 1]) if index > history.start[u] else PROPAGATION_UNKNOWN
+        smoothed, smoothed_std = self._smoothed(u, history.stop[u])
+        new = self._verdict(_LOS if before == PROPAGATION_UNKNOWN else before, smoothed, smoothed_std)
+        state = int(history.state[u, index])
+        if new is not None and new != state:
+            self._rejudged.append(Rejudgement(float(history.time_s[u, index]), name, state, new))
+            history.state[u, index] = new
 
     def _verdict(self, previous: int, smoothed_db: float, std_db: float) -> int | None:
         """NLOS or LOS for one smoothed level of std ``std_db``, or None to abstain.
