@@ -76,10 +76,11 @@ def main() -> None:
     stats = pstats.Stats(profile)
     step = cumulative(stats, "estimate/pipeline.py", "step")
     stages = sum(cumulative(stats, suffix, name) for suffix, name in STAGE_STEPS)
-    feeding = cumulative(stats, "estimate/tracker.py", "add") - step
+    writing = cumulative(stats, "io/estimates.py", "add_epoch")  # called from inside Tracker.add
+    feeding = cumulative(stats, "estimate/tracker.py", "add") - step - writing
     rows = [(label, cumulative(stats, suffix, name)) for label, suffix, name in PARTS]
     rows.insert(3, ("pipeline's own work (step minus stages and sensing)", step - stages))
-    rows.insert(4, ("tracker's own work (add minus the pipeline)", feeding))
+    rows.insert(4, ("tracker's own work (add minus the pipeline and the writing)", feeding))
     print(f"`track --method {options.method}` on {options.log}: {total_s:.2f} s CPU under the profiler")
     print(f"imports (cli and the stages' modules, not profiled): {import_s:.2f} s CPU")
     print("| part | CPU [s] |")
