@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.windowed_kernel import closed_form_kernel, consider_kernel, mirror_kernel, refine_kernel
 from sdftrack.types import Estimate, Propagation, Track
 
 #: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
@@ -34,6 +33,9 @@ STRAIGHT_TOLERANCE_RAD = np.radians(4.0)
 AMBIGUITY_COST_MARGIN = 9.0
 #: Huber threshold of the refinement's reweighting [sigmas].
 HUBER_K = 2.0
+#: Most Gauss-Newton steps of a refinement [-]: over runs 1-12 of paper.yaml ten gave the same errors
+#: (weighted mean 31.4 against 31.3 m) for 9 % more CPU (see :func:`refine`).
+REFINE_ITERATIONS = 8
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,8 @@ def closed_form_candidates(
     two mirror candidates. Returns an empty list when the window has no well-conditioned pair (no
     curvature in the Doppler curve, too short a straight leg, fewer than three pairs, rho <= 0).
     """
+    from sdftrack.estimate.windowed_kernel import closed_form_kernel  # numba: imported when first used
+
     candidates, found = closed_form_kernel(
         window.position_m,
         window.velocity_mps,
@@ -96,7 +100,7 @@ def refine(
     carrier_hz: float,
     emitter_altitude_m: float,
     offset_prior_sigma_hz: float,
-    iterations: int = 8,
+    iterations: int = REFINE_ITERATIONS,
     max_position_std_m: float = np.inf,
 ) -> list[Solution | None]:
     """Robust (Huber-reweighted) Gauss-Newton fits of a stationary emitter, a batch at once.
@@ -116,8 +120,7 @@ def refine(
     offset_prior_sigma_hz : float
         Prior std of a carrier offset fitted as a nuisance parameter [Hz]; 0: none.
     iterations : int
-        Most Gauss-Newton steps [-], at least 1. Eight: over runs 1-12 of paper.yaml ten gave the same
-        errors (weighted mean 31.4 against 31.3 m) for 9 % more CPU. The batch stops earlier once every fit has
+        Most Gauss-Newton steps [-], at least 1 (``REFINE_ITERATIONS``). The batch stops earlier once every fit has
         converged (a step below 5 cm or below 0.03 of its own standard deviation) or
         is hopeless (from the third step on, a position std above ``max_position_std_m``).
     max_position_std_m : float
@@ -131,6 +134,8 @@ def refine(
     """
     if iterations < 1:
         raise ValueError(f"refine needs at least one Gauss-Newton step, got iterations={iterations}")
+    from sdftrack.estimate.windowed_kernel import refine_kernel
+
     with_offset = offset_prior_sigma_hz > 0
     params, covariance, cost, solvable = refine_kernel(
         np.ascontiguousarray(position_m, dtype=float),
@@ -187,6 +192,8 @@ def consider_covariances(
     covariance (p, 2) with the emitter velocity [m^2/s] (and [Hz m/s]). The windows must be of
     equal length (full windows).
     """
+    from sdftrack.estimate.windowed_kernel import consider_kernel
+
     with_offset = offset_prior_sigma_hz > 0
     params = [
         [*s.position_m, s.carrier_offset_hz] if with_offset else [s.position_m[0], s.position_m[1]] for s in solutions
@@ -275,6 +282,8 @@ class WindowedSolver:
         if not starts and self._previous is not None:
             # A turn inside the window leaves no straight pair: start from the last fix and its
             # mirrors about the tracks at both ends of the window.
+            from sdftrack.estimate.windowed_kernel import mirror_kernel
+
             previous = self._previous
             starts = [
                 previous,
@@ -386,25 +395,7 @@ class WindowedSolver:
 
     def no_fix_reason(self) -> str | None:
         """Why this UAV has no fix yet (None once it has one)."""
-        spec = self._spec
-        if self.last is not None:
-            return None
-        if self._count < spec.window:
-            return f"fewer DFSs ({self._count}) than one window holds ({spec.window})"
-        if self._solves == 0:
-            return (
-                f"no window of {spec.window} DFSs had a well-conditioned pair for the closed form "
-                "(a straight leg and enough curvature in the Doppler curve)"
-            )
-        unsolvable = (
-            f"; {self._unsolvable} fits could not be solved (singular normal equations or a non-finite fit)"
-            if self._unsolvable
-            else ""
-        )
-        return (
-            f"none of the {self._solves} windowed fits was plausible (position std below "
-            f"{spec.max_position_std_m:g} m, range below {spec.max_range_m:g} m){unsolvable}"
-        )
+        return _no_fix_reason(self._spec, self.last is not None, self._count, self._solves, self._unsolvable)
 
     def window(self) -> Window:
         """The buffered DFSs, oldest first (once the buffer is full)."""
@@ -429,82 +420,178 @@ class WindowedSolver:
         return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
 
 
+def _no_fix_reason(spec, has_fix: bool, count: int, solves: int, unsolvable: int) -> str | None:
+    """Why a UAV has no fix yet, from its counts of DFSs, solves and unsolvable fits (None once it has one)."""
+    if has_fix:
+        return None
+    if count < spec.window:
+        return f"fewer DFSs ({count}) than one window holds ({spec.window})"
+    if solves == 0:
+        return (
+            f"no window of {spec.window} DFSs had a well-conditioned pair for the closed form "
+            "(a straight leg and enough curvature in the Doppler curve)"
+        )
+    unsolvable_text = (
+        f"; {unsolvable} fits could not be solved (singular normal equations or a non-finite fit)" if unsolvable else ""
+    )
+    return (
+        f"none of the {solves} windowed fits was plausible (position std below "
+        f"{spec.max_position_std_m:g} m, range below {spec.max_range_m:g} m){unsolvable_text}"
+    )
+
+
 class WindowedSolverBank:
     """The windowed SDF solver for every UAV: estimates ``windowed:<uav>``.
 
-    The refinements of all UAVs of one epoch run as one compiled batch (:func:`refine`).
+    One epoch of all UAVs is one compiled call (:func:`windowed_kernel.epoch_kernel`): the DFSs go
+    into per-UAV ring buffers, the closed form proposes starts, all starts are refined in one batch,
+    each UAV's fit is chosen and its consider covariance computed, with the numbers of
+    :class:`WindowedSolver` (the same steps, one UAV at a time; tests/test_windowed.py checks the two
+    agree to the bit). The state lives in arrays with one row per UAV slot, grown when a UAV appears.
     """
 
     def __init__(self, context: TrackingContext) -> None:
+        # numba is imported (and its compiled code loaded) only when a windowed stage is built.
+        from sdftrack.estimate import windowed_kernel
+
+        self._kernel = windowed_kernel.epoch_kernel
         self._context = context
-        self._solvers: dict[str, WindowedSolver] = {}
+        spec = context.spec.windowed
+        self._spec = spec
+        self._settings = (
+            float(context.carrier_hz),
+            float(context.emitter_altitude_m),
+            int(spec.min_pair_separation),
+            MAX_NORMALISED_DOPPLER,
+            float(STRAIGHT_TOLERANCE_RAD),
+            float(context.spec.carrier_offset_sigma_hz),
+            REFINE_ITERATIONS,
+            float(spec.max_position_std_m),
+            float(spec.max_range_m),
+            HUBER_K,
+            AMBIGUITY_COST_MARGIN,
+            0.0 if context.stationary else float(context.spec.ekf.initial_speed_sigma_mps),
+            int(spec.speed_min_fixes),
+        )
+        self._with_offset = context.spec.carrier_offset_sigma_hz > 0
+        self._nlos_variance = context.spec.ekf.nlos_bias_sigma_hz**2
+        self._horizon_s = spec.window * context.interval_s
+        self._slot: dict[str, int] = {}  # UAV id -> its row in the state arrays
+        self._names: list[str] = []  # per slot: the track name
+        self._last: list[Estimate | None] = []  # per slot: the current fix
+        self._last_heard_s: list[float] = []  # per slot: time of its latest DFS [s]
+        self._slots_of: dict[tuple[str, ...], NDArray[np.int64]] = {}  # an epoch's UAVs -> their slots
+        self._ring = np.zeros((0, spec.window, windowed_kernel.RING_COLUMNS))
+        self._ints = np.zeros((0, windowed_kernel.INT_COLUMNS), dtype=np.int64)
+        self._floats = np.zeros((0, windowed_kernel.FLOAT_COLUMNS))
+        self._fixes = np.zeros((0, spec.speed_window, 3))
+        self._int_columns = (windowed_kernel.INT_COUNT, windowed_kernel.INT_SOLVES, windowed_kernel.INT_UNSOLVABLE)
+
+    def _slots(self, uavs: list[str]) -> NDArray[np.int64]:
+        key = tuple(uavs)
+        slots = self._slots_of.get(key)
+        if slots is None:
+            for uav in uavs:
+                if uav not in self._slot:
+                    self._new_slot(uav)
+            slots = self._slots_of[key] = np.array([self._slot[uav] for uav in uavs], dtype=np.int64)
+        return slots
+
+    def _new_slot(self, uav: str) -> None:
+        slot = self._slot[uav] = len(self._names)
+        self._names.append(f"windowed:{uav}")
+        self._last.append(None)
+        self._last_heard_s.append(-math.inf)
+        if slot == len(self._ints):  # full: double the state arrays
+            grow = max(slot, 4)
+            self._ring = np.concatenate([self._ring, np.zeros((grow, *self._ring.shape[1:]))])
+            self._ints = np.concatenate([self._ints, np.zeros((grow, self._ints.shape[1]), dtype=np.int64)])
+            self._floats = np.concatenate([self._floats, np.zeros((grow, self._floats.shape[1]))])
+            self._fixes = np.concatenate([self._fixes, np.zeros((grow, *self._fixes.shape[1:]))])
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         rows = epoch.measurements
-        proposals: list[tuple[str, WindowedSolver, list[NDArray]]] = []
-        for i in range(len(rows)):
-            uav = str(rows.uav[i])
-            solver = self._solvers.get(uav)
-            if solver is None:
-                solver = self._solvers[uav] = WindowedSolver(self._context)
-            starts = solver.add(
-                epoch.time_s,
-                rows.position_m[i],
-                rows.velocity_mps[i],
-                float(rows.doppler_hz[i]),
-                float(epoch.sigma_hz[i]),
-                nlos=int(epoch.sensed_state[i]) == Propagation.NLOS,
+        time_s = epoch.time_s
+        slots = self._slots(rows.uav.tolist())
+        chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity = self._kernel(
+            slots,
+            float(time_s),
+            np.ascontiguousarray(rows.position_m, dtype=np.float64),
+            np.ascontiguousarray(rows.velocity_mps, dtype=np.float64),
+            np.ascontiguousarray(rows.doppler_hz, dtype=np.float64),
+            np.ascontiguousarray(epoch.sigma_hz, dtype=np.float64),
+            (epoch.sensed_state == Propagation.NLOS).astype(np.float64),
+            self._ring,
+            self._ints,
+            self._floats,
+            self._fixes,
+            *self._settings,
+        )
+        last = self._last
+        slot_list = slots.tolist()
+        chosen_list = chosen.tolist()
+        for slot, new in zip(slot_list, chosen_list, strict=True):
+            self._last_heard_s[slot] = time_s
+            held = last[slot]
+            if not new and held is not None:
+                # Hold the last fix: the UAV's current position estimate until the next valid solve.
+                last[slot] = Estimate(
+                    time_s, held.state, held.covariance, held.carrier_offset_hz, held.carrier_offset_std_hz
+                )
+        if len(sensitivity):
+            self._publish(
+                time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity
             )
-            proposals.append((uav, solver, starts))
-        batch = [(solver.window(), start) for _, solver, starts in proposals for start in starts]
-        solutions = iter(self._refine(batch) if batch else [])
-        chosen = []
-        for _, solver, starts in proposals:
-            best = solver.choose(epoch.time_s, [next(solutions) for _ in starts])
-            if best is not None:
-                chosen.append((solver, best, solver.speed_sigma_mps()))
-        if chosen:
-            # What the stationary fits leave out, for all new fixes of the epoch in one compiled call.
-            context = self._context
-            considered = consider_covariances(
-                [solver.window() for solver, _, _ in chosen],
-                [best for _, best, _ in chosen],
-                context.carrier_hz,
-                context.emitter_altitude_m,
-                context.spec.carrier_offset_sigma_hz,
-                [speed for _, _, speed in chosen],
-                context.spec.ekf.nlos_bias_sigma_hz,
-            )
-            for (solver, best, speed), (unmodelled, with_velocity) in zip(chosen, considered, strict=True):
-                solver.publish(epoch.time_s, best, unmodelled, with_velocity, speed)
         # Every UAV heard within the last window keeps its current fix, so an epoch that
         # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
-        horizon_s = self._context.spec.windowed.window * self._context.interval_s
+        horizon_s = self._horizon_s
         out: dict[str, Estimate] = {}
-        for uav, solver in self._solvers.items():
-            last = solver.last
-            if last is not None and epoch.time_s - solver.last_heard_s <= horizon_s:
-                out[f"windowed:{uav}"] = last if last.time_s == epoch.time_s else replace(last, time_s=epoch.time_s)
+        for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True):
+            if fix is not None and time_s - heard_s <= horizon_s:
+                out[name] = (
+                    fix
+                    if fix.time_s == time_s
+                    else Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
+                )
         return out
+
+    def _publish(self, time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity):
+        """The new fixes: each chosen fit, its covariance plus what the stationary fit leaves out.
+
+        The velocity is not estimated (NaN) but its prior is part of the fix's error: the covariance
+        carries it, so a user (the EKF's start) can condition on a velocity. As
+        :meth:`WindowedSolver.publish`, in numpy over the epoch's fixes (the same BLAS products).
+        """
+        index = np.flatnonzero(chosen)
+        speed_variance = [s**2 for s in speed_sigma[index].tolist()]
+        variances = np.empty((len(index), 1, 3))
+        variances[:, 0, 0] = variances[:, 0, 1] = speed_variance
+        variances[:, 0, 2] = self._nlos_variance
+        scaled = sensitivity * variances
+        unmodelled = scaled @ sensitivity.transpose(0, 2, 1)
+        covariance = np.full((len(index), 4, 4), np.nan)
+        covariance[:, :2, :2] = fix_covariance[index] + unmodelled[:, :2, :2]
+        covariance[:, :2, 2:] = scaled[:, :2, :2]
+        covariance[:, 2:, :2] = scaled[:, :2, :2].transpose(0, 2, 1)
+        covariance[:, 2, 2] = covariance[:, 3, 3] = speed_variance
+        covariance[:, 2, 3] = covariance[:, 3, 2] = 0.0
+        state = np.full((len(index), 4), np.nan)
+        state[:, :2] = fix_xy[index]
+        offsets = offset[index].tolist()
+        offset_stds = offset_std[index].tolist()
+        if self._with_offset:
+            offset_stds = [math.sqrt(s**2 + u) for s, u in zip(offset_stds, unmodelled[:, 2, 2].tolist(), strict=True)]
+        last = self._last
+        for c, row in enumerate(index.tolist()):
+            last[slot_list[row]] = Estimate(time_s, state[c], covariance[c], offsets[c], offset_stds[c])
 
     def no_estimate_reason(self, track: str) -> str | None:
         """Why ``windowed:<uav>`` has no estimate (see :meth:`WindowedSolver.no_fix_reason`)."""
-        solver = self._solvers.get(track.split(":", 1)[-1])
-        return "no DFS from this UAV" if solver is None else solver.no_fix_reason()
-
-    def _refine(self, batch: list[tuple[Window, NDArray]]) -> list[Solution | None]:
-        context = self._context
-        return refine(
-            np.array([w.position_m for w, _ in batch]),
-            np.array([w.velocity_mps for w, _ in batch]),
-            np.array([w.doppler_hz for w, _ in batch]),
-            np.array([w.sigma_hz for w, _ in batch]),
-            np.array([start for _, start in batch]),
-            context.carrier_hz,
-            context.emitter_altitude_m,
-            context.spec.carrier_offset_sigma_hz,
-            max_position_std_m=context.spec.windowed.max_position_std_m,
-        )
+        slot = self._slot.get(track.split(":", 1)[-1])
+        if slot is None:
+            return "no DFS from this UAV"
+        count, solves, unsolvable = (int(self._ints[slot, column]) for column in self._int_columns)
+        return _no_fix_reason(self._spec, self._last[slot] is not None, count, solves, unsolvable)
 
     def finish(self) -> dict[str, Track]:
         return {}
