@@ -12,7 +12,7 @@ from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.windowed import Window, WindowedSolver, WindowedSolverBank, closed_form_candidates, refine
 from sdftrack.scenario.schema import UAV, EstimationSpec
 from sdftrack.simulate.trajectory import uav_trajectory
-from sdftrack.types import MeasurementSet
+from sdftrack.types import MeasurementSet, Propagation
 
 CARRIER_HZ = 900.0e6
 EMITTER_ALTITUDE_M = 1.5
@@ -393,6 +393,118 @@ def test_bank_matches_single_solvers_and_holds_a_silent_uavs_fix():
     later = t[49] + 20.5
     out = bank.step(epoch_input(later, ["A"], [p1[59] + v1[59] * 11], [v1[59]], [f1[59]]))
     assert "windowed:B" not in out
+
+
+def reference_bank_step(solvers: dict, epoch: EpochInput, context_: TrackingContext) -> dict:
+    """One epoch of the bank written with the single-UAV API (the bank before its epoch was compiled).
+
+    Every row is added, all proposed starts are refined in one batch (in lockstep, as the bank does),
+    each UAV chooses, and the chosen fits' consider covariances come from one call.
+    """
+    from sdftrack.estimate.windowed import consider_covariances
+
+    rows = epoch.measurements
+    proposals = []
+    for i in range(len(rows)):
+        solver = solvers.setdefault(str(rows.uav[i]), WindowedSolver(context_))
+        starts = solver.add(
+            epoch.time_s,
+            rows.position_m[i],
+            rows.velocity_mps[i],
+            float(rows.doppler_hz[i]),
+            float(epoch.sigma_hz[i]),
+            nlos=int(epoch.sensed_state[i]) == Propagation.NLOS,
+        )
+        proposals.append((solver, starts))
+    batch = [(solver.window(), start) for solver, starts in proposals for start in starts]
+    solutions = iter(
+        refine(
+            np.array([w.position_m for w, _ in batch]),
+            np.array([w.velocity_mps for w, _ in batch]),
+            np.array([w.doppler_hz for w, _ in batch]),
+            np.array([w.sigma_hz for w, _ in batch]),
+            np.array([start for _, start in batch]),
+            CARRIER_HZ,
+            EMITTER_ALTITUDE_M,
+            context_.spec.carrier_offset_sigma_hz,
+            max_position_std_m=context_.spec.windowed.max_position_std_m,
+        )
+        if batch
+        else []
+    )
+    chosen = []
+    for solver, starts in proposals:
+        best = solver.choose(epoch.time_s, [next(solutions) for _ in starts])
+        if best is not None:
+            chosen.append((solver, best, solver.speed_sigma_mps()))
+    if chosen:
+        considered = consider_covariances(
+            [solver.window() for solver, _, _ in chosen],
+            [best for _, best, _ in chosen],
+            CARRIER_HZ,
+            EMITTER_ALTITUDE_M,
+            context_.spec.carrier_offset_sigma_hz,
+            [speed for _, _, speed in chosen],
+            context_.spec.ekf.nlos_bias_sigma_hz,
+        )
+        for (solver, best, speed), (unmodelled, with_velocity) in zip(chosen, considered, strict=True):
+            solver.publish(epoch.time_s, best, unmodelled, with_velocity, speed)
+    out = {}
+    for uav, solver in solvers.items():
+        if solver.last is not None and epoch.time_s - solver.last_heard_s <= context_.spec.windowed.window:
+            out[f"windowed:{uav}"] = solver.last
+    return out
+
+
+@pytest.mark.parametrize(("offset_sigma_hz", "motion"), [(0.0, "cv"), (20.0, "cv"), (0.0, "stationary")])
+def test_compiled_bank_equals_the_single_solvers_batched_to_the_bit(offset_sigma_hz, motion):
+    """The bank's compiled epoch against the same steps through the single-UAV API, on noisy turning flights.
+
+    Three UAVs with turns (closed-form and bridged starts), NLOS-sensed rows, UAVs missing from
+    epochs and falling silent, and an epoch that repeats a row: every estimate equal to the bit.
+    """
+    spec = EstimationSpec(carrier_offset_sigma_hz=offset_sigma_hz, motion=motion)
+    context_ = TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, spec)
+    emitter_xy = (1500.0, 2500.0)
+    flights = [
+        flight(TURN_LEGS, 150),
+        flight([(45, 30), (-45, 60), (120, 60)], 150, start=(500.0, 0.0)),
+        flight([(200, 50), (100, 100)], 150, start=(3000.0, 4000.0)),
+    ]
+    rng = np.random.default_rng(7)
+    dopplers = [true_doppler(emitter_xy, p, v) + 5.0 + 0.3 * rng.standard_normal(len(t)) for t, p, v in flights]
+    bank, solvers = WindowedSolverBank(context_), {}
+    for k in range(150):
+        present = [u for u in range(3) if rng.random() > 0.1 and not (u == 2 and 60 <= k < 90)]
+        if k == 70:
+            present = present + present[:1]  # a repeated row
+        uavs = ["ABC"[u] for u in present]
+        epoch = epoch_input(
+            flights[0][0][k],
+            uavs,
+            [flights[u][1][k] for u in present],
+            [flights[u][2][k] for u in present],
+            [dopplers[u][k] for u in present],
+        )
+        state = np.where(rng.random(len(uavs)) < 0.2, Propagation.NLOS, Propagation.LOS)
+        sigma = np.where(state == Propagation.NLOS, 1.0, 0.3)
+        epoch = EpochInput(epoch.time_s, epoch.measurements, state, sigma, {})
+        out = bank.step(epoch)
+        expected = reference_bank_step(solvers, epoch, context_)
+        assert list(out) == list(expected)
+        for name, estimate in expected.items():
+            got = out[name]
+            assert got.time_s == epoch.time_s
+            np.testing.assert_array_equal(got.state, estimate.state)
+            np.testing.assert_array_equal(got.covariance, estimate.covariance)
+            np.testing.assert_array_equal(
+                [got.carrier_offset_hz, got.carrier_offset_std_hz],
+                [estimate.carrier_offset_hz, estimate.carrier_offset_std_hz],
+            )
+    assert len(out) == 3
+    for uav in "ABCD":
+        expected_reason = solvers[uav].no_fix_reason() if uav in solvers else "no DFS from this UAV"
+        assert bank.no_estimate_reason(f"windowed:{uav}") == expected_reason
 
 
 # --- The compiled solver against the numpy formulation it replaced (issue 16) ---------------------------

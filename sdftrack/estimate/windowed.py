@@ -510,6 +510,25 @@ class WindowedSolverBank:
             self._fixes = np.concatenate([self._fixes, np.zeros((grow, *self._fixes.shape[1:]))])
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
+        time_s = epoch.time_s
+        if len(epoch.measurements):
+            self._solve(epoch)
+        last = self._last
+        # Every UAV heard within the last window keeps its current fix, so an epoch that
+        # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
+        horizon_s = self._horizon_s
+        out: dict[str, Estimate] = {}
+        for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True):
+            if fix is not None and time_s - heard_s <= horizon_s:
+                out[name] = (
+                    fix
+                    if fix.time_s == time_s
+                    else Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
+                )
+        return out
+
+    def _solve(self, epoch: EpochInput) -> None:
+        """Buffer the epoch's rows, solve, and update each UAV's current fix (new, or the last one held)."""
         rows = epoch.measurements
         time_s = epoch.time_s
         slots = self._slots(rows.uav.tolist())
@@ -542,18 +561,6 @@ class WindowedSolverBank:
             self._publish(
                 time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity
             )
-        # Every UAV heard within the last window keeps its current fix, so an epoch that
-        # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
-        horizon_s = self._horizon_s
-        out: dict[str, Estimate] = {}
-        for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True):
-            if fix is not None and time_s - heard_s <= horizon_s:
-                out[name] = (
-                    fix
-                    if fix.time_s == time_s
-                    else Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
-                )
-        return out
 
     def _publish(self, time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity):
         """The new fixes: each chosen fit, its covariance plus what the stationary fit leaves out.

@@ -101,9 +101,19 @@ def closed_form_kernel(
 
 @njit(cache=True, error_model="numpy")
 def _median(values):
-    ordered = np.sort(values)
-    count = ordered.shape[0]
-    return 0.5 * (ordered[(count - 1) // 2] + ordered[count // 2])
+    """Median of ``values`` (sorted in place): as ``np.median``, NaN ordered last as ``np.sort`` does."""
+    count = values.shape[0]
+    # Shell sort (Ciura's gaps): a window gives at most a few hundred pairs, and np.sort's quicksort
+    # costs seconds of compile time.
+    for gap in (701, 301, 132, 57, 23, 10, 4, 1):
+        for i in range(gap, count):
+            value = values[i]
+            j = i
+            while j >= gap and (values[j - gap] > value or (values[j - gap] != values[j - gap] and value == value)):
+                values[j] = values[j - gap]
+                j -= gap
+            values[j] = value
+    return 0.5 * (values[(count - 1) // 2] + values[count // 2])
 
 
 @njit(cache=True, error_model="numpy")
@@ -202,9 +212,13 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
     batch, n = doppler_hz.shape
     inverse_wavelength = carrier_hz / SPEED_OF_LIGHT_MPS
     prior_information = 1.0 / offset_prior_sigma_hz**2 if with_offset else 0.0
-    inverse_sigma = 1.0 / sigma_hz
+    # Explicit loops rather than array expressions throughout: numba compiles those much faster.
+    inverse_sigma = np.empty((batch, n))
     params = np.zeros((batch, p))
-    params[:, :2] = starts_xy
+    for b in range(batch):
+        params[b, 0], params[b, 1] = starts_xy[b, 0], starts_xy[b, 1]
+        for k in range(n):
+            inverse_sigma[b, k] = 1.0 / sigma_hz[b, k]
     residual = np.empty((batch, n))
     jacobian = np.empty((batch, n, p))
     normal = np.zeros((batch, p, p))
@@ -217,8 +231,10 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
     for iteration in range(iterations):
         all_converged = True
         for b in range(batch):
-            normal[b] = 0.0
-            gradient[:] = 0.0
+            for i in range(p):
+                gradient[i] = 0.0
+                for j in range(p):
+                    normal[b, i, j] = 0.0
             for k in range(n):
                 w = _huber_weight(residual[b, k], huber_k)
                 for i in range(p):
@@ -229,8 +245,9 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
             if with_offset:
                 normal[b, 2, 2] += prior_information
                 gradient[2] -= prior_information * params[b, 2]
-            damped[:, :] = normal[b]
             for i in range(p):
+                for j in range(p):
+                    damped[i, j] = normal[b, i, j]
                 damped[i, i] += 1e-9
             _symmetric_inverse(damped, inverse)
             for i in range(p):
@@ -276,7 +293,9 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
         inflation = max(1.0, misfit / max(n - p, 1))
         determinant = _symmetric_inverse(normal[b], covariance[b])
         solvable[b] = math.isfinite(determinant) and determinant > 0
-        covariance[b] *= inflation
+        for i in range(p):
+            for j in range(p):
+                covariance[b, i, j] *= inflation
     return params, covariance, cost, solvable
 
 
@@ -305,8 +324,11 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
     jp = np.empty(p)
     jc = np.empty(3)
     for b in range(batch):
-        normal[:, :] = 0.0
-        cross[:, :] = 0.0
+        for i in range(p):
+            for j in range(p):
+                normal[i, j] = 0.0
+            for j in range(3):
+                cross[i, j] = 0.0
         for k in range(n):
             dx = params[b, 0] - position_m[b, k, 0]
             dy = params[b, 1] - position_m[b, k, 1]
@@ -489,14 +511,17 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
                                                emitter_altitude_m, min_pair_separation, max_normalised_doppler,
                                                straight_tolerance_rad)  # fmt: skip
         if found:
-            starts[total : total + 2] = candidates
+            for s in range(2):
+                starts[total + s, 0], starts[total + s, 1] = candidates[s, 0], candidates[s, 1]
             start_count[r] = 2
         elif ints[slot, INT_HAS_PREVIOUS] != 0:
             # A turn inside the window: the last fix and its mirrors about the tracks at both window ends.
             previous[0], previous[1] = floats[slot, FLOAT_PREVIOUS], floats[slot, FLOAT_PREVIOUS + 1]
-            starts[total] = previous
-            starts[total + 1] = mirror_kernel(previous, window_p, window_v, 0)
-            starts[total + 2] = mirror_kernel(previous, window_p, window_v, size - 1)
+            first_mirror = mirror_kernel(previous, window_p, window_v, 0)
+            last_mirror = mirror_kernel(previous, window_p, window_v, size - 1)
+            starts[total, 0], starts[total, 1] = previous[0], previous[1]
+            starts[total + 1, 0], starts[total + 1, 1] = first_mirror[0], first_mirror[1]
+            starts[total + 2, 0], starts[total + 2, 1] = last_mirror[0], last_mirror[1]
             start_count[r] = 3
         total += start_count[r]
         if start_count[r] > 0:
@@ -512,10 +537,12 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
             continue
         _gather(ring, ints, slots[r], window_t, window_p, window_v, window_d, window_s, window_n)
         for _ in range(start_count[r]):
-            batch_p[b] = window_p
-            batch_v[b] = window_v
-            batch_d[b] = window_d
-            batch_s[b] = window_s
+            for m in range(size):
+                for a in range(3):
+                    batch_p[b, m, a] = window_p[m, a]
+                    batch_v[b, m, a] = window_v[m, a]
+                batch_d[b, m] = window_d[m]
+                batch_s[b, m] = window_s[m]
             b += 1
     params = np.empty((total, p))
     covariance = np.empty((total, p, p))
@@ -536,11 +563,17 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
         solvable[b] = ok and (not with_offset or covariance[b, 2, 2] >= 0)
     # Choose per row among its fits (sorted by cost, stable; the mirror nearer the previous fix on a tie).
     chosen = np.zeros(rows, dtype=np.bool_)
-    fix_xy = np.full((rows, 2), np.nan)
-    fix_covariance = np.full((rows, 2, 2), np.nan)
-    fix_offset = np.full(rows, np.nan)
-    fix_offset_std = np.full(rows, np.nan)
-    speed_sigma = np.full(rows, np.nan)
+    fix_xy = np.empty((rows, 2))
+    fix_covariance = np.empty((rows, 2, 2))
+    fix_offset = np.empty(rows)
+    fix_offset_std = np.empty(rows)
+    speed_sigma = np.empty(rows)
+    for r in range(rows):
+        fix_offset[r] = fix_offset_std[r] = speed_sigma[r] = np.nan
+        for i in range(2):
+            fix_xy[r, i] = np.nan
+            for j in range(2):
+                fix_covariance[r, i, j] = np.nan
     order = np.empty(3, dtype=np.int64)
     first = 0
     for r in range(rows):
@@ -578,7 +611,9 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
                     best, nearest = order[m], distance
         chosen[r] = True
         fix_xy[r, 0], fix_xy[r, 1] = params[best, 0], params[best, 1]
-        fix_covariance[r] = covariance[best, :2, :2]
+        for i in range(2):
+            for j in range(2):
+                fix_covariance[r, i, j] = covariance[best, i, j]
         if with_offset:
             fix_offset[r] = params[best, 2]
             fix_offset_std[r] = math.sqrt(covariance[best, 2, 2])  # solvable: finite and >= 0
@@ -605,13 +640,14 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
         fit[c, 0], fit[c, 1] = fix_xy[r, 0], fix_xy[r, 1]
         if with_offset:
             fit[c, 2] = fix_offset[r]
-        consider_p[c] = window_p
-        consider_v[c] = window_v
-        consider_d[c] = window_d
-        consider_s[c] = window_s
         for m in range(size):
+            for a in range(3):
+                consider_p[c, m, a] = window_p[m, a]
+                consider_v[c, m, a] = window_v[m, a]
+            consider_d[c, m] = window_d[m]
+            consider_s[c, m] = window_s[m]
             consider_t[c, m] = window_t[m] - window_t[size - 1]
-        consider_n[c] = window_n
+            consider_n[c, m] = window_n[m]
         c += 1
     sensitivity = consider_kernel(fit, consider_p, consider_v, consider_d, consider_s, consider_t, consider_n,
                                   carrier_hz, emitter_altitude_m, offset_prior_sigma_hz, huber_k)  # fmt: skip
