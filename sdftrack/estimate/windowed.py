@@ -22,20 +22,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.types import Estimate, Propagation, Track
-
-#: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
-MAX_NORMALISED_DOPPLER = 0.995
-#: Headings within this of the window's latest heading count as one straight leg [rad].
-STRAIGHT_TOLERANCE_RAD = np.radians(4.0)
-#: A mirror candidate is ruled out when its robust cost exceeds the other's by this much.
-AMBIGUITY_COST_MARGIN = 9.0
-#: Huber threshold of the refinement's reweighting [sigmas].
-HUBER_K = 2.0
-#: Most Gauss-Newton steps of a refinement [-]: over runs 1-12 of paper.yaml ten gave the same errors
-#: (weighted mean 31.4 against 31.3 m) for 9 % more CPU (see :func:`refine`).
-REFINE_ITERATIONS = 8
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.windowed_bank import WindowedSolverBank as WindowedSolverBank  # the bank: all UAVs
+from sdftrack.estimate.windowed_constants import (  # the solver's fixed constants, shared with the bank
+    AMBIGUITY_COST_MARGIN,
+    HUBER_K,
+    MAX_NORMALISED_DOPPLER,
+    REFINE_ITERATIONS,
+    STRAIGHT_TOLERANCE_RAD,
+    no_fix_reason,
+)
+from sdftrack.types import Estimate
 
 
 @dataclass(frozen=True)
@@ -395,7 +392,7 @@ class WindowedSolver:
 
     def no_fix_reason(self) -> str | None:
         """Why this UAV has no fix yet (None once it has one)."""
-        return _no_fix_reason(self._spec, self.last is not None, self._count, self._solves, self._unsolvable)
+        return no_fix_reason(self._spec, self.last is not None, self._count, self._solves, self._unsolvable)
 
     def window(self) -> Window:
         """The buffered DFSs, oldest first (once the buffer is full)."""
@@ -418,187 +415,3 @@ class WindowedSolver:
         covariance = solution.covariance
         std_m = math.sqrt(max(float(covariance[0, 0] + covariance[1, 1]), 0.0))
         return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
-
-
-def _no_fix_reason(spec, has_fix: bool, count: int, solves: int, unsolvable: int) -> str | None:
-    """Why a UAV has no fix yet, from its counts of DFSs, solves and unsolvable fits (None once it has one)."""
-    if has_fix:
-        return None
-    if count < spec.window:
-        return f"fewer DFSs ({count}) than one window holds ({spec.window})"
-    if solves == 0:
-        return (
-            f"no window of {spec.window} DFSs had a well-conditioned pair for the closed form "
-            "(a straight leg and enough curvature in the Doppler curve)"
-        )
-    unsolvable_text = (
-        f"; {unsolvable} fits could not be solved (singular normal equations or a non-finite fit)" if unsolvable else ""
-    )
-    return (
-        f"none of the {solves} windowed fits was plausible (position std below "
-        f"{spec.max_position_std_m:g} m, range below {spec.max_range_m:g} m){unsolvable_text}"
-    )
-
-
-class WindowedSolverBank:
-    """The windowed SDF solver for every UAV: estimates ``windowed:<uav>``.
-
-    One epoch of all UAVs is one compiled call (:func:`windowed_kernel.epoch_kernel`): the DFSs go
-    into per-UAV ring buffers, the closed form proposes starts, all starts are refined in one batch,
-    each UAV's fit is chosen and its consider covariance computed, with the numbers of
-    :class:`WindowedSolver` (the same steps, one UAV at a time; tests/test_windowed.py checks the two
-    agree to the bit). The state lives in arrays with one row per UAV slot, grown when a UAV appears.
-    """
-
-    def __init__(self, context: TrackingContext) -> None:
-        # numba is imported (and its compiled code loaded) only when a windowed stage is built.
-        from sdftrack.estimate import windowed_kernel
-
-        self._kernel = windowed_kernel.epoch_kernel
-        self._context = context
-        spec = context.spec.windowed
-        self._spec = spec
-        self._settings = (
-            float(context.carrier_hz),
-            float(context.emitter_altitude_m),
-            int(spec.min_pair_separation),
-            MAX_NORMALISED_DOPPLER,
-            float(STRAIGHT_TOLERANCE_RAD),
-            float(context.spec.carrier_offset_sigma_hz),
-            REFINE_ITERATIONS,
-            float(spec.max_position_std_m),
-            float(spec.max_range_m),
-            HUBER_K,
-            AMBIGUITY_COST_MARGIN,
-            0.0 if context.stationary else float(context.spec.ekf.initial_speed_sigma_mps),
-            int(spec.speed_min_fixes),
-        )
-        self._with_offset = context.spec.carrier_offset_sigma_hz > 0
-        self._nlos_variance = context.spec.ekf.nlos_bias_sigma_hz**2
-        self._horizon_s = spec.window * context.interval_s
-        self._slot: dict[str, int] = {}  # UAV id -> its row in the state arrays
-        self._names: list[str] = []  # per slot: the track name
-        self._last: list[Estimate | None] = []  # per slot: the current fix
-        self._last_heard_s: list[float] = []  # per slot: time of its latest DFS [s]
-        self._slots_of: dict[tuple[str, ...], NDArray[np.int64]] = {}  # an epoch's UAVs -> their slots
-        self._ring = np.zeros((0, spec.window, windowed_kernel.RING_COLUMNS))
-        self._ints = np.zeros((0, windowed_kernel.INT_COLUMNS), dtype=np.int64)
-        self._floats = np.zeros((0, windowed_kernel.FLOAT_COLUMNS))
-        self._fixes = np.zeros((0, spec.speed_window, 3))
-        self._int_columns = (windowed_kernel.INT_COUNT, windowed_kernel.INT_SOLVES, windowed_kernel.INT_UNSOLVABLE)
-
-    def _slots(self, uavs: list[str]) -> NDArray[np.int64]:
-        key = tuple(uavs)
-        slots = self._slots_of.get(key)
-        if slots is None:
-            for uav in uavs:
-                if uav not in self._slot:
-                    self._new_slot(uav)
-            slots = self._slots_of[key] = np.array([self._slot[uav] for uav in uavs], dtype=np.int64)
-        return slots
-
-    def _new_slot(self, uav: str) -> None:
-        slot = self._slot[uav] = len(self._names)
-        self._names.append(f"windowed:{uav}")
-        self._last.append(None)
-        self._last_heard_s.append(-math.inf)
-        if slot == len(self._ints):  # full: double the state arrays
-            grow = max(slot, 4)
-            self._ring = np.concatenate([self._ring, np.zeros((grow, *self._ring.shape[1:]))])
-            self._ints = np.concatenate([self._ints, np.zeros((grow, self._ints.shape[1]), dtype=np.int64)])
-            self._floats = np.concatenate([self._floats, np.zeros((grow, self._floats.shape[1]))])
-            self._fixes = np.concatenate([self._fixes, np.zeros((grow, *self._fixes.shape[1:]))])
-
-    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
-        time_s = epoch.time_s
-        if len(epoch.measurements):
-            self._solve(epoch)
-        last = self._last
-        # Every UAV heard within the last window keeps its current fix, so an epoch that
-        # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
-        horizon_s = self._horizon_s
-        out: dict[str, Estimate] = {}
-        for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True):
-            if fix is not None and time_s - heard_s <= horizon_s:
-                out[name] = (
-                    fix
-                    if fix.time_s == time_s
-                    else Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
-                )
-        return out
-
-    def _solve(self, epoch: EpochInput) -> None:
-        """Buffer the epoch's rows, solve, and update each UAV's current fix (new, or the last one held)."""
-        rows = epoch.measurements
-        time_s = epoch.time_s
-        slots = self._slots(rows.uav.tolist())
-        chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity = self._kernel(
-            slots,
-            float(time_s),
-            np.ascontiguousarray(rows.position_m, dtype=np.float64),
-            np.ascontiguousarray(rows.velocity_mps, dtype=np.float64),
-            np.ascontiguousarray(rows.doppler_hz, dtype=np.float64),
-            np.ascontiguousarray(epoch.sigma_hz, dtype=np.float64),
-            (epoch.sensed_state == Propagation.NLOS).astype(np.float64),
-            self._ring,
-            self._ints,
-            self._floats,
-            self._fixes,
-            *self._settings,
-        )
-        last = self._last
-        slot_list = slots.tolist()
-        chosen_list = chosen.tolist()
-        for slot, new in zip(slot_list, chosen_list, strict=True):
-            self._last_heard_s[slot] = time_s
-            held = last[slot]
-            if not new and held is not None:
-                # Hold the last fix: the UAV's current position estimate until the next valid solve.
-                last[slot] = Estimate(
-                    time_s, held.state, held.covariance, held.carrier_offset_hz, held.carrier_offset_std_hz
-                )
-        if len(sensitivity):
-            self._publish(
-                time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity
-            )
-
-    def _publish(self, time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity):
-        """The new fixes: each chosen fit, its covariance plus what the stationary fit leaves out.
-
-        The velocity is not estimated (NaN) but its prior is part of the fix's error: the covariance
-        carries it, so a user (the EKF's start) can condition on a velocity. As
-        :meth:`WindowedSolver.publish`, in numpy over the epoch's fixes (the same BLAS products).
-        """
-        index = np.flatnonzero(chosen)
-        speed_variance = [s**2 for s in speed_sigma[index].tolist()]
-        variances = np.empty((len(index), 1, 3))
-        variances[:, 0, 0] = variances[:, 0, 1] = speed_variance
-        variances[:, 0, 2] = self._nlos_variance
-        scaled = sensitivity * variances
-        unmodelled = scaled @ sensitivity.transpose(0, 2, 1)
-        covariance = np.full((len(index), 4, 4), np.nan)
-        covariance[:, :2, :2] = fix_covariance[index] + unmodelled[:, :2, :2]
-        covariance[:, :2, 2:] = scaled[:, :2, :2]
-        covariance[:, 2:, :2] = scaled[:, :2, :2].transpose(0, 2, 1)
-        covariance[:, 2, 2] = covariance[:, 3, 3] = speed_variance
-        covariance[:, 2, 3] = covariance[:, 3, 2] = 0.0
-        state = np.full((len(index), 4), np.nan)
-        state[:, :2] = fix_xy[index]
-        offsets = offset[index].tolist()
-        offset_stds = offset_std[index].tolist()
-        if self._with_offset:
-            offset_stds = [math.sqrt(s**2 + u) for s, u in zip(offset_stds, unmodelled[:, 2, 2].tolist(), strict=True)]
-        last = self._last
-        for c, row in enumerate(index.tolist()):
-            last[slot_list[row]] = Estimate(time_s, state[c], covariance[c], offsets[c], offset_stds[c])
-
-    def no_estimate_reason(self, track: str) -> str | None:
-        """Why ``windowed:<uav>`` has no estimate (see :meth:`WindowedSolver.no_fix_reason`)."""
-        slot = self._slot.get(track.split(":", 1)[-1])
-        if slot is None:
-            return "no DFS from this UAV"
-        count, solves, unsolvable = (int(self._ints[slot, column]) for column in self._int_columns)
-        return _no_fix_reason(self._spec, self._last[slot] is not None, count, solves, unsolvable)
-
-    def finish(self) -> dict[str, Track]:
-        return {}

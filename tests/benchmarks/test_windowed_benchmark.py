@@ -56,6 +56,7 @@ def warm_bank():
 
 
 def test_windowed_bank_one_epoch(benchmark, warm_bank):
+    """One epoch on a deep copy of the warm bank (the copy's fresh arrays make it slower than a step in sequence)."""
     bank, epoch = warm_bank
     assert len(epoch.measurements) == 5
     cpu_s: list[float] = []
@@ -90,4 +91,5 @@ def test_windowed_bank_whole_paper_run(benchmark):
     estimates = benchmark.pedantic(whole_run, rounds=5, warmup_rounds=1, iterations=1)
     assert sorted(estimates) == [f"windowed:U{i}" for i in range(1, 6)]
     benchmark.extra_info["median_cpu_s"] = float(np.median(cpu_s))
+    benchmark.extra_info["cpu_per_epoch_s"] = float(np.median(cpu_s)) / len(inputs)
     benchmark.extra_info["real_time_factor"] = 400.0 / float(np.median(cpu_s))
