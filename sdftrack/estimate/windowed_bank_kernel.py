@@ -166,7 +166,8 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
         elif ints[slot, INT_HAS_PREVIOUS] != 0:
             # A turn inside the window: the last fix and its mirrors about the tracks at both window ends.
             previous[0], previous[1] = floats[slot, FLOAT_PREVIOUS], floats[slot, FLOAT_PREVIOUS + 1]
-            first_mirror = mirror_kernel(previous, window_p, window_v, 0)
+            # np.int64(0), not the literal 0: mirror_kernel would be compiled a second time for a literal.
+            first_mirror = mirror_kernel(previous, window_p, window_v, np.int64(0))
             last_mirror = mirror_kernel(previous, window_p, window_v, size - 1)
             starts[total, 0], starts[total, 1] = previous[0], previous[1]
             starts[total + 1, 0], starts[total + 1, 1] = first_mirror[0], first_mirror[1]
