@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import math
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -45,9 +46,119 @@ class UpdateRecord(NamedTuple):
     log_likelihood: float
 
 
-def _return_precomputed(_state, value):
-    """``HJacobian``/``Hx`` for filterpy that hands back what the bank computed in one batched call."""
-    return value
+class ScalarDopplerEkf(ExtendedKalmanFilter):
+    """filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` with a cheaper path for one scalar DFS.
+
+    :meth:`update_scalar` is filterpy's ``update`` for ``dim_z = 1`` written out on 1-D arrays, the
+    same numbers to the last bit: filterpy's ``linalg.inv`` of the 1x1 ``S`` is ``1 / S``, and its
+    products with a (1, 1) or a rank-one operand are single multiplications, so they are written as
+    such; the gemv/gemm products (``P H^T``, ``H P H^T``, ``(I - K H) P (I - K H)^T``) are the same
+    numpy calls. What it skips is what sdftrack never reads: the ``deepcopy`` of ``z``, and the
+    copies into ``x_post``/``P_post`` (and, in :meth:`predict`, ``x_prior``/``P_prior``), which
+    here refer to the arrays themselves: ``x`` and ``P`` are replaced at every step, never modified
+    in place. ``y``, ``S``, ``SI`` and ``K`` are set as filterpy sets them (``K`` as a 1-D array).
+    The profile on a one-hour five-UAV log: filterpy's ``update`` (``scipy.linalg.inv`` of a 1x1
+    matrix with its input checks, the deepcopy, two isinstance tests per call) was 1.7 s of
+    34k calls; the bank's filters no longer take the callback route.
+
+    ``B`` stays 0 (no control input): :meth:`predict` is ``x = F x``, ``P = F P F^T + Q``.
+    """
+
+    #: One freshly constructed filter per state dimension, copied by :meth:`new`.
+    _fresh: ClassVar[dict[int, ScalarDopplerEkf]] = {}
+
+    @classmethod
+    def new(cls, dim_x: int) -> ScalarDopplerEkf:
+        """A filter as ``ScalarDopplerEkf(dim_x, 1)`` constructs it, as a shallow copy of a constructed one.
+
+        filterpy's constructor builds a dozen arrays (a re-initialisation makes dozens of filters);
+        sharing them is safe because this class, like filterpy's own ``predict``/``update``, replaces
+        its arrays at every step and never writes into them.
+        """
+        fresh = cls._fresh.get(dim_x)
+        if fresh is None:
+            fresh = cls._fresh[dim_x] = cls(dim_x=dim_x, dim_z=1)
+        return copy.copy(fresh)
+
+    def predict(self, u=None) -> None:
+        if u is not None:  # a control input: filterpy's own predict (sdftrack never passes one)
+            super().predict(u)
+            return
+        self.x = self.F.dot(self.x)
+        self.P = self.F.dot(self.P).dot(self.F.T) + self.Q
+        self.x_prior, self.P_prior = self.x, self.P
+
+    def update_scalar(self, z: float, jacobian: NDArray[np.float64], hx: float, r: float) -> None:
+        """Assimilate one scalar measurement ``z`` with ``H = jacobian`` (dim,), ``h(x) = hx`` and variance ``r``."""
+        p = self.P
+        pht = p.dot(jacobian)
+        s = float(jacobian.dot(pht)) + r
+        si = 1.0 / s
+        gain = pht * si
+        y = z - hx
+        self.x = self.x + gain * y
+        # Outer products by broadcasting (np.outer's own Python costs more than the product).
+        i_kh = self._I - gain[:, None] * jacobian
+        self.P = i_kh.dot(p).dot(i_kh.T) + (gain * r)[:, None] * gain
+        self.y, self.S, self.SI, self.K, self.z = y, s, si, gain, z
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        self.x_post, self.P_post = self.x, self.P
+
+    @staticmethod
+    def predict_many(
+        filters: list[ScalarDopplerEkf],
+        transitions: list[NDArray[np.float64]],
+        noises: list[NDArray[np.float64]],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict` of several filters of one dimension with their own ``F`` and ``Q``, in stacked calls.
+
+        ``np.matmul`` on a stack runs the BLAS product of each matrix, the one ``dot`` runs on it
+        alone: the numbers are :meth:`predict`'s (checked bit for bit in tests/test_ekf.py).
+        Returns the stacked predicted states (N, dim) and covariances (N, dim, dim); each filter's
+        ``x`` and ``P`` are rows of them.
+        """
+        transition = np.array(transitions)
+        states = np.matmul(transition, np.array([f.x for f in filters])[:, :, None])[:, :, 0]
+        covariances = np.matmul(np.matmul(transition, np.array([f.P for f in filters])), transition.transpose(0, 2, 1))
+        covariances += np.array(noises)
+        for f, x, p, f_matrix, q_matrix in zip(filters, states, covariances, transitions, noises, strict=True):
+            f.x = f.x_prior = x
+            f.P = f.P_prior = p
+            f.F, f.Q = f_matrix, q_matrix
+        return states, covariances
+
+    @staticmethod
+    def update_many(
+        filters: list[ScalarDopplerEkf],
+        states: NDArray[np.float64],
+        covariances: NDArray[np.float64],
+        z: list[float],
+        jacobians: NDArray[np.float64],
+        hx: NDArray[np.float64],
+        r: list[float],
+    ) -> None:
+        """:meth:`update_scalar` of several filters in stacked calls (the same numbers, as :meth:`predict_many`).
+
+        ``states``, ``covariances``: the filters' ``x`` and ``P`` stacked (N, dim), (N, dim, dim);
+        ``z``, ``hx``, ``r`` per filter; ``jacobians`` (N, dim).
+        """
+        r_array = np.array(r)
+        pht = np.matmul(covariances, jacobians[:, :, None])
+        s = np.matmul(jacobians[:, None, :], pht)[:, 0, 0] + r_array
+        pht = pht[:, :, 0]
+        si = 1.0 / s
+        gain = pht * si[:, None]
+        y = np.array(z) - hx
+        states = states + gain * y[:, None]
+        i_kh = filters[0]._I - gain[:, :, None] * jacobians[:, None, :]
+        covariances = np.matmul(np.matmul(i_kh, covariances), i_kh.transpose(0, 2, 1))
+        covariances += (gain * r_array[:, None])[:, :, None] * gain[:, None, :]
+        rows = zip(filters, states, covariances, gain, y.tolist(), s.tolist(), si.tolist(), z, strict=True)
+        for f, x, p, k, y_f, s_f, si_f, z_f in rows:
+            f.x = f.x_post = x
+            f.P = f.P_post = p
+            f.y, f.S, f.SI, f.K, f.z = y_f, s_f, si_f, k, z_f
+            f._log_likelihood = f._likelihood = f._mahalanobis = None
 
 
 def _next_precomputed(_sigma_point, values):
@@ -115,7 +226,7 @@ class GatedFilter:
         if self.needs_jacobian:
             # One filter alone: the EKF's single point as a 1-D state (cheaper in numpy than a 1-row batch).
             value, jacobian = self.config.doppler_and_jacobian(self.state, uav_position_m, uav_velocity_mps, nlos)
-            return self.update(float(doppler_hz), sigma_hz, float(value), jacobian[None, :])
+            return self.update(float(doppler_hz), sigma_hz, float(value), jacobian)
         values = self.config.doppler_hz(self.measurement_points(), uav_position_m, uav_velocity_mps, nlos)
         return self.update(doppler_hz, sigma_hz, values)
 
@@ -155,13 +266,11 @@ class DopplerEkf(GatedFilter):
     def __init__(self, config: FilterConfig, state: ArrayLike, covariance: ArrayLike, time_s: float) -> None:
         super().__init__(config, time_s)
         n = config.layout.dim
-        kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
+        kf = ScalarDopplerEkf.new(n)
         kf.x = np.array(state, float).reshape(n)
         kf.P = np.array(covariance, float).reshape(n, n)
         kf.F, kf.Q = config.motion.matrices(0.0)
         self._kf = kf
-        # Reused for filterpy's R (it does not keep R): one array build per DFS saved.
-        self._r = np.zeros((1, 1))
 
     @property
     def state(self) -> NDArray[np.float64]:
@@ -200,24 +309,65 @@ class DopplerEkf(GatedFilter):
             Measured DFS and its standard deviation [Hz].
         predicted_hz : float
             ``h`` at :meth:`measurement_points` [Hz].
-        jacobian : ndarray (1, dim)
-            ``dh/dx`` there, handed to filterpy as its ``H`` as it is.
+        jacobian : ndarray (dim,) or (1, dim)
+            ``dh/dx`` there (filterpy's ``H``).
         predicted_variance_hz2 : float, optional
             ``H P H^T`` [Hz^2] when the caller has it (the bank computes it for all hypotheses in one call).
         """
         kf = self._kf
+        h = jacobian.reshape(-1)
         if predicted_variance_hz2 is None:
-            h = jacobian[0]
             predicted_variance_hz2 = float(h.dot(kf.P.dot(h)))  # .dot: less call overhead than @
         used_r, record = self._gate(doppler_hz - predicted_hz, predicted_variance_hz2, sigma_hz)
-        r = self._r
-        r[0, 0] = used_r
-        # z as a float: filterpy's scalar path for dim_z = 1 costs less than its test of an array.
-        kf.update(doppler_hz, _return_precomputed, _return_precomputed, R=r, args=(jacobian,), hx_args=(predicted_hz,))
+        kf.update_scalar(doppler_hz, h, predicted_hz, used_r)
         return record
 
     def _set(self, state: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
         self._kf.x, self._kf.P = state, covariance
+
+    @staticmethod
+    def predict_many(
+        filters: list[DopplerEkf], times_s: list[float]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict` of each filter to its DFS time [s], in stacked calls; their states and covariances stacked.
+
+        A filter already at (or past) its time is not predicted, as in :meth:`predict`.
+        """
+        moving = [(f, time_s) for f, time_s in zip(filters, times_s, strict=True) if time_s - f.time_s > 0]
+        if not moving:
+            return np.array([f.state for f in filters]), np.array([f.covariance for f in filters])
+        matrices = [f.config.motion.matrices(time_s - f.time_s) for f, time_s in moving]
+        stacks = ScalarDopplerEkf.predict_many(
+            [f._kf for f, _ in moving], [m[0] for m in matrices], [m[1] for m in matrices]
+        )
+        for f, time_s in moving:
+            f.time_s = float(time_s)
+        if len(moving) == len(filters):
+            return stacks
+        return np.array([f.state for f in filters]), np.array([f.covariance for f in filters])
+
+    @staticmethod
+    def update_many(
+        filters: list[DopplerEkf],
+        states: NDArray[np.float64],
+        covariances: NDArray[np.float64],
+        doppler_hz: list[float],
+        sigmas_hz: list[float],
+        predicted_hz: NDArray[np.float64],
+        jacobians: NDArray[np.float64],
+        predicted_variances_hz2: list[float],
+    ) -> list[UpdateRecord]:
+        """:meth:`update` of several filters (``states``, ``covariances`` stacked), filterpy's part in stacked calls."""
+        gated = [
+            f._gate(z - h, variance, sigma)
+            for f, z, sigma, h, variance in zip(
+                filters, doppler_hz, sigmas_hz, predicted_hz.tolist(), predicted_variances_hz2, strict=True
+            )
+        ]
+        ScalarDopplerEkf.update_many(
+            [f._kf for f in filters], states, covariances, doppler_hz, jacobians, predicted_hz, [g[0] for g in gated]
+        )
+        return [g[1] for g in gated]
 
 
 class DopplerUkf(GatedFilter):
