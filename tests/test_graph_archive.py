@@ -54,8 +54,8 @@ def _same_factor(a, b) -> bool:
 
 def assert_same_record(read, original) -> None:
     """Every field of an archived record read back equals the record as made."""
-    assert (read.index, read.state_key, read.time_s, read.offset_key) == (
-        original.index, original.state_key, original.time_s, original.offset_key,
+    assert (read.index, read.state_key, read.time_s, read.offset_key, read.drift_key) == (
+        original.index, original.state_key, original.time_s, original.offset_key, original.drift_key,
     )  # fmt: skip
     for name in ("uav_position_m", "uav_velocity_mps", "doppler_hz", "row_state"):
         np.testing.assert_array_equal(getattr(read.rows, name), getattr(original.rows, name))
@@ -78,15 +78,21 @@ def assert_same_record(read, original) -> None:
     np.testing.assert_array_equal(read.scaled, original.scaled)
 
 
-def test_archived_records_read_back_as_made():
-    """Offset walk, NLOS stretches in random-walk blocks, the look-back and re-judged rows: all read back equal."""
-    book = _book(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0, nlos_lookback_s=2.0)
+@pytest.mark.parametrize("drift_sigma", [0.1, 0.0], ids=["offset-and-drift", "offset-walk"])
+def test_archived_records_read_back_as_made(drift_sigma):
+    """Offset (with its drift rate, or a walk alone), NLOS stretches in random-walk blocks, the look-back and
+    re-judged rows: all read back equal."""
+    book = _book(
+        nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0, nlos_lookback_s=2.0,
+        carrier_drift_sigma_hz_per_s=drift_sigma,
+    )  # fmt: skip
     pattern = [(LOS, LOS, N)] * 3 + [(N, LOS, N)] * 5 + [(LOS, N, LOS)] * 4 + [(LOS, LOS, LOS)] * 3
     made = []
     for t, states in enumerate(pattern):
         rejudged = (Rejudgement(t - 1.5, "U3", LOS, N),) if t == 13 else ()
         made.append(book.add(_epoch(t + 0.5, states, rejudged=rejudged)))
     assert any(r.bias_factors for r in made) and any(r.bias_links for r in made)
+    assert all((r.drift_key is not None) == (drift_sigma > 0) for r in made)
     assert any(r.bias_previous for r in made) and book.events
     before = [book.assignment(r) for r in made]
     book.archive_before(made[-2].time_s + 0.1)

@@ -34,6 +34,7 @@ def relinearize_thresholds(spec) -> gtsam.ISAM2ThresholdMap:
     thresholds.insert(("x", np.array([position, position, velocity, velocity])))
     thresholds.insert(("o", np.array([spec.relinearize_frequency_hz])))
     thresholds.insert(("b", np.array([spec.relinearize_frequency_hz])))
+    thresholds.insert(("d", np.array([spec.relinearize_frequency_hz])))  # linear: any threshold is exact
     return thresholds
 
 
@@ -65,6 +66,7 @@ class OnlineGraph:
         self.last_record: EpochRecord | None = None
         self._last_state: NDArray[np.float64] | None = None
         self._last_offset = 0.0
+        self._last_drift = 0.0
         # (time the Huber factors entered, record): due for the chosen loss ``warm_start_s`` later
         self._pending_switch: deque[tuple[float, EpochRecord]] = deque()
         # record index -> (iSAM2 indices of its Doppler factors, whether they carry the chosen loss)
@@ -229,7 +231,9 @@ class OnlineGraph:
             if kind == "state":
                 values.insert(key, predicted)
             elif kind == "offset":
-                values.insert(key, self._last_offset)
+                values.insert(key, self._last_offset + dt_s * self._last_drift)
+            elif kind == "drift":
+                values.insert(key, self._last_drift)
             else:
                 previous = record.bias_previous.get(key)
                 start = self.smoother.calculateEstimateDouble(previous) if previous is not None else 0.0
@@ -242,7 +246,7 @@ class OnlineGraph:
         motion = record.motion
         manoeuvres = self.manoeuvres
         step_s = max(dt_s, 1e-6)
-        current = False
+        current = 0
         if manoeuvres is not None:
             decision = manoeuvres.decide(
                 record.index,
@@ -252,13 +256,13 @@ class OnlineGraph:
                 live_after_s,
                 lambda index: self.smoother.calculateEstimateVector(state_key(index)),
             )
-            for index, manoeuvre in decision.swaps:
+            for index, component in decision.swaps:
                 remove.append(self._motion_indices[index])
                 switched.append((index, graph.size()))
-                graph.add(self._step_factor(index, manoeuvres.steps[index].dt_s, manoeuvre))
+                graph.add(self._step_factor(index, manoeuvres.steps[index].dt_s, component))
             current = decision.current
             if current:
-                motion = self._step_factor(record.index, step_s, True)
+                motion = self._step_factor(record.index, step_s, current)
         motion_position = graph.size()
         if motion is not None:  # none for a stationary emitter (one state)
             graph.add(motion)
@@ -318,9 +322,11 @@ class OnlineGraph:
                 model.observe_los(residual[los], share / assignment.sigma_hz[los] ** 2, record.los_sigma_hz[los])
             model.observe_nlos(record.time_s, record.uav, biased, residual)
 
-    def _step_factor(self, index: int, dt_s: float, manoeuvre: bool) -> gtsam.LinearContainerFactor:
-        """The linear motion factor of the step into record ``index``: steady or manoeuvre component."""
-        jump = self.spec.manoeuvre_velocity_sigma_mps if manoeuvre else 0.0
+    def _step_factor(self, index: int, dt_s: float, component: int) -> gtsam.LinearContainerFactor:
+        """The linear motion factor of the step into record ``index``: the steady, jump or turn component (the
+        turn's std from the current estimate of the speed before the step)."""
+        previous = self.smoother.calculateEstimateVector(state_key(index - 1)) if component == 2 else None
+        jump = self.manoeuvres.jump_sigma_mps(component, previous)
         return motion_factor(state_key(index - 1), state_key(index), dt_s, self.context.spec.accel_sigma, jump)
 
     def _track_innovations(self, record: EpochRecord, predicted: NDArray[np.float64], dt_s: float) -> float:
@@ -345,7 +351,7 @@ class OnlineGraph:
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + assignment.sigma_hz**2
         innovation = rows.doppler_hz - model
         if record.offset_key is not None:
-            innovation -= self._last_offset
+            innovation -= self._last_offset + dt_s * self._last_drift
         nis = (innovation**2 / (variance + self._offset_variance))[plain]
         weight = min(1.0, self.context.interval_s / self.spec.lag_s)
         clipped = np.minimum(nis, self.spec.nis_clip)
@@ -359,6 +365,8 @@ class OnlineGraph:
         self._last_state = self.smoother.calculateEstimateVector(record.state_key)
         if record.offset_key is not None:
             self._last_offset = self.smoother.calculateEstimateDouble(record.offset_key)
+        if record.drift_key is not None:
+            self._last_drift = self.smoother.calculateEstimateDouble(record.drift_key)
 
     def estimate(self, record: EpochRecord) -> Estimate:
         """The current state estimate with its marginal covariance."""
