@@ -17,23 +17,22 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.windowed_kernel import closed_form_kernel, consider_kernel, mirror_kernel, refine_kernel
-from sdftrack.types import Estimate, Propagation, Track
-
-#: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
-MAX_NORMALISED_DOPPLER = 0.995
-#: Headings within this of the window's latest heading count as one straight leg [rad].
-STRAIGHT_TOLERANCE_RAD = np.radians(4.0)
-#: A mirror candidate is ruled out when its robust cost exceeds the other's by this much.
-AMBIGUITY_COST_MARGIN = 9.0
-#: Huber threshold of the refinement's reweighting [sigmas].
-HUBER_K = 2.0
+from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.windowed_bank import WindowedSolverBank as WindowedSolverBank  # the bank: all UAVs
+from sdftrack.estimate.windowed_constants import (  # the solver's fixed constants, shared with the bank
+    AMBIGUITY_COST_MARGIN,
+    HUBER_K,
+    MAX_NORMALISED_DOPPLER,
+    REFINE_ITERATIONS,
+    STRAIGHT_TOLERANCE_RAD,
+    no_fix_reason,
+)
+from sdftrack.types import Estimate
 
 
 @dataclass(frozen=True)
@@ -73,6 +72,8 @@ def closed_form_candidates(
     two mirror candidates. Returns an empty list when the window has no well-conditioned pair (no
     curvature in the Doppler curve, too short a straight leg, fewer than three pairs, rho <= 0).
     """
+    from sdftrack.estimate.windowed_kernel import closed_form_kernel  # numba: imported when first used
+
     candidates, found = closed_form_kernel(
         window.position_m,
         window.velocity_mps,
@@ -96,7 +97,7 @@ def refine(
     carrier_hz: float,
     emitter_altitude_m: float,
     offset_prior_sigma_hz: float,
-    iterations: int = 8,
+    iterations: int = REFINE_ITERATIONS,
     max_position_std_m: float = np.inf,
 ) -> list[Solution | None]:
     """Robust (Huber-reweighted) Gauss-Newton fits of a stationary emitter, a batch at once.
@@ -116,8 +117,7 @@ def refine(
     offset_prior_sigma_hz : float
         Prior std of a carrier offset fitted as a nuisance parameter [Hz]; 0: none.
     iterations : int
-        Most Gauss-Newton steps [-], at least 1. Eight: over runs 1-12 of paper.yaml ten gave the same
-        errors (weighted mean 31.4 against 31.3 m) for 9 % more CPU. The batch stops earlier once every fit has
+        Most Gauss-Newton steps [-], at least 1 (``REFINE_ITERATIONS``). The batch stops earlier once every fit has
         converged (a step below 5 cm or below 0.03 of its own standard deviation) or
         is hopeless (from the third step on, a position std above ``max_position_std_m``).
     max_position_std_m : float
@@ -131,6 +131,8 @@ def refine(
     """
     if iterations < 1:
         raise ValueError(f"refine needs at least one Gauss-Newton step, got iterations={iterations}")
+    from sdftrack.estimate.windowed_kernel import refine_kernel
+
     with_offset = offset_prior_sigma_hz > 0
     params, covariance, cost, solvable = refine_kernel(
         np.ascontiguousarray(position_m, dtype=float),
@@ -187,6 +189,8 @@ def consider_covariances(
     covariance (p, 2) with the emitter velocity [m^2/s] (and [Hz m/s]). The windows must be of
     equal length (full windows).
     """
+    from sdftrack.estimate.windowed_kernel import consider_kernel
+
     with_offset = offset_prior_sigma_hz > 0
     params = [
         [*s.position_m, s.carrier_offset_hz] if with_offset else [s.position_m[0], s.position_m[1]] for s in solutions
@@ -275,6 +279,8 @@ class WindowedSolver:
         if not starts and self._previous is not None:
             # A turn inside the window leaves no straight pair: start from the last fix and its
             # mirrors about the tracks at both ends of the window.
+            from sdftrack.estimate.windowed_kernel import mirror_kernel
+
             previous = self._previous
             starts = [
                 previous,
@@ -386,25 +392,7 @@ class WindowedSolver:
 
     def no_fix_reason(self) -> str | None:
         """Why this UAV has no fix yet (None once it has one)."""
-        spec = self._spec
-        if self.last is not None:
-            return None
-        if self._count < spec.window:
-            return f"fewer DFSs ({self._count}) than one window holds ({spec.window})"
-        if self._solves == 0:
-            return (
-                f"no window of {spec.window} DFSs had a well-conditioned pair for the closed form "
-                "(a straight leg and enough curvature in the Doppler curve)"
-            )
-        unsolvable = (
-            f"; {self._unsolvable} fits could not be solved (singular normal equations or a non-finite fit)"
-            if self._unsolvable
-            else ""
-        )
-        return (
-            f"none of the {self._solves} windowed fits was plausible (position std below "
-            f"{spec.max_position_std_m:g} m, range below {spec.max_range_m:g} m){unsolvable}"
-        )
+        return no_fix_reason(self._spec, self.last is not None, self._count, self._solves, self._unsolvable)
 
     def window(self) -> Window:
         """The buffered DFSs, oldest first (once the buffer is full)."""
@@ -427,84 +415,3 @@ class WindowedSolver:
         covariance = solution.covariance
         std_m = math.sqrt(max(float(covariance[0, 0] + covariance[1, 1]), 0.0))
         return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
-
-
-class WindowedSolverBank:
-    """The windowed SDF solver for every UAV: estimates ``windowed:<uav>``.
-
-    The refinements of all UAVs of one epoch run as one compiled batch (:func:`refine`).
-    """
-
-    def __init__(self, context: TrackingContext) -> None:
-        self._context = context
-        self._solvers: dict[str, WindowedSolver] = {}
-
-    def step(self, epoch: EpochInput) -> dict[str, Estimate]:
-        rows = epoch.measurements
-        proposals: list[tuple[str, WindowedSolver, list[NDArray]]] = []
-        for i in range(len(rows)):
-            uav = str(rows.uav[i])
-            solver = self._solvers.get(uav)
-            if solver is None:
-                solver = self._solvers[uav] = WindowedSolver(self._context)
-            starts = solver.add(
-                epoch.time_s,
-                rows.position_m[i],
-                rows.velocity_mps[i],
-                float(rows.doppler_hz[i]),
-                float(epoch.sigma_hz[i]),
-                nlos=int(epoch.sensed_state[i]) == Propagation.NLOS,
-            )
-            proposals.append((uav, solver, starts))
-        batch = [(solver.window(), start) for _, solver, starts in proposals for start in starts]
-        solutions = iter(self._refine(batch) if batch else [])
-        chosen = []
-        for _, solver, starts in proposals:
-            best = solver.choose(epoch.time_s, [next(solutions) for _ in starts])
-            if best is not None:
-                chosen.append((solver, best, solver.speed_sigma_mps()))
-        if chosen:
-            # What the stationary fits leave out, for all new fixes of the epoch in one compiled call.
-            context = self._context
-            considered = consider_covariances(
-                [solver.window() for solver, _, _ in chosen],
-                [best for _, best, _ in chosen],
-                context.carrier_hz,
-                context.emitter_altitude_m,
-                context.spec.carrier_offset_sigma_hz,
-                [speed for _, _, speed in chosen],
-                context.spec.ekf.nlos_bias_sigma_hz,
-            )
-            for (solver, best, speed), (unmodelled, with_velocity) in zip(chosen, considered, strict=True):
-                solver.publish(epoch.time_s, best, unmodelled, with_velocity, speed)
-        # Every UAV heard within the last window keeps its current fix, so an epoch that
-        # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
-        horizon_s = self._context.spec.windowed.window * self._context.interval_s
-        out: dict[str, Estimate] = {}
-        for uav, solver in self._solvers.items():
-            last = solver.last
-            if last is not None and epoch.time_s - solver.last_heard_s <= horizon_s:
-                out[f"windowed:{uav}"] = last if last.time_s == epoch.time_s else replace(last, time_s=epoch.time_s)
-        return out
-
-    def no_estimate_reason(self, track: str) -> str | None:
-        """Why ``windowed:<uav>`` has no estimate (see :meth:`WindowedSolver.no_fix_reason`)."""
-        solver = self._solvers.get(track.split(":", 1)[-1])
-        return "no DFS from this UAV" if solver is None else solver.no_fix_reason()
-
-    def _refine(self, batch: list[tuple[Window, NDArray]]) -> list[Solution | None]:
-        context = self._context
-        return refine(
-            np.array([w.position_m for w, _ in batch]),
-            np.array([w.velocity_mps for w, _ in batch]),
-            np.array([w.doppler_hz for w, _ in batch]),
-            np.array([w.sigma_hz for w, _ in batch]),
-            np.array([start for _, start in batch]),
-            context.carrier_hz,
-            context.emitter_altitude_m,
-            context.spec.carrier_offset_sigma_hz,
-            max_position_std_m=context.spec.windowed.max_position_std_m,
-        )
-
-    def finish(self) -> dict[str, Track]:
-        return {}

@@ -101,9 +101,19 @@ def closed_form_kernel(
 
 @njit(cache=True, error_model="numpy")
 def _median(values):
-    ordered = np.sort(values)
-    count = ordered.shape[0]
-    return 0.5 * (ordered[(count - 1) // 2] + ordered[count // 2])
+    """Median of ``values`` (sorted in place): as ``np.median``, NaN ordered last as ``np.sort`` does."""
+    count = values.shape[0]
+    # Shell sort (Ciura's gaps): a window gives at most a few hundred pairs, and np.sort's quicksort
+    # costs seconds of compile time.
+    for gap in (701, 301, 132, 57, 23, 10, 4, 1):
+        for i in range(gap, count):
+            value = values[i]
+            j = i
+            while j >= gap and (values[j - gap] > value or (values[j - gap] != values[j - gap] and value == value)):
+                values[j] = values[j - gap]
+                j -= gap
+            values[j] = value
+    return 0.5 * (values[(count - 1) // 2] + values[count // 2])
 
 
 @njit(cache=True, error_model="numpy")
@@ -202,9 +212,13 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
     batch, n = doppler_hz.shape
     inverse_wavelength = carrier_hz / SPEED_OF_LIGHT_MPS
     prior_information = 1.0 / offset_prior_sigma_hz**2 if with_offset else 0.0
-    inverse_sigma = 1.0 / sigma_hz
+    # Explicit loops rather than array expressions throughout: numba compiles those much faster.
+    inverse_sigma = np.empty((batch, n))
     params = np.zeros((batch, p))
-    params[:, :2] = starts_xy
+    for b in range(batch):
+        params[b, 0], params[b, 1] = starts_xy[b, 0], starts_xy[b, 1]
+        for k in range(n):
+            inverse_sigma[b, k] = 1.0 / sigma_hz[b, k]
     residual = np.empty((batch, n))
     jacobian = np.empty((batch, n, p))
     normal = np.zeros((batch, p, p))
@@ -217,8 +231,10 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
     for iteration in range(iterations):
         all_converged = True
         for b in range(batch):
-            normal[b] = 0.0
-            gradient[:] = 0.0
+            for i in range(p):
+                gradient[i] = 0.0
+                for j in range(p):
+                    normal[b, i, j] = 0.0
             for k in range(n):
                 w = _huber_weight(residual[b, k], huber_k)
                 for i in range(p):
@@ -229,8 +245,9 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
             if with_offset:
                 normal[b, 2, 2] += prior_information
                 gradient[2] -= prior_information * params[b, 2]
-            damped[:, :] = normal[b]
             for i in range(p):
+                for j in range(p):
+                    damped[i, j] = normal[b, i, j]
                 damped[i, i] += 1e-9
             _symmetric_inverse(damped, inverse)
             for i in range(p):
@@ -276,7 +293,9 @@ def refine_kernel(position_m, velocity_mps, doppler_hz, sigma_hz, starts_xy, car
         inflation = max(1.0, misfit / max(n - p, 1))
         determinant = _symmetric_inverse(normal[b], covariance[b])
         solvable[b] = math.isfinite(determinant) and determinant > 0
-        covariance[b] *= inflation
+        for i in range(p):
+            for j in range(p):
+                covariance[b, i, j] *= inflation
     return params, covariance, cost, solvable
 
 
@@ -305,8 +324,11 @@ def consider_kernel(params, position_m, velocity_mps, doppler_hz, sigma_hz, time
     jp = np.empty(p)
     jc = np.empty(3)
     for b in range(batch):
-        normal[:, :] = 0.0
-        cross[:, :] = 0.0
+        for i in range(p):
+            for j in range(p):
+                normal[i, j] = 0.0
+            for j in range(3):
+                cross[i, j] = 0.0
         for k in range(n):
             dx = params[b, 0] - position_m[b, k, 0]
             dy = params[b, 1] - position_m[b, k, 1]
