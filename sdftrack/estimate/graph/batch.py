@@ -235,13 +235,7 @@ def smooth(
     sigma = np.concatenate(row_sigma)
     for loss, threshold in schedule:
         problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)
-        values, _ = levenberg_marquardt(
-            problem,
-            values,
-            max_iterations=spec.batch_max_iterations,
-            relative_tolerance=spec.batch_relative_tolerance,
-            initial_damping=spec.batch_initial_damping,
-        )
+        values = _solve(problem, values, spec)
     if stop_and_go and spec.manoeuvre_turn_rate_per_s > 0:
         # The turn component, whose std scales with the speed, joins once the stop-and-go solution is in, and only
         # if some step prefers it there: started from the online estimates, a component that wide takes kinks of
@@ -250,14 +244,20 @@ def smooth(
         if np.any(turning.chosen(values)[0] == 2):
             loss, threshold = schedule[-1]
             problem = BatchProblem(base, rows, sigma, additive, loss, threshold, turning)
-            values, _ = levenberg_marquardt(
-                problem,
-                values,
-                max_iterations=spec.batch_max_iterations,
-                relative_tolerance=spec.batch_relative_tolerance,
-                initial_damping=spec.batch_initial_damping,
-            )
+            values = _solve(problem, values, spec)
     return _track_from(problem, values, epochs)
+
+
+def _solve(problem: BatchProblem, values: gtsam.Values, spec) -> gtsam.Values:
+    """Levenberg-Marquardt on ``problem`` from ``values`` with the smoother's settings (``spec``: the GraphSpec)."""
+    solved, _ = levenberg_marquardt(
+        problem,
+        values,
+        max_iterations=spec.batch_max_iterations,
+        relative_tolerance=spec.batch_relative_tolerance,
+        initial_damping=spec.batch_initial_damping,
+    )
+    return solved
 
 
 def _mixture(context: TrackingContext, steps, values: gtsam.Values | None) -> MixtureMotion:
