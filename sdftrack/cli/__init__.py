@@ -99,21 +99,18 @@ def evaluate(
     method_list = validate_methods(requested)
     folder = check_output_folder(output or Path("results") / safe_name(scenario.name))
     store = RunStore.in_output(folder)
-    with RunProgress(quiet) as bar:
-        result = run_guarded(
-            lambda: run_evaluation(
-                scenario, method_list, runs=runs, progress=bar.update, executor=executor, store=store,
-                resume=resume, fresh=fresh, on_retry=bar.retried,
-            ),
-            store, [results_key(scenario, method_list)], "evaluate",
-        )  # fmt: skip
+    result = _run_with_progress(
+        quiet, store, [results_key(scenario, method_list)], "evaluate",
+        lambda progress, on_retry: run_evaluation(
+            scenario, method_list, runs=runs, progress=progress, executor=executor, store=store,
+            resume=resume, fresh=fresh, on_retry=on_retry,
+        ),
+    )  # fmt: skip
     summary = result.summary()
     Console().print(error_table(summary))
     report_no_estimate("evaluate", result.no_estimate)
-    if result.resumed_runs:
-        typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
-    if result.retried_runs:
-        typer.echo(f"retried after a worker died: run(s) {', '.join(map(str, result.retried_runs))}", err=True)
+    retried = f"run(s) {', '.join(map(str, result.retried_runs))}" if result.retried_runs else ""
+    _report_reuse(result.resumed_runs, store, retried)
     written = write_evaluation(result, folder, figures=figures)
     typer.echo(f"wrote {len(written)} files to {folder}")
 
@@ -137,31 +134,40 @@ def _evaluate_suite(
     target = output or Path("results") / folder.resolve().name
     store = RunStore.in_output(target)
     keys = [results_key(entry.scenario, method_list) for entry in entries]
-    with RunProgress(quiet) as bar:
-        result = run_guarded(
-            lambda: evaluate_suite(
-                entries, method_list, runs, executor=executor, store=store, resume=resume, fresh=fresh,
-                progress=bar.update, on_retry=bar.retried,
-            ),
-            store, keys, "evaluate",
-        )  # fmt: skip
+    result = _run_with_progress(
+        quiet, store, keys, "evaluate",
+        lambda progress, on_retry: evaluate_suite(
+            entries, method_list, runs, executor=executor, store=store, resume=resume, fresh=fresh,
+            progress=progress, on_retry=on_retry,
+        ),
+    )  # fmt: skip
     # One row per scenario stays one line in a log too (rich wraps at 80 columns without a terminal).
     console = Console() if sys.stdout.isatty() else Console(width=200)
     console.print(suite_table(result.summary()))
     for entry, scenario_result in zip(result.entries, result.results, strict=True):
         if scenario_result is not None:
             report_no_estimate(f"evaluate {entry.name}", scenario_result.no_estimate)
-    if result.resumed_runs:
-        typer.echo(f"resumed: {result.resumed_runs} run(s) taken from {store.folder}", err=True)
-    if result.retried_runs:
-        retried = ", ".join(f"{name} run {run}" for name, run in result.retried_runs)
-        typer.echo(f"retried after a worker died: {retried}", err=True)
+    _report_reuse(result.resumed_runs, store, ", ".join(f"{name} run {run}" for name, run in result.retried_runs))
     written = write_suite(result, target, figure=figures)
     typer.echo(f"wrote {len(written)} files to {target}")
     for name, reason in result.failures.items():
         typer.echo(f"sdftrack evaluate: error: scenario {name} failed: {reason}", err=True)
     if result.failures:
         raise typer.Exit(1)
+
+
+def _run_with_progress(quiet: bool, store, keys: list[str], command: str, work):
+    """``work(progress, on_retry)`` under a progress bar, guarded by :func:`run_guarded` (the kept runs of ``keys``)."""
+    with RunProgress(quiet) as bar:
+        return run_guarded(lambda: work(bar.update, bar.retried), store, keys, command)
+
+
+def _report_reuse(resumed: int, store, retried: str) -> None:
+    """On stderr: how many runs came from the run store, and which were retried after a worker died."""
+    if resumed:
+        typer.echo(f"resumed: {resumed} run(s) taken from {store.folder}", err=True)
+    if retried:
+        typer.echo(f"retried after a worker died: {retried}", err=True)
 
 
 @app.command()
@@ -202,21 +208,16 @@ def sweep(
     folder = check_output_folder(output or Path("results") / safe_name(definition.spec.name, fallback="sweep"))
     store = RunStore.in_output(folder)
     keys = [results_key(point.scenario, method_list) for point in definition.points]
-    with RunProgress(quiet) as bar:
-        result = run_guarded(
-            lambda: run_sweep(
-                definition, runs, method_list, executor=executor, store=store, resume=resume, fresh=fresh,
-                progress=bar.update, on_retry=bar.retried,
-            ),
-            store, keys, "sweep",
-        )  # fmt: skip
+    result = _run_with_progress(
+        quiet, store, keys, "sweep",
+        lambda progress, on_retry: run_sweep(
+            definition, runs, method_list, executor=executor, store=store, resume=resume, fresh=fresh,
+            progress=progress, on_retry=on_retry,
+        ),
+    )  # fmt: skip
     Console().print(sweep_table(result))
     resumed = sum(r.resumed_runs for r in result.results)
-    if resumed:
-        typer.echo(f"resumed: {resumed} run(s) taken from {store.folder}", err=True)
-    if result.retried_runs:
-        retried = ", ".join(f"{label} run {run}" for label, run in result.retried_runs)
-        typer.echo(f"retried after a worker died: {retried}", err=True)
+    _report_reuse(resumed, store, ", ".join(f"{label} run {run}" for label, run in result.retried_runs))
     written = write_sweep(result, folder, figure=figure)
     typer.echo(f"wrote {len(written)} files to {folder}")
 
