@@ -332,6 +332,42 @@ def test_the_threshold_is_put_in_the_valley_between_olos_and_nlos():
     assert wrong <= 0.02 * 4 * 300
 
 
+def test_a_shallow_nlos_cluster_gets_its_threshold_above_it():
+    """LOS, OLOS 6 dB and NLOS 10 dB down: the threshold lands between OLOS and NLOS, not beyond the NLOS cluster.
+
+    With a 10 dB NLOS margin the cluster sits inside the 7-12 dB band; the emptiest point of that band alone is
+    its far tail, which would judge most NLOS rows LOS. The threshold is searched up to the NLOS cluster's mode.
+    """
+    rng = np.random.default_rng(12)
+    sensor = PowerSensor(SensingSpec(smoothing=1, hysteresis_db=0.0))
+    excess = np.array([0.0, 6.0, 10.0, 10.0])
+    nlos_as_los = 0
+    for epoch in range(400):
+        true = uav_ranges(epoch)
+        states = sensor.update(UAVS, power_at(true, excess, rng.normal(0, 0.5, 4)), true, np.zeros(4))
+        if epoch >= 100:
+            nlos_as_los += int(np.sum(states[2:] != NLOS))
+    assert 7.0 <= sensor.threshold_drop_db < 9.5
+    assert nlos_as_los <= 0.02 * 2 * 300
+
+
+def test_each_row_is_judged_again_with_the_median_centred_on_it():
+    """A step into NLOS: the trailing median of three judges its first row LOS; one epoch later it is NLOS."""
+    sensor = PowerSensor(SensingSpec(smoothing=3, hysteresis_db=0.0))
+    uav = np.array(["A", "B"])
+    ranges = np.array([1000.0, 2000.0])
+    for _ in range(60):  # B NLOS 20 dB down throughout, A LOS: the level and threshold are found
+        sensor.update(uav, power_at(ranges, np.array([0.0, 20.0])), ranges, np.zeros(2))
+    sensor.pop_rejudged()
+    first = sensor.update(uav, power_at(ranges, np.array([20.0, 20.0])), ranges, np.zeros(2))
+    assert first[0] == LOS  # median of LOS, LOS, NLOS
+    assert sensor.pop_rejudged() == []
+    second = sensor.update(uav, power_at(ranges, np.array([20.0, 20.0])), ranges, np.zeros(2))
+    assert second[0] == NLOS
+    rejudged = sensor.pop_rejudged()
+    assert [(r.uav, r.previous, r.state) for r in rejudged] == [("A", LOS, NLOS)]
+
+
 # --- mean fusions -------------------------------------------------------------------------
 
 
