@@ -7,8 +7,9 @@ path loses more. A UAV whose (median-smoothed) ``q`` falls further below the
 LOS level than the threshold's drop is judged NLOS, with ``hysteresis_db``
 around the threshold. The drop is learned from the data: the emptiest point of
 the density of the remembered values (a Gaussian kernel of
-``valley_bandwidth_db``) between ``min_margin_db`` and ``margin_db`` below the
-level, i.e. where the LOS/OLOS cluster ends and the NLOS one begins in this log.
+``valley_bandwidth_db``) between ``min_margin_db`` below the level and the NLOS
+cluster's mode (searched down to ``nlos_search_db``; at most ``margin_db``),
+i.e. where the LOS/OLOS cluster ends and the NLOS one begins in this log.
 
 The range comes from an :class:`EmitterReference`: the best fused estimate of
 the emitter there is (the estimation pipeline passes the online factor graph's
@@ -26,7 +27,9 @@ emitter→UAV), is a std of ``q`` of ``20/ln 10 · σ_r / r`` dB:
   ``rejudge_gain_db`` of ``q`` std), with the emitter taken back along its
   estimated velocity; the changes are handed out by :meth:`PowerSensor.pop_rejudged`
   (the pipeline gives the rows re-judged NLOS their bias in the factor graph,
-  and records each row's last judgement).
+  and records each row's last judgement);
+- each row is judged once more ``smoothing // 2`` epochs later, on the median
+  centred on it: the first judgement's trailing median lags a change of state.
 
 The LOS level is the median of the upper cluster (the values within
 ``min_margin_db`` of the k-th largest) of the last ``level_memory`` smoothed
