@@ -29,9 +29,7 @@ STATE_DIM = 4
 
 def constant_velocity_transition(dt_s: float) -> NDArray[np.float64]:
     """Transition ``F`` of the planar CV model over a step of ``dt_s`` [s], for ``[x, y, vx, vy]``."""
-    transition = np.eye(STATE_DIM)
-    transition[0, 2] = transition[1, 3] = dt_s
-    return transition
+    return constant_velocity_transitions(np.array([dt_s]))[0]
 
 
 def constant_velocity_process_noise(dt_s: float, accel_sigma: float) -> NDArray[np.float64]:
@@ -44,12 +42,7 @@ def constant_velocity_process_noise(dt_s: float, accel_sigma: float) -> NDArray[
     accel_sigma : float
         sqrt of the white-acceleration spectral density q [m/s^1.5].
     """
-    q = accel_sigma**2
-    process = np.zeros((STATE_DIM, STATE_DIM))
-    process[0, 0] = process[1, 1] = q * dt_s**3 / 3
-    process[0, 2] = process[2, 0] = process[1, 3] = process[3, 1] = q * dt_s**2 / 2
-    process[2, 2] = process[3, 3] = q * dt_s
-    return process
+    return constant_velocity_process_noises(np.array([dt_s]), accel_sigma)[0]
 
 
 def constant_velocity_model(dt_s: float, accel_sigma: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -84,7 +77,8 @@ def velocity_jump_covariance(dt_s: float, jump_sigma_mps: float) -> NDArray[np.f
 
 
 def constant_velocity_transitions(dt_s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """:func:`constant_velocity_transition` for each of the steps ``dt_s`` (m,) [s] at once, shape (m, 4, 4)."""
+    """The CV transition ``F`` for each of the steps ``dt_s`` (m,) [s] at once, shape (m, 4, 4) (the model's one
+    definition: :func:`constant_velocity_transition` is its single step)."""
     dt = np.asarray(dt_s, float).reshape(-1)
     transition = np.zeros((len(dt), STATE_DIM, STATE_DIM))
     transition[:, range(STATE_DIM), range(STATE_DIM)] = 1.0
@@ -93,10 +87,11 @@ def constant_velocity_transitions(dt_s: NDArray[np.float64]) -> NDArray[np.float
 
 
 def constant_velocity_process_noises(dt_s: NDArray[np.float64], accel_sigma: float) -> NDArray[np.float64]:
-    """:func:`constant_velocity_process_noise` for each of the steps ``dt_s`` (m,) [s] at once, shape (m, 4, 4).
+    """The CV process covariance ``Q`` for each of the steps ``dt_s`` (m,) [s] at once, shape (m, 4, 4).
 
-    Entry for entry the same numbers: the powers of the step are taken on Python floats, as
-    there (numpy's vectorised power may differ from them in the last bit).
+    The model's one definition (:func:`constant_velocity_process_noise` is its single step). The powers
+    of the step are taken on Python floats: numpy's vectorised power may differ from them in the last
+    bit, and the stacked and single-step callers must get the same numbers.
     """
     dt = np.asarray(dt_s, float).reshape(-1)
     steps = dt.tolist()
