@@ -7,11 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sdftrack.doppler import planar_doppler_hz
+from sdftrack.doppler import doppler_shift_hz, planar_doppler_hz
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.evaluate.pcrlb import (
     fisher_information,
     measurement_sigma_for_bound,
+    navigation_sigma_hz,
     pcrlb_for_simulation,
     pcrlb_position_m,
     true_manoeuvre_epochs,
@@ -171,7 +172,7 @@ def test_unknown_offset_and_missing_rows_only_loosen_the_bound():
 
 def test_measurement_sigma_for_bound_follows_the_error_model(small_moving_scenario_dict):
     simulation = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
-    sigma = measurement_sigma_for_bound(simulation)
+    sigma = measurement_sigma_for_bound(simulation, navigation=False)
     spec = simulation.scenario.measurement
     state = simulation.true_propagation
     assert np.allclose(sigma[state == Propagation.LOS], spec.los.sigma_hz)
@@ -181,6 +182,60 @@ def test_measurement_sigma_for_bound_follows_the_error_model(small_moving_scenar
     assert bound.shape == simulation.truth.time_s.shape
     assert np.all(np.isfinite(bound)) and np.all(bound > 0)
     assert bound[-1] < bound[0]
+
+
+def navigation_only_scenario(scenario_dict, position_sigma_m, velocity_sigma_mps):
+    """The small scenario all LOS at 0.05 Hz, with the given UAV navigation errors."""
+    for uav in scenario_dict["uavs"]:
+        uav["schedule"] = [{"state": "LOS", "until_s": 100}]
+    scenario_dict["measurement"]["los"] = {"sigma_hz": 0.05}
+    scenario_dict["measurement"]["navigation"] = {
+        "position_sigma_m": position_sigma_m,
+        "velocity_sigma_mps": velocity_sigma_mps,
+    }
+    return scenario_from_dict(scenario_dict)
+
+
+@pytest.mark.parametrize(("position_sigma_m", "velocity_sigma_mps"), [(20.0, 0.0), (0.0, 0.3), (10.0, 0.2)])
+def test_bound_sigma_holds_the_residuals_of_the_reported_uav_states(
+    small_moving_scenario_dict, position_sigma_m, velocity_sigma_mps
+):
+    """The row std with the navigation term is the std of what a tracker sees at the true emitter state.
+
+    Independent of the gradients: the DFS predicted by the Doppler model itself from the REPORTED UAV
+    states, against the measured one, over all runs' rows.
+    """
+    scenario = navigation_only_scenario(small_moving_scenario_dict, position_sigma_m, velocity_sigma_mps)
+    normalised = []
+    for run in range(4):
+        simulation = simulate(scenario, run)
+        truth, rows = simulation.truth, simulation.measurements
+        epoch = np.searchsorted(truth.time_s, rows.time_s - 1e-6)
+        predicted = doppler_shift_hz(
+            truth.emitter_position_m[epoch], truth.emitter_velocity_mps[epoch], rows.position_m, rows.velocity_mps,
+            scenario.carrier_hz, truth.carrier_offset_hz[epoch],
+        )  # fmt: skip
+        normalised.append((rows.doppler_hz - predicted) / measurement_sigma_for_bound(simulation))
+        without = measurement_sigma_for_bound(simulation, navigation=False)
+        assert np.allclose(without, 0.05)
+        assert np.median(measurement_sigma_for_bound(simulation)) > 3 * 0.05  # navigation dominates
+    normalised = np.concatenate(normalised)
+    # About 1200 rows: the std of a unit normal's sample std is about 2 %.
+    assert np.std(normalised) == pytest.approx(1.0, abs=0.08)
+    assert abs(np.mean(normalised)) < 0.1
+
+
+def test_navigation_errors_only_loosen_the_bound(small_moving_scenario_dict):
+    simulation = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
+    exact = pcrlb_position_m(
+        simulation.truth, simulation.measurements, measurement_sigma_for_bound(simulation, navigation=False), context()
+    )
+    with_navigation = pcrlb_for_simulation(simulation, context())
+    assert np.all(with_navigation >= exact - 1e-9)
+    assert with_navigation[-1] > 1.03 * exact[-1]
+    assert np.all(navigation_sigma_hz(simulation) > 0)
+    still = navigation_only_scenario(small_moving_scenario_dict, 0.0, 0.0)
+    assert np.all(navigation_sigma_hz(simulate(still, 0)) == 0)
 
 
 def test_bias_states_redrawn_every_epoch_equal_white_bias():

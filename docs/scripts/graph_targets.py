@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from sdftrack.doppler import doppler_gradients
 from sdftrack.estimate.graph import GraphFusion
 from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
@@ -84,27 +83,6 @@ def run_graph(context, inputs, smoother: bool = False, label: str = "") -> tuple
     return track, (fusion.finish().get("smoother") if smoother else None)
 
 
-def navigation_aware_sigma(simulation) -> np.ndarray:
-    """The bound's DFS std with the UAV navigation errors added as white DFS noise [Hz] (a diagnostic).
-
-    The trackers use the reported UAV positions and velocities, whose errors (white per epoch) enter the
-    DFS through the model's gradients w.r.t. the UAV state: ``sigma^2 + s_p^2 |df/dp|^2 + s_v^2 |df/dv|^2``.
-    ``evaluate``'s bound leaves them out.
-    """
-    truth, rows = simulation.truth, simulation.measurements
-    navigation = simulation.scenario.measurement.navigation
-    epoch = np.searchsorted(truth.time_s, rows.time_s - 1e-6)
-    uav_position = np.array([truth.uav_position_m[str(u)][k] for u, k in zip(rows.uav, epoch, strict=True)])
-    uav_velocity = np.array([truth.uav_velocity_mps[str(u)][k] for u, k in zip(rows.uav, epoch, strict=True)])
-    d_position, d_velocity = doppler_gradients(
-        truth.emitter_position_m[epoch], truth.emitter_velocity_mps[epoch], uav_position, uav_velocity,
-        simulation.scenario.carrier_hz,
-    )  # fmt: skip
-    extra = navigation.position_sigma_m**2 * np.sum(d_position**2, axis=-1)
-    extra += navigation.velocity_sigma_mps**2 * np.sum(d_velocity**2, axis=-1)
-    return np.sqrt(measurement_sigma_for_bound(simulation) ** 2 + extra)
-
-
 def with_graph(context, **graph):
     """The context with some GraphSpec fields changed."""
     spec = context.spec.model_copy(update={"graph": context.spec.graph.model_copy(update=graph)})
@@ -116,7 +94,7 @@ class RunRecord:
     """What one run of one scenario gives for the table."""
 
     bound: np.ndarray
-    bound_navigation: np.ndarray
+    bound_exact_uav: np.ndarray
     bound_manoeuvre: np.ndarray
     errors: dict[str, np.ndarray]
     inside: dict[str, np.ndarray]
@@ -142,7 +120,8 @@ def measure_run(scenario, run: int, cache: Path | None = None, outliers: bool = 
     simulation, context, inputs = recorded(scenario, run, cache)
     truth = simulation.truth
     bound = pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
-    bound_navigation = pcrlb_position_m(truth, simulation.measurements, navigation_aware_sigma(simulation), context)
+    exact_uav = measurement_sigma_for_bound(simulation, navigation=False)
+    bound_exact_uav = pcrlb_position_m(truth, simulation.measurements, exact_uav, context)
     # Conditioned on the true manoeuvre steps of the graph's stop-and-go model (a diagnostic).
     manoeuvres = (true_manoeuvre_epochs(truth), context.spec.graph.manoeuvre_velocity_sigma_mps)
     bound_manoeuvre = pcrlb_position_m(
@@ -170,16 +149,16 @@ def measure_run(scenario, run: int, cache: Path | None = None, outliers: bool = 
         offset_error = np.full(len(truth.time_s), np.nan)
         offset_error[index] = online.carrier_offset_hz - truth.carrier_offset_hz[index]
     confusion = confusion_counts(simulation.true_propagation, sensed)
-    return RunRecord(bound, bound_navigation, bound_manoeuvre, errors, inside, confusion, offset_error)
+    return RunRecord(bound, bound_exact_uav, bound_manoeuvre, errors, inside, confusion, offset_error)
 
 
 def ratio_stats(records: list[RunRecord], name: str, over: str | None = None, bound: str = "bound") -> dict[str, float]:
     """RMSE, mean error and their ratios to the PCRLB over the epochs ``over`` (default: ``name``) covers.
 
     As ``evaluate``: the bound is the RMS over runs at each epoch, taken over the covered (run, epoch) cells.
-    ``bound``: the :class:`RunRecord` field of the bound: ``bound`` (evaluate's), ``bound_navigation`` (the
-    navigation errors in the DFS noise) or ``bound_manoeuvre`` (conditioned on the true manoeuvres); the
-    last two are diagnostics.
+    ``bound``: the :class:`RunRecord` field of the bound: ``bound`` (evaluate's), ``bound_exact_uav`` (the
+    bound for exact UAV states, without the navigation errors) or ``bound_manoeuvre`` (conditioned on the
+    true manoeuvres); the last two are diagnostics.
     """
     errors = np.array([r.errors[name] for r in records])
     covered = np.isfinite(np.array([r.errors[over or name] for r in records])) & np.isfinite(errors)
@@ -218,7 +197,7 @@ def table(paper: list[RunRecord], los: list[RunRecord], offset: list[RunRecord])
     w = ratio_stats(paper, "weighted")
     lg, ls = ratio_stats(los, "graph"), ratio_stats(los, "smoother", over="graph")
     recall, false_alarm = nlos_sensing(paper)
-    gn, lgn = ratio_stats(paper, "graph", bound="bound_navigation"), ratio_stats(los, "graph", bound="bound_navigation")
+    gn, lgn = ratio_stats(paper, "graph", bound="bound_exact_uav"), ratio_stats(los, "graph", bound="bound_exact_uav")
     gm = ratio_stats(paper, "graph", bound="bound_manoeuvre")
     sm = ratio_stats(paper, "smoother", over="graph", bound="bound_manoeuvre")
     o = ratio_stats(offset, "graph")
@@ -232,7 +211,7 @@ def table(paper: list[RunRecord], los: list[RunRecord], offset: list[RunRecord])
          f"{w['rmse'] / g['rmse']:.1f}x lower ({g['rmse']:.2f} vs {w['rmse']:.1f} m)"),
         ("paper", "online RMSE / PCRLB", "<= 1.5", f"{g['rmse_over_bound']:.3f}"),
         ("paper", "online mean error / mean PCRLB", "<= 1.0", f"{g['mean_over_bound']:.3f}"),
-        ("paper", "online RMSE / PCRLB with the navigation errors (diagnostic)", "",
+        ("paper", "online RMSE / PCRLB for exact UAV states (diagnostic)", "",
          f"{gn['rmse_over_bound']:.3f} (mean {gn['mean_over_bound']:.3f})"),
         ("paper", "online RMSE / PCRLB given the true manoeuvre steps (diagnostic)", "",
          f"{gm['rmse_over_bound']:.3f} (mean {gm['mean_over_bound']:.3f}; smoother {sm['rmse_over_bound']:.3f})"),
@@ -247,7 +226,7 @@ def table(paper: list[RunRecord], los: list[RunRecord], offset: list[RunRecord])
          f"{100 * growth(paper, 'gaussian', 'gaussian+outliers'):+.0f} %"),
         ("paper-los", "online RMSE / PCRLB", "<= 1.2",
          f"{lg['rmse_over_bound']:.3f} ({lg['rmse']:.2f} m, coverage {100 * lg['coverage']:.1f} %)"),
-        ("paper-los", "online RMSE / PCRLB with the navigation errors (diagnostic)", "",
+        ("paper-los", "online RMSE / PCRLB for exact UAV states (diagnostic)", "",
          f"{lgn['rmse_over_bound']:.3f}"),
         ("paper-los", "smoother RMSE / PCRLB (graph's epochs)", "", f"{ls['rmse_over_bound']:.3f}"),
         ("paper-los", "inside 2-sigma (online / smoother)", "85-99 %",

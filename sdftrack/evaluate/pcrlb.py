@@ -7,9 +7,10 @@ dynamics ``x_{k+1} = F_k x_k + w_k``, ``w_k ~ N(0, Q_k)``::
 
 with ``H`` the Jacobian of the project's Doppler model (:func:`sdftrack.doppler.planar_doppler_jacobian`)
 at the TRUE emitter state and the TRUE UAV positions and velocities, and ``R = sigma^2`` of each
-DFS's true propagation state. The expectation over the state in the Fisher term is replaced by
-its value on the true trajectory (the usual "PCRLB along the truth"). The bound on the position
-RMSE at epoch k is ``sqrt(trace of the 2x2 position block of J_k^-1)``.
+DFS's true propagation state plus the DFS error that the UAVs' navigation errors cause (the trackers
+see only the reported UAV states; :func:`navigation_sigma_hz`). The expectation over the state in
+the Fisher term is replaced by its value on the true trajectory (the usual "PCRLB along the
+truth"). The bound on the position RMSE at epoch k is ``sqrt(trace of the 2x2 position block of J_k^-1)``.
 
 Choices (see docs/graph.md):
 
@@ -30,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.doppler import planar_doppler_jacobian
+from sdftrack.doppler import doppler_gradients, planar_doppler_jacobian
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.motion import constant_velocity_model, velocity_jump_covariance
 from sdftrack.types import MeasurementSet, Propagation, Truth
@@ -81,19 +82,23 @@ def fisher_information(
     return weighted.T @ weighted
 
 
-def measurement_sigma_for_bound(simulation, white_nlos: bool = False) -> NDArray[np.float64]:
+def measurement_sigma_for_bound(simulation, white_nlos: bool = False, navigation: bool = True) -> NDArray[np.float64]:
     """DFS std per measurement row for the bound [Hz], from the scenario's error model and the true states.
 
     LOS and OLOS rows take their Gaussian sigma; NLOS rows ``sqrt(sigma^2 + bias_sigma^2)`` (white
     noise plus the stretch bias, outliers excluded), or only the white ``sigma`` when
     ``white_nlos`` (for :func:`pcrlb_position_m` with ``nlos_bias``, which models the bias as a
     state). Where the receiver reports its own std (signal-level measurement), that value is used.
+    The UAV navigation errors are added in variance (:func:`navigation_sigma_hz`): the trackers
+    only know the reported UAV states, so the DFS they can explain carries those errors too.
 
     Parameters
     ----------
     simulation : sdftrack.simulate.run.Simulation
     white_nlos : bool
         Leave the bias out of the NLOS std.
+    navigation : bool
+        Add the navigation errors' DFS std (default); ``False`` gives the bound for exact UAV states.
 
     Returns
     -------
@@ -107,7 +112,54 @@ def measurement_sigma_for_bound(simulation, white_nlos: bool = False) -> NDArray
         [state == Propagation.LOS, state == Propagation.OLOS], [spec.los.sigma_hz, spec.olos.sigma_hz], nlos
     )
     reported = np.asarray(simulation.measurements.doppler_sigma_hz, float)
-    return np.where(np.isfinite(reported) & (reported > 0), reported, sigma)
+    sigma = np.where(np.isfinite(reported) & (reported > 0), reported, sigma)
+    if not navigation:
+        return sigma
+    return np.hypot(sigma, navigation_sigma_hz(simulation))
+
+
+def navigation_sigma_hz(simulation) -> NDArray[np.float64]:
+    """Std of the DFS error that the UAV navigation errors cause, per measurement row [Hz].
+
+    The simulator reports each UAV's position and velocity with independent white errors per axis
+    and epoch (``measurement.navigation``); a tracker predicts the DFS from the reported state, so
+    to first order each row carries ``g_p . dp + g_v . dv`` more error, ``g`` the Doppler model's
+    gradient w.r.t. the UAV's position and velocity (:func:`sdftrack.doppler.doppler_gradients`;
+    the same magnitude as w.r.t. the emitter's). Independent between rows, it is white DFS noise
+    of variance ``s_p^2 |g_p|^2 + s_v^2 |g_v|^2``: marginalising the UAV states (nuisance
+    parameters with those priors) out of the Bayesian information gives exactly this ``R``.
+
+    Parameters
+    ----------
+    simulation : sdftrack.simulate.run.Simulation
+
+    Returns
+    -------
+    ndarray (N,)
+        Aligned with ``simulation.measurements`` [Hz]; zero where the scenario has no navigation error,
+        and for rows not matched to a truth epoch (which the bound leaves out anyway).
+    """
+    navigation = simulation.scenario.measurement.navigation
+    truth, rows = simulation.truth, simulation.measurements
+    out = np.zeros(len(rows.time_s))
+    if navigation.position_sigma_m == 0 and navigation.velocity_sigma_mps == 0:
+        return out
+    epoch, matched = _rows_to_epochs(truth.time_s, rows.time_s, np.ones(len(rows.time_s)))
+    uav = np.asarray(rows.uav).astype(str)
+    uav_position = np.empty((len(uav), 3))
+    uav_velocity = np.empty((len(uav), 3))
+    for name in np.unique(uav):
+        mine = uav == name
+        uav_position[mine] = truth.uav_position_m[name][epoch[mine]]
+        uav_velocity[mine] = truth.uav_velocity_mps[name][epoch[mine]]
+    d_position, d_velocity = doppler_gradients(
+        truth.emitter_position_m[epoch], truth.emitter_velocity_mps[epoch], uav_position, uav_velocity,
+        simulation.scenario.carrier_hz,
+    )  # fmt: skip
+    variance = navigation.position_sigma_m**2 * np.sum(d_position**2, axis=-1)
+    variance += navigation.velocity_sigma_mps**2 * np.sum(d_velocity**2, axis=-1)
+    out[matched] = np.sqrt(variance[matched])
+    return out
 
 
 def pcrlb_position_m(
