@@ -6,15 +6,18 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import make_small_scenario_dict
 
 from sdftrack.doppler import doppler_shift_hz, planar_doppler_hz
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.evaluate.pcrlb import (
+    NlosBiasProcess,
     fisher_information,
     measurement_sigma_for_bound,
     navigation_sigma_hz,
     pcrlb_for_simulation,
     pcrlb_position_m,
+    signal_sigma_hz,
     true_manoeuvre_epochs,
 )
 from sdftrack.scenario.load import scenario_from_dict
@@ -230,12 +233,84 @@ def test_navigation_errors_only_loosen_the_bound(small_moving_scenario_dict):
     exact = pcrlb_position_m(
         simulation.truth, simulation.measurements, measurement_sigma_for_bound(simulation, navigation=False), context()
     )
-    with_navigation = pcrlb_for_simulation(simulation, context())
+    with_navigation = pcrlb_position_m(
+        simulation.truth, simulation.measurements, measurement_sigma_for_bound(simulation), context()
+    )
     assert np.all(with_navigation >= exact - 1e-9)
     assert with_navigation[-1] > 1.03 * exact[-1]
     assert np.all(navigation_sigma_hz(simulation) > 0)
     still = navigation_only_scenario(small_moving_scenario_dict, 0.0, 0.0)
     assert np.all(navigation_sigma_hz(simulate(still, 0)) == 0)
+
+
+def test_constant_stretch_bias_is_one_unknown_per_stretch():
+    """A bias constant over U1's whole-run NLOS stretch is one more parameter of a batch fit."""
+    truth = make_truth(n_epochs=25)
+    truth.propagation["U1"][:] = Propagation.NLOS
+    rows = rows_of(truth)
+    white, bias = 3.0, 4.0
+    sigma = np.where(rows.uav == "U1", white, 0.3)
+    process = NlosBiasProcess(bias, "constant")
+    bound = pcrlb_position_m(
+        truth, rows, sigma, context(motion="stationary"), initial_position_std_m=1000.0, nlos_bias=process
+    )
+    uavs = list(truth.uav_position_m)
+    # Batch information over [x, y, b_U1, ..., b_U5]; only U1's bias is ever seen (the others keep their prior).
+    information = np.diag([1000.0**-2, 1000.0**-2] + [bias**-2] * len(uavs))
+    for k in range(len(truth.time_s)):
+        position = np.array([truth.uav_position_m[u][k] for u in uavs])
+        velocity = np.array([truth.uav_velocity_mps[u][k] for u in uavs])
+        state = np.array([*truth.emitter_position_m[k, :2], 0.0, 0.0])
+        design = np.zeros((len(uavs), 2 + len(uavs)))
+        design[:, :2] = numerical_gradient(state, position, velocity)[:, :2]
+        design[0, 2] = 1.0
+        design /= np.array([white] + [0.3] * (len(uavs) - 1))[:, None]
+        information = information + design.T @ design
+        assert bound[k] == pytest.approx(np.sqrt(np.trace(np.linalg.inv(information)[:2, :2])), rel=1e-6)
+
+
+def test_bias_process_steps():
+    assert NlosBiasProcess(4.0, "constant").step(2.0) == (1.0, 0.0)
+    assert NlosBiasProcess(4.0, "random_walk", walk_hz_per_sqrt_s=0.5).step(2.0) == (1.0, pytest.approx(0.5))
+    phi, q = NlosBiasProcess(4.0, "gauss_markov", correlation_s=10.0).step(2.0)
+    assert phi == pytest.approx(np.exp(-0.2)) and q == pytest.approx(16.0 * (1 - np.exp(-0.4)))
+
+
+def test_evaluate_bound_models_the_stretch_bias_of_error_measurements(small_moving_scenario_dict):
+    """``pcrlb_for_simulation`` (evaluate's bound) takes bias states by default for the error model."""
+    simulation = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
+    nlos = simulation.scenario.measurement.nlos
+    white = measurement_sigma_for_bound(simulation, white_nlos=True)
+    process = NlosBiasProcess(nlos.bias_sigma_hz, nlos.bias_kind, nlos.bias_correlation_s)
+    explicit = pcrlb_position_m(simulation.truth, simulation.measurements, white, context(), nlos_bias=process)
+    np.testing.assert_allclose(pcrlb_for_simulation(simulation, context()), explicit)
+    plain = pcrlb_for_simulation(simulation, context(), nlos_bias_states=False)
+    assert not np.allclose(plain, explicit)
+
+
+def test_signal_bound_sigma_holds_the_channel_errors(small_moving_scenario_dict):
+    """Signal-level rows: the bound's std is at least the receiver's, and normalises the realised errors."""
+    small_moving_scenario_dict["measurement"]["model"] = "signal"
+    small_moving_scenario_dict["measurement"]["navigation"] = {"position_sigma_m": 0.0, "velocity_sigma_mps": 0.0}
+    simulation = simulate(scenario_from_dict(small_moving_scenario_dict), 0)
+    sigma = measurement_sigma_for_bound(simulation)
+    np.testing.assert_array_equal(sigma, signal_sigma_hz(simulation))
+    reported = simulation.measurements.doppler_sigma_hz
+    assert np.all(sigma >= reported)
+    error = simulation.measurements.doppler_hz - simulation.true_doppler_hz
+    nlos = simulation.true_propagation == Propagation.NLOS
+    # The scattered path's Doppler is several Hz off the direct one's: far more than the tone's own std.
+    assert np.median(sigma[nlos]) > 1.5 * np.median(reported[nlos])
+    for state in (Propagation.LOS, Propagation.NLOS):
+        mine = simulation.true_propagation == state
+        normalised = error[mine] / sigma[mine]
+        robust_std = 1.4826 * np.median(np.abs(normalised - np.median(normalised)))
+        assert 0.6 < robust_std <= 1.05
+    # The error model keeps its analytic stds.
+    assert not np.array_equal(
+        measurement_sigma_for_bound(simulate(scenario_from_dict(make_small_scenario_dict(moving=True)), 0)),
+        signal_sigma_hz(simulate(scenario_from_dict(make_small_scenario_dict(moving=True)), 0)),
+    )
 
 
 def test_bias_states_redrawn_every_epoch_equal_white_bias():

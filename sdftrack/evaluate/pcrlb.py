@@ -28,6 +28,8 @@ Choices (see docs/graph.md):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -39,6 +41,30 @@ from sdftrack.types import MeasurementSet, Propagation, Truth
 #: Rows are matched to truth epochs closer than this [s]. Not a model constant: rows and truth
 #: share their epoch times, this only absorbs the rounding of times written to a log.
 TIME_MATCH_TOLERANCE_S = 1e-3
+
+
+@dataclass(frozen=True)
+class NlosBiasProcess:
+    """How each UAV's NLOS bias evolves within a stretch, as the simulator draws it (``measurement.nlos``).
+
+    Every true NLOS stretch starts from a fresh ``N(0, sigma_hz^2)``; within it the bias is
+    ``gauss_markov`` (first order, ``correlation_s``), ``constant``, or a ``random_walk`` of
+    ``walk_hz_per_sqrt_s``.
+    """
+
+    sigma_hz: float
+    kind: str = "gauss_markov"
+    correlation_s: float = 30.0
+    walk_hz_per_sqrt_s: float = 0.0
+
+    def step(self, dt_s: float) -> tuple[float, float]:
+        """Transition ``phi`` and process variance ``q`` [Hz^2] of one step of ``dt_s``."""
+        if self.kind == "constant":
+            return 1.0, 0.0
+        if self.kind == "random_walk":
+            return 1.0, self.walk_hz_per_sqrt_s**2 * dt_s
+        phi = float(np.exp(-dt_s / self.correlation_s))
+        return phi, self.sigma_hz**2 * (1 - phi**2)
 
 
 def true_manoeuvre_epochs(truth: Truth, threshold_mps: float = 0.1) -> NDArray[np.bool_]:
@@ -85,10 +111,11 @@ def fisher_information(
 def measurement_sigma_for_bound(simulation, white_nlos: bool = False, navigation: bool = True) -> NDArray[np.float64]:
     """DFS std per measurement row for the bound [Hz], from the scenario's error model and the true states.
 
-    LOS and OLOS rows take their Gaussian sigma; NLOS rows ``sqrt(sigma^2 + bias_sigma^2)`` (white
-    noise plus the stretch bias, outliers excluded), or only the white ``sigma`` when
-    ``white_nlos`` (for :func:`pcrlb_position_m` with ``nlos_bias``, which models the bias as a
-    state). Where the receiver reports its own std (signal-level measurement), that value is used.
+    Error-model measurements: LOS and OLOS rows take their Gaussian sigma; NLOS rows
+    ``sqrt(sigma^2 + bias_sigma^2)`` (white noise plus the stretch bias, outliers excluded), or only
+    the white ``sigma`` when ``white_nlos`` (for :func:`pcrlb_position_m` with ``nlos_bias``, which
+    models the bias as a state); a std the log reports wins. Signal-level measurements:
+    :func:`signal_sigma_hz`.
     The UAV navigation errors are added in variance (:func:`navigation_sigma_hz`): the trackers
     only know the reported UAV states, so the DFS they can explain carries those errors too.
 
@@ -107,15 +134,51 @@ def measurement_sigma_for_bound(simulation, white_nlos: bool = False, navigation
     """
     spec = simulation.scenario.measurement
     state = np.asarray(simulation.true_propagation)
-    nlos = spec.nlos.sigma_hz if white_nlos else np.hypot(spec.nlos.sigma_hz, spec.nlos.bias_sigma_hz)
-    sigma = np.select(
-        [state == Propagation.LOS, state == Propagation.OLOS], [spec.los.sigma_hz, spec.olos.sigma_hz], nlos
-    )
-    reported = np.asarray(simulation.measurements.doppler_sigma_hz, float)
-    sigma = np.where(np.isfinite(reported) & (reported > 0), reported, sigma)
+    if spec.model == "signal":
+        sigma = signal_sigma_hz(simulation)
+    else:
+        nlos = spec.nlos.sigma_hz if white_nlos else np.hypot(spec.nlos.sigma_hz, spec.nlos.bias_sigma_hz)
+        sigma = np.select(
+            [state == Propagation.LOS, state == Propagation.OLOS], [spec.los.sigma_hz, spec.olos.sigma_hz], nlos
+        )
+        reported = np.asarray(simulation.measurements.doppler_sigma_hz, float)
+        sigma = np.where(np.isfinite(reported) & (reported > 0), reported, sigma)
     if not navigation:
         return sigma
     return np.hypot(sigma, navigation_sigma_hz(simulation))
+
+
+def signal_sigma_hz(simulation) -> NDArray[np.float64]:
+    """DFS std per row of signal-level measurements [Hz]: the receiver's own, or its channel's if larger.
+
+    The receiver reports the std of its tone-frequency estimate (about the tone's Cramér-Rao bound,
+    mHz at a strong signal). The channel adds what it cannot see: in NLOS the strongest scattered
+    path's Doppler, not the direct one's, is measured (scatterers drawn afresh every interval, so
+    white between rows), and fading in LOS. Those have no closed form, so the std of the realised
+    errors against the true DFS is taken per true propagation state over the run, robustly (1.4826
+    times the median absolute deviation: gross errors are left out as the error model's outliers are,
+    since the robust estimators are meant to reject them). Each row takes the larger of the two.
+
+    Parameters
+    ----------
+    simulation : sdftrack.simulate.run.Simulation
+
+    Returns
+    -------
+    ndarray (N,)
+        Aligned with ``simulation.measurements`` [Hz] (without the navigation errors).
+    """
+    rows = simulation.measurements
+    state = np.asarray(simulation.true_propagation)
+    error = np.asarray(rows.doppler_hz, float) - np.asarray(simulation.true_doppler_hz, float)
+    channel = np.zeros(len(error))
+    for value in np.unique(state):
+        mine = (state == value) & np.isfinite(error)
+        if mine.any():
+            spread = error[mine] - np.median(error[mine])
+            channel[state == value] = 1.4826 * np.median(np.abs(spread))
+    reported = np.asarray(rows.doppler_sigma_hz, float)
+    return np.fmax(np.where(np.isfinite(reported), reported, 0.0), channel)
 
 
 def navigation_sigma_hz(simulation) -> NDArray[np.float64]:
@@ -171,7 +234,7 @@ def pcrlb_position_m(
     initial_position_std_m: float | None = None,
     initial_speed_std_mps: float | None = None,
     accel_sigma: float | None = None,
-    nlos_bias: tuple[float, float] | None = None,
+    nlos_bias: tuple[float, float] | NlosBiasProcess | None = None,
     manoeuvres: tuple[NDArray[np.bool_], float] | None = None,
 ) -> NDArray[np.float64]:
     """PCRLB of the emitter position at every truth epoch [m].
@@ -194,11 +257,11 @@ def pcrlb_position_m(
         Velocity std of the prior [m/s]; default ``context.spec.ekf.initial_speed_sigma_mps``.
     accel_sigma : float, optional
         Override of the CV process noise [m/s^1.5]; 0 gives a deterministic CV model.
-    nlos_bias : (float, float), optional
-        ``(bias_sigma_hz, correlation_s)``: model each UAV's NLOS bias as a Gauss-Markov state,
-        drawn afresh (std ``bias_sigma_hz``) at the start of every true NLOS stretch, as the error
-        model simulates it; give then the white NLOS std in ``measurement_sigma_hz``. Default:
-        no bias state (the bias variance belongs in the NLOS sigma).
+    nlos_bias : NlosBiasProcess or (float, float), optional
+        Model each UAV's NLOS bias as a state, drawn afresh at the start of every true NLOS
+        stretch and evolving as the error model simulates it (a ``(bias_sigma_hz, correlation_s)``
+        pair is a Gauss-Markov bias); give then the white NLOS std in ``measurement_sigma_hz``.
+        Default: no bias state (the bias variance belongs in the NLOS sigma).
     manoeuvres : (ndarray (K,) of bool, float), optional
         ``(epochs, jump_sigma_mps)``: the bound conditioned on the true manoeuvre sequence of a
         stop-and-go model (Bessell et al. 2003): the steps into the flagged epochs (e.g.
@@ -209,6 +272,8 @@ def pcrlb_position_m(
     ndarray (K,)
         ``sqrt(trace(J_k^-1[:2, :2]))`` [m], one per ``truth.time_s``.
     """
+    if isinstance(nlos_bias, tuple):
+        nlos_bias = NlosBiasProcess(nlos_bias[0], "gauss_markov", nlos_bias[1])
     spec = context.spec
     stationary = context.stationary
     with_offset = context.estimates_offset
@@ -235,7 +300,7 @@ def pcrlb_position_m(
     if with_offset:
         prior[n_core - 1] = spec.carrier_offset_sigma_hz**-2
     if nlos_bias is not None:
-        prior[n_core:] = nlos_bias[0] ** -2
+        prior[n_core:] = nlos_bias.sigma_hz**-2
     information = np.diag(prior)
     bound = np.empty(len(truth.time_s))
     order = np.argsort(epoch_of_row[usable], kind="stable")
@@ -252,7 +317,7 @@ def pcrlb_position_m(
             # A new true NLOS stretch: its bias is drawn afresh, independent of everything known.
             state = truth.propagation[u]
             if state[k] == Propagation.NLOS and (k == 0 or state[k - 1] != Propagation.NLOS):
-                information = _redraw(information, bias_index[u], nlos_bias[0])
+                information = _redraw(information, bias_index[u], nlos_bias.sigma_hz)
         if len(rows):
             information = information + fisher[k]
         bound[k] = np.sqrt(np.trace(np.linalg.inv(information)[:2, :2]))
@@ -303,25 +368,31 @@ def _fisher_by_epoch(
 
 
 def pcrlb_for_simulation(
-    simulation, context: TrackingContext, nlos_bias_states: bool = False, **options
+    simulation, context: TrackingContext, nlos_bias_states: bool | None = None, **options
 ) -> NDArray[np.float64]:
-    """:func:`pcrlb_position_m` of a :class:`~sdftrack.simulate.run.Simulation`.
+    """:func:`pcrlb_position_m` of a :class:`~sdftrack.simulate.run.Simulation`: the bound ``evaluate`` reports.
 
     Parameters
     ----------
     simulation : sdftrack.simulate.run.Simulation
     context : TrackingContext
-    nlos_bias_states : bool
-        Model the NLOS biases as Gauss-Markov states with the scenario's ``bias_sigma_hz`` and
-        ``bias_correlation_s`` (white NLOS std in the rows) instead of adding their variance to
-        the NLOS std: a tighter model of what the error model simulates, and a larger bound.
+    nlos_bias_states : bool, optional
+        Model the NLOS biases as states that evolve as the scenario's ``measurement.nlos`` draws
+        them (:class:`NlosBiasProcess`; white NLOS std in the rows) instead of adding their variance
+        to the NLOS std: the bound of the model the simulator draws from, larger where a bias holds
+        over a stretch. Default: for error-model measurements, whose biases hold over a stretch; not
+        for signal-level ones, whose scattering is drawn afresh every interval.
     **options
         Passed to :func:`pcrlb_position_m`.
     """
+    if nlos_bias_states is None:
+        nlos_bias_states = simulation.scenario.measurement.model == "error"
     sigma = measurement_sigma_for_bound(simulation, white_nlos=nlos_bias_states)
     if nlos_bias_states:
         nlos = simulation.scenario.measurement.nlos
-        options["nlos_bias"] = (nlos.bias_sigma_hz, nlos.bias_correlation_s)
+        options["nlos_bias"] = NlosBiasProcess(
+            nlos.bias_sigma_hz, nlos.bias_kind, nlos.bias_correlation_s, nlos.bias_walk_hz_per_sqrt_s
+        )
     return pcrlb_position_m(simulation.truth, simulation.measurements, sigma, context, **options)
 
 
@@ -344,11 +415,10 @@ class _Motion:
         if self.with_offset:
             process[n_core - 1, n_core - 1] = self.spec.carrier_offset_walk_hz_per_sqrt_s**2 * dt_s
         if self.nlos_bias is not None:
-            sigma, correlation = self.nlos_bias
-            phi = np.exp(-dt_s / correlation)
+            phi, q = self.nlos_bias.step(dt_s)
             for i in range(n_core, n):
                 transition[i, i] = phi
-                process[i, i] = sigma**2 * (1 - phi**2)
+                process[i, i] = q
         if not np.any(process):
             inverse_transition = np.linalg.inv(transition)
             return inverse_transition.T @ information @ inverse_transition

@@ -26,10 +26,9 @@ def tracking_context(scenario: Scenario) -> TrackingContext:
 
 def position_bound_m(simulation: Simulation, context: TrackingContext) -> NDArray[np.float64]:
     """PCRLB of the emitter position along the run's true trajectory [m]."""
-    from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+    from sdftrack.evaluate.pcrlb import pcrlb_for_simulation
 
-    sigma = measurement_sigma_for_bound(simulation)
-    return pcrlb_position_m(simulation.truth, simulation.measurements, sigma, context)
+    return pcrlb_for_simulation(simulation, context)
 
 
 def score_run(run: int, simulation: Simulation, tracking: TrackingResult, context: TrackingContext) -> RunResult:
