@@ -313,6 +313,39 @@ def test_signal_bound_sigma_holds_the_channel_errors(small_moving_scenario_dict)
     )
 
 
+def test_an_unknown_drift_rate_only_loosens_the_bound():
+    truth = make_truth(emitter_velocity=(5.0, 5.0))
+    rows = rows_of(truth)
+    sigma = np.full(len(rows), 0.4)
+    unknown = context(carrier_offset_sigma_hz=100.0)
+    walking = pcrlb_position_m(truth, rows, sigma, unknown)
+    drifting = pcrlb_position_m(truth, rows, sigma, unknown, carrier_drift_sigma_hz_per_s=0.1)
+    assert np.all(drifting >= walking - 1e-9)
+    assert drifting[-1] > 1.005 * walking[-1]
+    # A drift rate known to be zero is no state: a prior std tending to zero gives the walk-only bound.
+    nearly = pcrlb_position_m(truth, rows, sigma, unknown, carrier_drift_sigma_hz_per_s=1e-9)
+    np.testing.assert_allclose(nearly, walking, rtol=1e-6)
+
+
+def test_evaluate_bound_takes_the_simulated_carrier_process(small_moving_scenario_dict):
+    small_moving_scenario_dict["emitter"]["carrier_offset"] = {
+        "offset_hz": 20.0,
+        "drift_hz_per_s": 0.05,
+        "random_walk_hz_per_sqrt_s": 0.05,
+    }
+    small_moving_scenario_dict["estimation"]["carrier_offset_sigma_hz"] = 50.0
+    scenario = scenario_from_dict(small_moving_scenario_dict)
+    simulation = simulate(scenario, 0)
+    unknown = context(carrier_offset_sigma_hz=50.0)
+    explicit = pcrlb_for_simulation(
+        simulation, unknown, carrier_walk_hz_per_sqrt_s=0.05,
+        carrier_drift_sigma_hz_per_s=scenario.estimation.graph.carrier_drift_sigma_hz_per_s,
+    )  # fmt: skip
+    np.testing.assert_allclose(pcrlb_for_simulation(simulation, unknown), explicit)
+    trackers_walk = pcrlb_for_simulation(simulation, unknown, carrier_walk_hz_per_sqrt_s=0.02)
+    assert not np.allclose(trackers_walk, explicit)
+
+
 def test_bias_states_redrawn_every_epoch_equal_white_bias():
     """A stretch of one epoch draws an independent bias per DFS: exactly white noise of the summed variance."""
     truth = make_truth(n_epochs=30, emitter_velocity=(4.0, 1.0))

@@ -235,6 +235,8 @@ def pcrlb_position_m(
     initial_speed_std_mps: float | None = None,
     accel_sigma: float | None = None,
     nlos_bias: tuple[float, float] | NlosBiasProcess | None = None,
+    carrier_walk_hz_per_sqrt_s: float | None = None,
+    carrier_drift_sigma_hz_per_s: float = 0.0,
     manoeuvres: tuple[NDArray[np.bool_], float] | None = None,
 ) -> NDArray[np.float64]:
     """PCRLB of the emitter position at every truth epoch [m].
@@ -262,6 +264,12 @@ def pcrlb_position_m(
         stretch and evolving as the error model simulates it (a ``(bias_sigma_hz, correlation_s)``
         pair is a Gauss-Markov bias); give then the white NLOS std in ``measurement_sigma_hz``.
         Default: no bias state (the bias variance belongs in the NLOS sigma).
+    carrier_walk_hz_per_sqrt_s : float, optional
+        Random-walk intensity of the carrier offset state [Hz/sqrt(s)]; default the trackers'
+        ``carrier_offset_walk_hz_per_sqrt_s``.
+    carrier_drift_sigma_hz_per_s : float
+        With an estimated offset and > 0: the offset drifts at a constant unknown rate, a further
+        state of this prior std [Hz/s]. Default 0: no drift.
     manoeuvres : (ndarray (K,) of bool, float), optional
         ``(epochs, jump_sigma_mps)``: the bound conditioned on the true manoeuvre sequence of a
         stop-and-go model (Bessell et al. 2003): the steps into the flagged epochs (e.g.
@@ -284,7 +292,9 @@ def pcrlb_position_m(
     columns = [0, 1] if stationary else [0, 1, 2, 3]
     if with_offset:
         columns.append(4)
-    n_core = len(columns)
+    # A drift-rate state after the offset: the DFS does not see it directly (its design column stays zero).
+    with_drift = with_offset and carrier_drift_sigma_hz_per_s > 0
+    n_core = len(columns) + with_drift
     uav_ids = list(truth.uav_position_m) if nlos_bias is not None else []
     bias_index = {u: n_core + i for i, u in enumerate(uav_ids)}
     n = n_core + len(uav_ids)
@@ -298,7 +308,9 @@ def pcrlb_position_m(
     if not stationary:
         prior[2:4] = speed_std**-2
     if with_offset:
-        prior[n_core - 1] = spec.carrier_offset_sigma_hz**-2
+        prior[len(columns) - 1] = spec.carrier_offset_sigma_hz**-2
+    if with_drift:
+        prior[n_core - 1] = carrier_drift_sigma_hz_per_s**-2
     if nlos_bias is not None:
         prior[n_core:] = nlos_bias.sigma_hz**-2
     information = np.diag(prior)
@@ -307,7 +319,9 @@ def pcrlb_position_m(
     rows_by_epoch = np.split(
         np.flatnonzero(usable)[order], np.cumsum(np.bincount(epoch_of_row[usable], minlength=len(truth.time_s)))[:-1]
     )
-    motion = _Motion(n, n_core, stationary, accel, spec, with_offset, nlos_bias)
+    walk = spec.carrier_offset_walk_hz_per_sqrt_s if carrier_walk_hz_per_sqrt_s is None else carrier_walk_hz_per_sqrt_s
+    offset_index = len(columns) - 1 if with_offset else None
+    motion = _Motion(n, stationary, accel, offset_index, walk, with_drift, nlos_bias, n_core)
     fisher = _fisher_by_epoch(truth, uav, sigma, np.flatnonzero(usable), epoch_of_row, context, columns, bias_index, n)
     for k, rows in enumerate(rows_by_epoch):
         if k > 0:
@@ -382,11 +396,19 @@ def pcrlb_for_simulation(
         to the NLOS std: the bound of the model the simulator draws from, larger where a bias holds
         over a stretch. Default: for error-model measurements, whose biases hold over a stretch; not
         for signal-level ones, whose scattering is drawn afresh every interval.
+        The carrier offset (when the trackers estimate it) walks as simulated
+        (``emitter.carrier_offset.random_walk_hz_per_sqrt_s``) and, if the simulated one drifts, has a
+        drift-rate state with the trackers' prior (``graph.carrier_drift_sigma_hz_per_s``).
     **options
         Passed to :func:`pcrlb_position_m`.
     """
     if nlos_bias_states is None:
         nlos_bias_states = simulation.scenario.measurement.model == "error"
+    # The carrier offset evolves as simulated: the true walk, and an unknown rate (the trackers' prior) if it drifts.
+    carrier = simulation.scenario.emitter.carrier_offset
+    options.setdefault("carrier_walk_hz_per_sqrt_s", carrier.random_walk_hz_per_sqrt_s)
+    if carrier.drift_hz_per_s != 0:
+        options.setdefault("carrier_drift_sigma_hz_per_s", context.spec.graph.carrier_drift_sigma_hz_per_s)
     sigma = measurement_sigma_for_bound(simulation, white_nlos=nlos_bias_states)
     if nlos_bias_states:
         nlos = simulation.scenario.measurement.nlos
@@ -399,9 +421,10 @@ def pcrlb_for_simulation(
 class _Motion:
     """Prediction of the information matrix: ``(Q + F J^-1 F^T)^-1``, or ``F^-T J F^-1`` when ``Q = 0``."""
 
-    def __init__(self, n, n_core, stationary, accel, spec, with_offset, nlos_bias) -> None:
-        self.n, self.n_core, self.stationary, self.accel = n, n_core, stationary, accel
-        self.spec, self.with_offset, self.nlos_bias = spec, with_offset, nlos_bias
+    def __init__(self, n, stationary, accel, offset_index, walk, with_drift, nlos_bias, n_core) -> None:
+        self.n, self.stationary, self.accel = n, stationary, accel
+        self.offset_index, self.walk, self.with_drift = offset_index, walk, with_drift
+        self.nlos_bias, self.n_core = nlos_bias, n_core
 
     def predict(
         self, information: NDArray[np.float64], dt_s: float, jump_sigma_mps: float = 0.0
@@ -412,8 +435,10 @@ class _Motion:
         if not self.stationary:
             f, q = constant_velocity_model(dt_s, self.accel)
             transition[:4, :4], process[:4, :4] = f, q + velocity_jump_covariance(dt_s, jump_sigma_mps)
-        if self.with_offset:
-            process[n_core - 1, n_core - 1] = self.spec.carrier_offset_walk_hz_per_sqrt_s**2 * dt_s
+        if self.offset_index is not None:
+            process[self.offset_index, self.offset_index] = self.walk**2 * dt_s
+            if self.with_drift:
+                transition[self.offset_index, self.offset_index + 1] = dt_s
         if self.nlos_bias is not None:
             phi, q = self.nlos_bias.step(dt_s)
             for i in range(n_core, n):
