@@ -25,7 +25,7 @@ import pytest
 from sdftrack.estimate.graph import GraphFusion
 from sdftrack.estimate.pipeline import SensedRecord
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
-from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
+from sdftrack.evaluate.pcrlb import pcrlb_for_simulation
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario
 from sdftrack.simulate.run import simulate
@@ -101,9 +101,7 @@ def _score(scenario, variants: bool, runs=RUNS) -> Runs:
         simulation = simulate(scenario, run)
         truth = simulation.truth
         inputs = targets.record_graph_inputs(simulation, context)
-        bounds.append(
-            pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
-        )
+        bounds.append(pcrlb_for_simulation(simulation, context))  # evaluate's bound
         tracks = _graph(context, inputs, smoother=variants)
         if variants:
             weighted = [e.upstream["weighted"] for e in inputs if "weighted" in e.upstream]

@@ -160,13 +160,12 @@ def fit_constant_velocity_track(
 
 
 def upstream_candidates(upstream: dict[str, Estimate]) -> list[tuple[str, Estimate]]:
-    """Upstream estimates with a finite position, the fused means first."""
-    order = ["weighted", "arithmetic"]
-    names = (
-        order
-        + sorted(n for n in upstream if n.startswith("ekf:"))
-        + sorted(n for n in upstream if n.startswith("windowed:"))
-    )
+    """Upstream estimates with a finite position, the fused means first.
+
+    Only the stages the graph depends on (the windowed fixes and their means): the EKFs run only when
+    asked for, and the graph's answer must not depend on what else was asked for.
+    """
+    names = ["weighted", "arithmetic", *sorted(n for n in upstream if n.startswith("windowed:"))]
     out = []
     for name in names:
         estimate = upstream.get(name)
