@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sdftrack.estimate.graph.initialise import upstream_candidates
 from sdftrack.estimate.pipeline import run_methods
 from sdftrack.estimate.tracker import Tracker, predict_constant_velocity
 from sdftrack.evaluate.runner import tracking_context
@@ -341,3 +342,16 @@ def test_the_smoother_keeps_the_whole_record(simulation):
     tracks = tracker.finish()
     assert list(tracks) == ["smoother"]
     assert len(tracks["smoother"]) > 50
+
+
+def test_the_graph_starts_only_from_the_stages_it_depends_on():
+    """``--method graph`` and ``--method all`` must give the same graph: the EKFs, which run only when asked
+    for, are no start candidates (city.yaml run 1 started one epoch apart with and without them)."""
+    upstream = {
+        name: Estimate(10.0, np.array([1.0, 2.0, 0.0, 0.0]), np.eye(4))
+        for name in ("weighted", "arithmetic", "windowed:U1", "windowed:U2", "ekf:U1", "weighted_ekf")
+    }
+    names = [name for name, _ in upstream_candidates(upstream)]
+    assert names == ["weighted", "arithmetic", "windowed:U1", "windowed:U2"]
+    upstream["windowed:U2"] = Estimate(10.0, np.full(4, np.nan), np.eye(4))
+    assert [name for name, _ in upstream_candidates(upstream)] == ["weighted", "arithmetic", "windowed:U1"]
