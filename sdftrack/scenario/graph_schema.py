@@ -164,6 +164,31 @@ class GraphSpec(StrictModel):
         description="Forgetting of the learned error model: a row's weight falls by e after this many later "
         "rows [-]; several minutes of a few UAVs, not tuned.",
     )
+    error_model_buffer_memories: float = Field(
+        3.0,
+        gt=0,
+        description="The LOS rows' EM re-weighs the last this many `error_model_memory_rows` of rows at every "
+        "epoch (older ones weigh below e^-3 and are dropped) [-]; not tuned.",
+    )
+    error_model_em_iterations: int = Field(
+        5,
+        ge=1,
+        description="Most EM steps over the buffered LOS rows per epoch, warm-started from the last epoch's "
+        "parameters [-]; not tuned (usually one or two steps meet `error_model_em_tolerance`).",
+    )
+    error_model_em_tolerance: float = Field(
+        1e-4,
+        gt=0,
+        description="The LOS rows' EM stops once the variance scale changes by less than this share of itself "
+        "in a step [-]; not tuned.",
+    )
+    error_model_rescale_ratio: float = Field(
+        1.1,
+        gt=1,
+        description="When the learned LOS std differs from the one the LOS rows of the online window carry by "
+        "more than this ratio, the window's LOS factors are re-added with the learned std [-]; 10 %, not tuned "
+        "(each re-add relinearises the window).",
+    )
     error_model_outlier_sigma_hz: float = Field(
         10.0,
         gt=0,

@@ -165,25 +165,38 @@ class FactorBook:
         self._new_links: list[tuple[int, int, float]] = []
         #: The DFS error model learned from the residuals (fed by the online smoother).
         self.error_model = DopplerErrorModel(self.spec, context.spec.noise, context.interval_s)
+        # Learned LOS scale each recent record's LOS rows carry (index -> scale), while it may be in the online
+        # window; and how many times the rows were re-scaled (the assignment cache's version).
+        self._los_scale_of: dict[int, float] = {}
+        # Records whose LOS rows were re-scaled: index -> the scale they carry since (kept with the record).
+        self._rescaled_scale: dict[int, float] = {}
 
     def assignment(self, record: EpochRecord) -> RowAssignment:
-        """The rows' std and additive keys in force: the record's own with its events applied in order."""
-        events = self._events_of.get(record.index)
-        if not events:
+        """The rows' std and additive keys in force: the record's own with its events applied in order.
+
+        Its LOS rows carry the learned LOS scale of its last re-scaling (:meth:`_rescale_window`), if any.
+        """
+        events = self._events_of.get(record.index, ())
+        rescaled = self._rescaled_scale.get(record.index)
+        if not events and rescaled is None:
             return record.arrival
+        version = (len(events), rescaled)
         cached = self._assignments.get(record.index)
-        if cached is not None and cached[0] == len(events):
+        if cached is not None and cached[0] == version:
             return cached[1]
         additive_keys = list(record.arrival.additive_keys)
         sigma_hz = record.arrival.sigma_hz.copy()
         biased = record.arrival.biased.copy()
+        if rescaled is not None:
+            plain = record.scaled & ~biased
+            sigma_hz[plain] = rescaled * record.los_sigma_hz[plain]
         for event in events:
             for row in event.rows:
                 additive_keys[row] = (*additive_keys[row], event.bias_key)
                 sigma_hz[row] = max(sigma_hz[row], event.sigma_hz)
                 biased[row] = True
         current = RowAssignment(sigma_hz, tuple(additive_keys), biased)
-        self._assignments[record.index] = (len(events), current)
+        self._assignments[record.index] = (version, current)
         return current
 
     def doppler_factors(self, record: EpochRecord, loss: str, threshold: float) -> list[gtsam.CustomFactor]:
@@ -254,6 +267,7 @@ class FactorBook:
         scaled = sensed != _NLOS
         if self.error_model.adaptive:
             sigma_hz[scaled] = self.error_model.los_sigma_hz(los_sigma_hz[scaled])
+            self._rescale_window(time_s)
         for row, (uav, state) in enumerate(zip(uav_ids, sensed, strict=True)):
             extra = () if the_offset_key is None else (the_offset_key,)
             uav = str(uav)
@@ -303,7 +317,36 @@ class FactorBook:
         )
         self._new_links = []
         self.records.append(record)
+        if self.error_model.adaptive:
+            self._los_scale_of[index] = self.error_model.los_scale
         return record
+
+    def _rescale_window(self, time_s: float) -> None:
+        """Give the LOS rows of the records of the last ``lag_s`` the learned LOS scale, when it has moved.
+
+        A factor keeps the std it entered with; while the scale is being learned (a poor receiver: 2.5 times
+        the nominal std) the window then holds rows weighted as if the receiver were better than it is, and
+        the reported covariance is too small by as much. When the learned scale differs from the one a
+        record's LOS rows carry by more than ``error_model_rescale_ratio``, every record of the window gets
+        the learned scale (as revised records: the online smoother re-adds their factors).
+        """
+        scale = self.error_model.los_scale
+        ratio = self.spec.error_model_rescale_ratio
+        live_after_s = time_s - self.spec.lag_s
+        oldest = next(iter(self.records.from_time(live_after_s)), None)
+        if oldest is not None:
+            for index in [i for i in self._los_scale_of if i < oldest.index]:
+                del self._los_scale_of[index]
+        stale = [
+            index for index, carried in self._los_scale_of.items() if max(scale / carried, carried / scale) > ratio
+        ]
+        if not stale:
+            return
+        for record in self.records.from_time(live_after_s):
+            if record.index in self._los_scale_of and record.scaled is not None and record.scaled.any():
+                self._los_scale_of[record.index] = scale
+                self._rescaled_scale[record.index] = scale
+                self._revised.append(record)
 
     @property
     def epoch_count(self) -> int:
@@ -326,6 +369,9 @@ class FactorBook:
         del self.records[:count]
         for index in [i for i in self._events_of if i < oldest]:
             del self._events_of[index]
+            self._assignments.pop(index, None)
+        for index in [i for i in self._rescaled_scale if i < oldest]:
+            del self._rescaled_scale[index]
             self._assignments.pop(index, None)
         if self.events and self.events[0].record_index < oldest:
             self.events = [event for event in self.events if event.record_index >= oldest]

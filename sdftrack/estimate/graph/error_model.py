@@ -61,11 +61,21 @@ class DopplerErrorModel:
         self._min_walk = float(spec.error_model_min_walk_hz_per_sqrt_s)
         self._interval_s = float(interval_s)
         prior_rows = float(spec.error_model_prior_rows)
-        # LOS: weighted sums for the variance scale (scale^2 = 1 a priori) and the inlier share.
-        self._scale_weight = prior_rows
-        self._scale_sum = prior_rows
-        self._inlier_rows = prior_rows * float(spec.error_model_inlier_share_prior)
-        self._rows = prior_rows
+        # LOS: the schema's values as `prior_rows` pseudo-rows (scale^2 = 1, the prior inlier share), forgotten
+        # like rows; the rows themselves in a buffer, so that every EM step re-weighs them all at the current
+        # parameters (running sums of responsibilities taken at an earlier, smaller scale kept the tails of a
+        # wider noise in the outlier component and the scale low for minutes: docs/graph.md, Session 7).
+        self._prior_rows = prior_rows
+        self._prior_share = float(spec.error_model_inlier_share_prior)
+        self._prior_weight = prior_rows
+        self._buffer_rows = max(1, int(np.ceil(spec.error_model_buffer_memories * spec.error_model_memory_rows)))
+        self._em_iterations = int(spec.error_model_em_iterations)
+        self._em_tolerance = float(spec.error_model_em_tolerance)
+        self._squared = np.zeros(0)  # per buffered row: e^2 [Hz^2]
+        self._kept = np.zeros(0)  # 1 - leverage (cut at 0.1) [-]
+        self._nominal2 = np.zeros(0)  # sigma_0^2 [Hz^2]
+        self._age_weight = np.zeros(0)  # forget^(rows since) [-]
+        self._share = self._prior_share
         self._scale_squared = 1.0
         self._nis_sum = 0.0
         self._nis_weight = 0.0
@@ -95,7 +105,7 @@ class DopplerErrorModel:
     @property
     def inlier_share(self) -> float:
         """Learned share of LOS-sensed rows that fit the inlier Gaussian [-]."""
-        return self._inlier_rows / self._rows
+        return self._share
 
     @property
     def inlier_nis(self) -> float:
@@ -162,25 +172,54 @@ class DopplerErrorModel:
         # Rows the estimate rests on almost wholly say little about the noise (cut at 0.9).
         kept = 1.0 - np.clip(np.asarray(leverage, float), 0.0, 0.9)
         nominal2 = np.asarray(nominal_sigma_hz, float) ** 2
-        inlier_var = self._scale_squared * nominal2 * kept
-        outlier_var = self._outlier_variance
-        share = self.inlier_share
-        log_in = np.log(share) - 0.5 * np.log(inlier_var) - 0.5 * residual**2 / inlier_var
-        log_out = np.log1p(-share) - 0.5 * np.log(outlier_var) - 0.5 * residual**2 / outlier_var
-        responsibility = 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -50.0, 50.0)))
-        # e^2 / ((1 - leverage) sigma_0^2) estimates scale^2 row by row, with a variance that grows as
-        # 1 / (1 - leverage)^2: weighted by the inverse.
-        estimate = residual**2 / (kept * nominal2)
-        weight = responsibility * kept**2
         decay = self._forget**residual.size
-        self._scale_weight = decay * self._scale_weight + float(weight.sum())
-        self._scale_sum = decay * self._scale_sum + float((weight * estimate).sum())
-        self._inlier_rows = decay * self._inlier_rows + float(responsibility.sum())
-        self._rows = decay * self._rows + residual.size
-        self._nis_sum += float((responsibility * residual**2 / inlier_var).sum())
-        self._nis_weight += float(responsibility.sum())
+        self._prior_weight *= decay
+        keep = self._buffer_rows - residual.size
+        self._squared = np.concatenate([self._squared[-keep:] if keep > 0 else self._squared[:0], residual**2])
+        self._kept = np.concatenate([self._kept[-keep:] if keep > 0 else self._kept[:0], kept])
+        self._nominal2 = np.concatenate([self._nominal2[-keep:] if keep > 0 else self._nominal2[:0], nominal2])
+        # A row's weight falls by `forget` per later row; the newest epoch's rows count in full.
+        older = self._age_weight[-keep:] * decay if keep > 0 else self._age_weight[:0]
+        self._age_weight = np.concatenate([older, np.ones(residual.size)])
+        responsibility = self._em()
+        new = responsibility[-residual.size :]
+        inlier_var = self._scale_squared * nominal2 * kept
+        self._nis_sum += float((new * residual**2 / inlier_var).sum())
+        self._nis_weight += float(new.sum())
+
+    def _em(self) -> NDArray[np.float64]:
+        """EM steps over the buffered rows from the current scale and share (warm start); their responsibilities.
+
+        Each step: every row's inlier responsibility at the current parameters, then the share (the mean
+        responsibility) and ``scale^2`` (the mean of ``e^2 / ((1 - L) sigma_0^2)`` weighted by responsibility
+        times ``(1 - L)^2``: that estimate's variance grows as ``1 / (1 - L)^2``), each with the prior's
+        pseudo-rows and the rows' forgetting weights.
+        """
+        squared, kept, nominal2, age = self._squared, self._kept, self._nominal2, self._age_weight
+        estimate = squared / (kept * nominal2)
+        kept2_age = kept**2 * age
+        outlier_var = self._outlier_variance
+        log_outlier_density = -0.5 * np.log(outlier_var) - 0.5 * squared / outlier_var
+        log_kept_nominal = 0.5 * np.log(kept * nominal2)
+        prior, rows = self._prior_weight, float(age.sum())
+        # The prior's pseudo-rows count as rows of the buffer's mean weight: a row of leverage L weighs
+        # (1 - L)^2 in the scale's mean, and with few UAVs that is a tenth, so prior pseudo-rows of weight 1
+        # outweighed several times as many real rows.
+        kept2_age = kept2_age * (rows / max(float(kept2_age.sum()), 1e-300))
         low, high = self._scale_range
-        self._scale_squared = float(np.clip(self._scale_sum / self._scale_weight, low**2, high**2))
+        responsibility = np.ones_like(squared)
+        for _ in range(self._em_iterations):
+            scale2, share = self._scale_squared, self._share
+            log_in = np.log(share) - 0.5 * np.log(scale2) - log_kept_nominal - 0.5 * estimate / scale2
+            log_out = np.log1p(-share) + log_outlier_density
+            responsibility = 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -50.0, 50.0)))
+            weight = responsibility * kept2_age
+            self._share = float((prior * self._prior_share + (responsibility * age).sum()) / (prior + rows))
+            updated = float((prior + (weight * estimate).sum()) / (prior + weight.sum()))
+            self._scale_squared = float(np.clip(updated, low**2, high**2))
+            if abs(self._scale_squared - scale2) <= self._em_tolerance * scale2:
+                break
+        return responsibility
 
     def observe_nlos(self, time_s: float, uav: NDArray[np.str_], biased: NDArray[np.bool_], residual_hz) -> None:
         """Add an epoch's NLOS residuals ``z - h(x) - offset`` [Hz] to each UAV's stretch variogram.
