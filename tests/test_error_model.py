@@ -98,3 +98,41 @@ def test_the_graph_learns_the_los_std_of_its_data_and_stays_consistent():
     assert model.inlier_share > 0.9
     inside = inside_two_sigma_on_grid(online, simulation.truth)
     assert np.nanmean(inside) >= 0.85
+
+
+def test_a_poor_receivers_los_std_is_learned_from_few_high_leverage_rows():
+    """A poor receiver (1 Hz, nominal 0.4 Hz) seen by three UAVs: 450 rows whose settled residuals the estimate
+    rests on heavily (leverage 0.5-0.85, as with 2-4 UAVs). Running EM sums (responsibilities taken at an earlier,
+    smaller scale) and prior pseudo-rows weighed against rows of weight (1 - L)^2 kept the scale near 1.6 here."""
+    rng = np.random.default_rng(14)
+    model = _model()
+    nominal = np.full(3, 0.4)
+    for _ in range(150):
+        leverage = rng.uniform(0.5, 0.85, 3)
+        residual = rng.normal(0.0, 1.0 * np.sqrt(1.0 - leverage))
+        gross = rng.random(3) < 0.05
+        residual[gross] += rng.normal(0.0, 10.0, gross.sum())
+        model.observe_los(residual, leverage, nominal)
+    assert model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(1.0, rel=0.1)
+
+
+@pytest.mark.accuracy
+def test_the_graph_stays_consistent_with_a_poor_receiver():
+    """The LOS scenario of tests/test_graph.py, a 1 Hz DFS noise and the trackers told 0.4 Hz: the std is learned
+    (0.92 Hz when written; 0.69 Hz with the running EM sums before) and the reported covariance holds."""
+    from dataclasses import replace
+
+    from test_graph import context_of, epoch_inputs, los_scenario_dict, run_graph
+
+    from sdftrack.evaluate.metrics import inside_two_sigma_on_grid
+    from sdftrack.scenario.load import scenario_from_dict
+    from sdftrack.simulate.run import simulate
+
+    spec = los_scenario_dict(duration_s=240, seed=41, sigma_hz=1.0)
+    scenario = scenario_from_dict(spec)
+    simulation = simulate(scenario, 0)
+    inputs = [replace(epoch, sigma_hz=np.full(len(epoch.sigma_hz), 0.4)) for epoch in epoch_inputs(simulation)]
+    fusion, online = run_graph(context_of(scenario), inputs)
+    assert fusion.book.error_model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(1.0, rel=0.15)
+    inside = np.nanmean(inside_two_sigma_on_grid(online, simulation.truth))
+    assert 0.85 <= inside <= 0.98

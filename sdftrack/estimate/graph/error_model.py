@@ -8,10 +8,12 @@ Two parts, each a running estimate with exponential forgetting, started from the
   ``scale^2 sigma_0^2 (1 - leverage)`` (the residual of a row the estimate used varies less than its
   noise; the leverage ``H P H^T / sigma^2`` is a ratio, free of a common error in the stds)
   and an outlier one of std ``error_model_outlier_sigma_hz``, ``sigma_0`` the row's nominal std (the
-  receiver's ``doppler_sigma_hz`` where reported, else ``noise.los_sigma_hz``). One EM step per epoch
-  gives each row its inlier responsibility and updates the outlier share and the variance scale
-  (residual-based covariance adaptation as in Watson et al. 2020, an incrementally learned mixture as
-  in Pfeifer & Protzel 2019, with two components). Residuals rather than innovations: at the
+  receiver's ``doppler_sigma_hz`` where reported, else ``noise.los_sigma_hz``). Every epoch, EM steps
+  over a buffer of the recent rows (forgotten exponentially) give each row its inlier responsibility
+  at the current parameters and update the outlier share and the variance scale (residual-based
+  covariance adaptation as in Watson et al. 2020, a learned mixture as in Pfeifer & Protzel 2019, with
+  two components); the schema's values count as ``error_model_prior_rows`` rows of the buffer's mean
+  weight. Residuals rather than innovations: at the
   prediction the state's share ``H P H^T`` is often ten times the LOS noise, and any error in ``P``
   then swamps the noise's estimate; and the leverage as a ratio, since ``P`` comes from factors whose
   stds are the ones being learned (subtracting ``H P H^T`` itself converged only slowly to the truth).
