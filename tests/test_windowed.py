@@ -10,6 +10,8 @@ import pytest
 from sdftrack.doppler import SPEED_OF_LIGHT_MPS, doppler_shift_hz
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.windowed import Window, WindowedSolver, WindowedSolverBank, closed_form_candidates, refine
+from sdftrack.estimate.windowed_bank import fit_covariance
+from sdftrack.estimate.windowed_peers import PeerCovarianceMatching
 from sdftrack.scenario.schema import UAV, EstimationSpec
 from sdftrack.simulate.trajectory import uav_trajectory
 from sdftrack.types import MeasurementSet, Propagation
@@ -474,6 +476,7 @@ def test_compiled_bank_equals_the_single_solvers_batched_to_the_bit(offset_sigma
     rng = np.random.default_rng(7)
     dopplers = [true_doppler(emitter_xy, p, v) + 5.0 + 0.3 * rng.standard_normal(len(t)) for t, p, v in flights]
     bank, solvers = WindowedSolverBank(context_), {}
+    peers = PeerCovarianceMatching(spec.windowed.peer_window, spec.windowed.peer_min_epochs)
     for k in range(150):
         present = [u for u in range(3) if rng.random() > 0.1 and not (u == 2 and 60 <= k < 90)]
         if k == 70:
@@ -492,11 +495,22 @@ def test_compiled_bank_equals_the_single_solvers_batched_to_the_bit(offset_sigma
         out = bank.step(epoch)
         expected = reference_bank_step(solvers, epoch, context_)
         assert list(out) == list(expected)
-        for name, estimate in expected.items():
+        # The reported covariance adds the excess learned between the UAVs (the bank's fixes themselves do not).
+        excess = np.zeros((len(expected), 2, 2))
+        if len(expected) > 1:
+            excess = peers.excess(
+                list(expected),
+                np.array([e.state[:2] for e in expected.values()]),
+                np.array([e.covariance[:2, :2] for e in expected.values()]),
+            )
+        for (name, estimate), extra in zip(expected.items(), excess, strict=True):
             got = out[name]
             assert got.time_s == epoch.time_s
             np.testing.assert_array_equal(got.state, estimate.state)
-            np.testing.assert_array_equal(got.covariance, estimate.covariance)
+            np.testing.assert_array_equal(fit_covariance(got), estimate.covariance)
+            reported = estimate.covariance.copy()
+            reported[:2, :2] += extra
+            np.testing.assert_array_equal(got.covariance, reported)
             np.testing.assert_array_equal(
                 [got.carrier_offset_hz, got.carrier_offset_std_hz],
                 [estimate.carrier_offset_hz, estimate.carrier_offset_std_hz],

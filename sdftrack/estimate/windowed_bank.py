@@ -10,6 +10,7 @@ slots, the held fixes, and the :class:`~sdftrack.types.Estimate` objects.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,9 +24,30 @@ from sdftrack.estimate.windowed_constants import (
     STRAIGHT_TOLERANCE_RAD,
     no_fix_reason,
 )
+from sdftrack.estimate.windowed_peers import PeerCovarianceMatching
 from sdftrack.types import Estimate, Propagation, Track
 
-__all__ = ["WindowedSolverBank"]
+__all__ = ["WindowedFix", "WindowedSolverBank", "fit_covariance"]
+
+
+@dataclass(frozen=True)
+class WindowedFix(Estimate):
+    """A windowed fix as reported, with the covariance before the matching between UAVs.
+
+    ``covariance`` is the reported one: the fit's, plus what its stationary model leaves out
+    (the consider part), plus the excess learned from the other UAVs' fixes
+    (:class:`~sdftrack.estimate.windowed_peers.PeerCovarianceMatching`). ``fit_covariance`` (4, 4)
+    is the same without that excess: the EKF starts from it and tests against it, as before the
+    matching, so the matching changes what is reported, not the filters.
+    """
+
+    fit_covariance: NDArray[np.float64] | None = None
+
+
+def fit_covariance(estimate: Estimate) -> NDArray[np.float64]:
+    """The covariance of a windowed fix before the matching between UAVs (any other estimate: its covariance)."""
+    fit = getattr(estimate, "fit_covariance", None)
+    return estimate.covariance if fit is None else fit
 
 
 class WindowedSolverBank:
@@ -74,6 +96,7 @@ class WindowedSolverBank:
         self._floats = np.zeros((0, kernel.FLOAT_COLUMNS))
         self._fixes = np.zeros((0, spec.speed_window, 3))
         self._int_columns = (kernel.INT_COUNT, kernel.INT_SOLVES, kernel.INT_UNSOLVABLE)
+        self._peers = PeerCovarianceMatching(spec.peer_window, spec.peer_min_epochs)
 
     def _slots(self, uavs: list[str]) -> NDArray[np.int64]:
         key = tuple(uavs)
@@ -105,14 +128,32 @@ class WindowedSolverBank:
         # Every UAV heard within the last window keeps its current fix, so an epoch that
         # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
         horizon_s = self._horizon_s
+        current = [
+            (name, fix)
+            for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True)
+            if fix is not None and time_s - heard_s <= horizon_s
+        ]
+        if len(current) < 2:
+            return {
+                name: Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
+                if fix.time_s != time_s
+                else fix
+                for name, fix in current
+            }
+        # What each fix leaves out, learned from the other UAVs' fixes (reported only: the held fixes,
+        # their choice and the drift keep the fit's covariance plus the consider part).
+        positions = np.array([fix.state[:2] for _, fix in current])
+        covariances = np.array([fix.covariance[:2, :2] for _, fix in current])
+        excess = self._peers.excess([name for name, _ in current], positions, covariances)
         out: dict[str, Estimate] = {}
-        for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True):
-            if fix is not None and time_s - heard_s <= horizon_s:
-                out[name] = (
-                    fix
-                    if fix.time_s == time_s
-                    else Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
-                )
+        for (name, fix), extra in zip(current, excess, strict=True):
+            covariance = fix.covariance
+            if extra.any():
+                covariance = covariance.copy()
+                covariance[:2, :2] += extra
+            out[name] = WindowedFix(
+                time_s, fix.state, covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz, fix.covariance
+            )
         return out
 
     def _solve(self, epoch: EpochInput) -> None:

@@ -140,6 +140,16 @@ class WindowedSpec(StrictModel):
         ge=3,
         description="Fixes needed before that drift replaces the prior ekf.initial_speed_sigma_mps: one window [-].",
     )
+    peer_window: int = Field(
+        30,
+        ge=1,
+        description="Epochs over which each pair of UAVs' fixes is matched: the covariance a fix leaves out is "
+        "learned from the other UAVs' fixes, E[e e^T] - P_i - P_j = X_i + X_j (docs/windowed.md, session 7); "
+        "the EKF's consistency_window, not tuned [-].",
+    )
+    peer_min_epochs: int = Field(
+        5, ge=1, description="Epochs a pair needs before it adds: the EKF's consistency_min_epochs, not tuned [-]."
+    )
 
 
 class EkfSpec(StrictModel):
@@ -241,6 +251,16 @@ class EkfSpec(StrictModel):
         5,
         ge=1,
         description="Epochs that matching window needs before it adds to the covariance [-].",
+    )
+    peer_window: int = Field(
+        30,
+        ge=1,
+        description="Epochs over which each pair of UAVs' filters is matched: the covariance a filter's estimate "
+        "leaves out is learned from the other UAVs' filters, E[e e^T] - P_i - P_j = X_i + X_j (docs/ekf.md, "
+        "session 7); as consistency_window, not tuned [-].",
+    )
+    peer_min_epochs: int = Field(
+        5, ge=1, description="Epochs a pair needs before it adds: as consistency_min_epochs, not tuned [-]."
     )
     ukf_alpha: float = Field(
         1.0, gt=0, le=1, description="Spread alpha of the UKF's Merwe scaled sigma points (beta 2, kappa 0) [-]."

@@ -13,6 +13,7 @@ from sdftrack.estimate.ekf.filters import DopplerEkf, UpdateRecord
 from sdftrack.estimate.ekf.hypotheses import Hypothesis
 from sdftrack.estimate.ekf.model import FilterConfig
 from sdftrack.estimate.ekf.uav_tracker import UavTracker, excess_covariances, windowed_position_covariances
+from sdftrack.estimate.windowed_peers import PeerCovarianceMatching
 from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.types import Estimate, Propagation, Track
 
@@ -68,6 +69,7 @@ class EkfBank:
         self._nis_observer = nis_observer
         self.reinitialisation_count: dict[str, int] = {}
         self.first_reinitialisation_s: dict[str, float] = {}
+        self._peers = PeerCovarianceMatching(self.spec.peer_window, self.spec.peer_min_epochs)
 
     @staticmethod
     def method_name(uav: str) -> str:
@@ -132,7 +134,26 @@ class EkfBank:
         if stale:
             for tracker, excess in zip(stale, excess_covariances(stale), strict=True):
                 tracker.set_excess(excess)
-        return {tracker.method_name: tracker.reported_estimate(epoch.time_s) for tracker in trackers}
+        reported = {tracker.method_name: tracker.reported_estimate(epoch.time_s) for tracker in trackers}
+        if len(reported) < 2:
+            return reported
+        # What each filter's estimate leaves out, learned from the other UAVs' filters (reported only).
+        names = list(reported)
+        positions = np.array([estimate.state[:2] for estimate in reported.values()])
+        covariances = np.array([estimate.covariance[:2, :2] for estimate in reported.values()])
+        for name, extra in zip(names, self._peers.excess(names, positions, covariances), strict=True):
+            if extra.any():
+                estimate = reported[name]
+                covariance = estimate.covariance.copy()
+                covariance[:2, :2] += extra
+                reported[name] = Estimate(
+                    estimate.time_s,
+                    estimate.state,
+                    covariance,
+                    estimate.carrier_offset_hz,
+                    estimate.carrier_offset_std_hz,
+                )
+        return reported
 
     def finish(self) -> dict[str, Track]:
         """The filters answer online only: nothing more at the end."""

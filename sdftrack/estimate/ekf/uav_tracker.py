@@ -16,6 +16,7 @@ from sdftrack.estimate.ekf.hypotheses import (
     tangential_velocity_components,
 )
 from sdftrack.estimate.ekf.model import FilterConfig
+from sdftrack.estimate.windowed_bank import fit_covariance
 from sdftrack.methods import ekf_name, windowed_name
 from sdftrack.scenario.schema import EkfSpec
 from sdftrack.types import Estimate
@@ -30,7 +31,7 @@ def windowed_velocity_gain(windowed: Estimate) -> tuple[np.ndarray, np.ndarray, 
     covariance ``P_pp - K P_vp`` [m^2]; ``P_pp`` is the fix's whole error. Without a usable velocity
     block ``K = 0`` and both covariances are ``P_pp``.
     """
-    covariance = np.asarray(windowed.covariance, float)
+    covariance = np.asarray(fit_covariance(windowed), float)
     position = covariance[:2, :2]
     velocity, cross = covariance[2:4, 2:4], covariance[:2, 2:4]
     if not (np.all(np.isfinite(velocity)) and np.all(np.isfinite(cross))) or np.linalg.det(velocity) <= 0:
@@ -46,7 +47,7 @@ def windowed_position_covariances(windowed: list[Estimate]) -> list[tuple[np.nda
     as on one matrix, so the numbers are :func:`windowed_velocity_gain`'s; the stack saves
     numpy.linalg's per-call checks (most of the cost on 2x2 blocks).
     """
-    covariances = np.array([estimate.covariance for estimate in windowed], float)
+    covariances = np.array([fit_covariance(estimate) for estimate in windowed], float)
     positions = covariances[:, :2, :2]
     velocities, crosses = covariances[:, 2:4, 2:4], covariances[:, :2, 2:4]
     # Rows 0-3 of columns 2-3: the cross and the velocity blocks, checked in one call.
