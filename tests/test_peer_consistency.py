@@ -3,7 +3,7 @@
 The unit tests check :class:`PeerCovarianceMatching` against the covariances it must recover on
 Gaussian errors drawn with known covariances; the accuracy test runs the windowed solver and the
 EKF of a tune-half scenario (t04's 25 m/s emitter and eight UAVs, seed 4, shortened) and checks
-the 2-sigma coverage of their reported covariances, which before this matching was 0-35 %.
+the 2-sigma coverage of their reported covariances, which before this matching was 0-65 %.
 """
 
 from __future__ import annotations
@@ -88,8 +88,9 @@ def per_uav_coverage(methods: list[str], duration_s: float) -> dict[str, float]:
 def test_per_uav_covariances_hold_the_truth_on_a_fast_emitter_seen_by_four_uavs():
     """t04 (25 m/s emitter, UAVs 3-4.5 km out), four UAVs, 200 s: median per-UAV 2-sigma coverage >= 50 %.
 
-    Without the matching between UAVs the same run gives windowed 1-35 % and EKF 0-21 % per UAV
-    (the stationary fit absorbs the 25 m/s motion, the EKFs sit km off and fit every DFS).
+    Without the matching between UAVs (commit 004e707) the same run gives windowed 7-65 % (median
+    10 %) and EKF 0-19 % (median 0.3 %) per UAV: the stationary fits absorb the 25 m/s motion, the
+    EKFs sit km off and fit every DFS. With it: windowed 64-82 %, EKF 44-76 %.
     """
     coverage = per_uav_coverage(["windowed", "ekf"], 200.0)
     windowed = [v for k, v in coverage.items() if k.startswith("windowed:")]
