@@ -5,7 +5,8 @@ largest errors in its own DFSs: the emitter's motion absorbed by a stationary fi
 sensing missed, a filter linearised far from the truth that still fits every DFS. All UAVs look
 at the same emitter, so the difference of two UAVs' estimates, ``e_ij = x_i - x_j``, is the
 difference of their errors, and if both reported covariances were honest (and the errors
-independent) ``E[e_ij e_ij^T] = P_i + P_j``. With ``X_i`` the covariance UAV ``i`` leaves out,
+independent) ``E[e_ij e_ij^T] = P_i + P_j``. With ``X_i`` the covariance UAV ``i`` leaves out
+(negative where it reports more than its error),
 ``E[e_ij e_ij^T] - P_i - P_j = X_i + X_j``: over the pairs of three or more UAVs the ``X_i`` are
 found by least squares (each of the three entries ``xx, xy, yy`` separately; with two UAVs the
 minimum-norm solution splits the excess equally), then each made positive semi-definite (its
@@ -13,11 +14,12 @@ negative eigenvalues set to 0), so honest covariances are not shrunk. Errors tha
 share (the same street's multipath, the same emitter motion absorbed alike) cancel in ``e_ij``, so
 what is learned errs low, never high, for those.
 
-The expectation is a running mean per pair over its last ``window`` epochs together (an
+``E[e_ij e_ij^T]`` is a running mean per pair over its last ``window`` epochs together (an
 exponentially weighted mean of weight ``1 / min(n, window)``, bounded memory), used once a pair has
-``min_epochs``. This is used by :class:`~sdftrack.estimate.windowed_bank.WindowedSolverBank` and
-:class:`~sdftrack.estimate.ekf.EkfBank` on their reported covariances only: their fixes, filters
-and tests are unchanged.
+``min_epochs``; ``P_i + P_j`` are the covariances reported now (a filter's shrink by orders of
+magnitude while it converges: their past mean would hide the excess for a window). Used by
+:class:`~sdftrack.estimate.windowed_bank.WindowedSolverBank` and :class:`~sdftrack.estimate.ekf.EkfBank`
+on their reported covariances only: their fixes, filters and tests are unchanged.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ class PeerCovarianceMatching:
     Parameters
     ----------
     window : int
-        Epochs of a pair's running mean of ``e e^T - P_i - P_j`` [-].
+        Epochs of a pair's running mean of ``e e^T`` [-].
     min_epochs : int
         Epochs a pair needs before it takes part [-].
     """
@@ -45,7 +47,7 @@ class PeerCovarianceMatching:
         self.window, self.min_epochs = int(window), int(min_epochs)
         self._slot: dict[str, int] = {}
         self._count = np.zeros((0, 0), dtype=np.int64)  # per slot pair (i < j): epochs seen together
-        self._mean = np.zeros((0, 0, 3))  # per slot pair: running mean of (xx, xy, yy) of e e^T - P_i - P_j [m^2]
+        self._mean = np.zeros((0, 0, 3))  # per slot pair: running mean of (xx, xy, yy) of e e^T [m^2]
         self._pairs: dict[tuple[int, ...], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
 
     def _slots(self, names: list[str]) -> NDArray[np.int64]:
@@ -82,22 +84,18 @@ class PeerCovarianceMatching:
         a, b = slots[first], slots[second]
         low, high = np.minimum(a, b), np.maximum(a, b)
         difference = positions_m[first] - positions_m[second]
-        total = covariances[first] + covariances[second]
-        sample = np.stack(
-            [
-                difference[:, 0] ** 2 - total[:, 0, 0],
-                difference[:, 0] * difference[:, 1] - 0.5 * (total[:, 0, 1] + total[:, 1, 0]),
-                difference[:, 1] ** 2 - total[:, 1, 1],
-            ],
-            axis=1,
-        )
+        sample = np.stack([difference[:, 0] ** 2, difference[:, 0] * difference[:, 1], difference[:, 1] ** 2], axis=1)
         seen = self._count[low, high] + 1
         self._count[low, high] = seen
         weight = 1.0 / np.minimum(seen, self.window)
-        mean = self._mean[low, high]
-        mean += weight[:, None] * (sample - mean)
-        self._mean[low, high] = mean
+        spread = self._mean[low, high]
+        spread += weight[:, None] * (sample - spread)
+        self._mean[low, high] = spread
         ready = seen >= self.min_epochs
+        # Against the covariances reported now: a filter's covariance shrinks by orders of magnitude
+        # as it converges, and a mean of past ones would hide the excess for a whole window.
+        total = covariances[first] + covariances[second]
+        mean = spread - np.stack([total[:, 0, 0], 0.5 * (total[:, 0, 1] + total[:, 1, 0]), total[:, 1, 1]], axis=1)
         if not ready.any():
             return out
         # X_i + X_j = mean_ij over the ready pairs, each entry by least squares (minimum norm).
