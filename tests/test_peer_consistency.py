@@ -38,7 +38,7 @@ def test_matching_recovers_the_covariance_one_uav_leaves_out_and_adds_nothing_to
     ]
     reported = [c.copy() for c in true]
     reported[3] = true[3] / 4
-    matching = PeerCovarianceMatching(window=4000, min_epochs=5)
+    matching = PeerCovarianceMatching(window=4000, min_epochs=5, gate_probability=0.95)
     names = ["U1", "U2", "U3", "U4"]
     for positions, covariances in draw_epochs(true, reported, 4000, seed=1):
         excess = matching.excess(names, positions, covariances)
@@ -52,7 +52,7 @@ def test_matching_of_two_uavs_splits_their_excess_and_waits_for_min_epochs():
     """Two UAVs cannot tell whose error it is: each gets half; nothing before a pair has min_epochs."""
     true = [np.diag([900.0, 900.0]), np.diag([900.0, 900.0])]
     reported = [np.diag([100.0, 100.0]), np.diag([100.0, 100.0])]
-    matching = PeerCovarianceMatching(window=3000, min_epochs=5)
+    matching = PeerCovarianceMatching(window=3000, min_epochs=5, gate_probability=0.95)
     for k, (positions, covariances) in enumerate(draw_epochs(true, reported, 3000, seed=2)):
         excess = matching.excess(["A", "B"], positions, covariances)
         if k < 4:

@@ -476,7 +476,9 @@ def test_compiled_bank_equals_the_single_solvers_batched_to_the_bit(offset_sigma
     rng = np.random.default_rng(7)
     dopplers = [true_doppler(emitter_xy, p, v) + 5.0 + 0.3 * rng.standard_normal(len(t)) for t, p, v in flights]
     bank, solvers = WindowedSolverBank(context_), {}
-    peers = PeerCovarianceMatching(spec.windowed.peer_window, spec.windowed.peer_min_epochs)
+    peers = PeerCovarianceMatching(
+        spec.windowed.peer_window, spec.windowed.peer_min_epochs, spec.windowed.peer_gate_probability
+    )
     for k in range(150):
         present = [u for u in range(3) if rng.random() > 0.1 and not (u == 2 and 60 <= k < 90)]
         if k == 70:

@@ -96,7 +96,7 @@ class WindowedSolverBank:
         self._floats = np.zeros((0, kernel.FLOAT_COLUMNS))
         self._fixes = np.zeros((0, spec.speed_window, 3))
         self._int_columns = (kernel.INT_COUNT, kernel.INT_SOLVES, kernel.INT_UNSOLVABLE)
-        self._peers = PeerCovarianceMatching(spec.peer_window, spec.peer_min_epochs)
+        self._peers = PeerCovarianceMatching(spec.peer_window, spec.peer_min_epochs, spec.peer_gate_probability)
 
     def _slots(self, uavs: list[str]) -> NDArray[np.int64]:
         key = tuple(uavs)

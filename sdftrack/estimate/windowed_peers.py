@@ -17,7 +17,12 @@ what is learned errs low, never high, for those.
 ``E[e_ij e_ij^T]`` is a running mean per pair over its last ``window`` epochs together (an
 exponentially weighted mean of weight ``1 / min(n, window)``, bounded memory), used once a pair has
 ``min_epochs``; ``P_i + P_j`` are the covariances reported now (a filter's shrink by orders of
-magnitude while it converges: their past mean would hide the excess for a window). Used by
+magnitude while it converges: their past mean would hide the excess for a window). That errs high
+after a converging transient, so a pair whose mean NEES ``e^T (P_i + P_j)^-1 e`` (each epoch under
+the covariances of that epoch, running mean as above) is within the ``gate_probability`` quantile
+of ``chi2(2 n) / n`` (``n`` its epochs, taken as independent) counts as consistent,
+``X_i + X_j = 0``: without that test, honest filters converging from a start were made
+conservative (tests/test_ekf.py's LOS consistency case: U1's mean NEES, dof 4, 2.2, below its band). Used by
 :class:`~sdftrack.estimate.windowed_bank.WindowedSolverBank` and :class:`~sdftrack.estimate.ekf.EkfBank`
 on their reported covariances only: their fixes, filters and tests are unchanged.
 """
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
 __all__ = ["PeerCovarianceMatching"]
 
@@ -39,15 +45,23 @@ class PeerCovarianceMatching:
         Epochs of a pair's running mean of ``e e^T`` [-].
     min_epochs : int
         Epochs a pair needs before it takes part [-].
+    gate_probability : float
+        A pair adds only if the mean NEES of its differences exceeds this quantile of its chi-square
+        (dof 2 per epoch of the window, as if independent) [-].
     """
 
-    def __init__(self, window: int, min_epochs: int) -> None:
-        if window < 1 or min_epochs < 1:
-            raise ValueError(f"window and min_epochs must be >= 1, got {window}, {min_epochs}")
-        self.window, self.min_epochs = int(window), int(min_epochs)
+    def __init__(self, window: int, min_epochs: int, gate_probability: float) -> None:
+        if window < 1 or min_epochs < 1 or not 0 < gate_probability < 1:
+            raise ValueError(
+                f"need window, min_epochs >= 1, 0 < gate_probability < 1: {window}, {min_epochs}, {gate_probability}"
+            )
+        self.window, self.min_epochs, self.gate_probability = int(window), int(min_epochs), float(gate_probability)
+        # The errors of a window are correlated (slow biases), so its epochs count as one draw: chi2(2).
+        self._gate = float(chi2.ppf(self.gate_probability, 2))
         self._slot: dict[str, int] = {}
         self._count = np.zeros((0, 0), dtype=np.int64)  # per slot pair (i < j): epochs seen together
         self._mean = np.zeros((0, 0, 3))  # per slot pair: running mean of (xx, xy, yy) of e e^T [m^2]
+        self._nees = np.zeros((0, 0))  # per slot pair: running mean of e^T (P_i + P_j)^-1 e, each epoch's P [-]
         self._pairs: dict[tuple[int, ...], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
 
     def _slots(self, names: list[str]) -> NDArray[np.int64]:
@@ -57,10 +71,14 @@ class PeerCovarianceMatching:
         size = len(self._slot)
         if size > len(self._count):
             grow = max(2 * size, 4)
-            count, mean = np.zeros((grow, grow), dtype=np.int64), np.zeros((grow, grow, 3))
+            count, mean, nees = (
+                np.zeros((grow, grow), dtype=np.int64),
+                np.zeros((grow, grow, 3)),
+                np.zeros((grow, grow)),
+            )
             old = len(self._count)
-            count[:old, :old], mean[:old, :old] = self._count, self._mean
-            self._count, self._mean = count, mean
+            count[:old, :old], mean[:old, :old], nees[:old, :old] = self._count, self._mean, self._nees
+            self._count, self._mean, self._nees = count, mean, nees
         return np.array([self._slot[name] for name in names], dtype=np.int64)
 
     def excess(
@@ -92,10 +110,23 @@ class PeerCovarianceMatching:
         spread += weight[:, None] * (sample - spread)
         self._mean[low, high] = spread
         ready = seen >= self.min_epochs
+        total = covariances[first] + covariances[second]
+        determinant = total[:, 0, 0] * total[:, 1, 1] - total[:, 0, 1] * total[:, 1, 0]
+        nees = (
+            total[:, 1, 1] * sample[:, 0]
+            - (total[:, 0, 1] + total[:, 1, 0]) * sample[:, 1]
+            + total[:, 0, 0] * sample[:, 2]
+        ) / determinant
+        nees_mean = self._nees[low, high]
+        nees_mean += weight * (nees - nees_mean)
+        self._nees[low, high] = nees_mean
         # Against the covariances reported now: a filter's covariance shrinks by orders of magnitude
         # as it converges, and a mean of past ones would hide the excess for a whole window.
-        total = covariances[first] + covariances[second]
         mean = spread - np.stack([total[:, 0, 0], 0.5 * (total[:, 0, 1] + total[:, 1, 0]), total[:, 1, 1]], axis=1)
+        # A pair whose disagreement its covariances explain (mean NEES of e under P_i + P_j, each epoch
+        # under its own, below the chi-square quantile of its epochs) says X_i + X_j = 0: chance, not excess.
+        consistent = ~(nees_mean > self._gate)
+        mean[consistent] = 0.0
         if not ready.any():
             return out
         # X_i + X_j = mean_ij over the ready pairs, each entry by least squares (minimum norm).

@@ -150,6 +150,13 @@ class WindowedSpec(StrictModel):
     peer_min_epochs: int = Field(
         5, ge=1, description="Epochs a pair needs before it adds: the EKF's consistency_min_epochs, not tuned [-]."
     )
+    peer_gate_probability: float = Field(
+        0.95,
+        gt=0,
+        lt=1,
+        description="A pair adds only if its mean NEES exceeds this chi-square quantile (dof 2 per epoch): the "
+        "usual 95 % test, not tuned [-].",
+    )
 
 
 class EkfSpec(StrictModel):
@@ -261,6 +268,13 @@ class EkfSpec(StrictModel):
     )
     peer_min_epochs: int = Field(
         5, ge=1, description="Epochs a pair needs before it adds: as consistency_min_epochs, not tuned [-]."
+    )
+    peer_gate_probability: float = Field(
+        0.95,
+        gt=0,
+        lt=1,
+        description="A pair adds only if its mean NEES exceeds this chi-square quantile (dof 2 per epoch): the "
+        "usual 95 % test, not tuned [-].",
     )
     ukf_alpha: float = Field(
         1.0, gt=0, le=1, description="Spread alpha of the UKF's Merwe scaled sigma points (beta 2, kappa 0) [-]."

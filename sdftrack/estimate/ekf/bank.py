@@ -69,7 +69,9 @@ class EkfBank:
         self._nis_observer = nis_observer
         self.reinitialisation_count: dict[str, int] = {}
         self.first_reinitialisation_s: dict[str, float] = {}
-        self._peers = PeerCovarianceMatching(self.spec.peer_window, self.spec.peer_min_epochs)
+        self._peers = PeerCovarianceMatching(
+            self.spec.peer_window, self.spec.peer_min_epochs, self.spec.peer_gate_probability
+        )
 
     @staticmethod
     def method_name(uav: str) -> str:
