@@ -90,7 +90,7 @@ def test_per_uav_covariances_hold_the_truth_on_a_fast_emitter_seen_by_four_uavs(
 
     Without the matching between UAVs (commit 004e707) the same run gives windowed 7-65 % (median
     10 %) and EKF 0-19 % (median 0.3 %) per UAV: the stationary fits absorb the 25 m/s motion, the
-    EKFs sit km off and fit every DFS. With it: windowed 65-89 % (median 74 %), EKF 41-85 % (median 62 %).
+    EKFs sit km off and fit every DFS. With it: windowed 63-88 % (median 76 %), EKF 41-74 % (median 63 %).
     """
     coverage = per_uav_coverage(["windowed", "ekf"], 200.0)
     windowed = [v for k, v in coverage.items() if k.startswith("windowed:")]
