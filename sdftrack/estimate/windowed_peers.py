@@ -18,11 +18,12 @@ what is learned errs low, never high, for those.
 exponentially weighted mean of weight ``1 / min(n, window)``, bounded memory), used once a pair has
 ``min_epochs``; ``P_i + P_j`` are the covariances reported now (a filter's shrink by orders of
 magnitude while it converges: their past mean would hide the excess for a window). That errs high
-after a converging transient, so a pair whose mean NEES ``e^T (P_i + P_j)^-1 e`` (each epoch under
-the covariances of that epoch, running mean as above) is within the ``gate_probability`` quantile
-of ``chi2(2 n) / n`` (``n`` its epochs, taken as independent) counts as consistent,
-``X_i + X_j = 0``: without that test, honest filters converging from a start were made
-conservative (tests/test_ekf.py's LOS consistency case: U1's mean NEES, dof 4, 2.2, below its band). Used by
+after a converging transient, so a pair counts as consistent, ``X_i + X_j = 0``, unless its mean
+NEES ``e^T (P_i + P_j)^-1 e`` (each epoch under the covariances of that epoch, running mean as
+above) exceeds the ``gate_probability`` quantile of chi-square(2): a window's errors are slow
+biases, correlated, so its epochs count as one draw. Without that test honest filters converging
+from a start were made conservative (tests/test_ekf.py's LOS consistency case: U1's mean NEES,
+dof 4, 2.2, below its band). Used by
 :class:`~sdftrack.estimate.windowed_bank.WindowedSolverBank` and :class:`~sdftrack.estimate.ekf.EkfBank`
 on their reported covariances only: their fixes, filters and tests are unchanged.
 """
@@ -46,8 +47,7 @@ class PeerCovarianceMatching:
     min_epochs : int
         Epochs a pair needs before it takes part [-].
     gate_probability : float
-        A pair adds only if the mean NEES of its differences exceeds this quantile of its chi-square
-        (dof 2 per epoch of the window, as if independent) [-].
+        A pair adds only if the mean NEES of its differences exceeds this quantile of chi-square(2) [-].
     """
 
     def __init__(self, window: int, min_epochs: int, gate_probability: float) -> None:

@@ -154,8 +154,8 @@ class WindowedSpec(StrictModel):
         0.95,
         gt=0,
         lt=1,
-        description="A pair adds only if its mean NEES exceeds this chi-square quantile (dof 2 per epoch): the "
-        "usual 95 % test, not tuned [-].",
+        description="A pair adds only if its mean NEES exceeds this quantile of chi-square(2), a window counting "
+        "as one draw: the usual 95 % test, not tuned [-].",
     )
 
 
@@ -273,8 +273,8 @@ class EkfSpec(StrictModel):
         0.95,
         gt=0,
         lt=1,
-        description="A pair adds only if its mean NEES exceeds this chi-square quantile (dof 2 per epoch): the "
-        "usual 95 % test, not tuned [-].",
+        description="A pair adds only if its mean NEES exceeds this quantile of chi-square(2), a window counting "
+        "as one draw: the usual 95 % test, not tuned [-].",
     )
     ukf_alpha: float = Field(
         1.0, gt=0, le=1, description="Spread alpha of the UKF's Merwe scaled sigma points (beta 2, kappa 0) [-]."
