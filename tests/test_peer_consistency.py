@@ -29,7 +29,12 @@ def draw_epochs(true_covariances, reported_covariances, epochs: int, seed: int):
 
 
 def test_matching_recovers_the_covariance_one_uav_leaves_out_and_adds_nothing_to_honest_ones():
-    """Four UAVs, one reporting a quarter of its true covariance: the excess is the rest, the others get ~0."""
+    """Four UAVs, one reporting a sixteenth of its true covariance: the excess is the rest, the others get ~0.
+
+    A pair adds only when its mean NEES exceeds chi-square(2)'s 95 % quantile (its window counted
+    as one draw, since real errors are slow biases): one reporting a quarter of its covariance is
+    not found here: its pairs' mean NEES is within what one draw allows.
+    """
     true = [
         np.array([[400.0, 150.0], [150.0, 900.0]]),
         np.array([[2500.0, 0.0], [0.0, 100.0]]),
@@ -37,7 +42,7 @@ def test_matching_recovers_the_covariance_one_uav_leaves_out_and_adds_nothing_to
         np.array([[1600.0, 400.0], [400.0, 1600.0]]),
     ]
     reported = [c.copy() for c in true]
-    reported[3] = true[3] / 4
+    reported[3] = true[3] / 16
     matching = PeerCovarianceMatching(window=4000, min_epochs=5, gate_probability=0.95)
     names = ["U1", "U2", "U3", "U4"]
     for positions, covariances in draw_epochs(true, reported, 4000, seed=1):
@@ -46,6 +51,12 @@ def test_matching_recovers_the_covariance_one_uav_leaves_out_and_adds_nothing_to
     for honest in range(3):
         assert np.trace(excess[honest]) < 0.1 * np.trace(true[honest]), (honest, excess[honest])
     assert np.all(np.linalg.eigvalsh(excess) >= -1e-9)  # positive semi-definite
+    # A quarter is within one draw's chance: nothing is added (the gate's price).
+    reported[3] = true[3] / 4
+    matching = PeerCovarianceMatching(window=4000, min_epochs=5, gate_probability=0.95)
+    for positions, covariances in draw_epochs(true, reported, 4000, seed=1):
+        excess = matching.excess(names, positions, covariances)
+    assert not excess.any()
 
 
 def test_matching_of_two_uavs_splits_their_excess_and_waits_for_min_epochs():
