@@ -231,17 +231,16 @@ def test_gross_outliers_barely_move_the_robust_graph(paper, los):
     assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +811 % (+860 % over runs 0-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="1.526 on runs 0-9 (was 1.465) since the carrier's drift-rate state (graph.carrier_drift_sigma_hz_per_s, "
-    "session 6, #14): the price of a drift the offset here does not have (a walk only); it took tune scenario "
-    "t03, whose carrier drifts, from 6.2x to 2.0x its bound (docs/graph.md)",
-)
 def test_unknown_carrier_offset_is_estimated_at_little_cost(paper_known_carrier, offset):
+    # Was a strict xfail at 1.526 on runs 0-9 (the carrier's drift-rate state, session 6). Since the
+    # per-UAV covariances are matched between UAVs (session 7, docs/windowed.md) it is 1.490, but
+    # not through the offset: the unknown-offset graph is unchanged (6.81 m over runs 0-9), the
+    # known-carrier one rose from 4.55 to 4.65 m (the wider windowed covariances reach the graph's
+    # first prior through the weighted mean).
     unknown, known = offset.errors["graph"], paper_known_carrier.errors["graph"]
     # Over the epochs both have: the blind start with an unknown offset comes 10 s later (29.5 s).
     common = np.isfinite(unknown) & np.isfinite(known)
     ratio = np.sqrt(np.mean(unknown[common] ** 2) / np.mean(known[common] ** 2))
-    assert ratio <= 1.5  # measured 1.465 on runs 0-9
+    assert ratio <= 1.5  # measured 1.490 on runs 0-9
     offset_rmse = np.sqrt(np.nanmean(offset.offset_error_hz**2))
-    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.57 Hz over runs 0-9
+    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.68 Hz over runs 0-9 (0.57 before session 6)
