@@ -243,4 +243,4 @@ def test_unknown_carrier_offset_is_estimated_at_little_cost(paper_known_carrier,
     ratio = np.sqrt(np.mean(unknown[common] ** 2) / np.mean(known[common] ** 2))
     assert ratio <= 1.5  # measured 1.490 on runs 0-9
     offset_rmse = np.sqrt(np.nanmean(offset.offset_error_hz**2))
-    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.68 Hz over runs 0-9 (0.57 before session 6)
+    assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.68 Hz over runs 0-9 (also at commit 004e707)
