@@ -63,6 +63,7 @@ class PeerCovarianceMatching:
         self._mean = np.zeros((0, 0, 3))  # per slot pair: running mean of (xx, xy, yy) of e e^T [m^2]
         self._nees = np.zeros((0, 0))  # per slot pair: running mean of e^T (P_i + P_j)^-1 e, each epoch's P [-]
         self._pairs: dict[tuple[int, ...], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        self._inverses: dict[tuple[tuple[int, ...], bytes], NDArray[np.float64]] = {}
 
     def _slots(self, names: list[str]) -> NDArray[np.int64]:
         for name in names:
@@ -129,12 +130,17 @@ class PeerCovarianceMatching:
         mean[consistent] = 0.0
         if not ready.any():
             return out
-        # X_i + X_j = mean_ij over the ready pairs, each entry by least squares (minimum norm).
-        design = np.zeros((int(ready.sum()), count))
-        rows = np.arange(len(design))
-        design[rows, first[ready]] = 1.0
-        design[rows, second[ready]] = 1.0
-        solution = np.linalg.lstsq(design, mean[ready], rcond=None)[0]  # (M, 3)
+        # X_i + X_j = mean_ij over the ready pairs, each entry by least squares (minimum norm): the
+        # design's pseudo-inverse, kept per set of UAVs and ready pairs (they recur epoch after epoch).
+        inverse_key = (key, ready.tobytes())
+        inverse = self._inverses.get(inverse_key)
+        if inverse is None:
+            design = np.zeros((int(ready.sum()), count))
+            rows = np.arange(len(design))
+            design[rows, first[ready]] = 1.0
+            design[rows, second[ready]] = 1.0
+            inverse = self._inverses[inverse_key] = np.linalg.pinv(design)
+        solution = inverse @ mean[ready]  # (M, 3)
         matrices = np.empty((count, 2, 2))
         matrices[:, 0, 0], matrices[:, 1, 1] = solution[:, 0], solution[:, 2]
         matrices[:, 0, 1] = matrices[:, 1, 0] = solution[:, 1]
