@@ -11,14 +11,15 @@ Each variant is built from a tune-half file (docs/suite.md, "The rule": tune hal
 - ``heavy`` (from t02-stopgo-5uav-spell): 8 UAVs (t02's five and three of them turned 180° about
   the origin), about 60 % of the rows NLOS from per-UAV schedules drawn once (mean LOS stretch 20 s,
   NLOS 24 s, a LOS stretch OLOS with probability 0.3, seed 7) with every UAV NLOS from 150 to
-  210 s, the NLOS loss 10 dB (OLOS stays 6 dB); t02's stop-and-go emitter and random-walk bias. ``heavy-constant``: the same with one constant bias
-  per stretch.
+  210 s, the NLOS loss 10 dB (OLOS stays 6 dB); t02's stop-and-go emitter and random-walk bias.
+  ``heavy-constant``: the same with one constant bias per stretch.
 - ``fast-t03`` (from t03-corners-uturn-3uav): its three UAVs and drifting, unknown carrier, the
   emitter at 25 m/s looping its route. ``fast-t04`` (from t04-fast-8uav-multipath): its 25 m/s
   ring road with three of its eight UAVs (U1, U4, U7) and t03's drifting, unknown carrier.
 
-It prints, per variant: NLOS share, recall, false alarms, the graph's and smoother's RMSE over the
-PCRLB, the graph's share of epochs and of them inside 2σ.
+``--sensing`` overrides fields of ``estimation.sensing`` (JSON). It prints, per variant: NLOS
+share, recall, false alarms, the graph's and smoother's RMSE over the PCRLB, the graph's share of
+epochs and of them inside 2σ.
 """
 
 from __future__ import annotations
