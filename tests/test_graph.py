@@ -620,6 +620,47 @@ def test_batch_problem_is_the_graph_of_doppler_factors(loss):
         assert ours.error(delta) == pytest.approx(theirs.error(delta), rel=1e-10)
 
 
+def test_one_state_evaluation_is_the_doppler_model_to_the_bit():
+    """An epoch's rows (one state) evaluated by DopplerRows.evaluate_state: planar_doppler_and_jacobian's numbers."""
+    from sdftrack.doppler import planar_doppler_and_jacobian
+
+    rng = np.random.default_rng(21)
+    for n in (1, 2, 5, 17):
+        rows = random_rows(rng, n=n)
+        rows.uav_position_m[:, 2] = rng.uniform(50.0, 400.0, n)
+        rows.uav_velocity_mps[:, 2] = rng.normal(0.0, 2.0, n)
+        for _ in range(3):
+            state = np.array([*rng.uniform(-5000, 5000, 2), *rng.uniform(-30, 30, 2)])
+            values = gtsam.Values()
+            values.insert(rows.state_keys[0], state)
+            expected = planar_doppler_and_jacobian(
+                np.tile(state, (n, 1)), rows.uav_position_m, rows.uav_velocity_mps, CARRIER_HZ, ALTITUDE_M
+            )
+            for predicted, jacobian in (rows.evaluate_state(state), rows.evaluate(values, 0)):
+                assert np.array_equal(predicted, expected[0]) and np.array_equal(jacobian, expected[1])
+
+
+def test_batch_problem_groups_the_rows_by_their_variables_in_first_row_order():
+    """BatchProblem's groups, row order and value slots: those of a dict of rows by (state, *additive keys)."""
+    rng = np.random.default_rng(23)
+    keys = tuple(state_key(i) for i in range(6))
+    rows = random_rows(rng, n=60, state_keys=keys)
+    choices = [(), (offset_key(0),), (offset_key(0), bias_key(3)), (bias_key(1),), (bias_key(3),), (offset_key(1),)]
+    extra = [choices[i] for i in rng.integers(0, len(choices), len(rows))]
+    problem = BatchProblem(gtsam.NonlinearFactorGraph(), rows, np.ones(len(rows)), extra, "huber", 1.345)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for row, additive in enumerate(extra):
+        groups.setdefault((rows.state_keys[rows.row_state[row]], *additive), []).append(row)
+    assert [group for group, _ in problem.groups] == list(groups)
+    assert np.array_equal(problem.order, [row for members in groups.values() for row in members])
+    assert [problem.order[s].tolist() for _, s in problem.groups] == list(groups.values())
+    extra_keys = sorted({k for additive in extra for k in additive})
+    assert problem.extra_keys == extra_keys
+    for row, additive in enumerate(extra):
+        expected = [extra_keys.index(k) for k in additive] + [len(extra_keys)] * (2 - len(additive))
+        assert problem.slots[row].tolist() == expected
+
+
 def test_mixture_motion_arrays_are_the_graph_of_max_mixture_factors():
     """Same error and linear system as one max-mixture CustomFactor per step, with both components chosen."""
     rng = np.random.default_rng(9)

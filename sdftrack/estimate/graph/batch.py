@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from itertools import chain
 
 import gtsam
 import numpy as np
@@ -64,18 +65,42 @@ class BatchProblem:
         self.base, self.rows, self.loss, self.threshold = base, rows, loss, threshold
         self.motion = motion
         self.sigma_hz = np.asarray(sigma_hz, float)
-        self.extra_keys = sorted({k for keys in additive_keys for k in keys})
-        slot = {k: i for i, k in enumerate(self.extra_keys)}
+        n = len(rows)
+        counts = np.fromiter(map(len, additive_keys), np.int64, n)
+        if n and counts.max() > 2:
+            raise ValueError(f"a DFS row carries {counts.max()} additive keys (the batch takes at most two)")
+        flat = np.fromiter(chain.from_iterable(additive_keys), np.int64, int(counts.sum()))
+        # Each row's additive keys as two columns (0 where absent: no GTSAM symbol is 0).
+        keys = np.zeros((n, 2), np.int64)
+        starts = np.cumsum(counts) - counts
+        for j in range(2):
+            carries = counts > j
+            keys[carries, j] = flat[starts[carries] + j]
+        extra = np.unique(flat)
+        self.extra_keys = extra.tolist()
         # Index of each row's offset / bias value; the extra last slot holds zero.
-        self.slots = np.full((len(rows), 2), len(self.extra_keys))
-        groups: dict[tuple[int, ...], list[int]] = {}
-        for row, keys in enumerate(additive_keys):
-            self.slots[row, : len(keys)] = [slot[k] for k in keys]
-            groups.setdefault((rows.state_keys[rows.row_state[row]], *keys), []).append(row)
-        # Rows reordered group by group, so that each group is a slice of the reordered arrays.
-        self.order = np.array([row for members in groups.values() for row in members], np.int64)
-        bounds = np.cumsum([0] + [len(members) for members in groups.values()])
-        self.groups = [(keys, slice(a, b)) for keys, a, b in zip(groups, bounds[:-1], bounds[1:], strict=True)]
+        self.slots = np.full((n, 2), len(self.extra_keys))
+        slots = np.searchsorted(extra, keys)
+        self.slots[counts > 0, 0] = slots[counts > 0, 0]
+        self.slots[counts > 1, 1] = slots[counts > 1, 1]
+        # Rows that observe the same variables form a group, the groups in the order of their first row; rows
+        # reordered group by group (in row order within one), so that each group is a slice of the reordered arrays.
+        state = np.asarray(rows.state_keys, np.int64)[rows.row_state]
+        signature = np.stack([state, counts, keys[:, 0], keys[:, 1]], axis=1)
+        if n:
+            _, first, inverse = np.unique(signature, axis=0, return_index=True, return_inverse=True)
+            rank = np.empty(len(first), np.int64)
+            rank[np.argsort(first)] = np.arange(len(first))
+            group_of_row = rank[inverse.reshape(-1)]
+            first_rows = np.sort(first)
+        else:
+            group_of_row, first_rows = np.zeros(0, np.int64), np.zeros(0, np.int64)
+        self.order = np.argsort(group_of_row, kind="stable").astype(np.int64)
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(group_of_row, minlength=len(first_rows)))]).tolist()
+        self.groups = [
+            ((rows.state_keys[rows.row_state[row]], *additive_keys[row]), slice(a, b))
+            for row, a, b in zip(first_rows.tolist(), bounds[:-1], bounds[1:], strict=True)
+        ]
 
     def _whitened(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Whitened residuals (n,) and the model's Jacobian (n, 4) at ``values``."""
@@ -159,7 +184,10 @@ def levenberg_marquardt(
     for _ in range(max_iterations):
         linear = graph.linearize(values)
         while True:
-            damped = linear.clone()
+            # The linear factors shared, not copied (elimination reads them only): the damped system holds the
+            # damping rows alone on top of the linear system.
+            damped = gtsam.GaussianFactorGraph()
+            damped.push_back(linear)
             root = np.sqrt(damping)
             for key, dim in keys:
                 damped.add(gtsam.JacobianFactor(key, root * _EYE[dim], _ZEROS[dim], unit_noise(dim)))

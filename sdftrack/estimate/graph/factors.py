@@ -14,7 +14,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from sdftrack.doppler import planar_doppler_and_jacobian
+from sdftrack.doppler import SPEED_OF_LIGHT_MPS, planar_doppler_and_jacobian
 
 _ONE_BY_ONE = np.ones((1, 1))
 
@@ -58,6 +58,7 @@ class DopplerRows:
 
     __slots__ = (
         "_cache",
+        "_receiver",
         "carrier_hz",
         "doppler_hz",
         "emitter_altitude_m",
@@ -79,6 +80,8 @@ class DopplerRows:
         self.emitter_altitude_m = float(emitter_altitude_m)
         # (state tags, predicted (n,), jacobian (n, 4)), replaced as one tuple.
         self._cache: tuple[list[bytes], NDArray[np.float64], NDArray[np.float64]] | None = None
+        # The receiver's columns for the one-state model (built at its first use).
+        self._receiver: tuple[NDArray[np.float64], ...] | None = None
 
     @classmethod
     def concatenate(cls, parts: list[DopplerRows]) -> DopplerRows:
@@ -104,6 +107,8 @@ class DopplerRows:
         Both come from one pass of the model (:func:`~sdftrack.doppler.planar_doppler_and_jacobian`), so
         a factor linearised after its error was evaluated at the same values finds its Jacobian cached.
         """
+        if len(self.state_keys) == 1:  # an epoch's rows: one state
+            return self.evaluate_state(values.atVector(self.state_keys[0]))
         index = self.row_state[row]
         tag = values.atVector(self.state_keys[index]).tobytes()
         cached = self._cache
@@ -114,6 +119,44 @@ class DopplerRows:
             states[self.row_state], self.uav_position_m, self.uav_velocity_mps, self.carrier_hz, self.emitter_altitude_m
         )
         self._cache = ([s.tobytes() for s in states], predicted, jacobian)
+        return predicted, jacobian
+
+    def evaluate_state(self, state: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`evaluate` of rows that all observe one state, at ``state`` (n,) [m, m, m/s, m/s].
+
+        The operations of :func:`~sdftrack.doppler.planar_doppler_and_jacobian` on the state's components as
+        scalars, with the receiver's terms that do not depend on the state computed once: each row's value and
+        Jacobian are the same IEEE operations on the same operands, so equal to the bit (tests/test_graph.py).
+        """
+        tag = state.tobytes()
+        cached = self._cache
+        if cached is not None and cached[0][0] == tag:
+            return cached[1], cached[2]
+        receiver = self._receiver
+        if receiver is None:
+            position, velocity = self.uav_position_m, self.uav_velocity_mps
+            dz = self.emitter_altitude_m - position[:, 2]
+            receiver = self._receiver = (
+                position[:, 0].copy(), position[:, 1].copy(), dz, dz * dz,
+                velocity[:, 0].copy(), velocity[:, 1].copy(), -velocity[:, 2],
+            )  # fmt: skip
+        x, y, dz, dz2, vx, vy, rvz = receiver
+        inverse_wavelength = self.carrier_hz / SPEED_OF_LIGHT_MPS
+        dx = state[0] - x
+        dy = state[1] - y
+        inverse_range = 1.0 / np.sqrt(dx * dx + dy * dy + dz2)
+        ux, uy, uz = dx * inverse_range, dy * inverse_range, dz * inverse_range
+        rvx = state[2] - vx
+        rvy = state[3] - vy
+        radial = ux * rvx + uy * rvy + uz * rvz
+        predicted = -radial * inverse_wavelength
+        scale = -inverse_wavelength * inverse_range
+        jacobian = np.empty((len(predicted), 4))
+        jacobian[:, 0] = scale * (rvx - ux * radial)
+        jacobian[:, 1] = scale * (rvy - uy * radial)
+        jacobian[:, 2] = -ux * inverse_wavelength
+        jacobian[:, 3] = -uy * inverse_wavelength
+        self._cache = ([tag], predicted, jacobian)
         return predicted, jacobian
 
 
@@ -221,7 +264,7 @@ def epoch_doppler_error(
     Gauss-Newton iSAM2 (as used online) never reads it.
     """
     rows = plan.rows
-    predicted, jacobian = rows.evaluate(values, 0)
+    predicted, jacobian = rows.evaluate_state(values.atVector(plan.keys[0]))
     error = predicted - rows.doppler_hz
     if plan.additive is not None:
         scalars = np.array([*map(values.atDouble, plan.scalar_keys), 0.0])

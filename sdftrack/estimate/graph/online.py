@@ -304,10 +304,7 @@ class OnlineGraph:
             key = record.state_key  # a stationary emitter has one state for every record
             if not len(record.rows) or now_s - record.time_s > settle_s + self.spec.marginalise_every_s:
                 continue  # old (after a gap): its state may have left the window
-            state = self.smoother.calculateEstimateVector(key)
-            values = gtsam.Values()
-            values.insert(key, state)
-            predicted, jacobian = record.rows.evaluate(values, 0)
+            predicted, jacobian = record.rows.evaluate_state(self.smoother.calculateEstimateVector(key))
             residual = record.rows.doppler_hz - predicted
             offset_variance = 0.0
             if record.offset_key is not None:
@@ -343,9 +340,7 @@ class OnlineGraph:
         plain = ~assignment.biased
         if self._covariance is None or not plain.any():
             return 0.0
-        values = gtsam.Values()
-        values.insert(record.state_key, predicted)
-        model, jacobian = rows.evaluate(values, 0)
+        model, jacobian = rows.evaluate_state(predicted)
         transition, process = prediction_model(round(dt_s, 9), self.context.spec.accel_sigma, self._stationary)
         predicted_covariance = transition @ self._covariance @ transition.T + process
         variance = np.einsum("ni,ij,nj->n", jacobian, predicted_covariance, jacobian) + assignment.sigma_hz**2
