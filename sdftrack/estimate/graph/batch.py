@@ -101,14 +101,23 @@ class BatchProblem:
             ((rows.state_keys[rows.row_state[row]], *additive_keys[row]), slice(a, b))
             for row, a, b in zip(first_rows.tolist(), bounds[:-1], bounds[1:], strict=True)
         ]
+        # The states in key order (as gtsam.utilities.extractVectors reads them) and each row's among them.
+        self._state_keys, state_position = np.unique(np.asarray(rows.state_keys, np.int64), return_inverse=True)
+        self._row_position = state_position.reshape(-1)[rows.row_state]
+
+    def _states(self, values: gtsam.Values) -> NDArray[np.float64]:
+        """The state each row observes (n, 4), copied from ``values``."""
+        states = gtsam.utilities.extractVectors(values, "x")
+        if states.shape[0] != len(self._state_keys):  # other states in values: read the rows' own one by one
+            return np.array([values.atVector(k) for k in self.rows.state_keys])[self.rows.row_state]
+        return states[self._row_position]
 
     def _whitened(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Whitened residuals (n,) and the model's Jacobian (n, 4) at ``values``."""
         rows = self.rows
-        states = np.array([values.atVector(k) for k in rows.state_keys])
         extra = np.array([values.atDouble(k) for k in self.extra_keys] + [0.0])
         predicted, jacobian = planar_doppler_and_jacobian(
-            states[rows.row_state], rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
+            self._states(values), rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
         )
         # Summed in the order of doppler_error: model minus measurement, then offset, then bias.
         error = predicted - rows.doppler_hz + extra[self.slots[:, 0]] + extra[self.slots[:, 1]]

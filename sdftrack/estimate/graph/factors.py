@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.doppler import SPEED_OF_LIGHT_MPS, planar_doppler_and_jacobian
+from sdftrack.estimate.graph.keys import unit_noise
 
 _ONE_BY_ONE = np.ones((1, 1))
 
@@ -235,16 +236,20 @@ class EpochRowsPlan:
             self.additive, self.columns = None, []
             return
         position = {k: i for i, k in enumerate(self.scalar_keys)}
-        depth = max(len(keys) for keys in additive_keys)
+        depth = max(map(len, additive_keys))
+        padding = len(self.scalar_keys)
         # additive[j, row]: index into the scalar values of the j-th term added to a row, or the
         # padding slot (value 0.0) past the last; summed term by term as doppler_error does.
-        additive = np.full((depth, len(rows)), len(self.scalar_keys), np.int64)
+        additive = [[padding] * len(rows) for _ in range(depth)]
+        # Each scalar variable's Jacobian column before whitening: 1 on the rows that carry it.
+        carried = np.zeros((padding, len(rows)))
         for row, keys in enumerate(additive_keys):
             for j, key in enumerate(keys):
-                additive[j, row] = position[key]
-        self.additive = additive
+                additive[j][row] = slot = position[key]
+                carried[slot, row] = 1.0
+        self.additive = np.array(additive, np.int64)
         #: (n, 1) column of each scalar variable's Jacobian before whitening: 1 on the rows that carry it.
-        self.columns = [(additive == i).any(axis=0).astype(float)[:, None] for i in range(len(self.scalar_keys))]
+        self.columns = list(carried[:, :, None])
 
 
 def epoch_doppler_error(
@@ -301,7 +306,7 @@ def epoch_doppler_factor(rows: DopplerRows, sigma_hz, additive_keys, loss: str, 
     """All DFSs of one epoch in one factor (one Python call per linearisation instead of one per row)."""
     plan = EpochRowsPlan(rows, sigma_hz, additive_keys, loss, threshold)
     error_fn = functools.partial(epoch_doppler_error, plan)
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(len(rows)), plan.keys, error_fn)
+    return gtsam.CustomFactor(unit_noise(len(rows)), plan.keys, error_fn)
 
 
 @functools.lru_cache(maxsize=1024)
