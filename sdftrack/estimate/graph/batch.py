@@ -96,14 +96,22 @@ class BatchProblem:
         else:
             group_of_row, first_rows = np.zeros(0, np.int64), np.zeros(0, np.int64)
         self.order = np.argsort(group_of_row, kind="stable").astype(np.int64)
-        bounds = np.concatenate([[0], np.cumsum(np.bincount(group_of_row, minlength=len(first_rows)))]).tolist()
-        self.groups = [
-            ((rows.state_keys[rows.row_state[row]], *additive_keys[row]), slice(a, b))
-            for row, a, b in zip(first_rows.tolist(), bounds[:-1], bounds[1:], strict=True)
-        ]
+        # Per group (arrays, not a Python object each: the record is long): its variables and its rows' bounds.
+        self._group_keys = signature[first_rows]
+        self._group_bounds = np.concatenate([[0], np.cumsum(np.bincount(group_of_row, minlength=len(first_rows)))])
         # The states in key order (as gtsam.utilities.extractVectors reads them) and each row's among them.
         self._state_keys, state_position = np.unique(np.asarray(rows.state_keys, np.int64), return_inverse=True)
         self._row_position = state_position.reshape(-1)[rows.row_state]
+
+    @property
+    def groups(self) -> list[tuple[tuple[int, ...], slice]]:
+        """The row groups in the order of their first row: ``(state key, *additive keys)`` and the slice of
+        :attr:`order` that holds their rows."""
+        bounds = self._group_bounds.tolist()
+        return [
+            ((state, *extra[:count]), slice(a, b))
+            for (state, count, *extra), a, b in zip(self._group_keys.tolist(), bounds[:-1], bounds[1:], strict=True)
+        ]
 
     def _states(self, values: gtsam.Values) -> NDArray[np.float64]:
         """The state each row observes (n, 4), copied from ``values``."""
@@ -141,11 +149,12 @@ class BatchProblem:
         linear = self.base.linearize(values)
         if self.motion is not None:
             self.motion.add_linear(linear, values)
-        for keys, rows in self.groups:
-            blocks: list = [keys[0], state_block[rows]]
-            for key in keys[1:]:
-                blocks += [key, scale[rows]]
-            linear.add(gtsam.JacobianFactor(*blocks, rhs[rows], unit_noise(rows.stop - rows.start)))
+        bounds = self._group_bounds.tolist()
+        for (state, count, *extra), a, b in zip(self._group_keys.tolist(), bounds[:-1], bounds[1:], strict=True):
+            blocks: list = [state, state_block[a:b]]
+            for key in extra[:count]:
+                blocks += [key, scale[a:b]]
+            linear.add(gtsam.JacobianFactor(*blocks, rhs[a:b], unit_noise(b - a)))
         return linear
 
 
