@@ -26,7 +26,7 @@ from sdftrack.estimate.graph.factors import (
 )
 from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, unit_noise
 from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components, turn_sigma_mps
-from sdftrack.types import Estimate, Track
+from sdftrack.types import Track
 
 _EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
 _ZEROS = {1: np.zeros(1), STATE_DIM: np.zeros(STATE_DIM)}
@@ -340,13 +340,18 @@ def _track_from(problem: BatchProblem, values: gtsam.Values, epochs: list[tuple[
             RuntimeWarning,
             stacklevel=2,
         )
-    estimates = []
-    for time_s, key, offset_key in epochs:
-        covariance = marginals.marginalCovariance(key) if marginals is not None else np.full((4, 4), np.nan)
-        offset, offset_std = float("nan"), float("nan")
+    # Straight into the track's arrays (an Estimate and its arrays per epoch would be held until the end).
+    n = len(epochs)
+    state = np.empty((n, STATE_DIM))
+    covariance = np.full((n, STATE_DIM, STATE_DIM), np.nan)
+    offset, offset_std = np.full(n, np.nan), np.full(n, np.nan)
+    for epoch, (_, key, offset_key) in enumerate(epochs):
+        state[epoch] = values.atVector(key)
+        if marginals is not None:
+            covariance[epoch] = marginals.marginalCovariance(key)
         if offset_key is not None:
-            offset = values.atDouble(offset_key)
+            offset[epoch] = values.atDouble(offset_key)
             if marginals is not None:
-                offset_std = float(np.sqrt(marginals.marginalCovariance(offset_key)[0, 0]))
-        estimates.append(Estimate(time_s, values.atVector(key), covariance, offset, offset_std))
-    return Track.from_estimates("smoother", estimates)
+                offset_std[epoch] = float(np.sqrt(marginals.marginalCovariance(offset_key)[0, 0]))
+    time_s = np.array([time_s for time_s, _, _ in epochs], float)
+    return Track("smoother", time_s, state, covariance, offset, offset_std)
