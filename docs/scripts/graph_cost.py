@@ -67,9 +67,14 @@ def main() -> None:
             def marginalCovariance(self, key):  # noqa: N802 (GTSAM's name)
                 return self._marginals.marginalCovariance(key)
 
+        class GtsamWithReportedMarginals:
+            Marginals = ReportedMarginals
+
+            def __getattr__(self, name):
+                return getattr(gtsam, name)
+
         batch._solve = reported_solve
-        batch.gtsam = type("GtsamWithReportedMarginals", (), {"Marginals": ReportedMarginals,
-                                                              "__getattr__": lambda self, name: getattr(gtsam, name)})()  # fmt: skip
+        batch.gtsam = GtsamWithReportedMarginals()
     fusion.finish()
     if options.mode == "memory":
         report("end of finish()")
