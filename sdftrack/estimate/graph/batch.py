@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from itertools import chain
 
 import gtsam
 import numpy as np
@@ -25,7 +26,7 @@ from sdftrack.estimate.graph.factors import (
 )
 from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, unit_noise
 from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components, turn_sigma_mps
-from sdftrack.types import Estimate, Track
+from sdftrack.types import Track
 
 _EYE = {1: np.eye(1), STATE_DIM: np.eye(STATE_DIM)}
 _ZEROS = {1: np.zeros(1), STATE_DIM: np.zeros(STATE_DIM)}
@@ -64,26 +65,67 @@ class BatchProblem:
         self.base, self.rows, self.loss, self.threshold = base, rows, loss, threshold
         self.motion = motion
         self.sigma_hz = np.asarray(sigma_hz, float)
-        self.extra_keys = sorted({k for keys in additive_keys for k in keys})
-        slot = {k: i for i, k in enumerate(self.extra_keys)}
+        n = len(rows)
+        counts = np.fromiter(map(len, additive_keys), np.int64, n)
+        if n and counts.max() > 2:
+            raise ValueError(f"a DFS row carries {counts.max()} additive keys (the batch takes at most two)")
+        flat = np.fromiter(chain.from_iterable(additive_keys), np.int64, int(counts.sum()))
+        # Each row's additive keys as two columns (0 where absent: no GTSAM symbol is 0).
+        keys = np.zeros((n, 2), np.int64)
+        starts = np.cumsum(counts) - counts
+        for j in range(2):
+            carries = counts > j
+            keys[carries, j] = flat[starts[carries] + j]
+        extra = np.unique(flat)
+        self.extra_keys = extra.tolist()
         # Index of each row's offset / bias value; the extra last slot holds zero.
-        self.slots = np.full((len(rows), 2), len(self.extra_keys))
-        groups: dict[tuple[int, ...], list[int]] = {}
-        for row, keys in enumerate(additive_keys):
-            self.slots[row, : len(keys)] = [slot[k] for k in keys]
-            groups.setdefault((rows.state_keys[rows.row_state[row]], *keys), []).append(row)
-        # Rows reordered group by group, so that each group is a slice of the reordered arrays.
-        self.order = np.array([row for members in groups.values() for row in members], np.int64)
-        bounds = np.cumsum([0] + [len(members) for members in groups.values()])
-        self.groups = [(keys, slice(a, b)) for keys, a, b in zip(groups, bounds[:-1], bounds[1:], strict=True)]
+        self.slots = np.full((n, 2), len(self.extra_keys))
+        slots = np.searchsorted(extra, keys)
+        self.slots[counts > 0, 0] = slots[counts > 0, 0]
+        self.slots[counts > 1, 1] = slots[counts > 1, 1]
+        # Rows that observe the same variables form a group, the groups in the order of their first row; rows
+        # reordered group by group (in row order within one), so that each group is a slice of the reordered arrays.
+        state = np.asarray(rows.state_keys, np.int64)[rows.row_state]
+        signature = np.stack([state, counts, keys[:, 0], keys[:, 1]], axis=1)
+        if n:
+            _, first, inverse = np.unique(signature, axis=0, return_index=True, return_inverse=True)
+            rank = np.empty(len(first), np.int64)
+            rank[np.argsort(first)] = np.arange(len(first))
+            group_of_row = rank[inverse.reshape(-1)]
+            first_rows = np.sort(first)
+        else:
+            group_of_row, first_rows = np.zeros(0, np.int64), np.zeros(0, np.int64)
+        self.order = np.argsort(group_of_row, kind="stable").astype(np.int64)
+        # Per group (arrays, not a Python object each: the record is long): its variables and its rows' bounds.
+        self._group_keys = signature[first_rows]
+        self._group_bounds = np.concatenate([[0], np.cumsum(np.bincount(group_of_row, minlength=len(first_rows)))])
+        # The states in key order (as gtsam.utilities.extractVectors reads them) and each row's among them.
+        self._state_keys, state_position = np.unique(np.asarray(rows.state_keys, np.int64), return_inverse=True)
+        self._row_position = state_position.reshape(-1)[rows.row_state]
+
+    @property
+    def groups(self) -> list[tuple[tuple[int, ...], slice]]:
+        """The row groups in the order of their first row: ``(state key, *additive keys)`` and the slice of
+        :attr:`order` that holds their rows."""
+        bounds = self._group_bounds.tolist()
+        return [
+            ((state, *extra[:count]), slice(a, b))
+            for (state, count, *extra), a, b in zip(self._group_keys.tolist(), bounds[:-1], bounds[1:], strict=True)
+        ]
+
+    def _states(self, values: gtsam.Values) -> NDArray[np.float64]:
+        """The state each row observes (n, 4), copied from ``values``."""
+        states = gtsam.utilities.extractVectors(values, "x")
+        if states.shape[0] != len(self._state_keys):  # other states in values: read the rows' own one by one
+            return np.array([values.atVector(k) for k in self.rows.state_keys])[self.rows.row_state]
+        return states[self._row_position]
 
     def _whitened(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Whitened residuals (n,) and the model's Jacobian (n, 4) at ``values``."""
         rows = self.rows
-        states = np.array([values.atVector(k) for k in rows.state_keys])
         extra = np.array([values.atDouble(k) for k in self.extra_keys] + [0.0])
         predicted, jacobian = planar_doppler_and_jacobian(
-            states[rows.row_state], rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
+            self._states(values), rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
         )
         # Summed in the order of doppler_error: model minus measurement, then offset, then bias.
         error = predicted - rows.doppler_hz + extra[self.slots[:, 0]] + extra[self.slots[:, 1]]
@@ -107,11 +149,12 @@ class BatchProblem:
         linear = self.base.linearize(values)
         if self.motion is not None:
             self.motion.add_linear(linear, values)
-        for keys, rows in self.groups:
-            blocks: list = [keys[0], state_block[rows]]
-            for key in keys[1:]:
-                blocks += [key, scale[rows]]
-            linear.add(gtsam.JacobianFactor(*blocks, rhs[rows], unit_noise(rows.stop - rows.start)))
+        bounds = self._group_bounds.tolist()
+        for (state, count, *extra), a, b in zip(self._group_keys.tolist(), bounds[:-1], bounds[1:], strict=True):
+            blocks: list = [state, state_block[a:b]]
+            for key in extra[:count]:
+                blocks += [key, scale[a:b]]
+            linear.add(gtsam.JacobianFactor(*blocks, rhs[a:b], unit_noise(b - a)))
         return linear
 
 
@@ -159,7 +202,10 @@ def levenberg_marquardt(
     for _ in range(max_iterations):
         linear = graph.linearize(values)
         while True:
-            damped = linear.clone()
+            # The linear factors shared, not copied (elimination reads them only): the damped system holds the
+            # damping rows alone on top of the linear system.
+            damped = gtsam.GaussianFactorGraph()
+            damped.push_back(linear)
             root = np.sqrt(damping)
             for key, dim in keys:
                 damped.add(gtsam.JacobianFactor(key, root * _EYE[dim], _ZEROS[dim], unit_noise(dim)))
@@ -294,13 +340,18 @@ def _track_from(problem: BatchProblem, values: gtsam.Values, epochs: list[tuple[
             RuntimeWarning,
             stacklevel=2,
         )
-    estimates = []
-    for time_s, key, offset_key in epochs:
-        covariance = marginals.marginalCovariance(key) if marginals is not None else np.full((4, 4), np.nan)
-        offset, offset_std = float("nan"), float("nan")
+    # Straight into the track's arrays (an Estimate and its arrays per epoch would be held until the end).
+    n = len(epochs)
+    state = np.empty((n, STATE_DIM))
+    covariance = np.full((n, STATE_DIM, STATE_DIM), np.nan)
+    offset, offset_std = np.full(n, np.nan), np.full(n, np.nan)
+    for epoch, (_, key, offset_key) in enumerate(epochs):
+        state[epoch] = values.atVector(key)
+        if marginals is not None:
+            covariance[epoch] = marginals.marginalCovariance(key)
         if offset_key is not None:
-            offset = values.atDouble(offset_key)
+            offset[epoch] = values.atDouble(offset_key)
             if marginals is not None:
-                offset_std = float(np.sqrt(marginals.marginalCovariance(offset_key)[0, 0]))
-        estimates.append(Estimate(time_s, values.atVector(key), covariance, offset, offset_std))
-    return Track.from_estimates("smoother", estimates)
+                offset_std[epoch] = float(np.sqrt(marginals.marginalCovariance(offset_key)[0, 0]))
+    time_s = np.array([time_s for time_s, _, _ in epochs], float)
+    return Track("smoother", time_s, state, covariance, offset, offset_std)
