@@ -154,9 +154,29 @@ def fit_constant_velocity_track(
     design = design_of(fit.model, fit.residual)
     weight = huber_weights(fit.residual, huber_k)
     normal = weighted_normal(design, weight) + 1e-12 * np.eye(free.sum())
-    covariance = np.linalg.inv(normal)
-    position_std = np.sqrt(np.linalg.eigvalsh(covariance[:, 0:2, 0:2])[:, -1])
+    covariance = _inverse_or_infinite(normal)
+    position_std = np.full(n_start, np.inf)
+    finite = np.all(np.isfinite(covariance), axis=(1, 2))
+    position_std[finite] = np.sqrt(np.linalg.eigvalsh(covariance[finite, 0:2, 0:2])[:, -1])
     return fit.params, fit.cost, position_std, covariance
+
+
+def _inverse_or_infinite(normal: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverse of each normal matrix (C, m, m); an infinite one where a matrix is singular.
+
+    A buffer that leaves a direction unresolved (rows of one UAV only, with stds of mHz next to which
+    the regularisation vanishes) gives an exactly singular matrix: that start's spread is unbounded.
+    """
+    try:
+        return np.linalg.inv(normal)
+    except np.linalg.LinAlgError:
+        out = np.full(normal.shape, np.inf)
+        for index, matrix in enumerate(normal):
+            try:
+                out[index] = np.linalg.inv(matrix)
+            except np.linalg.LinAlgError:
+                continue  # singular: left infinite
+        return out
 
 
 def upstream_candidates(upstream: dict[str, Estimate]) -> list[tuple[str, Estimate]]:
@@ -244,7 +264,10 @@ def multi_start_fit(
         np.array(starts), rows.time_from_reference_s, rows.uav_position_m, rows.uav_velocity_mps,
         rows.doppler_hz, rows.sigma_hz, context, spec.init_fit_iterations, spec.init_fit_huber_threshold,
     )  # fmt: skip
-    best = int(np.argmin(cost))
+    resolved = np.all(np.isfinite(covariance), axis=(1, 2))
+    if not resolved.any():
+        return None  # no start resolves the position: the buffer cannot give a start yet
+    best = int(np.argmin(np.where(resolved, cost, np.inf)))
     factor = max(1.0, float(cost[best]) / (len(rows) * expected_huber_cost(spec.init_fit_huber_threshold)))
     position_covariance = covariance[best, 0:2, 0:2] * factor
     position_std = float(np.sqrt(np.linalg.eigvalsh(position_covariance)[-1]))
