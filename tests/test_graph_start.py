@@ -10,7 +10,7 @@ import pytest
 from sdftrack.doppler import planar_doppler_hz
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph import GraphFusion, state_key
-from sdftrack.estimate.graph.initialise import expected_huber_cost
+from sdftrack.estimate.graph.initialise import expected_huber_cost, fit_constant_velocity_track
 from sdftrack.estimate.graph.search import StartRows, projected_cost, search_starts
 from sdftrack.evaluate.metrics import errors_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
@@ -150,3 +150,20 @@ def test_an_ambiguous_start_is_refused_and_says_why():
     outputs = [fusion.step(epoch) for epoch in graph_inputs(simulation)]
     assert not any(outputs) and fusion.finish() == {}
     assert "ambiguous" in fusion.no_estimate_reason("graph")
+
+
+def test_a_start_the_rows_leave_unresolved_has_an_unbounded_spread():
+    """One row whose position gradient has equal x and y parts, at a std so small that the regularisation
+    vanishes beside it: the normal matrix is exactly singular; the fit says so instead of raising LinAlgError."""
+    context = TrackingContext(900e6, 1.5, 1.0, EstimationSpec(motion="stationary"))
+    uav_position = np.array([[0.0, 0.0, 300.0]])
+    uav_velocity = np.array([[20.0, 20.0, 0.0]])
+    state = np.array([1000.0, 1000.0, 0.0, 0.0])
+    doppler = planar_doppler_hz(state, uav_position, uav_velocity, 900e6, 1.5)
+    starts = state[None, :]
+    params, cost, position_std, covariance = fit_constant_velocity_track(
+        starts, np.zeros(1), uav_position, uav_velocity, np.atleast_1d(doppler), np.array([1e-9]), context, 3, 2.0
+    )
+    assert np.all(np.isinf(position_std))
+    assert not np.isfinite(covariance).all()
+    assert np.all(np.isfinite(params)) and np.all(np.isfinite(cost))
