@@ -3,11 +3,14 @@
 Runs 0-3 of scenarios/paper.yaml, scenarios/paper-los.yaml (every UAV LOS) and paper.yaml with an
 unknown carrier offset. The pipeline (sensing, windowed, EKF, the mean fusions) runs once per run and
 what the graph stage is given each epoch is recorded; the graph variants then run on those records,
-as docs/scripts/graph_targets.py does (same outlier rows, so the numbers agree with docs/graph.md).
+as docs/scripts/graph_targets.py does (same outlier rows). Recorded without the graph, the sensing
+normalises power with the windowed fixes' ranges only, not with the graph's own estimate as
+``evaluate`` does, so these figures differ a little from evaluate's. The bound is evaluate's
+(:func:`~sdftrack.evaluate.pcrlb.pcrlb_for_simulation`).
 Ratios to the PCRLB are over the epochs the method has an estimate, as ``evaluate`` computes
 ``rmse_over_bound``; the smoother's over the online graph's epochs (over every epoch the bound of the
 first, diffuse epochs would make any smoother pass). Each threshold is the issue's target; the value
-measured on these runs (and over runs 0-9 with the script) is in the comment beside it. Targets not
+measured on these runs is in the comment beside it. Targets not
 met yet are strict ``xfail``: they fail the suite the day they pass, so the marker is then removed.
 About 50-55 s CPU on the shared 2-core machine.
 """
@@ -158,20 +161,21 @@ def paper_known_carrier() -> Runs:
 
 def test_paper_online_is_four_times_better_than_the_weighted_mean(paper):
     ratio = paper.stats("weighted")["rmse"] / paper.stats("graph")["rmse"]
-    assert ratio >= 4.0  # measured 15.7x on runs 0-3 (13.2x over runs 0-9)
+    assert ratio >= 4.0  # measured 14.5x on runs 0-3 (session 7)
 
 
 def test_paper_online_rmse_within_one_and_a_half_pcrlb(paper):
-    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.384 on runs 0-3 (1.456 over runs 0-9)
+    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.232 on runs 0-3 (session 7 bound)
 
 
-@pytest.mark.xfail(strict=True, reason="not met: 1.17 on runs 0-3 (1.20 over runs 0-9), see docs/graph.md")
 def test_paper_online_mean_error_within_the_mean_pcrlb(paper):
-    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 1.166 on runs 0-3 (1.204 over runs 0-9)
+    # Was a strict xfail at 1.166 (runs 0-3) against the bound for exact UAV states; against the bound
+    # with the navigation errors and the NLOS bias states (session 7, docs/graph.md) it is met.
+    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 0.974 on runs 0-3
 
 
 def test_paper_smoother_within_seven_tenths_of_the_pcrlb(paper):
-    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.638 (0.608 over runs 0-9)
+    assert paper.stats("smoother", over="graph")["rmse_ratio"] <= 0.7  # measured 0.542 on runs 0-3
 
 
 def test_stop_and_go_motion_catches_the_start_and_the_stop():
@@ -194,7 +198,7 @@ def test_stop_and_go_motion_catches_the_start_and_the_stop():
 
 
 def test_los_only_online_within_one_point_two_pcrlb(los):
-    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 1.064 on runs 0-3 (1.065 over runs 0-9)
+    assert los.stats("graph")["rmse_ratio"] <= 1.2  # measured 0.731 on runs 0-3 (session 7 bound)
 
 
 # --- sensing, calibration, robustness, carrier offset --------------------------------------------------
@@ -204,29 +208,29 @@ def test_power_cue_detects_nlos(paper):
     c = paper.confusion
     recall = c["nlos_sensed_nlos"] / (c["nlos_sensed_nlos"] + c["nlos_sensed_los"])
     false_alarms = c["los_sensed_nlos"] / (c["los_sensed_nlos"] + c["los_sensed_los"])
-    assert recall >= 0.95  # measured 100.0 % on runs 0-3 (the centred re-judgement; 97.7 % before)
-    assert false_alarms <= 0.02  # measured 0.1 % on runs 0-3 (2.005 % before the centred re-judgement)
+    assert recall >= 0.95  # measured 97.7 % on runs 0-3 (session 7; 100.0 % in session 6)
+    assert false_alarms <= 0.02  # measured 1.6 % on runs 0-3 (session 7; 0.1 % in session 6)
 
 
 def test_online_two_sigma_ellipses_are_calibrated(paper, los):
-    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 95.3 % on runs 0-3 (93.1 % over runs 0-9)
-    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 95.9 % on runs 0-3 (96.5 % over runs 0-9)
+    assert 0.85 <= paper.inside_share("graph") <= 0.99  # measured 96.1 % on runs 0-3
+    assert 0.85 <= los.inside_share("graph") <= 0.99  # measured 97.0 % on runs 0-3
 
 
 def test_los_only_smoother_ellipses_are_calibrated(los):
-    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 90.9 % on runs 0-3 (92.6 % over runs 0-9)
+    assert 0.85 <= los.inside_share("smoother") <= 0.99  # measured 93.0 % on runs 0-3
 
 
 def test_paper_smoother_ellipses_are_calibrated(paper):
-    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 87.2 % on runs 0-3 (86.5 % over runs 0-9)
+    assert 0.85 <= paper.inside_share("smoother") <= 0.99  # measured 94.9 % on runs 0-3
 
 
 def test_gross_outliers_barely_move_the_robust_graph(paper, los):
-    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +4.5 % on runs 0-3 (+16.2 % over runs 0-9)
-    assert los.growth("graph", "graph+outliers") < 0.20  # measured +15.9 % on runs 0-3 (+14.1 % over runs 0-9)
+    assert paper.growth("graph", "graph+outliers") < 0.20  # measured +1.2 % on runs 0-3
+    assert los.growth("graph", "graph+outliers") < 0.20  # measured -43 % on runs 0-3 (one clean run worse)
     # Beside it, the Gaussian-loss graph on the same rows: the outliers are no small matter.
-    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +2020 % (+2857 % over runs 0-9)
-    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +811 % (+860 % over runs 0-9)
+    assert paper.growth("gaussian", "gaussian+outliers") > 1.0  # measured +362 % on runs 0-3
+    assert los.growth("gaussian", "gaussian+outliers") > 1.0  # measured +508 % on runs 0-3
 
 
 def test_unknown_carrier_offset_is_estimated_at_little_cost(paper_known_carrier, offset):

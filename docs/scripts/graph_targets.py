@@ -27,7 +27,12 @@ import numpy as np
 from sdftrack.estimate.graph import GraphFusion
 from sdftrack.estimate.pipeline import stage_inputs
 from sdftrack.evaluate.metrics import confusion_counts, errors_on_grid, inside_two_sigma_on_grid
-from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m, true_manoeuvre_epochs
+from sdftrack.evaluate.pcrlb import (
+    measurement_sigma_for_bound,
+    pcrlb_for_simulation,
+    pcrlb_position_m,
+    true_manoeuvre_epochs,
+)
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
 from sdftrack.simulate.run import simulate
@@ -119,14 +124,13 @@ def measure_run(scenario, run: int, cache: Path | None = None, outliers: bool = 
     """Every variant of one run of one scenario."""
     simulation, context, inputs = recorded(scenario, run, cache)
     truth = simulation.truth
-    bound = pcrlb_position_m(truth, simulation.measurements, measurement_sigma_for_bound(simulation), context)
+    bound = pcrlb_for_simulation(simulation, context)  # evaluate's bound
+    # The bound for exact UAV states, NLOS biases white (a diagnostic: session 6's bound).
     exact_uav = measurement_sigma_for_bound(simulation, navigation=False)
     bound_exact_uav = pcrlb_position_m(truth, simulation.measurements, exact_uav, context)
     # Conditioned on the true manoeuvre steps of the graph's stop-and-go model (a diagnostic).
     manoeuvres = (true_manoeuvre_epochs(truth), context.spec.graph.manoeuvre_velocity_sigma_mps)
-    bound_manoeuvre = pcrlb_position_m(
-        truth, simulation.measurements, measurement_sigma_for_bound(simulation), context, manoeuvres=manoeuvres
-    )
+    bound_manoeuvre = pcrlb_for_simulation(simulation, context, manoeuvres=manoeuvres)
     errors, inside = {}, {}
     weighted = Track.from_estimates("weighted", [e.upstream["weighted"] for e in inputs if "weighted" in e.upstream])
     errors["weighted"] = errors_on_grid(weighted, truth)
