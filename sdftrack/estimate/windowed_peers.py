@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 __all__ = ["PeerCovarianceMatching"]
 
@@ -56,8 +55,9 @@ class PeerCovarianceMatching:
                 f"need window, min_epochs >= 1, 0 < gate_probability < 1: {window}, {min_epochs}, {gate_probability}"
             )
         self.window, self.min_epochs, self.gate_probability = int(window), int(min_epochs), float(gate_probability)
-        # The errors of a window are correlated (slow biases), so its epochs count as one draw: chi2(2).
-        self._gate = float(chi2.ppf(self.gate_probability, 2))
+        # The errors of a window are correlated (slow biases), so its epochs count as one draw: chi2(2),
+        # whose quantile has the closed form -2 ln(1 - p) (scipy.stats would cost a second of import).
+        self._gate = float(-2.0 * np.log1p(-self.gate_probability))
         self._slot: dict[str, int] = {}
         self._count = np.zeros((0, 0), dtype=np.int64)  # per slot pair (i < j): epochs seen together
         self._mean = np.zeros((0, 0, 3))  # per slot pair: running mean of (xx, xy, yy) of e e^T [m^2]
