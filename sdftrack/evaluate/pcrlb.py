@@ -208,13 +208,7 @@ def navigation_sigma_hz(simulation) -> NDArray[np.float64]:
     if navigation.position_sigma_m == 0 and navigation.velocity_sigma_mps == 0:
         return out
     epoch, matched = _rows_to_epochs(truth.time_s, rows.time_s, np.ones(len(rows.time_s)))
-    uav = np.asarray(rows.uav).astype(str)
-    uav_position = np.empty((len(uav), 3))
-    uav_velocity = np.empty((len(uav), 3))
-    for name in np.unique(uav):
-        mine = uav == name
-        uav_position[mine] = truth.uav_position_m[name][epoch[mine]]
-        uav_velocity[mine] = truth.uav_velocity_mps[name][epoch[mine]]
+    uav_position, uav_velocity = _true_uav_states(truth, np.asarray(rows.uav), epoch)
     d_position, d_velocity = doppler_gradients(
         truth.emitter_position_m[epoch], truth.emitter_velocity_mps[epoch], uav_position, uav_velocity,
         simulation.scenario.carrier_hz,
@@ -352,12 +346,7 @@ def _fisher_by_epoch(
     """Fisher information of every epoch's DFSs, ``sum H^T H / sigma^2`` (K, n, n), in one pass over the rows."""
     epochs = epoch_of_row[rows]
     names = [str(u) for u in uav[rows]]
-    uav_position = np.empty((len(rows), 3))
-    uav_velocity = np.empty((len(rows), 3))
-    for name in set(names):
-        mine = np.array([u == name for u in names])
-        uav_position[mine] = truth.uav_position_m[name][epochs[mine]]
-        uav_velocity[mine] = truth.uav_velocity_mps[name][epochs[mine]]
+    uav_position, uav_velocity = _true_uav_states(truth, uav[rows], epochs)
     state = np.column_stack(
         [truth.emitter_position_m[epochs, :2], truth.emitter_velocity_mps[epochs, :2], truth.carrier_offset_hz[epochs]]
     )
@@ -379,6 +368,19 @@ def _fisher_by_epoch(
     fisher = np.zeros((len(truth.time_s), n, n))
     np.add.at(fisher, epochs, weighted[:, :, None] * weighted[:, None, :])
     return fisher
+
+
+def _true_uav_states(
+    truth: Truth, uav: NDArray[np.str_], epoch: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The TRUE position [m] and velocity [m/s] (n, 3) of each row's UAV at its truth epoch."""
+    uav = np.asarray(uav).astype(str)
+    position, velocity = np.empty((len(uav), 3)), np.empty((len(uav), 3))
+    for name in np.unique(uav):
+        mine = uav == name
+        position[mine] = truth.uav_position_m[name][epoch[mine]]
+        velocity[mine] = truth.uav_velocity_mps[name][epoch[mine]]
+    return position, velocity
 
 
 def pcrlb_for_simulation(

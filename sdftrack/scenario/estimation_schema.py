@@ -122,7 +122,29 @@ class BoundSpec(StrictModel):
     )
 
 
-class WindowedSpec(StrictModel):
+class PeerMatchingSpec(StrictModel):
+    """The matching between UAVs of a per-UAV method's estimates (``sdftrack/estimate/windowed_peers.py``)."""
+
+    peer_window: int = Field(
+        30,
+        ge=1,
+        description="Epochs over which each pair of UAVs' estimates is matched: the covariance an estimate "
+        "leaves out is learned from the other UAVs' estimates, E[e e^T] - P_i - P_j = X_i + X_j "
+        "(docs/windowed.md, docs/ekf.md, session 7); the EKF's consistency_window, not tuned [-].",
+    )
+    peer_min_epochs: int = Field(
+        5, ge=1, description="Epochs a pair needs before it adds: the EKF's consistency_min_epochs, not tuned [-]."
+    )
+    peer_gate_probability: float = Field(
+        0.95,
+        gt=0,
+        lt=1,
+        description="A pair adds only if its mean NEES exceeds this quantile of chi-square(2), a window counting "
+        "as one draw: the usual 95 % test, not tuned [-].",
+    )
+
+
+class WindowedSpec(PeerMatchingSpec):
     window: int = Field(20, ge=4, description="Number of most recent DFSs per solve [-].")
     min_pair_separation: int = Field(5, ge=1, description="Smallest index gap of a closed-form pair [-].")
     max_position_std_m: float = Field(
@@ -140,26 +162,9 @@ class WindowedSpec(StrictModel):
         ge=3,
         description="Fixes needed before that drift replaces the prior ekf.initial_speed_sigma_mps: one window [-].",
     )
-    peer_window: int = Field(
-        30,
-        ge=1,
-        description="Epochs over which each pair of UAVs' fixes is matched: the covariance a fix leaves out is "
-        "learned from the other UAVs' fixes, E[e e^T] - P_i - P_j = X_i + X_j (docs/windowed.md, session 7); "
-        "the EKF's consistency_window, not tuned [-].",
-    )
-    peer_min_epochs: int = Field(
-        5, ge=1, description="Epochs a pair needs before it adds: the EKF's consistency_min_epochs, not tuned [-]."
-    )
-    peer_gate_probability: float = Field(
-        0.95,
-        gt=0,
-        lt=1,
-        description="A pair adds only if its mean NEES exceeds this quantile of chi-square(2), a window counting "
-        "as one draw: the usual 95 % test, not tuned [-].",
-    )
 
 
-class EkfSpec(StrictModel):
+class EkfSpec(PeerMatchingSpec):
     gate_probability: float = Field(
         0.999, gt=0, lt=1, description="Chi-square innovation gate; a DFS outside it is down-weighted [-]."
     )
@@ -258,23 +263,6 @@ class EkfSpec(StrictModel):
         5,
         ge=1,
         description="Epochs that matching window needs before it adds to the covariance [-].",
-    )
-    peer_window: int = Field(
-        30,
-        ge=1,
-        description="Epochs over which each pair of UAVs' filters is matched: the covariance a filter's estimate "
-        "leaves out is learned from the other UAVs' filters, E[e e^T] - P_i - P_j = X_i + X_j (docs/ekf.md, "
-        "session 7); as consistency_window, not tuned [-].",
-    )
-    peer_min_epochs: int = Field(
-        5, ge=1, description="Epochs a pair needs before it adds: as consistency_min_epochs, not tuned [-]."
-    )
-    peer_gate_probability: float = Field(
-        0.95,
-        gt=0,
-        lt=1,
-        description="A pair adds only if its mean NEES exceeds this quantile of chi-square(2), a window counting "
-        "as one draw: the usual 95 % test, not tuned [-].",
     )
     ukf_alpha: float = Field(
         1.0, gt=0, le=1, description="Spread alpha of the UKF's Merwe scaled sigma points (beta 2, kappa 0) [-]."
