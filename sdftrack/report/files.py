@@ -13,7 +13,6 @@ import numpy as np
 
 from sdftrack.evaluate.results import EvaluationResult
 from sdftrack.report.figures import write_figures
-from sdftrack.report.map_files import write_evaluation_web_map
 
 
 def json_safe(value):
@@ -67,6 +66,9 @@ def write_evaluation(result: EvaluationResult, folder: Path, figures: bool = Tru
         write_errors_csv(result, staging / "errors.csv")
         write_runs_csv(result, staging / "runs.csv")
         if figures:
+            # Imported here: folium and simplekml cost a third of a second of start-up to runs without maps.
+            from sdftrack.report.map_files import write_evaluation_web_map
+
             write_figures(result, staging)
             write_evaluation_web_map(result, staging / "map.html")
         folder.mkdir(exist_ok=True)
