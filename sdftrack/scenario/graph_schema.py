@@ -302,6 +302,22 @@ class GraphSpec(StrictModel):
         "not a chain of near-singular ties; the value of the tie it replaced (docs/graph.md, initialisation).",
     )
     # Batch smoother.
+    smoother_block_s: float = Field(
+        3600.0,
+        gt=0,
+        description="A record longer than this is smoothed in blocks of this length [s], so that the solve's "
+        "working memory (about 9 KB per epoch: the linearised system, its elimination, the marginals) is one "
+        "block's, not the whole log's (issue 16: a day-long log within 500 MB); an hour, longer than every "
+        "scenario of the suite and paper.yaml (300-600 s), which are solved whole.",
+    )
+    smoother_block_overlap_s: float = Field(
+        600.0,
+        ge=0,
+        description="Consecutive smoother blocks overlap by this much, and each keeps its epochs outside half of it "
+        "at either end [s]: a kept epoch has at least 300 s of data on both sides (and a later block the online "
+        "estimate at its start as a prior); on a 2-hour paper.yaml log the kept epochs are within 0.24 of the "
+        "whole-record solve's std of it (docs/graph.md, 'The batch smoother in blocks'); not tuned.",
+    )
     batch_max_iterations: int = Field(
         50, ge=1, description="Most accepted Levenberg-Marquardt steps of the batch smoother, per loss [-]."
     )
@@ -406,4 +422,6 @@ class GraphSpec(StrictModel):
     def _search_bounds(self) -> GraphSpec:
         if self.init_search_min_range_m >= self.init_search_max_range_m:
             raise ValueError("init_search_min_range_m must be below init_search_max_range_m")
+        if self.smoother_block_overlap_s >= self.smoother_block_s:
+            raise ValueError("smoother_block_overlap_s must be below smoother_block_s")
         return self

@@ -322,4 +322,21 @@ class GraphFusion:
                     values.update(record.offset_key, estimate.carrier_offset_hz)
                 upcoming = next(online, None)
 
-        return smooth(self.context, self.book, self.priors, values, visit=start_from)
+        return smooth(self.context, self.book, self.priors, values, visit=start_from, block_prior=self._block_prior)
+
+    def _block_prior(self, records: list[EpochRecord]) -> list[gtsam.NonlinearFactor]:
+        """A smoother block's prior: the online estimate at its first epoch that has one (the data before it).
+
+        That epoch's own DFSs are then counted twice: one epoch of a block's (about 3 600).
+        """
+        for record in records:
+            estimate = self._online_estimates.get(record.index)
+            if estimate is None:
+                continue
+            noise = gtsam.noiseModel.Gaussian.Covariance(estimate.covariance)
+            factors: list[gtsam.NonlinearFactor] = [gtsam.PriorFactorVector(record.state_key, estimate.state, noise)]
+            if record.offset_key is not None and estimate.carrier_offset_std_hz > 0:
+                offset_noise = gtsam.noiseModel.Isotropic.Sigma(1, estimate.carrier_offset_std_hz)
+                factors.append(gtsam.PriorFactorDouble(record.offset_key, estimate.carrier_offset_hz, offset_noise))
+            return factors
+        return []

@@ -231,12 +231,133 @@ def smooth(
     priors: list[gtsam.NonlinearFactor],
     values: gtsam.Values,
     visit: Callable[[EpochRecord], None] | None = None,
+    block_prior: Callable[[list[EpochRecord]], list[gtsam.NonlinearFactor]] | None = None,
 ) -> Track:
     """Levenberg-Marquardt over every factor of ``book``'s records and ``priors``, from ``values``.
 
     Non-convex losses are solved under Huber first. Returns the ``smoother`` track with the marginal
     covariance at every epoch. ``visit`` is called with each record, in order, in the one pass that
     reads them (before the solve: it may fill ``values``).
+
+    A record longer than ``smoother_block_s`` is solved in blocks of that length overlapping by
+    ``smoother_block_overlap_s``, each block's epochs kept outside half the overlap at either end (the
+    first block's start and the last block's end kept whole): the solve's working memory (the
+    linearised system, its elimination and the marginals' Bayes tree, about 9 KB per epoch) is then
+    that of one block, whatever the log's length. A later block's first epoch takes ``block_prior(block)``
+    (what the data before the block say; without it a block that sees the emitter from far can leave
+    its position undetermined).
+    """
+    spec = context.spec.graph
+    records = book.records
+    if not records or records[-1].time_s - records[0].time_s < spec.smoother_block_s:
+        problem, values, epochs = _solve_records(context, book, priors, values, records, visit, first_block=True)
+        return _track_from(problem, values, epochs)
+    block_s, half_overlap_s = spec.smoother_block_s, 0.5 * spec.smoother_block_overlap_s
+    stride_s = block_s - spec.smoother_block_overlap_s
+    parts: list[Track] = []
+    block: list[EpochRecord] = []
+    start_s = records[0].time_s
+
+    def solve_block(keep_from_s: float, keep_to_s: float) -> None:
+        first_block = not parts
+        block_priors = priors if first_block or block_prior is None else [*priors, *block_prior(block)]
+        problem, solved, epochs = _solve_records(
+            context, book, block_priors, _values_of(values, block_keys(block, book)), block, None,
+            first_block=first_block,
+        )  # fmt: skip
+        # The next block starts from this one's solution over their overlap.
+        for key in solved.keys():  # noqa: SIM118 (Values is not iterable)
+            _copy_value(solved, values, key)
+        track = _track_from(problem, solved, epochs)
+        kept = (track.time_s >= keep_from_s) & (track.time_s < keep_to_s)
+        parts.append(_select(track, kept))
+
+    for record in records:
+        if visit is not None:
+            visit(record)
+        while record.time_s >= start_s + block_s:
+            if block:
+                solve_block(start_s + half_overlap_s if parts else -np.inf, start_s + block_s - half_overlap_s)
+            start_s += stride_s
+            block = [kept for kept in block if kept.time_s >= start_s]
+        block.append(record)
+    solve_block(start_s + half_overlap_s if parts else -np.inf, np.inf)
+    return _concatenate(parts)
+
+
+def block_keys(block: list[EpochRecord], book: FactorBook) -> set[int]:
+    """Every variable a block's factors and rows touch (the first record's links to the one before it excluded).
+
+    Not the records' new keys as such: a bias opened in the block for rows before it (a look-back) has none.
+    """
+    keys: set[int] = set()
+    for position, record in enumerate(block):
+        keys.add(record.state_key)
+        if record.offset_key is not None:
+            keys.add(record.offset_key)
+        keys.update(key for row_keys in book.assignment(record).additive_keys for key in row_keys)
+        factors = [*book.current_model(record)[1]]
+        if position:
+            factors += [record.motion, record.offset_link]
+        for factor in factors:
+            if factor is not None:
+                keys.update(factor.keys())
+    return keys
+
+
+def _values_of(values: gtsam.Values, keys: set[int]) -> gtsam.Values:
+    """The entries of ``values`` at ``keys``; a bias not there yet starts at zero, as it will when it is made.
+
+    (A later record's look-back opens a bias for rows of this block: the record that makes it is not read yet.)
+    """
+    subset = gtsam.Values()
+    for key in sorted(keys):
+        if key_dimension(key) == STATE_DIM:
+            subset.insert(key, values.atVector(key))
+        else:
+            subset.insert(key, values.atDouble(key) if values.exists(key) else 0.0)
+    return subset
+
+
+def _copy_value(source: gtsam.Values, target: gtsam.Values, key: int) -> None:
+    if not target.exists(key):  # made by a record not read yet, which inserts it (at zero)
+        return
+    if key_dimension(key) == STATE_DIM:
+        target.update(key, source.atVector(key))
+    else:
+        target.update(key, source.atDouble(key))
+
+
+def _select(track: Track, kept: NDArray[np.bool_]) -> Track:
+    return Track(
+        track.method, track.time_s[kept], track.state[kept], track.covariance[kept],
+        track.carrier_offset_hz[kept], track.carrier_offset_std_hz[kept],
+    )  # fmt: skip
+
+
+def _concatenate(parts: list[Track]) -> Track:
+    return Track(
+        parts[0].method,
+        *(np.concatenate([getattr(part, field) for part in parts]) for field in (
+            "time_s", "state", "covariance", "carrier_offset_hz", "carrier_offset_std_hz"
+        )),
+    )  # fmt: skip
+
+
+def _solve_records(
+    context: TrackingContext,
+    book: FactorBook,
+    priors: list[gtsam.NonlinearFactor],
+    values: gtsam.Values,
+    records,
+    visit: Callable[[EpochRecord], None] | None,
+    *,
+    first_block: bool,
+) -> tuple[BatchProblem, gtsam.Values, list[tuple[float, int, int | None]]]:
+    """Levenberg-Marquardt over the factors of ``records``: the problem, the solved values and the epochs.
+
+    Outside the first block the first record's motion and offset links (to the record before it, not in the
+    block) are left out, and so are the priors whose variables the block does not hold.
     """
     spec = context.spec.graph
     base = gtsam.NonlinearFactorGraph()
@@ -248,13 +369,15 @@ def smooth(
     additive: list[tuple[int, ...]] = []
     epochs: list[tuple[float, int, int | None]] = []
     previous = None
-    for record in book.records:
+    for record in records:
         if visit is not None:
             visit(record)
         parts.append(record.rows)
         additive.extend(book.assignment(record).additive_keys)
         epochs.append((record.time_s, record.state_key, record.offset_key))
-        motion = record.motion
+        motion, offset_link = record.motion, record.offset_link
+        if previous is None and not first_block:
+            motion = offset_link = None
         if stop_and_go and previous is not None:
             # Max-mixture motion: the batch relinearises every factor at every iteration, so the
             # choice of component is always made at the current estimate.
@@ -265,13 +388,14 @@ def smooth(
         # The error model as learned by the end of the run (the fixed one: as recorded).
         sigma_hz, bias_factors = book.current_model(record)
         row_sigma.append(sigma_hz)
-        for factor in (motion, record.offset_link, *bias_factors):
+        for factor in (motion, offset_link, *bias_factors):
             if factor is not None:
                 base.add(factor)
         previous = record
     mixture = _mixture(context, steps, None) if stop_and_go else None
     for factor in priors:
-        base.add(factor)
+        if all(values.exists(key) for key in factor.keys()):  # noqa: SIM118 (a factor is not iterable)
+            base.add(factor)
     schedule = [(spec.robust_loss, spec.robust_threshold)]
     if spec.robust_loss in NON_CONVEX_LOSSES:
         schedule.insert(0, ("huber", spec.warm_start_huber_threshold))
@@ -291,7 +415,7 @@ def smooth(
             loss, threshold = schedule[-1]
             problem = BatchProblem(base, rows, sigma, additive, loss, threshold, turning)
             values = _solve(problem, values, spec)
-    return _track_from(problem, values, epochs)
+    return problem, values, epochs
 
 
 def _solve(problem: BatchProblem, values: gtsam.Values, spec) -> gtsam.Values:
