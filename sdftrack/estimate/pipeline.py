@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from sdftrack.estimate.base import EpochInput, Estimator, TrackingContext, doppler_sigma_hz, no_estimate_reason
 from sdftrack.estimate.fusion import MeanFusion
 from sdftrack.estimate.windowed import WindowedSolverBank
+from sdftrack.measure.doppler_evidence import DopplerEvidence, DopplerPrediction, predict_doppler
 from sdftrack.measure.sensing import EmitterReference, PowerSensor, Rejudgement
 from sdftrack.methods import (
     ARITHMETIC,
@@ -123,9 +124,19 @@ class Pipeline:
             drop = getattr(estimator, "drop_whole_record", None)
             if stage.batch_produces and not set(stage.batch_produces) & set(self.methods) and callable(drop):
                 drop()
-        self._sensor = PowerSensor(context.spec.sensing)
+        spec = context.spec
+        # The DFS residuals' evidence on the propagation state, unless turned off (docs/graph.md).
+        evidence = None
+        if spec.sensing.doppler_evidence:
+            graph = spec.graph
+            evidence = DopplerEvidence(
+                graph.nlos_bias_prior_hz, graph.error_model_prior_rows, graph.error_model_memory_rows
+            )
+        self._sensor = PowerSensor(spec.sensing, evidence)
         # The emitter estimate the next epoch's powers are range-normalised with (see _reference).
         self._reference: EmitterReference | None = None
+        # The online graph's last estimate: the next epoch's DFSs are predicted from it (None: none yet).
+        self._graph_estimate: Estimate | None = None
         self._cue_seen_s: dict[str, float] = {}  # last time each UAV reported its own propagation cue [s]
         self._last_rejudged: tuple[Rejudgement, ...] = ()
         self._noise = context.spec.noise
@@ -146,6 +157,9 @@ class Pipeline:
             upstream.update(estimator.step(EpochInput(time_s, rows, sensed, sigma, dict(upstream), rejudged)))
         methods = self._methods_of(upstream)
         self._reference = self._reference_from(time_s, upstream, methods) or self._reference
+        graph = upstream.get(GRAPH)
+        if graph is not None and np.isfinite(graph.state).all() and np.isfinite(graph.covariance).all():
+            self._graph_estimate = graph
         return {name: e for name, e in upstream.items() if methods[name] in self.methods}, sensed
 
     def _methods_of(self, estimates: Mapping[str, Estimate]) -> dict[str, str]:
@@ -167,7 +181,9 @@ class Pipeline:
 
     def _sense(self, time_s: float, rows: MeasurementSet) -> tuple[NDArray[np.int64], tuple[Rejudgement, ...]]:
         """The sensed state per row, and the earlier rows judged again (those with a receiver cue left out)."""
-        sensed = self._sensor.observe(time_s, rows.uav, rows.power_dbm, rows.position_m, self._reference)
+        sensed = self._sensor.observe(
+            time_s, rows.uav, rows.power_dbm, rows.position_m, self._reference, self._doppler_prediction(time_s, rows)
+        )
         cued = rows.propagation_cue != PROPAGATION_UNKNOWN
         for uav in rows.uav[cued]:
             self._cue_seen_s[str(uav)] = float(time_s)
@@ -179,6 +195,24 @@ class Pipeline:
         )
         # A receiver's own signal-based cue, where it reports one, takes precedence over power.
         return np.where(cued, rows.propagation_cue, sensed), rejudged
+
+    def _doppler_prediction(self, time_s: float, rows: MeasurementSet) -> DopplerPrediction | None:
+        """The rows' DFS residuals against the online graph's last estimate carried to ``time_s`` (None: none)."""
+        if self._graph_estimate is None or not self.context.spec.sensing.doppler_evidence:
+            return None
+        nominal = doppler_sigma_hz(rows.doppler_sigma_hz, np.zeros(len(rows), dtype=bool), self._noise)
+        context = self.context
+        return predict_doppler(
+            self._graph_estimate,
+            time_s,
+            rows.position_m,
+            rows.velocity_mps,
+            rows.doppler_hz,
+            nominal,
+            context.carrier_hz,
+            context.emitter_altitude_m,
+            context.spec.accel_sigma,
+        )
 
     def _reference_from(
         self, time_s: float, upstream: Mapping[str, Estimate], methods: Mapping[str, str]

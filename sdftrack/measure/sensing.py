@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sdftrack.measure.doppler_evidence import DopplerEvidence, DopplerPrediction
 from sdftrack.measure.sensing_history import RowHistory
 from sdftrack.motion import constant_velocity_process_noises, constant_velocity_transitions
 from sdftrack.scenario.schema import SensingSpec
@@ -282,8 +283,10 @@ class PowerSensor:
     re-judgement of recent rows); :meth:`update` judges rows whose ranges are given.
     """
 
-    def __init__(self, spec: SensingSpec) -> None:
+    def __init__(self, spec: SensingSpec, evidence: DopplerEvidence | None = None) -> None:
         self._spec = spec
+        # The DFS residuals' evidence (None: power alone; also power alone for rows without a prediction).
+        self._evidence = evidence
         self._rows = RowHistory()
         # The last `level_memory` smoothed confident levels: a ring, so memory is flat on long logs.
         self._ring = _LevelRing(spec)
@@ -323,8 +326,11 @@ class PowerSensor:
         power_dbm: NDArray[np.float64],
         range_m: NDArray[np.float64] | None,
         range_std_m: NDArray[np.float64] | None = None,
+        doppler: DopplerPrediction | None = None,
     ) -> NDArray[np.int64]:
         """Judge one epoch's rows; ``range_m`` per row (None: no estimate yet), ``range_std_m`` its std [m].
+
+        ``doppler``: the rows' DFS residuals against a fused prediction, as in :meth:`observe`.
 
         Without ``range_std_m`` the ranges are taken as exact; without ``range_m`` every row is
         uncertain. Returns the sensed :class:`~sdftrack.types.Propagation` per row (``OLOS`` is
@@ -338,7 +344,7 @@ class PowerSensor:
             ranges = np.asarray(range_m, float)
             stds = np.zeros(count) if range_std_m is None else np.asarray(range_std_m, float)
         time_s = (self._rows.latest_time() or 0.0) + 1.0
-        return self._judge(time_s, uav, np.asarray(power_dbm, float), None, ranges, stds)
+        return self._judge(time_s, uav, np.asarray(power_dbm, float), None, ranges, stds, doppler)
 
     def observe(
         self,
@@ -347,10 +353,13 @@ class PowerSensor:
         power_dbm: NDArray[np.float64],
         uav_position_m: NDArray[np.float64],
         reference: EmitterReference | None,
+        doppler: DopplerPrediction | None = None,
     ) -> NDArray[np.int64]:
         """Judge one epoch's rows with ranges from ``reference`` (None: no estimate yet), as :meth:`update`.
 
         First the recent rows judged with a worse reference are judged again (:meth:`pop_rejudged`).
+        ``doppler``: the rows' DFS residuals against the fused prediction (with a
+        :class:`DopplerEvidence` given at construction, they decide where power is in doubt).
         """
         position = np.asarray(uav_position_m, float)
         if reference is None:
@@ -365,12 +374,15 @@ class PowerSensor:
             count = len(picked[0])
             self._rejudge(picked, ranges[:count], stds[:count])
             ranges, stds = ranges[count:], stds[count:]
-        return self._judge(float(time_s), uav, np.asarray(power_dbm, float), position, ranges, stds)
+        return self._judge(float(time_s), uav, np.asarray(power_dbm, float), position, ranges, stds, doppler)
 
     # --- internals ---------------------------------------------------------------------------
 
-    def _judge(self, time_s, uav, power_dbm, position, ranges, stds) -> NDArray[np.int64]:
+    def _judge(self, time_s, uav, power_dbm, position, ranges, stds, doppler=None) -> NDArray[np.int64]:
         spec = self._spec
+        llr = np.full(len(uav), np.nan)
+        if doppler is not None and self._evidence is not None:
+            llr = self._evidence.log_likelihood_ratio(doppler)
         level = normalised_power_db(power_dbm, ranges)
         level_std = normalised_power_std_db(ranges, stds)
         smoothed = np.full(len(uav), np.nan)
@@ -381,7 +393,9 @@ class PowerSensor:
         history = self._rows
         for i in heard:
             u = history.row_of(names[i])
-            history.append(u, time_s, power_dbm[i], None if position is None else position[i], level[i], level_std[i])
+            history.append(
+                u, time_s, power_dbm[i], None if position is None else position[i], level[i], level_std[i], llr[i]
+            )
             history.trim(u, time_s, keep, spec.rejudge_window_s)
             smoothed[i], smoothed_std[i] = self._smoothed(u, history.stop[u])
         confident = np.isfinite(smoothed) & (smoothed_std <= spec.max_normalised_std_db)
@@ -395,21 +409,46 @@ class PowerSensor:
                 self._provisional.add(values)
                 self._provisional_level = self._provisional.level_and_drop() or self._provisional_level
         states = np.full(len(uav), PROPAGATION_UNKNOWN, dtype=np.int64)
+        changed = counted = 0
         for i in heard:
             name = names[i]
             if not np.isfinite(smoothed[i]):
                 continue
-            verdict = self._verdict(self._state.get(name, _LOS), smoothed[i], smoothed_std[i])
+            u = history.index[name]
+            evidence = self._window_evidence(u, history.stop[u])
+            verdict = self._verdict(self._state.get(name, _LOS), smoothed[i], smoothed_std[i], evidence)
+            if verdict is not None and name in self._state:
+                changed, counted = changed + int(verdict != self._state[name]), counted + 1
             if verdict is None:
                 # Too uncertain a range: abstain, keeping the UAV's previous judgement where it has one.
                 states[i] = self._state.get(name, PROPAGATION_UNKNOWN)
             else:
                 states[i] = self._state[name] = verdict
-            u = history.index[name]
             history.state[u, history.stop[u] - 1] = states[i]
+        if doppler is not None and self._evidence is not None:
+            self._learn_evidence(doppler, smoothed, smoothed_std, changed, counted)
         for name in dict.fromkeys(names):
             self._settle(name)
         return states
+
+    def _learn_evidence(self, doppler, smoothed, smoothed_std, changed: int, counted: int) -> None:
+        """Teach the DFS evidence from the rows whose power is beyond doubt, and the verdicts' change rate."""
+        evidence, spec = self._evidence, self._spec
+        evidence.count_verdicts(changed, counted)
+        if self._los_level is None:
+            return
+        threshold = self._los_level - self._drop_db
+        confident = np.isfinite(smoothed) & (smoothed_std <= spec.max_normalised_std_db)
+        with np.errstate(invalid="ignore"):
+            los = confident & (smoothed > threshold + spec.hysteresis_db / 2)
+            nlos = confident & (smoothed < threshold - spec.hysteresis_db / 2)
+        evidence.learn(doppler, los, nlos)
+
+    def _window_evidence(self, u: int, end: int) -> float:
+        """The summed DFS evidence of the rows of :meth:`_smoothed`'s window (NaN when none has any)."""
+        window = self._rows.doppler_llr[u, max(self._rows.start[u], end - self._spec.smoothing) : end]
+        finite = window[np.isfinite(window)]
+        return float(finite.sum()) if len(finite) else float("nan")
 
     def _settle(self, name: str) -> None:
         """Judge again, with a centred median, the row ``smoothing // 2`` rows back of UAV ``name``.
@@ -428,18 +467,24 @@ class PowerSensor:
             return
         before = int(history.state[u, index - 1]) if index > history.start[u] else PROPAGATION_UNKNOWN
         smoothed, smoothed_std = self._smoothed(u, history.stop[u])
-        new = self._verdict(_LOS if before == PROPAGATION_UNKNOWN else before, smoothed, smoothed_std)
+        evidence = self._window_evidence(u, history.stop[u])
+        new = self._verdict(_LOS if before == PROPAGATION_UNKNOWN else before, smoothed, smoothed_std, evidence)
         state = int(history.state[u, index])
         if new is not None and new != state:
             self._rejudged.append(Rejudgement(float(history.time_s[u, index]), name, state, new))
             history.state[u, index] = new
 
-    def _verdict(self, previous: int, smoothed_db: float, std_db: float) -> int | None:
+    def _verdict(self, previous: int, smoothed_db: float, std_db: float, evidence: float = float("nan")) -> int | None:
         """NLOS or LOS for one smoothed level of std ``std_db``, or None to abstain.
 
         A confident level (std up to ``max_normalised_std_db``) is judged with hysteresis about
         the UAV's previous state; a less certain one only when it is more than ``uncertain_z``
-        stds clear of the threshold.
+        stds clear of the threshold. Where a LOS level is known, the level is confident and inside
+        the hysteresis band (within ``hysteresis_db / 2`` of the threshold, where power alone only
+        keeps the previous state: an OLOS cluster a few dB above a shallow NLOS one), and the
+        window's rows have DFS evidence (``evidence``, their summed NLOS-over-LOS log-likelihood
+        ratio, :mod:`sdftrack.measure.doppler_evidence`), the verdict is the more likely state
+        given that evidence and the learned stretch prior (the pull towards the previous state).
         """
         spec = self._spec
         confident = std_db <= spec.max_normalised_std_db
@@ -451,6 +496,14 @@ class PowerSensor:
             confident, threshold = True, level - drop
         else:
             threshold = self._los_level - self._drop_db
+            if (
+                confident
+                and np.isfinite(evidence)
+                and self._evidence is not None
+                and abs(smoothed_db - threshold) <= spec.hysteresis_db / 2
+            ):
+                stay = self._evidence.stay_log_odds
+                return _NLOS if evidence + (stay if previous == _NLOS else -stay) > 0 else _LOS
         if confident:
             shift = spec.hysteresis_db / 2 if previous != _NLOS else -spec.hysteresis_db / 2
             return _NLOS if smoothed_db < threshold - shift else _LOS
@@ -528,7 +581,8 @@ class PowerSensor:
             state = int(history.state[u, first - 1]) if first > history.start[u] else PROPAGATION_UNKNOWN
             for j, (smoothed, smoothed_std) in enumerate(smoothed_rows, start=first):
                 row_state = int(history.state[u, j])
-                new = self._verdict(_LOS if state == PROPAGATION_UNKNOWN else state, smoothed, smoothed_std)
+                evidence = self._window_evidence(u, j + 1)
+                new = self._verdict(_LOS if state == PROPAGATION_UNKNOWN else state, smoothed, smoothed_std, evidence)
                 if new is None:
                     state = row_state if row_state != PROPAGATION_UNKNOWN else state
                     continue

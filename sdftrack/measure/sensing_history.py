@@ -15,11 +15,21 @@ from sdftrack.types import PROPAGATION_UNKNOWN
 
 #: Rows of room per UAV to start with [-] (doubled when one UAV's rows fill it).
 INITIAL_CAPACITY = 64
-_FIELDS = ("time_s", "power_dbm", "position_m", "located", "level_db", "level_std_db", "state", "counted")
+_FIELDS = (
+    "time_s",
+    "power_dbm",
+    "position_m",
+    "located",
+    "level_db",
+    "level_std_db",
+    "state",
+    "counted",
+    "doppler_llr",
+)
 
 
 class RowHistory:
-    """Every UAV's recent rows: raw power, where the UAV was (if known), level, its std, verdict.
+    """Every UAV's recent rows: raw power, where the UAV was (if known), level, its std, verdict, DFS evidence.
 
     UAV ``u``'s live rows are the columns ``start[u]`` to ``stop[u] - 1`` of its row of each
     field; ``counted`` marks a row whose smoothed level is in the level ring. Dropping the
@@ -38,6 +48,7 @@ class RowHistory:
         self.level_std_db = np.zeros((0, capacity))
         self.state = np.full((0, capacity), PROPAGATION_UNKNOWN, dtype=np.int64)
         self.counted = np.zeros((0, capacity), dtype=bool)
+        self.doppler_llr = np.zeros((0, capacity))  # NLOS-over-LOS log-likelihood ratio of its DFS (NaN: none)
 
     @property
     def capacity(self) -> int:
@@ -70,8 +81,20 @@ class RowHistory:
         times = [self.time_s[u, stop - 1] for u, stop in enumerate(self.stop) if stop > self.start[u]]
         return float(max(times)) if times else None
 
-    def append(self, u: int, time_s: float, power_dbm: float, position_m, level_db: float, level_std_db: float) -> int:
-        """Add a row (not judged, not counted) after UAV ``u``'s newest; returns its column."""
+    def append(
+        self,
+        u: int,
+        time_s: float,
+        power_dbm: float,
+        position_m,
+        level_db: float,
+        level_std_db: float,
+        doppler_llr: float = float("nan"),
+    ) -> int:
+        """Add a row (not judged, not counted) after UAV ``u``'s newest; returns its column.
+
+        ``doppler_llr`` is its DFS's NLOS-over-LOS log-likelihood ratio (NaN: no fused prediction).
+        """
         if self.stop[u] == self.capacity:
             self._make_room(u)
         k = self.stop[u]
@@ -81,6 +104,7 @@ class RowHistory:
         if position_m is not None:
             self.position_m[u, k] = position_m
         self.state[u, k], self.counted[u, k] = PROPAGATION_UNKNOWN, False
+        self.doppler_llr[u, k] = doppler_llr
         self.stop[u] = k + 1
         return k
 

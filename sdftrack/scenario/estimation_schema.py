@@ -84,6 +84,15 @@ class SensingSpec(StrictModel):
         "below the one it was judged with by more than this [dB]; a third of the hysteresis, so a re-judgement "
         "is made only when it can change the verdict.",
     )
+    doppler_evidence: bool = Field(
+        True,
+        description="Judge a confident normalised power that lies inside the hysteresis band (within "
+        "`hysteresis_db`/2 of the NLOS threshold, where power alone keeps the UAV's previous state) by the DFS "
+        "residuals of its smoothing window against the online graph's prediction, with the learned stretch prior "
+        "(sdftrack/measure/doppler_evidence.py); outside the band, and without a graph prediction, power alone. "
+        "On the tune-side heavy-NLOS variant a band of 3 dB instead lost NLOS rows of small bias "
+        "(docs/suite.md, Session 8).",
+    )
     level_memory: int = Field(
         1000,
         ge=10,
