@@ -40,6 +40,12 @@ values in the ring spread over no more than ``min_margin_db`` (all LOS, or all
 NLOS in a long spell), the level found last is kept; until one has been found,
 every confidently judged UAV is LOS/OLOS: the LOS-weighted mean is then the
 arithmetic mean, which is the founding paper's rule for the all-NLOS case.
+
+With a :class:`~sdftrack.measure.doppler_evidence.DopplerEvidence` and each row's DFS residual
+against the fused prediction, a confident level inside the hysteresis band (within
+``hysteresis_db / 2`` of the threshold, where power alone keeps the previous state) is judged by the
+DFS instead: the summed NLOS-over-LOS log-likelihood ratio of the smoothing window's rows and the
+learned stretch prior. Rows without a prediction are judged by power alone.
 """
 
 from __future__ import annotations
