@@ -156,7 +156,17 @@ class GraphSpec(StrictModel):
         30.0,
         gt=0,
         description="Weight of the starting values, in DFS rows (per variogram lag for the NLOS part) [-]; "
-        "about one minute of one UAV, not tuned.",
+        "about one minute of one UAV, not tuned. The LOS std's own weight is `error_model_los_prior_rows`.",
+    )
+    error_model_los_prior_rows: float = Field(
+        2.5,
+        gt=0,
+        description="Weight of the nominal LOS std (`noise.los_sigma_hz`, scale 1) in the learned LOS scale, in DFS "
+        "rows [-]. Derived from how far the nominal may be off: a variance learned from n rows has a log-std of "
+        "about sqrt(2 / n), and the LOS stds #14 asks for span 0.2-1 Hz about the nominal 0.4 Hz, a factor 2.5 "
+        "in std (ln 6.25 = 1.83 in log-variance); as a 2-sigma range that is n = 2 / (1.83 / 2)^2 = 2.4. "
+        "At 30 (the NLOS part's `error_model_prior_rows`) the nominal held a 1 Hz receiver's learned std near "
+        "0.4 Hz for the first 100 s with few LOS rows (docs/graph.md, Session 8); 2 and 5 measured alike there.",
     )
     error_model_memory_rows: float = Field(
         2000.0,

@@ -12,7 +12,7 @@ Two parts, each a running estimate with exponential forgetting, started from the
   over a buffer of the recent rows (forgotten exponentially) give each row its inlier responsibility
   at the current parameters and update the outlier share and the variance scale (residual-based
   covariance adaptation as in Watson et al. 2020, a learned mixture as in Pfeifer & Protzel 2019, with
-  two components); the schema's values count as ``error_model_prior_rows`` rows of the buffer's mean
+  two components); the schema's values count as ``error_model_los_prior_rows`` rows of the buffer's mean
   weight. Residuals rather than innovations: at the
   prediction the state's share ``H P H^T`` is often ten times the LOS noise, and any error in ``P``
   then swamps the noise's estimate; and the leverage as a ratio, since ``P`` comes from factors whose
@@ -63,13 +63,14 @@ class DopplerErrorModel:
         self._min_walk = float(spec.error_model_min_walk_hz_per_sqrt_s)
         self._interval_s = float(interval_s)
         prior_rows = float(spec.error_model_prior_rows)
-        # LOS: the schema's values as `prior_rows` pseudo-rows (scale^2 = 1, the prior inlier share), forgotten
-        # like rows; the rows themselves in a buffer, so that every EM step re-weighs them all at the current
-        # parameters (running sums of responsibilities taken at an earlier, smaller scale kept the tails of a
-        # wider noise in the outlier component and the scale low for minutes: docs/graph.md, Session 7).
-        self._prior_rows = prior_rows
+        # LOS: the schema's values as `error_model_los_prior_rows` pseudo-rows (scale^2 = 1, the prior inlier
+        # share), forgotten like rows; the rows themselves in a buffer, so that every EM step re-weighs them all
+        # at the current parameters (running sums of responsibilities taken at an earlier, smaller scale kept the
+        # tails of a wider noise in the outlier component and the scale low for minutes: docs/graph.md, Session 7).
+        # A weight of its own, weaker than the NLOS part's: the nominal std can be 2.5x off (Session 8).
+        self._prior_rows = float(spec.error_model_los_prior_rows)
         self._prior_share = float(spec.error_model_inlier_share_prior)
-        self._prior_weight = prior_rows
+        self._prior_weight = self._prior_rows
         self._buffer_rows = max(1, int(np.ceil(spec.error_model_buffer_memories * spec.error_model_memory_rows)))
         self._em_iterations = int(spec.error_model_em_iterations)
         self._em_tolerance = float(spec.error_model_em_tolerance)

@@ -1,0 +1,36 @@
+"""The learned LOS std's prior weight (``GraphSpec.error_model_los_prior_rows``): a poor receiver's std is learned
+from the first few rows, not held at the nominal one (docs/graph.md, Session 8)."""
+
+import numpy as np
+import pytest
+
+from sdftrack.estimate.graph.error_model import DopplerErrorModel
+from sdftrack.scenario.estimation_schema import GraphSpec, NoiseSpec
+
+
+def _learned_after_few_rows(spec: GraphSpec, seed: int) -> float:
+    """Learned LOS std [Hz] of a 1 Hz receiver (nominal 0.4 Hz) after 20 epochs of two high-leverage rows."""
+    rng = np.random.default_rng(seed)
+    model = DopplerErrorModel(spec, NoiseSpec(), interval_s=1.0)
+    for _ in range(20):
+        # Two LOS rows an epoch, as right after the start with 4 UAVs and 40 % NLOS; leverage as with few UAVs.
+        leverage = rng.uniform(0.5, 0.85, 2)
+        model.observe_los(rng.normal(0.0, 1.0 * np.sqrt(1.0 - leverage)), leverage, np.full(2, 0.4))
+    return float(model.los_sigma_hz(np.array([0.4]))[0])
+
+
+def test_a_poor_receivers_std_is_learned_from_the_first_forty_rows():
+    """Mean over 8 seeds: 0.74 Hz with the NLOS part's 30 pseudo-rows (the build before), 0.91 Hz when written."""
+    learned = [_learned_after_few_rows(GraphSpec(), seed) for seed in range(8)]
+    assert np.mean(learned) == pytest.approx(1.0, abs=0.15)
+    assert min(learned) > 0.7
+
+
+def test_the_los_prior_is_its_own_weight():
+    """The NLOS part keeps `error_model_prior_rows`; the LOS scale's prior weight alone moves the LOS std."""
+    strong = _learned_after_few_rows(GraphSpec(error_model_los_prior_rows=30.0), 0)
+    weak = _learned_after_few_rows(GraphSpec(error_model_los_prior_rows=2.5, error_model_prior_rows=30.0), 0)
+    assert strong < weak
+    model = DopplerErrorModel(GraphSpec(error_model_los_prior_rows=2.5), NoiseSpec(), interval_s=1.0)
+    assert model.nlos_white_sigma_hz == NoiseSpec().nlos_sigma_hz
+    assert model.los_scale == 1.0
