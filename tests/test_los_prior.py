@@ -34,3 +34,25 @@ def test_the_los_prior_is_its_own_weight():
     model = DopplerErrorModel(GraphSpec(error_model_los_prior_rows=2.5), NoiseSpec(), interval_s=1.0)
     assert model.nlos_white_sigma_hz == NoiseSpec().nlos_sigma_hz
     assert model.los_scale == 1.0
+
+
+@pytest.mark.accuracy
+def test_the_graph_holds_its_covariance_with_a_poor_receiver_and_drop_outs():
+    """Tune file t05 (5 UAVs, drop-outs, a late joiner, 40 % NLOS, corners) with a 1 Hz receiver (OLOS 1.5 Hz), the
+    trackers told 0.4 Hz: the online graph's 2σ coverage over runs 0-1 (seeds below 100, the tune rule). 81.4 % with
+    the nominal held by 30 pseudo-rows (the build before), 90.6 % when written."""
+    from pathlib import Path
+
+    from sdftrack.evaluate.runner import evaluate
+    from sdftrack.scenario.load import load_scenario
+
+    scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "suite" / "t05-dropouts-5uav.yaml")
+    assert scenario.suite.split == "tune"
+    measurement = scenario.measurement
+    poor = {
+        "los": measurement.los.model_copy(update={"sigma_hz": 1.0}),
+        "olos": measurement.olos.model_copy(update={"sigma_hz": 1.5}),
+    }
+    scenario = scenario.model_copy(update={"measurement": measurement.model_copy(update=poor)})
+    graph = evaluate(scenario, ["graph"], runs=2).summary()["methods"]["graph"]
+    assert 0.86 <= graph["inside_two_sigma"] <= 0.98
