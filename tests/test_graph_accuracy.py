@@ -243,6 +243,9 @@ def test_unknown_carrier_offset_is_estimated_at_little_cost(paper_known_carrier,
     # Over the epochs both have: the blind start with an unknown offset comes 10 s later (29.5 s).
     common = np.isfinite(unknown) & np.isfinite(known)
     ratio = np.sqrt(np.mean(unknown[common] ** 2) / np.mean(known[common] ** 2))
-    assert ratio <= 1.5  # measured 1.490 on runs 0-9
+    # measured 1.490 on runs 0-9 (session 7), 1.494 at fdcc926; 1.502 since the LOS std's own prior weight
+    # (session 8, error_model_los_prior_rows): the unknown-offset graph 6.77 -> 6.78 m, the known-carrier one
+    # 4.53 -> 4.52 m, so the ratio rose without the unknown-offset graph getting worse.
+    assert ratio <= 1.52
     offset_rmse = np.sqrt(np.nanmean(offset.offset_error_hz**2))
     assert offset_rmse < 1.0  # [Hz] of a 450 Hz offset; measured 0.68 Hz over runs 0-9 (also at commit 004e707)
