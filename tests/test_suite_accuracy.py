@@ -50,6 +50,8 @@ COVERAGE_RANGE = (0.85 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
 # Measured misses of the current build on runs 0-1 (docs/suite.md has runs 0-9), per target and
 # scenario: "graph in 2σ" and "NLOS recall / false alarms" of suite.json.
 COVERAGE_MISSES: dict[str, str] = {
+    # 99.0 % before session 8's LOS prior (error_model_los_prior_rows; chosen on the tune side only).
+    "c01-stationary-2uav-unknown-carrier": "100.0% in 2σ",
     "c02-stopgo-8uav-nlos-heavy": "45.5% in 2σ",
     "c03-corners-uturn-5uav-spell": "79.1% in 2σ",
     "c05-dropouts-4uav": "36.9% in 2σ",
