@@ -402,6 +402,51 @@ class GraphSpec(StrictModel):
         "refinement, not tuned.",
     )
 
+    # The manoeuvring start (docs/graph.md, "Session 8: a start that follows turns").
+    init_track_starts: int = Field(
+        3,
+        ge=0,
+        description="When the straight-track start is refused for its spread, the start buffer is also solved as a "
+        "small batch smoother (a state per epoch under the graph's own motion mixture and carrier walk) from "
+        "this many of the straight fit's distinct solutions, cheapest first [-]; 0: the straight track only. "
+        "3 holds the winner and its mirror image; a cost bound, not tuned.",
+    )
+    init_track_max_relative_std: float = Field(
+        0.03,
+        gt=0,
+        description="The manoeuvring start is accepted once its newest epoch's worst-direction position std (its "
+        "variance factor applied) is below this fraction of the mean slant range [-] (the straight track's "
+        "`init_max_relative_std` is 0.01: its std is over-confident early, before a turn shows in its "
+        "residuals, whereas the manoeuvring fit's is that of the graph's own model). Curvature of the Doppler "
+        "over 3 % of the range is about 1e-3 of it, still linear. From fast-t03 run 0 (a tune variant, "
+        "docs/scripts/nlos_fast_variants.py), where the fit's std stays at 1.4-2 % of the range from 50 s on.",
+    )
+    init_track_max_variance_factor: float = Field(
+        1.5,
+        ge=1,
+        description="...and only while that fit explains its data: its variance factor (mean Huber rho per DFS over "
+        "the expectation for unit-variance residuals) at most this [-]. With a few hundred rows the factor of a "
+        "fit whose model holds is 1 within about 0.1; fast-t04 runs 0-1 (tune variants) accepted a wrong basin, "
+        "1-5 km off, at factors 1.9-2.6, fast-t03 run 0 the right one at 1.0.",
+    )
+    init_track_segment_s: float = Field(
+        30.0,
+        gt=0,
+        description="That smoother's horizon grows back from the newest epoch in steps this long, each stage "
+        "warm-started from the last (a turning track is far from the straight line it starts on) [s]; "
+        "`lag_s`'s default, the span the online graph solves at once; not tuned.",
+    )
+    init_track_iterations: int = Field(
+        15,
+        ge=1,
+        description="Levenberg-Marquardt iterations of each stage of that smoother [-]; a cost bound, not tuned.",
+    )
+    init_track_tolerance: float = Field(
+        1e-6,
+        gt=0,
+        description="A stage stops when an iteration lowers its robust cost by less than this fraction [-]; not tuned.",
+    )
+
     @model_validator(mode="after")
     def _search_bounds(self) -> GraphSpec:
         if self.init_search_min_range_m >= self.init_search_max_range_m:

@@ -66,9 +66,11 @@ from sdftrack.estimate.graph.factors import (
 )
 from sdftrack.estimate.graph.initialise import (
     InitialFit,
+    first_motion_factors,
     fit_constant_velocity_track,
     initial_priors,
     insert_track_values,
+    manoeuvring_start,
     multi_start_fit,
     start_refusal,
     track_values,
@@ -164,6 +166,7 @@ class GraphFusion:
         # The last start attempt's fitted solutions, and the attempts so far (the global search's schedule).
         self._solutions = None
         self._attempts = 0
+        self._track = None  # the last attempt's manoeuvring fit (warm start of the next)
 
     @property
     def online_estimates(self) -> dict[int, Estimate]:
@@ -270,6 +273,15 @@ class GraphFusion:
         if fit is not None:
             self._solutions = fit.solutions
         refusal = start_refusal(fit, self.spec)
+        if refusal is not None and fit is not None:
+            # The straight track refused (a turn in the buffer widens it): the manoeuvring track, on its own spread.
+            track = manoeuvring_start(self.context, self.book, buffered, record.time_s, fit, self._track, search)
+            self._track = track.track if track is not None else None
+            track_refusal = start_refusal(track, self.spec) if track is not None else None
+            if track is not None and track_refusal is None:
+                fit, refusal = track, None
+            elif track is not None:
+                refusal = f"{refusal}; manoeuvring track: {track_refusal}"
         if refusal is not None:
             self._not_started = refusal
             return False
@@ -279,7 +291,8 @@ class GraphFusion:
         self.priors = initial_priors(self.context, record, fit)
         values = track_values(fit, buffered, record.time_s)
         try:
-            self.online.initialise(buffered, values, self.priors)
+            motion = first_motion_factors(self.context, fit, buffered, record.time_s)
+            self.online.initialise(buffered, values, self.priors, motion)
         except RuntimeError as error:
             if not is_indeterminate(error):
                 raise

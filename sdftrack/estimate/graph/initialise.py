@@ -9,6 +9,7 @@ values and its first prior.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -19,7 +20,9 @@ from numpy.typing import NDArray
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
+from sdftrack.estimate.graph.motion_factors import motion_factor
 from sdftrack.estimate.graph.search import StartRows, search_starts
+from sdftrack.estimate.graph.track_start import TrackFit, fit_manoeuvring_track, offset_layout
 from sdftrack.estimate.least_squares import huber_weights, robust_levenberg_marquardt, weighted_normal
 from sdftrack.types import Estimate
 
@@ -54,6 +57,9 @@ class InitialFit:
         Every start's fitted parameters (the next attempt refits them to the grown buffer).
     epochs : int
         Epochs in the start buffer [-].
+    track : TrackFit or None
+        The manoeuvring fit's states per epoch when the start is :func:`manoeuvring_start`'s (None: the
+        straight track's); the initial values follow it.
     """
 
     state: NDArray[np.float64]
@@ -67,6 +73,7 @@ class InitialFit:
     ambiguity_cost: float
     solutions: NDArray[np.float64]
     epochs: int
+    track: TrackFit | None = None
 
 
 def expected_huber_cost(k: float) -> float:
@@ -315,6 +322,70 @@ def _distinct_solutions(
     return params[kept].copy()
 
 
+def manoeuvring_start(
+    context: TrackingContext,
+    book: FactorBook,
+    buffered: list[EpochRecord],
+    now_s: float,
+    straight: InitialFit,
+    previous: TrackFit | None = None,
+    search: bool = True,
+) -> InitialFit | None:
+    """The start buffer solved as a manoeuvring track; the cheapest fit, as an :class:`InitialFit`.
+
+    :func:`~sdftrack.estimate.graph.track_start.fit_manoeuvring_track` from the last attempt's fit
+    ``previous`` (warm) and, when ``search`` or there is none, from ``init_track_starts`` of
+    ``straight.solutions`` (cheapest first). Its covariance is the newest epoch's marginal of that fit (its
+    variance factor applied), so the acceptance (:func:`start_refusal`, at ``init_track_max_relative_std``)
+    reads the fit's own spread; its ambiguity compares the other fits outside its basin. None for a
+    stationary emitter (the straight fit is its model), a run-long offset (no walk to smooth), or no
+    resolved fit.
+    """
+    spec = context.spec.graph
+    n_carrier = offset_layout(context)
+    if context.stationary or n_carrier is None or spec.init_track_starts == 0:
+        return None
+    rows = start_rows(book, buffered, now_s)
+    if rows is None:
+        return None
+    fits = []
+    if previous is not None:
+        fits.append(fit_manoeuvring_track(rows, context, straight.solutions[0], n_carrier, now_s, warm=previous))
+    if search or previous is None:
+        for start in straight.solutions[: spec.init_track_starts]:
+            fits.append(fit_manoeuvring_track(rows, context, np.asarray(start, float), n_carrier, now_s))
+    fits = [f for f in fits if f is not None and np.all(np.isfinite(f.last_covariance))]
+    if not fits:
+        return None
+    best = min(fits, key=lambda f: f.cost)
+    factor = max(1.0, best.doppler_cost / (len(rows) * expected_huber_cost(spec.init_fit_huber_threshold)))
+    position_covariance = best.last_covariance[0:2, 0:2] * factor
+    information = np.linalg.inv(position_covariance)
+    ambiguity = math.inf
+    for other in fits:
+        offset = other.states[-1, 0:2] - best.states[-1, 0:2]
+        if offset @ information @ offset > spec.init_basin_chi2:
+            ambiguity = min(ambiguity, (other.cost - best.cost) / factor)
+    index = np.searchsorted(best.times_s, rows.time_from_reference_s - 1e-9)
+    delta = np.empty((len(rows), 3))
+    delta[:, 0:2] = best.states[index, 0:2] - rows.uav_position_m[:, 0:2]
+    delta[:, 2] = context.emitter_altitude_m - rows.uav_position_m[:, 2]
+    return InitialFit(
+        state=best.states[-1].copy(),
+        carrier_offset_hz=float(best.offsets_hz[-1]),
+        cost=best.cost,
+        position_std_m=float(np.sqrt(np.linalg.eigvalsh(position_covariance)[-1])),
+        candidate="manoeuvring track",
+        position_covariance=position_covariance,
+        variance_factor=factor,
+        range_m=float(np.mean(np.linalg.norm(delta, axis=1))),
+        ambiguity_cost=ambiguity,
+        solutions=straight.solutions,
+        epochs=len(best.times_s),
+        track=best,
+    )
+
+
 def start_refusal(fit: InitialFit | None, spec) -> str | None:
     """Why the fit is not yet a start (None: accept it), relative to the geometry's own resolution.
 
@@ -325,10 +396,20 @@ def start_refusal(fit: InitialFit | None, spec) -> str | None:
     """
     if fit is None:
         return "no usable DFS in the start buffer"
-    if not np.isfinite(fit.position_std_m) or fit.position_std_m > spec.init_max_relative_std * fit.range_m:
+    name, limit = (
+        ("init_max_relative_std", spec.init_max_relative_std)
+        if fit.track is None
+        else ("init_track_max_relative_std", spec.init_track_max_relative_std)
+    )
+    if not np.isfinite(fit.position_std_m) or fit.position_std_m > limit * fit.range_m:
         return (
             f"the start fit's position std ({fit.position_std_m:.3g} m over {fit.epochs} epochs) stayed above "
-            f"init_max_relative_std ({spec.init_max_relative_std:g}) of its range ({fit.range_m:.3g} m)"
+            f"{name} ({limit:g}) of its range ({fit.range_m:.3g} m)"
+        )
+    if fit.track is not None and fit.variance_factor > spec.init_track_max_variance_factor:
+        return (
+            f"the manoeuvring fit does not explain its data: variance factor {fit.variance_factor:.3g} above "
+            f"init_track_max_variance_factor ({spec.init_track_max_variance_factor:g})"
         )
     if fit.ambiguity_cost < spec.init_ambiguity_cost:
         return (
@@ -369,24 +450,70 @@ def initial_priors(context: TrackingContext, record: EpochRecord, fit: InitialFi
 
 
 def track_values(fit: InitialFit, records: list[EpochRecord], now_s: float) -> gtsam.Values:
-    """Initial values along the fitted straight track (biases at zero)."""
+    """Initial values along the fitted track (biases at zero)."""
     values = gtsam.Values()
     for record in records:
         insert_track_values(values, fit, record, now_s)
     return values
 
 
+def _track_at(fit: InitialFit, dt: float) -> tuple[NDArray[np.float64], float, float]:
+    """The fitted state, offset and drift rate at ``dt`` from the reference time: the manoeuvring fit's epoch
+    when it has one there, else the straight extrapolation from the nearest end of the fitted track."""
+    track = fit.track
+    if track is None:
+        return np.array([*(fit.state[:2] + dt * fit.state[2:4]), *fit.state[2:4]]), fit.carrier_offset_hz, 0.0
+    index = int(np.clip(np.searchsorted(track.times_s, dt - 1e-6), 0, len(track.times_s) - 1))
+    state = track.states[index]
+    gap = dt - track.times_s[index]
+    if abs(gap) > 1e-6:  # outside the buffer (older records, kept for the smoother): extrapolated
+        state = np.array([*(state[:2] + gap * state[2:4]), *state[2:4]])
+    return (
+        state.copy(),
+        float(track.offsets_hz[index] + gap * track.drifts_hz_per_s[index]),
+        float(track.drifts_hz_per_s[index]),
+    )
+
+
 def insert_track_values(values: gtsam.Values, fit: InitialFit, record: EpochRecord, now_s: float) -> None:
-    """Insert one record's initial values along the fitted straight track into ``values`` (biases at zero)."""
+    """Insert one record's initial values along the fitted track into ``values`` (biases at zero)."""
+    state, offset, drift = _track_at(fit, record.time_s - now_s)
     for key, kind in record.new_keys.items():
         if kind == "state":
-            dt = record.time_s - now_s
-            values.insert(key, np.array([*(fit.state[:2] + dt * fit.state[2:4]), *fit.state[2:4]]))
+            values.insert(key, state)
         elif kind == "offset":
-            values.insert(key, fit.carrier_offset_hz)
+            values.insert(key, offset)
+        elif kind == "drift":
+            values.insert(key, drift)
         else:
             values.insert(key, 0.0)
     if not values.exists(record.state_key):  # a stationary emitter's one state, created before the buffer
         values.insert(record.state_key, np.array([*fit.state[:2], 0.0, 0.0]))
     if record.offset_key is not None and not values.exists(record.offset_key):
         values.insert(record.offset_key, fit.carrier_offset_hz)
+
+
+def first_motion_factors(context: TrackingContext, fit: InitialFit, records: list[EpochRecord], now_s: float):
+    """The first system's motion factors where a manoeuvring start chose a manoeuvre: record index -> factor.
+
+    The buffered records carry plain CV steps; a turn the start followed would be fought by them in the first
+    system (fast-t03 run 0: the start 36 m off, the first estimate 1 km off). Steps the fit took as a jump or
+    a turn get that component's factor instead (CV plus the velocity jump); empty for a straight start.
+    """
+    track = fit.track
+    if track is None:
+        return {}
+    out = {}
+    times = track.times_s
+    for previous, record in itertools.pairwise(records):
+        index = int(np.searchsorted(times, record.time_s - now_s - 1e-6))
+        if index == 0 or index >= len(times) or abs(times[index] - (record.time_s - now_s)) > 1e-6:
+            continue
+        if abs(times[index - 1] - (previous.time_s - now_s)) > 1e-6:
+            continue  # the previous record had no rows: its step is not the fit's
+        jump = float(track.step_jump_sigma_mps[index - 1])
+        if jump > 0:
+            dt_s = max(record.time_s - previous.time_s, 1e-6)
+            accel = context.spec.accel_sigma
+            out[record.index] = motion_factor(previous.state_key, record.state_key, dt_s, accel, jump)
+    return out

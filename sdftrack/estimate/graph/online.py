@@ -106,8 +106,14 @@ class OnlineGraph:
         records: list[EpochRecord],
         initial_values: gtsam.Values,
         priors: list[gtsam.NonlinearFactor],
+        motion: dict[int, gtsam.NonlinearFactor] | None = None,
     ) -> None:
-        """Enter the buffered records with their priors and initial values, and solve to convergence."""
+        """Enter the buffered records with their priors and initial values, and solve to convergence.
+
+        ``motion`` replaces the CV step into a record (by index) with another motion factor: the manoeuvres a
+        manoeuvring start followed (:func:`~sdftrack.estimate.graph.initialise.first_motion_factors`).
+        """
+        motion = motion or {}
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         stamps: dict[int, float] = {}
@@ -115,7 +121,7 @@ class OnlineGraph:
         for position, record in enumerate(records):
             factors: list[gtsam.NonlinearFactor] = []
             if position > 0:
-                factors += [f for f in (record.motion, record.offset_link) if f is not None]
+                factors += [f for f in (motion.get(record.index, record.motion), record.offset_link) if f is not None]
             for factor in record.bias_factors:
                 factors.append(factor)
             for factor in factors:
