@@ -167,3 +167,55 @@ def test_a_start_the_rows_leave_unresolved_has_an_unbounded_spread():
     assert np.all(np.isinf(position_std))
     assert not np.isfinite(covariance).all()
     assert np.all(np.isfinite(params)) and np.all(np.isfinite(cost))
+
+
+def fast_turning_three_uav_scenario(duration_s=90.0):
+    """t03-corners-uturn-3uav (tune half) with its emitter at 25 m/s looping its corner route (fast-t03 of
+    docs/scripts/nlos_fast_variants.py): three UAVs, a drifting unknown carrier, right-angle corners every
+    28-36 s."""
+    from pathlib import Path
+
+    from sdftrack.scenario.load import load_scenario
+    from sdftrack.scenario.schema import Scenario
+
+    base = load_scenario(Path(__file__).parents[1] / "scenarios" / "suite" / "t03-corners-uturn-3uav.yaml")
+    route = base.emitter.route.model_copy(update={"speed_mps": 25.0, "loop": True})
+    scenario = base.model_copy(
+        update={"emitter": base.emitter.model_copy(update={"route": route}), "duration_s": duration_s}
+    )
+    return Scenario.model_validate(scenario.model_dump())
+
+
+def test_a_fast_turning_emitter_seen_by_three_uavs_starts_with_truth_inside_its_stated_3_sigma():
+    """The straight-track start never accepts a 25 m/s emitter turning every half minute (its variance factor
+    widens it past 1 % of the range); the manoeuvring start follows the turns and is accepted on its own
+    covariance, with the truth inside it, and the graph's first system keeps the turns it followed."""
+    scenario = fast_turning_three_uav_scenario()
+    simulation = simulate(scenario, 0)
+    context = TrackingContext(scenario.carrier_hz, scenario.emitter.altitude_m, 1.0, scenario.estimation)
+    fusion = GraphFusion(context)
+    first = None
+    for epoch in graph_inputs(simulation):
+        out = fusion.step(epoch)
+        if "graph" in out:
+            first = out["graph"]
+            break
+    assert first is not None, fusion.no_estimate_reason("graph")
+    assert first.time_s < 60.0
+    fit = fusion.init_fit
+    assert fit.track is not None  # the manoeuvring start, not the straight track
+    index = int(np.argmin(np.abs(simulation.truth.time_s - first.time_s)))
+    truth = simulation.truth.emitter_position_m[index, :2]
+    error = fit.state[:2] - truth
+    assert error @ np.linalg.solve(fit.position_covariance, error) < 9.0  # inside the fit's stated 3 sigma
+    # The online graph's first estimate (solved with the fit's manoeuvres) is inside its own 3 sigma too.
+    error = first.position_m - truth
+    assert error @ np.linalg.solve(first.covariance[:2, :2], error) < 9.0
+
+
+def test_the_manoeuvring_start_is_not_tried_for_a_stationary_emitter():
+    """A stationary emitter's model is the straight fit's point: the far field starts from it as before."""
+    from sdftrack.estimate.graph.initialise import manoeuvring_start
+
+    context = far_context()
+    assert manoeuvring_start(context, None, [], 0.0, None) is None
