@@ -424,10 +424,13 @@ class GraphSpec(StrictModel):
     init_track_max_variance_factor: float = Field(
         1.5,
         ge=1,
-        description="...and only while that fit explains its data: its variance factor (mean Huber rho per DFS over "
-        "the expectation for unit-variance residuals) at most this [-]. With a few hundred rows the factor of a "
-        "fit whose model holds is 1 within about 0.1; fast-t04 runs 0-1 (tune variants) accepted a wrong basin, "
-        "1-5 km off, at factors 1.9-2.6, fast-t03 run 0 the right one at 1.0.",
+        description="The manoeuvring start is tried only when the straight track does not explain its data (its "
+        "variance factor, mean Huber rho per DFS over the expectation for unit-variance residuals, above this), and "
+        "accepted only while it explains its own (its factor at most this) [-]. With a few hundred rows the factor "
+        "of a fit whose model holds is 1 within about 0.1. Tried whenever the straight start was refused, it "
+        "started t03 and t06 earlier and worse (graph 1.65 -> 2.05 and 2.58 -> 3.70 its bound, runs 0-1); "
+        "fast-t04 runs 0-1 (tune variants, true propagation) accepted a wrong basin at factors 1.9-2.6, "
+        "fast-t03 run 0 the right one at 1.0.",
     )
     init_track_segment_s: float = Field(
         30.0,

@@ -273,8 +273,9 @@ class GraphFusion:
         if fit is not None:
             self._solutions = fit.solutions
         refusal = start_refusal(fit, self.spec)
-        if refusal is not None and fit is not None:
-            # The straight track refused (a turn in the buffer widens it): the manoeuvring track, on its own spread.
+        if refusal is not None and fit is not None and fit.variance_factor > self.spec.init_track_max_variance_factor:
+            # The straight track refused and does not explain the data (a turn in the buffer widens it): the
+            # manoeuvring track, on its own spread. One the data merely do not resolve yet waits, as before.
             track = manoeuvring_start(self.context, self.book, buffered, record.time_s, fit, self._track, search)
             self._track = track.track if track is not None else None
             track_refusal = start_refusal(track, self.spec) if track is not None else None
