@@ -427,10 +427,18 @@ class GraphSpec(StrictModel):
         description="The manoeuvring start is tried only when the straight track does not explain its data (its "
         "variance factor, mean Huber rho per DFS over the expectation for unit-variance residuals, above this), and "
         "accepted only while it explains its own (its factor at most this) [-]. With a few hundred rows the factor "
-        "of a fit whose model holds is 1 within about 0.1. Tried whenever the straight start was refused, it "
-        "started t03 and t06 earlier and worse (graph 1.65 -> 2.05 and 2.58 -> 3.70 its bound, runs 0-1); "
+        "of a fit whose model holds is 1 within about 0.1. Tried only once the straight fit has had the whole "
+        "`init_buffer_s`: tried whenever it was refused, the manoeuvring start started t03 and t06 earlier and "
+        "worse (graph 1.65 -> 2.05 and 2.58 -> 3.70 its bound, runs 0-1); "
         "fast-t04 runs 0-1 (tune variants, true propagation) accepted a wrong basin at factors 1.9-2.6, "
         "fast-t03 run 0 the right one at 1.0.",
+    )
+    init_track_horizon_s: float = Field(
+        60.0,
+        gt=0,
+        description="The manoeuvring start fits the newest this long of the start buffer, and the graph's first "
+        "system then holds those epochs only [s]: over the whole 120 s of fast-t03 run 0 (true propagation) the "
+        "fit was 145 m off with a std of 24 m (a local minimum over four corners); two `init_track_segment_s`.",
     )
     init_track_segment_s: float = Field(
         30.0,

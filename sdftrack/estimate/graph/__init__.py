@@ -273,9 +273,17 @@ class GraphFusion:
         if fit is not None:
             self._solutions = fit.solutions
         refusal = start_refusal(fit, self.spec)
-        if refusal is not None and fit is not None and fit.variance_factor > self.spec.init_track_max_variance_factor:
-            # The straight track refused and does not explain the data (a turn in the buffer widens it): the
-            # manoeuvring track, on its own spread. One the data merely do not resolve yet waits, as before.
+        full = record.time_s - buffered[0].time_s >= self.spec.init_buffer_s - self.context.interval_s - 1e-9
+        if (
+            refusal is not None
+            and fit is not None
+            and full
+            and fit.variance_factor > self.spec.init_track_max_variance_factor
+        ):
+            # The straight track, given its whole buffer, refused and does not explain the data (a turn in the
+            # buffer widens it): the manoeuvring track, on its own spread. Before that the straight one has its
+            # chance (the more informative model while it holds; tried earlier, t03 and t06 started earlier and
+            # worse). One the data merely do not resolve yet waits, as before.
             track = manoeuvring_start(self.context, self.book, buffered, record.time_s, fit, self._track, search)
             self._track = track.track if track is not None else None
             track_refusal = start_refusal(track, self.spec) if track is not None else None
@@ -290,6 +298,8 @@ class GraphFusion:
         self.init_fit = fit
         self.init_record = record
         self.priors = initial_priors(self.context, record, fit)
+        if fit.track is not None:  # the manoeuvring start's horizon: the first system holds what it fitted
+            buffered = [r for r in buffered if record.time_s - r.time_s < self.spec.init_track_horizon_s]
         values = track_values(fit, buffered, record.time_s)
         try:
             motion = first_motion_factors(self.context, fit, buffered, record.time_s)

@@ -345,6 +345,7 @@ def manoeuvring_start(
     n_carrier = offset_layout(context)
     if context.stationary or n_carrier is None or spec.init_track_starts == 0:
         return None
+    buffered = [r for r in buffered if now_s - r.time_s < spec.init_track_horizon_s]
     rows = start_rows(book, buffered, now_s)
     if rows is None:
         return None
