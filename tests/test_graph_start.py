@@ -169,7 +169,7 @@ def test_a_start_the_rows_leave_unresolved_has_an_unbounded_spread():
     assert np.all(np.isfinite(params)) and np.all(np.isfinite(cost))
 
 
-def fast_turning_three_uav_scenario(duration_s=200.0):
+def fast_turning_three_uav_scenario(duration_s=300.0):
     """t03-corners-uturn-3uav (tune half) with its emitter at 25 m/s looping its corner route (fast-t03 of
     docs/scripts/nlos_fast_variants.py): three UAVs, a drifting unknown carrier, right-angle corners every
     28-36 s."""
