@@ -8,9 +8,10 @@ the graph's own motion model: the max-mixture of steady CV (``accel_sigma``), a 
 and a turn whose std scales with the speed (:func:`~sdftrack.estimate.graph.motion_factors.manoeuvre_components`),
 and the carrier's two-state random walk. The DFSs enter with Huber weights; the problem is block
 tridiagonal, so each Gauss-Newton step is a banded Cholesky solve. The horizon grows from the newest
-``init_track_segment_s`` back to the whole buffer, each stage warm-started from the last (a turning track
-is far from the straight line it starts on). The start is then accepted on this fit's own covariance at the
-newest epoch, as the straight one is (:func:`~sdftrack.estimate.graph.initialise.start_refusal`).
+``init_track_segment_s`` back to all the rows given (the newest ``init_track_horizon_s`` of the buffer,
+:func:`~sdftrack.estimate.graph.initialise.manoeuvring_start`), each stage warm-started from the last (a
+turning track is far from the straight line it starts on). The start is then accepted on this fit's own
+covariance at the newest epoch, as the straight one is (:func:`~sdftrack.estimate.graph.initialise.start_refusal`).
 """
 
 from __future__ import annotations
