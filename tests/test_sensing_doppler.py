@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.stats import norm
+from test_sensing_heavy_nlos import judge_heavy_nlos_ring
 
 from sdftrack.doppler import planar_doppler_hz
 from sdftrack.measure.doppler_evidence import DopplerEvidence, DopplerPrediction, predict_doppler
@@ -19,32 +20,12 @@ LOS_STD_HZ, BIAS_STD_HZ = 0.5, 8.0
 
 
 def _judge_heavy_nlos_with_dfs(evidence: DopplerEvidence | None, seed: int = 21) -> tuple[float, float]:
-    """tests/test_sensing_heavy_nlos.py's eight UAVs (two LOS, one LOS/OLOS in 30 s turns, five NLOS 10 dB
-    down, 2 dB shadowing, exact ranges) with each row's DFS residual: LOS/OLOS N(0, 0.5²), NLOS a bias drawn
-    per 30 s stretch from N(0, 8²) plus that noise.
-
-    Returns the share of OLOS rows judged NLOS and of NLOS rows judged LOS (after the first 100 epochs).
-    """
-    rng = np.random.default_rng(seed)
-    sensor = PowerSensor(SensingSpec(), evidence)
-    olos_as_nlos = olos = nlos_as_los = nlos = 0
-    bias = rng.normal(0.0, BIAS_STD_HZ, 8)
-    for epoch in range(600):
-        if epoch % 30 == 0:
-            bias = rng.normal(0.0, BIAS_STD_HZ, 8)
-        ranges = np.linspace(1200.0, 3400.0, 8) * (1 + 0.2 * np.sin(0.05 * epoch + np.arange(8)))
-        excess = np.array([0.0, 0.0, 6.0 if (epoch // 30) % 2 else 0.0, 10.0, 10.0, 10.0, 10.0, 10.0])
-        power = LEVEL_DB - 20 * np.log10(ranges) - excess + rng.normal(0.0, 2.0, 8)
-        residual = rng.normal(0.0, LOS_STD_HZ, 8) + np.where(excess == 10.0, bias, 0.0)
-        doppler = DopplerPrediction(residual, np.full(8, LOS_STD_HZ**2))
-        states = sensor.update(UAVS, power, ranges, np.zeros(8), doppler)
-        if epoch >= 100:
-            is_olos, is_nlos = excess == 6.0, excess == 10.0
-            olos += int(is_olos.sum())
-            olos_as_nlos += int(np.sum(states[is_olos] == NLOS))
-            nlos += int(is_nlos.sum())
-            nlos_as_los += int(np.sum(states[is_nlos] != NLOS))
-    return olos_as_nlos / olos, nlos_as_los / nlos
+    """The shares of OLOS rows judged NLOS and of NLOS rows judged LOS in test_sensing_heavy_nlos.py's ring, each
+    row with its DFS residual (LOS/OLOS N(0, 0.5²), NLOS a bias per 30 s stretch from N(0, 8²) plus that noise)."""
+    olos_as_nlos, nlos_missed, _ = judge_heavy_nlos_ring(
+        seed=seed, with_dfs=True, evidence=evidence, los_std_hz=LOS_STD_HZ, bias_std_hz=BIAS_STD_HZ
+    )
+    return olos_as_nlos, nlos_missed
 
 
 def _evidence() -> DopplerEvidence:

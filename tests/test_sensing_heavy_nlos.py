@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sdftrack.measure.doppler_evidence import DopplerPrediction
 from sdftrack.measure.sensing import PowerSensor
 from sdftrack.scenario.schema import SensingSpec
 from sdftrack.types import Propagation
@@ -15,20 +16,31 @@ UAVS = np.array([f"U{i}" for i in range(8)])
 LEVEL_DB = 10.0
 
 
-def _judge_heavy_nlos(epochs: int = 600, seed: int = 21) -> tuple[float, float, float]:
+def judge_heavy_nlos_ring(
+    epochs: int = 600, seed: int = 21, *, with_dfs: bool = False, evidence=None, los_std_hz=0.5, bias_std_hz=8.0
+) -> tuple[float, float, float]:
     """Eight UAVs with exact ranges and 2 dB shadowing: two LOS, one LOS/OLOS in 30 s turns, five NLOS 10 dB down.
 
-    Returns the share of OLOS rows judged NLOS, the share of NLOS rows judged LOS and the threshold's drop [dB]
-    (rows after the first 100 epochs).
+    ``with_dfs``: each row also has a DFS residual against the prediction, LOS/OLOS N(0, ``los_std_hz``²), NLOS a
+    bias drawn per 30 s stretch from N(0, ``bias_std_hz``²) plus that noise, for the sensor's ``evidence``
+    (tests/test_sensing_doppler.py). Returns the share of OLOS rows judged NLOS, the share of NLOS rows judged
+    LOS and the threshold's drop [dB] (rows after the first 100 epochs).
     """
     rng = np.random.default_rng(seed)
-    sensor = PowerSensor(SensingSpec())
+    sensor = PowerSensor(SensingSpec(), evidence)
     olos_as_nlos = olos = nlos_as_los = nlos = 0
+    bias = rng.normal(0.0, bias_std_hz, 8) if with_dfs else None
     for epoch in range(epochs):
+        if with_dfs and epoch % 30 == 0:
+            bias = rng.normal(0.0, bias_std_hz, 8)
         ranges = np.linspace(1200.0, 3400.0, 8) * (1 + 0.2 * np.sin(0.05 * epoch + np.arange(8)))
         excess = np.array([0.0, 0.0, 6.0 if (epoch // 30) % 2 else 0.0, 10.0, 10.0, 10.0, 10.0, 10.0])
         power = LEVEL_DB - 20 * np.log10(ranges) - excess + rng.normal(0.0, 2.0, 8)
-        states = sensor.update(UAVS, power, ranges, np.zeros(8))
+        doppler = None
+        if with_dfs:
+            residual = rng.normal(0.0, los_std_hz, 8) + np.where(excess == 10.0, bias, 0.0)
+            doppler = DopplerPrediction(residual, np.full(8, los_std_hz**2))
+        states = sensor.update(UAVS, power, ranges, np.zeros(8), doppler)
         if epoch >= 100:
             is_olos, is_nlos = excess == 6.0, excess == 10.0
             olos += int(is_olos.sum())
@@ -40,7 +52,7 @@ def _judge_heavy_nlos(epochs: int = 600, seed: int = 21) -> tuple[float, float, 
 
 def test_a_dominant_nlos_cluster_is_found_and_its_rows_judged_nlos():
     """With exact ranges the 10 dB NLOS cluster is found and nearly all of its rows are judged NLOS."""
-    _, nlos_missed, drop = _judge_heavy_nlos()
+    _, nlos_missed, drop = judge_heavy_nlos_ring()
     assert 7.0 <= drop < 10.0
     assert nlos_missed <= 0.05
 
@@ -54,7 +66,7 @@ def test_a_dominant_nlos_cluster_is_found_and_its_rows_judged_nlos():
 )
 def test_a_rare_olos_cluster_4_db_above_a_dominant_nlos_one_is_judged_los():
     """OLOS rows (LOS for the metrics) judged NLOS at most 5 %, with NLOS recall at least 95 %."""
-    olos_as_nlos, nlos_missed, _ = _judge_heavy_nlos()
+    olos_as_nlos, nlos_missed, _ = judge_heavy_nlos_ring()
     assert olos_as_nlos <= 0.05
     assert nlos_missed <= 0.05
 
