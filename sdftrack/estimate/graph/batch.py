@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.damped_steps import DampingSchedule, damped_descent
 from sdftrack.estimate.graph.book import EpochRecord, FactorBook
 from sdftrack.estimate.graph.errors import is_indeterminate
 from sdftrack.estimate.graph.factors import (
@@ -193,36 +194,30 @@ def levenberg_marquardt(
     iterations : int
         Accepted steps taken.
     """
-    # Not least_squares.robust_levenberg_marquardt: this one steps on GTSAM graphs (sparse elimination,
-    # Values.retract), not on dense arrays of independent problems.
-    error = graph.error(values)
-    damping = initial_damping
+    # The loop is damped_descent's; the steps are GTSAM's: sparse elimination and Values.retract.
     keys = [(key, key_dimension(key)) for key in values.keys()]  # noqa: SIM118 (Values is not iterable)
-    iterations = 0
-    for _ in range(max_iterations):
-        linear = graph.linearize(values)
-        while True:
-            # The linear factors shared, not copied (elimination reads them only): the damped system holds the
-            # damping rows alone on top of the linear system.
-            damped = gtsam.GaussianFactorGraph()
-            damped.push_back(linear)
-            root = np.sqrt(damping)
-            for key, dim in keys:
-                damped.add(gtsam.JacobianFactor(key, root * _EYE[dim], _ZEROS[dim], unit_noise(dim)))
-            trial = values.retract(damped.optimize())
-            trial_error = graph.error(trial)
-            if trial_error <= error:
-                break
-            damping *= 10.0
-            if damping > 1e10:
-                return values, iterations
-        decrease = error - trial_error
-        values, error = trial, trial_error
-        damping = max(damping / 10.0, 1e-12)
-        iterations += 1
-        if decrease <= relative_tolerance * max(error, 1e-12):
-            break
-    return values, iterations
+
+    def damped_step(at: gtsam.Values, linear: gtsam.GaussianFactorGraph, damping: float):
+        # The linear factors shared, not copied (elimination reads them only): the damped system holds the
+        # damping rows alone on top of the linear system.
+        damped = gtsam.GaussianFactorGraph()
+        damped.push_back(linear)
+        root = np.sqrt(damping)
+        for key, dim in keys:
+            damped.add(gtsam.JacobianFactor(key, root * _EYE[dim], _ZEROS[dim], unit_noise(dim)))
+        trial = at.retract(damped.optimize())
+        return trial, graph.error(trial)
+
+    descent = damped_descent(
+        values,
+        graph.error(values),
+        graph.linearize,
+        damped_step,
+        schedule=DampingSchedule(initial=initial_damping, floor=1e-12, ceiling=1e10),
+        max_iterations=max_iterations,
+        converged=lambda old, new: old - new <= relative_tolerance * max(new, 1e-12),
+    )
+    return descent.x, descent.iterations
 
 
 def smooth(

@@ -16,6 +16,7 @@ covariance at the newest epoch, as the straight one is (:func:`~sdftrack.estimat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 
 from sdftrack.doppler import planar_doppler_and_jacobian
 from sdftrack.estimate.base import TrackingContext
+from sdftrack.estimate.damped_steps import DampingSchedule, damped_descent
 from sdftrack.estimate.graph.search import StartRows
 from sdftrack.estimate.least_squares import huber_cost, huber_weights
 
@@ -257,27 +259,27 @@ def _solve_horizon(problem: _Problem, x, context: TrackingContext, iterations: i
     spec = context.spec.graph
     huber_k = spec.init_fit_huber_threshold
     prior_information = problem.first_prior()
-    cost, _ = _total_cost(problem, x, huber_k, prior_information)
-    damping = 1e-3
-    for _ in range(iterations):
-        diagonal, upper, gradient = _normal_equations(problem, x, huber_k, prior_information)
-        improved = False
-        while damping < 1e8:
-            try:
-                factor = cholesky_banded(_banded(diagonal, upper, damping))
-            except LinAlgError:
-                damping *= 10
-                continue
-            candidate = x - cho_solve_banded((factor, False), gradient.ravel()).reshape(x.shape)
-            candidate_cost, _ = _total_cost(problem, candidate, huber_k, prior_information)
-            if candidate_cost <= cost:
-                improved = cost - candidate_cost > spec.init_track_tolerance * max(cost, 1.0)
-                x, cost = candidate, candidate_cost
-                damping = max(damping / 10, 1e-9)
-                break
-            damping *= 10
-        if not improved:
-            break
+    tolerance = spec.init_track_tolerance
+
+    def damped_step(at, system, damping: float):
+        diagonal, upper, gradient = system
+        try:
+            factor = cholesky_banded(_banded(diagonal, upper, damping))
+        except LinAlgError:
+            return None
+        candidate = at - cho_solve_banded((factor, False), gradient.ravel()).reshape(at.shape)
+        return candidate, _total_cost(problem, candidate, huber_k, prior_information)[0]
+
+    x = damped_descent(
+        x,
+        _total_cost(problem, x, huber_k, prior_information)[0],
+        lambda at: _normal_equations(problem, at, huber_k, prior_information),
+        damped_step,
+        # Stalled at a damping of 1e8 itself (the ceiling is the float just below it).
+        schedule=DampingSchedule(initial=1e-3, floor=1e-9, ceiling=math.nextafter(1e8, 0.0)),
+        max_iterations=iterations,
+        converged=lambda old, new: not old - new > tolerance * max(old, 1.0),
+    ).x
     diagonal, upper, _ = _normal_equations(problem, x, huber_k, prior_information)
     try:
         return x, cholesky_banded(_banded(diagonal, upper, 0.0))
