@@ -52,15 +52,15 @@ COVERAGE_RANGE = (0.85 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
 COVERAGE_MISSES: dict[str, str] = {
     # 99.0 % before session 8's LOS prior (error_model_los_prior_rows; chosen on the tune side only).
     "c01-stationary-2uav-unknown-carrier": "100.0% in 2σ",
-    "c02-stopgo-8uav-nlos-heavy": "45.5% in 2σ",
-    "c03-corners-uturn-5uav-spell": "79.1% in 2σ",
-    "c05-dropouts-4uav": "36.9% in 2σ",
+    "c02-stopgo-8uav-nlos-heavy": "65.7% in 2σ",
+    "c03-corners-uturn-5uav-spell": "78.0% in 2σ",
+    "c05-dropouts-4uav": "41.2% in 2σ",
     "c07-farfield-5uav": "100.0% in 2σ",
     "c08-signal-5uav-stopgo": "100.0% in 2σ",
 }
 SENSING_MISSES: dict[str, str] = {
-    "c02-stopgo-8uav-nlos-heavy": "recall 88.8%, false alarms 6.0%",
-    "c04-fast-3uav-drift": "recall 99.0%, false alarms 21.6%",
+    "c02-stopgo-8uav-nlos-heavy": "recall 89.8%, false alarms 5.0%",
+    "c04-fast-3uav-drift": "recall 99.0%, false alarms 21.8%",
 }
 
 
@@ -92,18 +92,18 @@ def test_every_check_scenario_evaluates(check_rows):
     assert not failed
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 2.74"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 2.72"))
 def test_graph_median_ratio_to_the_bound(check_rows):
     median = statistics.median(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values())
     assert median <= 1.2 * RATIO_MARGIN
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 8.80 (c02)"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 7.25 (c02)"))
 def test_graph_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values()) <= 2.0 * RATIO_MARGIN
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("smoother RMSE/bound worst 1.58 (c02)"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("smoother RMSE/bound worst 1.68 (c02)"))
 def test_smoother_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "smoother_rmse_over_bound") for row in check_rows.values()) <= 0.8 * RATIO_MARGIN
 

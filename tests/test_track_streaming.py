@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from typer.testing import CliRunner
@@ -23,6 +24,7 @@ from sdftrack.io.estimates import ESTIMATE_COLUMNS, EstimateStream, write_estima
 from sdftrack.io.log import read_measurements, write_measurements
 from sdftrack.scenario.load import scenario_from_dict
 from sdftrack.simulate.run import simulate
+from sdftrack.types import Track
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.yaml"
 HEADER = ",".join(ESTIMATE_COLUMNS)
@@ -235,3 +237,29 @@ def test_the_first_estimate_rows_are_written_at_once(small_log, tmp_path):
         tracker.finish()
         assert writer.rows_written == len(first_rows) > 0  # nothing after the first epoch's rows yet
     assert output.read_text().splitlines()[1 : len(first_rows) + 1] == first_rows
+
+
+@pytest.mark.parametrize("origin", [None, (48.1, 11.5, 520.0)], ids=["enu", "geodetic"])
+def test_whole_tracks_written_in_parts_are_the_same_bytes(tmp_path, origin):
+    """add_tracks formats a long track a part at a time: the file is the one written at once."""
+    rng = np.random.default_rng(5)
+    k = 1000
+    covariance = np.tile(np.diag([4.0, 9.0, 1.0, 1.0]), (k, 1, 1))
+    tracks = {
+        "smoother": Track("smoother", np.arange(k) + 0.5, rng.normal(0, 500, (k, 4)), covariance, np.full(k, np.nan),
+                          np.full(k, np.nan)),
+        "other": Track("other", np.arange(0, k, 3) + 0.5, rng.normal(0, 500, (len(range(0, k, 3)), 4)),
+                       covariance[: len(range(0, k, 3))], np.full(len(range(0, k, 3)), np.nan),
+                       np.full(len(range(0, k, 3)), np.nan)),
+    }  # fmt: skip
+    texts = []
+    for part_rows in (7, 1 << 20):
+        path = tmp_path / f"parts{part_rows}.csv"
+        with EstimateStream(path, origin=origin, track_rows_per_write=part_rows) as writer:
+            writer.add_tracks(tracks)
+            assert writer.rows_written == k + len(range(0, k, 3))
+        texts.append(path.read_bytes())
+    assert texts[0] == texts[1]
+    assert texts[0].count(b"\n") == 1 + k + len(range(0, k, 3))
+    with pytest.raises(ValueError, match="track_rows_per_write"):
+        EstimateStream(tmp_path / "bad.csv", track_rows_per_write=0)

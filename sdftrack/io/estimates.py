@@ -20,7 +20,7 @@ import io
 import os
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import TextIO
 
 import numpy as np
@@ -76,6 +76,13 @@ def _estimate_table(
     tracks: Mapping[str, Track] | Sequence[Track], origin: Sequence[float] | None
 ) -> tuple[list[str], list[list[str]]]:
     """Header and column-wise fields of the tracks' rows, sorted by time, then track order."""
+    return next(_estimate_table_parts(tracks, origin, None))
+
+
+def _estimate_table_parts(
+    tracks: Mapping[str, Track] | Sequence[Track], origin: Sequence[float] | None, part_rows: int | None
+) -> Iterator[tuple[list[str], list[list[str]]]]:
+    """:func:`_estimate_table` in parts of at most ``part_rows`` rows, in order (None: one part)."""
     named_tracks = list(tracks.items()) if isinstance(tracks, Mapping) else [(t.method, t) for t in tracks]
     time_parts, method_order, row_in_track, method_names = [], [], [], []
     state_parts, variance_parts = [], []
@@ -89,12 +96,12 @@ def _estimate_table(
         covariance = np.asarray(track.covariance, float)
         variance_parts.append(np.stack([covariance[:, 0, 0], covariance[:, 1, 1]], axis=-1).reshape(k, 2))
     if not named_tracks:
-        return _estimate_rows(
-            np.empty(0), np.empty(0, int), np.empty(0, int), [], np.empty((0, 4)), np.empty((0, 2)), origin
+        return _estimate_row_parts(
+            np.empty(0), np.empty(0, int), np.empty(0, int), [], np.empty((0, 4)), np.empty((0, 2)), origin, None
         )
-    return _estimate_rows(
+    return _estimate_row_parts(
         np.concatenate(time_parts), np.concatenate(method_order), np.concatenate(row_in_track), method_names,
-        np.concatenate(state_parts), np.concatenate(variance_parts), origin,
+        np.concatenate(state_parts), np.concatenate(variance_parts), origin, part_rows,
     )  # fmt: skip
 
 
@@ -115,21 +122,39 @@ def _estimate_rows(
 ) -> tuple[list[str], list[list[str]]]:
     """Header and fields of estimate rows (time, track index, arrival order within the track, state,
     position variances), sorted by time, then track index, then arrival."""
+    return next(_estimate_row_parts(time_s, method_index, arrival, method_names, state, variance, origin, None))
+
+
+def _estimate_row_parts(
+    time_s: NDArray[np.float64],
+    method_index: NDArray[np.int64],
+    arrival: NDArray[np.int64],
+    method_names: Sequence[str],
+    state: NDArray[np.float64],
+    variance: NDArray[np.float64],
+    origin: Sequence[float] | None,
+    part_rows: int | None,
+) -> Iterator[tuple[list[str], list[list[str]]]]:
+    """:func:`_estimate_rows` in parts of at most ``part_rows`` sorted rows, in order (None: one part)."""
     order = np.lexsort((arrival, method_index, time_s))
-    time_s, method_index, state = time_s[order], method_index[order], state[order]
-    with np.errstate(invalid="ignore"):  # a negative variance reads as an unknown std
-        std_m = np.sqrt(variance[order])
-    columns = [
-        format_floats(time_s),
-        [method_names[i] for i in method_index.tolist()],
-        *(format_floats(state[:, i]) for i in range(4)),
-        *(format_floats(std_m[:, i]) for i in range(2)),
-    ]
-    if origin is not None:
-        plane_points = np.column_stack([state[:, 0], state[:, 1], np.zeros(len(state))])
-        latitude, longitude, _ = geodetic_from_enu(plane_points, origin)
-        columns += [format_floats(latitude), format_floats(longitude)]
-    return _estimate_header(origin), columns
+    header = _estimate_header(origin)
+    step = max(len(order), 1) if part_rows is None else part_rows
+    for start in range(0, max(len(order), 1), step):
+        part = order[start : start + step]
+        with np.errstate(invalid="ignore"):  # a negative variance reads as an unknown std
+            std_m = np.sqrt(variance[part])
+        part_state = state[part]
+        columns = [
+            format_floats(time_s[part]),
+            [method_names[i] for i in method_index[part].tolist()],
+            *(format_floats(part_state[:, i]) for i in range(4)),
+            *(format_floats(std_m[:, i]) for i in range(2)),
+        ]
+        if origin is not None:
+            plane_points = np.column_stack([part_state[:, 0], part_state[:, 1], np.zeros(len(part_state))])
+            latitude, longitude, _ = geodetic_from_enu(plane_points, origin)
+            columns += [format_floats(latitude), format_floats(longitude)]
+        yield header, columns
 
 
 class EstimateStream:
@@ -158,6 +183,9 @@ class EstimateStream:
     flush_every_s : float
         Longest wait between two writes of collected rows [s] (wall-clock time); 0 writes
         every epoch at once.
+    track_rows_per_write : int
+        :meth:`add_tracks` formats and writes this many rows at a time [rows] (a day's track at once
+        would hold every field as a Python string).
     """
 
     def __init__(
@@ -166,7 +194,11 @@ class EstimateStream:
         origin: Sequence[float] | None = None,
         stream: TextIO | None = None,
         flush_every_s: float = 0.2,
+        track_rows_per_write: int = 8192,
     ) -> None:
+        if track_rows_per_write < 1:
+            raise ValueError(f"track_rows_per_write must be >= 1, got {track_rows_per_write}")
+        self._track_rows_per_write = track_rows_per_write
         self._origin = origin
         self._flush_every_s = flush_every_s
         self._file = None if path is None else open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
@@ -241,7 +273,9 @@ class EstimateStream:
             self._file = self._stream = None
 
     def _write_tracks(self, tracks: Mapping[str, Track]) -> None:
-        self._write_table(*_estimate_table(tracks, self._origin))
+        # In parts: a day's smoother track as one table of Python strings would cost about 70 MB at the end.
+        for header, columns in _estimate_table_parts(tracks, self._origin, self._track_rows_per_write):
+            self._write_table(header, columns)
 
     def _write_table(self, header: list[str], columns: list[list[str]]) -> None:
         text = io.StringIO()
