@@ -33,8 +33,9 @@
     uses only the DFSs up to ``t`` (restarted from the buffered epochs if an update is ill-posed), and
     its manoeuvre search.
 ``batch``
-    Levenberg-Marquardt (driven from Python) over every factor of the whole record, from the online
-    estimates, with the DFSs evaluated and linearised as arrays.
+    Levenberg-Marquardt (driven from Python) over every factor of the whole record (a record longer than
+    ``smoother_block_s``: in overlapping blocks), from the online estimates, with the DFSs evaluated and
+    linearised as arrays.
 
 Both solvers report marginal covariances. Design, measurements and the defaults' reasons: docs/graph.md.
 """

@@ -1,5 +1,7 @@
 """The batch smoother: Levenberg-Marquardt over every factor of the whole record, with marginals at every epoch.
 
+A record longer than ``smoother_block_s`` is solved in overlapping blocks of that length (:func:`smooth`).
+
 Driven from Python, from the online estimates, with the DFSs evaluated and linearised as arrays
 (:class:`BatchProblem`) and the stop-and-go motion steps as arrays too
 (:class:`~sdftrack.estimate.graph.motion_factors.MixtureMotion`).
