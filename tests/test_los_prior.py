@@ -40,8 +40,9 @@ def test_the_los_prior_is_its_own_weight():
 @pytest.mark.xfail(
     strict=True,
     reason="83.1 % since the merge with sensing's DFS-residual evidence (estimation.sensing.doppler_evidence): "
-    "90.6 % with it off on the same runs (RMSE/bound 0.72 against 0.82 with it on); which rows' verdicts move "
-    "there is not traced (docs/suite.md, session 8)",
+    "90.6 % with it off on the same runs (RMSE/bound 0.72 against 0.82 with it on), while the verdicts differ in a "
+    "few of 2 640 rows (NLOS missed 22 against 21, false alarms 39 against 42): a graph that sensitive to a few "
+    "rows over two runs (docs/suite.md, session 8)",
 )
 def test_the_graph_holds_its_covariance_with_a_poor_receiver_and_drop_outs():
     """Tune file t05 (5 UAVs, drop-outs, a late joiner, 40 % NLOS, corners) with a 1 Hz receiver (OLOS 1.5 Hz), the
