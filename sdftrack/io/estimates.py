@@ -111,20 +111,6 @@ def _finite_times(method: str, time_s: NDArray[np.float64]) -> NDArray[np.float6
     return time_s
 
 
-def _estimate_rows(
-    time_s: NDArray[np.float64],
-    method_index: NDArray[np.int64],
-    arrival: NDArray[np.int64],
-    method_names: Sequence[str],
-    state: NDArray[np.float64],
-    variance: NDArray[np.float64],
-    origin: Sequence[float] | None,
-) -> tuple[list[str], list[list[str]]]:
-    """Header and fields of estimate rows (time, track index, arrival order within the track, state,
-    position variances), sorted by time, then track index, then arrival."""
-    return next(_estimate_row_parts(time_s, method_index, arrival, method_names, state, variance, origin, None))
-
-
 def _estimate_row_parts(
     time_s: NDArray[np.float64],
     method_index: NDArray[np.int64],
@@ -135,7 +121,9 @@ def _estimate_row_parts(
     origin: Sequence[float] | None,
     part_rows: int | None,
 ) -> Iterator[tuple[list[str], list[list[str]]]]:
-    """:func:`_estimate_rows` in parts of at most ``part_rows`` sorted rows, in order (None: one part)."""
+    """Header and fields of estimate rows (time, track index, arrival order within the track, state, position
+    variances), sorted by time, then track index, then arrival, in parts of at most ``part_rows`` rows (None:
+    one part)."""
     order = np.lexsort((arrival, method_index, time_s))
     header = _estimate_header(origin)
     step = max(len(order), 1) if part_rows is None else part_rows
@@ -250,9 +238,10 @@ class EstimateStream:
             state = np.array(self._states, float).reshape(count, 4)
             variance = np.array(self._variances, float).reshape(count, 2)
             self._times, self._tracks, self._states, self._variances = [], [], [], []
-            self._write_table(
-                *_estimate_rows(time_s, tracks, np.arange(count), list(self._index), state, variance, self._origin)
+            rows = _estimate_row_parts(
+                time_s, tracks, np.arange(count), list(self._index), state, variance, self._origin, None
             )
+            self._write_table(*next(rows))
         self._last_write_s = time.monotonic()
 
     def add_tracks(self, tracks: Mapping[str, Track]) -> None:
