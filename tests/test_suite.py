@@ -15,7 +15,7 @@ from sdftrack.cli import app
 from sdftrack.evaluate.runner import evaluate
 from sdftrack.evaluate.suite import load_suite
 from sdftrack.report.files import write_evaluation
-from sdftrack.report.suite import COLUMNS, suite_row
+from sdftrack.report.suite import ROW_KEYS, suite_markdown, suite_row
 from sdftrack.scenario.load import ScenarioError
 from sdftrack.scenario.suite_schema import CHECK_SEED_START
 
@@ -93,7 +93,7 @@ def test_suite_csv_and_table_have_one_row_per_scenario(evaluated):
     with open(output / "suite.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [r["scenario"] for r in rows] == ["a-tune", "b-tune", "c-check"]
-    assert list(rows[0]) == ["scenario", "split", *(key for key, _, _ in COLUMNS), "failed"]
+    assert list(rows[0]) == ["scenario", "split", *ROW_KEYS, "failed"]
     assert all(row["failed"] == "" for row in rows)
     suite = json.loads((output / "suite.json").read_text())
     for row in rows:
@@ -123,6 +123,24 @@ def test_suite_row_marks_what_was_not_measured():
     assert row["graph_rmse_over_bound"] is None
     assert row["graph_over_weighted"] is None
     assert row["graph_coverage"] == 0.0
+    assert row["windowed_inside_two_sigma_lowest"] is None
+    assert row["ekf_inside_two_sigma_highest"] is None
+
+
+def test_suite_row_gives_the_range_of_the_per_uav_coverages():
+    methods = {
+        "windowed:U1": {"inside_two_sigma": 0.81},
+        "windowed:U2": {"inside_two_sigma": 0.97},
+        "windowed:U3": {"inside_two_sigma": None},
+        "ekf:U1": {"inside_two_sigma": 0.5},
+        "weighted": {"inside_two_sigma": 0.1},
+        "graph": {"inside_two_sigma": 0.2, "rmse_m": 1.0},
+    }
+    row = suite_row({"split": "tune", "methods": methods})
+    assert (row["windowed_inside_two_sigma_lowest"], row["windowed_inside_two_sigma_highest"]) == (0.81, 0.97)
+    assert (row["ekf_inside_two_sigma_lowest"], row["ekf_inside_two_sigma_highest"]) == (0.5, 0.5)
+    markdown = suite_markdown({"scenarios": {"s": {"split": "tune", "runs": 1, "methods": methods}}})
+    assert markdown.splitlines()[2].endswith("| 81-97% | 50% |")
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ import json
 import statistics
 from pathlib import Path
 
-from sdftrack.report.suite import suite_markdown, suite_rows
+from sdftrack.report.suite import UAV_COVERAGE_METHODS, suite_markdown, suite_rows, uav_coverage_keys
 
 
 def target_figures(summary: dict) -> list[str]:
@@ -47,6 +47,19 @@ def target_figures(summary: dict) -> list[str]:
         lines.append(f"- NLOS recall: lowest {100 * recall[0][0]:.1f}% ({recall[0][1]})")
     if alarms:
         lines.append(f"- NLOS false alarms: highest {100 * alarms[-1][0]:.1f}% ({alarms[-1][1]})")
+    for method, heading in UAV_COVERAGE_METHODS:
+        lowest_key, highest_key = uav_coverage_keys(method)
+        lowest, highest = values(lowest_key), values(highest_key)
+        if lowest:
+            outside = sorted(
+                name
+                for name, row in measured.items()
+                if row[lowest_key] is not None and (row[lowest_key] < 0.80 or row[highest_key] > 0.98)
+            )
+            lines.append(
+                f"- {heading} per UAV: {100 * lowest[0][0]:.1f}% ({lowest[0][1]}) to {100 * highest[-1][0]:.1f}%"
+                f" ({highest[-1][1]}); a UAV outside 80-98 % in: {', '.join(outside) or 'none'}"
+            )
     for name in failed:
         lines.append(f"- {name}: failed ({rows[name]['failed']})")
     return lines

@@ -18,7 +18,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sdftrack.evaluate.suite import SuiteResult
-from sdftrack.methods import GRAPH, SMOOTHER, WEIGHTED, WEIGHTED_EKF
+from sdftrack.methods import EKF, GRAPH, SMOOTHER, WEIGHTED, WEIGHTED_EKF, WINDOWED, method_of
 from sdftrack.report.files import json_safe
 
 #: Methods drawn in the figure, in this order (those a suite's scenarios have).
@@ -35,6 +35,22 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("graph_over_weighted", "graph /weighted", "ratio"),
     ("graph_rmse_m", "graph RMSE [m]", "metres"),
     ("pcrlb_rms_m", "bound RMS [m]", "metres"),
+)
+
+#: Per-UAV methods whose 2σ coverage a row gives as the range over the scenario's UAVs (#14 F): the
+#: lowest and the highest of the ``<method>:<uav>`` tracks' ``inside_two_sigma``.
+UAV_COVERAGE_METHODS: tuple[tuple[str, str], ...] = ((WINDOWED, "windowed in 2σ"), (EKF, "EKF in 2σ"))
+
+
+def uav_coverage_keys(method: str) -> tuple[str, str]:
+    """Row keys of a per-UAV method's lowest and highest 2σ coverage over the UAVs."""
+    return f"{method}_inside_two_sigma_lowest", f"{method}_inside_two_sigma_highest"
+
+
+#: Every numeric key of a row, in suite.csv's order.
+ROW_KEYS: tuple[str, ...] = (
+    *(key for key, _, _ in COLUMNS),
+    *(key for method, _ in UAV_COVERAGE_METHODS for key in uav_coverage_keys(method)),
 )
 
 
@@ -54,7 +70,7 @@ def suite_row(metrics: dict) -> dict[str, float | str | None]:
         One scenario's entry of suite.json (its metrics.json fields and ``split``).
     """
     if "failed" in metrics:
-        return {"split": metrics["split"], "failed": metrics["failed"], **{key: None for key, _, _ in COLUMNS}}
+        return {"split": metrics["split"], "failed": metrics["failed"], **{key: None for key in ROW_KEYS}}
     methods = metrics.get("methods", {})
     graph, smoother, weighted = (methods.get(name, {}) for name in (GRAPH, SMOOTHER, WEIGHTED))
     graph_rmse, weighted_rmse = _number(graph.get("rmse_m")), _number(weighted.get("rmse_m"))
@@ -70,7 +86,45 @@ def suite_row(metrics: dict) -> dict[str, float | str | None]:
         "graph_over_weighted": graph_rmse / weighted_rmse if graph_rmse is not None and weighted_rmse else None,
         "graph_rmse_m": graph_rmse,
         "pcrlb_rms_m": _number(metrics.get("pcrlb_rms_m")),
+        **_uav_coverage(methods),
     }
+
+
+def _uav_coverage(methods: dict) -> dict[str, float | None]:
+    """Each per-UAV method's lowest and highest 2σ coverage over its UAV tracks (None: no track)."""
+    row: dict[str, float | None] = {}
+    for method, _ in UAV_COVERAGE_METHODS:
+        shares = [
+            value
+            for name, entry in methods.items()
+            if ":" in name and method_of(name) == method
+            if (value := _number(entry.get("inside_two_sigma"))) is not None
+        ]
+        lowest, highest = uav_coverage_keys(method)
+        row[lowest], row[highest] = (min(shares), max(shares)) if shares else (None, None)
+    return row
+
+
+def _uav_coverage_cell(row: dict, method: str) -> str:
+    """``lowest-highest %`` over the UAVs, one value when they agree, ``-`` where not measured."""
+    lowest, highest = (row[key] for key in uav_coverage_keys(method))
+    if lowest is None:
+        return "-"
+    if f"{100 * lowest:.0f}" == f"{100 * highest:.0f}":
+        return f"{100 * lowest:.0f}%"
+    return f"{100 * lowest:.0f}-{100 * highest:.0f}%"
+
+
+def _cells(row: dict) -> list[str]:
+    """A measured row's display cells: :data:`COLUMNS`, then :data:`UAV_COVERAGE_METHODS`' ranges."""
+    return [
+        *(format_value(row[key], kind) for key, _, kind in COLUMNS),
+        *(_uav_coverage_cell(row, method) for method, _ in UAV_COVERAGE_METHODS),
+    ]
+
+
+def _headings() -> list[str]:
+    return [*(heading for _, heading, _ in COLUMNS), *(heading for _, heading in UAV_COVERAGE_METHODS)]
 
 
 def suite_rows(summary: dict) -> dict[str, dict]:
@@ -101,37 +155,37 @@ def suite_table(summary: dict, title: str | None = None) -> Table:
     table = Table(title=title or f"scenario suite: {len(summary['scenarios'])} scenarios, {_runs(summary)} run(s) each")
     table.add_column("scenario")
     table.add_column("split")
-    for _, heading, _ in COLUMNS:
+    headings = _headings()
+    for heading in headings:
         table.add_column(heading, justify="right")
     for name, row in suite_rows(summary).items():
         if "failed" in row:
-            table.add_row(escape(name), row["split"], "[red]failed[/red]", *("" for _ in COLUMNS[1:]))
+            table.add_row(escape(name), row["split"], "[red]failed[/red]", *("" for _ in headings[1:]))
             continue
-        table.add_row(escape(name), row["split"], *(format_value(row[key], kind) for key, _, kind in COLUMNS))
+        table.add_row(escape(name), row["split"], *_cells(row))
     return table
 
 
 def suite_markdown(summary: dict) -> str:
     """The suite's rows as a Markdown table (for docs/suite.md)."""
+    headings = _headings()
     lines = [
-        "| scenario | split | " + " | ".join(heading for _, heading, _ in COLUMNS) + " |",
-        "| --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |",
+        "| scenario | split | " + " | ".join(headings) + " |",
+        "| --- | --- | " + " | ".join("---:" for _ in headings) + " |",
     ]
     for name, row in suite_rows(summary).items():
-        cells = [format_value(row[key], kind) for key, _, kind in COLUMNS]
-        if "failed" in row:
-            cells = [f"failed ({row['failed']})", *("" for _ in COLUMNS[1:])]
+        cells = [f"failed ({row['failed']})", *("" for _ in headings[1:])] if "failed" in row else _cells(row)
         lines.append(f"| {name} | {row['split']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
 def write_suite_csv(summary: dict, path: Path) -> None:
-    """``scenario,split,<columns>``: the rows of the table as numbers (empty where not measured)."""
+    """``scenario,split,<ROW_KEYS>``: the rows of the table as numbers (empty where not measured)."""
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["scenario", "split", *(key for key, _, _ in COLUMNS), "failed"])
+        writer.writerow(["scenario", "split", *ROW_KEYS, "failed"])
         for name, row in suite_rows(summary).items():
-            cells = ["" if row[key] is None else f"{row[key]:.6g}" for key, _, _ in COLUMNS]
+            cells = ["" if row[key] is None else f"{row[key]:.6g}" for key in ROW_KEYS]
             writer.writerow([name, row["split"], *cells, row.get("failed", "")])
 
 
