@@ -20,7 +20,8 @@ import pytest
 from sdftrack.evaluate.parallel import local_executor
 from sdftrack.evaluate.runner import evaluate
 from sdftrack.evaluate.suite import evaluate_suite, load_suite
-from sdftrack.report.suite import suite_rows
+from sdftrack.methods import EKF, WINDOWED, method_of
+from sdftrack.report.suite import suite_rows, uav_coverage_keys
 from sdftrack.scenario.load import load_scenario
 
 pytestmark = pytest.mark.accuracy
@@ -58,6 +59,10 @@ COVERAGE_MISSES: dict[str, str] = {
     "c07-farfield-5uav": "100.0% in 2σ",
     "c08-signal-5uav-stopgo": "100.0% in 2σ",
 }
+#: #14 F: every windowed and EKF track's 2σ coverage 80-98 %, asserted with the margin.
+UAV_COVERAGE_RANGE = (0.80 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
+#: Measured misses of the per-UAV methods on runs 0-1: (scenario, method) -> the range over the UAVs.
+UAV_COVERAGE_MISSES: dict[tuple[str, str], str] = {}
 SENSING_MISSES: dict[str, str] = {
     "c02-stopgo-8uav-nlos-heavy": "recall 89.8%, false alarms 5.0%",
     "c04-fast-3uav-drift": "recall 99.0%, false alarms 21.8%",
@@ -73,12 +78,27 @@ def _per_scenario(misses: dict[str, str]) -> list:
     ]
 
 
+def _per_uav_method(misses: dict[tuple[str, str], str]) -> list:
+    cases = [(name, method) for name in CHECK_NAMES for method in (WINDOWED, EKF)]
+    return [
+        pytest.param(*case, marks=pytest.mark.xfail(strict=True, reason=_runs_note(misses[case])))
+        if case in misses
+        else case
+        for case in cases
+    ]
+
+
 @pytest.fixture(scope="module")
-def check_rows() -> dict[str, dict]:
-    """The suite rows of the check half, TEST_RUNS runs each, on two worker processes."""
+def check_summary() -> dict:
+    """The suite summary (suite.json) of the check half, TEST_RUNS runs each, on two worker processes."""
     entries = load_suite(SUITE_FOLDER, "check")
-    result = evaluate_suite(entries, METHODS, runs=TEST_RUNS, executor=local_executor(2))
-    return suite_rows(result.summary())
+    return evaluate_suite(entries, METHODS, runs=TEST_RUNS, executor=local_executor(2)).summary()
+
+
+@pytest.fixture(scope="module")
+def check_rows(check_summary) -> dict[str, dict]:
+    """The suite rows of the check half."""
+    return suite_rows(check_summary)
 
 
 def _ratio(row: dict, key: str) -> float:
@@ -114,6 +134,20 @@ def test_graph_two_sigma_coverage(check_rows, name):
     assert "failed" not in row, row.get("failed")
     low, high = COVERAGE_RANGE
     assert low <= row["graph_inside_two_sigma"] <= high
+
+
+@pytest.mark.parametrize(("name", "method"), _per_uav_method(UAV_COVERAGE_MISSES))
+def test_per_uav_two_sigma_coverage(check_summary, check_rows, name, method):
+    row = check_rows[name]
+    assert "failed" not in row, row.get("failed")
+    lowest, highest = (row[key] for key in uav_coverage_keys(method))
+    if lowest is None:
+        # No track of this method estimated: each must say why in metrics.json (never silent).
+        tracks = {n: e for n, e in check_summary["scenarios"][name]["methods"].items() if method_of(n) == method}
+        assert tracks and all("no_estimate" in entry for entry in tracks.values()), tracks
+        return
+    low, high = UAV_COVERAGE_RANGE
+    assert low <= lowest and highest <= high
 
 
 @pytest.mark.parametrize("name", _per_scenario(SENSING_MISSES))
