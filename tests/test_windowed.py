@@ -429,7 +429,9 @@ def reference_bank_step(solvers: dict, epoch: EpochInput, context_: TrackingCont
             CARRIER_HZ,
             EMITTER_ALTITUDE_M,
             context_.spec.carrier_offset_sigma_hz,
+            iterations=context_.spec.windowed.refine_iterations,
             max_position_std_m=context_.spec.windowed.max_position_std_m,
+            huber_threshold=context_.spec.windowed.huber_threshold,
         )
         if batch
         else []
@@ -448,6 +450,7 @@ def reference_bank_step(solvers: dict, epoch: EpochInput, context_: TrackingCont
             context_.spec.carrier_offset_sigma_hz,
             [speed for _, _, speed in chosen],
             context_.spec.ekf.nlos_bias_sigma_hz,
+            context_.spec.windowed.huber_threshold,
         )
         for (solver, best, speed), (unmodelled, with_velocity) in zip(chosen, considered, strict=True):
             solver.publish(epoch.time_s, best, unmodelled, with_velocity, speed)
@@ -458,14 +461,28 @@ def reference_bank_step(solvers: dict, epoch: EpochInput, context_: TrackingCont
     return out
 
 
-@pytest.mark.parametrize(("offset_sigma_hz", "motion"), [(0.0, "cv"), (20.0, "cv"), (0.0, "stationary")])
-def test_compiled_bank_equals_the_single_solvers_batched_to_the_bit(offset_sigma_hz, motion):
+#: Solver settings other than the schema's defaults: both paths must read them from the spec.
+OTHER_SOLVER_SETTINGS = {
+    "max_normalised_doppler": 0.98,
+    "straight_tolerance_deg": 8.0,
+    "huber_threshold": 1.5,
+    "ambiguity_cost_margin": 4.0,
+    "refine_iterations": 5,
+}
+
+
+@pytest.mark.parametrize(
+    ("offset_sigma_hz", "motion", "settings"),
+    [(0.0, "cv", {}), (20.0, "cv", {}), (0.0, "stationary", {}), (20.0, "cv", OTHER_SOLVER_SETTINGS)],
+)
+def test_compiled_bank_equals_the_single_solvers_batched_to_the_bit(offset_sigma_hz, motion, settings):
     """The bank's compiled epoch against the same steps through the single-UAV API, on noisy turning flights.
 
     Three UAVs with turns (closed-form and bridged starts), NLOS-sensed rows, UAVs missing from
-    epochs and falling silent, and an epoch that repeats a row: every estimate equal to the bit.
+    epochs and falling silent, and an epoch that repeats a row: every estimate equal to the bit,
+    also under solver settings other than the defaults.
     """
-    spec = EstimationSpec(carrier_offset_sigma_hz=offset_sigma_hz, motion=motion)
+    spec = EstimationSpec(carrier_offset_sigma_hz=offset_sigma_hz, motion=motion, windowed=settings)
     context_ = TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, spec)
     emitter_xy = (1500.0, 2500.0)
     flights = [

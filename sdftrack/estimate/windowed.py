@@ -24,15 +24,12 @@ from numpy.typing import NDArray
 
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.windowed_bank import WindowedSolverBank as WindowedSolverBank  # the bank: all UAVs
-from sdftrack.estimate.windowed_constants import (  # the solver's fixed constants, shared with the bank
-    AMBIGUITY_COST_MARGIN,
-    HUBER_K,
-    MAX_NORMALISED_DOPPLER,
-    REFINE_ITERATIONS,
-    STRAIGHT_TOLERANCE_RAD,
-    no_fix_reason,
-)
+from sdftrack.estimate.windowed_no_fix import no_fix_reason
+from sdftrack.scenario.estimation_schema import WindowedSpec
 from sdftrack.types import Estimate
+
+#: The schema's defaults: the settings of the functions below when a caller gives none.
+_DEFAULT_SPEC = WindowedSpec()
 
 
 @dataclass(frozen=True)
@@ -59,14 +56,19 @@ class Solution:
 
 
 def closed_form_candidates(
-    window: Window, carrier_hz: float, emitter_altitude_m: float, min_pair_separation: int
+    window: Window,
+    carrier_hz: float,
+    emitter_altitude_m: float,
+    min_pair_separation: int,
+    max_normalised_doppler: float = _DEFAULT_SPEC.max_normalised_doppler,
+    straight_tolerance_deg: float = _DEFAULT_SPEC.straight_tolerance_deg,
 ) -> list[NDArray[np.float64]]:
     """The two mirror solutions of the closed form on the window's latest straight leg.
 
     The straight leg is the contiguous run of DFSs, ending at the latest, whose heading is within
-    ``STRAIGHT_TOLERANCE_RAD`` of the latest. On it, with ``F = f_D / f_Dmax`` (``f_Dmax`` from the
+    ``straight_tolerance_deg`` of the latest. On it, with ``F = f_D / f_Dmax`` (``f_Dmax`` from the
     leg's mean speed), ``B = F / sqrt(1 - F^2)`` and ``x`` the along-track position, every pair of
-    DFSs at least ``min_pair_separation`` apart with ``|F| < MAX_NORMALISED_DOPPLER`` and
+    DFSs at least ``min_pair_separation`` apart with ``|F| < max_normalised_doppler`` and
     ``|B_i - B_j|`` above three times its noise (``dB/dF = (1 - F^2)^(-3/2)``) gives
     ``rho = (x_j - x_i) / (B_i - B_j)`` and ``x0 = x_i + rho B_i``; the medians of both place the
     two mirror candidates. Returns an empty list when the window has no well-conditioned pair (no
@@ -82,8 +84,8 @@ def closed_form_candidates(
         carrier_hz,
         emitter_altitude_m,
         min_pair_separation,
-        MAX_NORMALISED_DOPPLER,
-        STRAIGHT_TOLERANCE_RAD,
+        float(max_normalised_doppler),
+        math.radians(straight_tolerance_deg),
     )
     return [candidates[0], candidates[1]] if found else []
 
@@ -97,13 +99,14 @@ def refine(
     carrier_hz: float,
     emitter_altitude_m: float,
     offset_prior_sigma_hz: float,
-    iterations: int = REFINE_ITERATIONS,
+    iterations: int = _DEFAULT_SPEC.refine_iterations,
     max_position_std_m: float = np.inf,
+    huber_threshold: float = _DEFAULT_SPEC.huber_threshold,
 ) -> list[Solution | None]:
     """Robust (Huber-reweighted) Gauss-Newton fits of a stationary emitter, a batch at once.
 
     Each step solves ``(J^T W J + 1e-9 I) dp = J^T W r`` (``W`` the Huber weights at threshold
-    ``HUBER_K``, a Gaussian prior on the offset when fitted), cut to half the range to the UAV's
+    ``huber_threshold``, a Gaussian prior on the offset when fitted), cut to half the range to the UAV's
     latest position. The fits step in lockstep (compiled: :func:`windowed_kernel.refine_kernel`).
 
     Parameters
@@ -117,11 +120,13 @@ def refine(
     offset_prior_sigma_hz : float
         Prior std of a carrier offset fitted as a nuisance parameter [Hz]; 0: none.
     iterations : int
-        Most Gauss-Newton steps [-], at least 1 (``REFINE_ITERATIONS``). The batch stops earlier once every fit has
-        converged (a step below 5 cm or below 0.03 of its own standard deviation) or
+        Most Gauss-Newton steps [-], at least 1 (``windowed.refine_iterations``). The batch stops earlier
+        once every fit has converged (a step below 5 cm or below 0.03 of its own standard deviation) or
         is hopeless (from the third step on, a position std above ``max_position_std_m``).
     max_position_std_m : float
         The std beyond which a fit will be rejected anyway [m].
+    huber_threshold : float
+        Huber threshold of the reweighting [sigmas] (``windowed.huber_threshold``).
 
     Returns
     -------
@@ -145,7 +150,7 @@ def refine(
         float(offset_prior_sigma_hz),
         int(iterations),
         float(max_position_std_m),
-        HUBER_K,
+        float(huber_threshold),
     )
     # Never a NaN covariance to users: a fit that is not finite throughout is no fit.
     solvable &= np.isfinite(params).all(1) & np.isfinite(covariance).all((1, 2)) & np.isfinite(cost)
@@ -178,6 +183,7 @@ def consider_covariances(
     offset_prior_sigma_hz: float,
     speed_sigmas_mps: list[float],
     nlos_bias_sigma_hz: float,
+    huber_threshold: float = _DEFAULT_SPEC.huber_threshold,
 ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
     """What each stationary fit leaves out, as covariance (p, p) of (x, y [m][, offset [Hz]]) to add to its own.
 
@@ -206,7 +212,7 @@ def consider_covariances(
         float(carrier_hz),
         float(emitter_altitude_m),
         float(offset_prior_sigma_hz),
-        HUBER_K,
+        float(huber_threshold),
     )
     out = []
     for fit_sensitivity, speed_sigma_mps in zip(sensitivity, speed_sigmas_mps, strict=True):
@@ -273,8 +279,14 @@ class WindowedSolver:
         if self._count < self._spec.window:
             return []
         window = self.window()
+        spec = self._spec
         starts = closed_form_candidates(
-            window, self._context.carrier_hz, self._context.emitter_altitude_m, self._spec.min_pair_separation
+            window,
+            self._context.carrier_hz,
+            self._context.emitter_altitude_m,
+            spec.min_pair_separation,
+            spec.max_normalised_doppler,
+            spec.straight_tolerance_deg,
         )
         if not starts and self._previous is not None:
             # A turn inside the window leaves no straight pair: start from the last fix and its
@@ -304,6 +316,7 @@ class WindowedSolver:
                 context.spec.carrier_offset_sigma_hz,
                 [speed_sigma_mps],
                 self._nlos_bias_sigma_hz,
+                self._spec.huber_threshold,
             )
             self.publish(time_s, best, unmodelled, with_velocity, speed_sigma_mps)
         return self.last
@@ -315,7 +328,7 @@ class WindowedSolver:
         valid = sorted((s for s in solutions if s is not None and self._plausible(s, window)), key=lambda s: s.cost)
         if valid:
             best = valid[0]
-            ambiguous = len(valid) > 1 and valid[1].cost - best.cost < AMBIGUITY_COST_MARGIN
+            ambiguous = len(valid) > 1 and valid[1].cost - best.cost < self._spec.ambiguity_cost_margin
             if ambiguous and self._previous is not None:
                 # The window cannot tell the mirrors apart: keep to the side of the previous fix.
                 previous_x, previous_y = self._previous

@@ -16,14 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.windowed_constants import (
-    AMBIGUITY_COST_MARGIN,
-    HUBER_K,
-    MAX_NORMALISED_DOPPLER,
-    REFINE_ITERATIONS,
-    STRAIGHT_TOLERANCE_RAD,
-    no_fix_reason,
-)
+from sdftrack.estimate.windowed_no_fix import no_fix_reason
 from sdftrack.estimate.windowed_peers import PeerCovarianceMatching
 from sdftrack.types import Estimate, Propagation, Track
 
@@ -72,14 +65,14 @@ class WindowedSolverBank:
             float(context.carrier_hz),
             float(context.emitter_altitude_m),
             int(spec.min_pair_separation),
-            MAX_NORMALISED_DOPPLER,
-            float(STRAIGHT_TOLERANCE_RAD),
+            float(spec.max_normalised_doppler),
+            math.radians(spec.straight_tolerance_deg),
             float(context.spec.carrier_offset_sigma_hz),
-            REFINE_ITERATIONS,
+            int(spec.refine_iterations),
             float(spec.max_position_std_m),
             float(spec.max_range_m),
-            HUBER_K,
-            AMBIGUITY_COST_MARGIN,
+            float(spec.huber_threshold),
+            float(spec.ambiguity_cost_margin),
             0.0 if context.stationary else float(context.spec.ekf.initial_speed_sigma_mps),
             int(spec.speed_min_fixes),
         )

@@ -1,20 +1,6 @@
-"""The windowed SDF solver's fixed constants and the reason a UAV has no fix: shared by the solver and its bank."""
+"""Why a UAV has no windowed fix: shared by the solver and its bank (their settings are in ``WindowedSpec``)."""
 
 from __future__ import annotations
-
-import numpy as np
-
-#: Largest |F| used by the closed form: beyond it, B = F/sqrt(1-F^2) is noise-dominated.
-MAX_NORMALISED_DOPPLER = 0.995
-#: Headings within this of the window's latest heading count as one straight leg [rad].
-STRAIGHT_TOLERANCE_RAD = np.radians(4.0)
-#: A mirror candidate is ruled out when its robust cost exceeds the other's by this much.
-AMBIGUITY_COST_MARGIN = 9.0
-#: Huber threshold of the refinement's reweighting [sigmas].
-HUBER_K = 2.0
-#: Most Gauss-Newton steps of a refinement [-]: over runs 1-12 of paper.yaml ten gave the same errors
-#: (weighted mean 31.4 against 31.3 m) for 9 % more CPU (see :func:`sdftrack.estimate.windowed.refine`).
-REFINE_ITERATIONS = 8
 
 
 def no_fix_reason(spec, has_fix: bool, count: int, solves: int, unsolvable: int) -> str | None:

@@ -171,6 +171,40 @@ class WindowedSpec(PeerMatchingSpec):
         ge=3,
         description="Fixes needed before that drift replaces the prior ekf.initial_speed_sigma_mps: one window [-].",
     )
+    max_normalised_doppler: float = Field(
+        0.995,
+        gt=0,
+        lt=1,
+        description="Largest |F| = |f_D / f_Dmax| a closed-form pair may use: beyond it B = F / sqrt(1 - F^2) is "
+        "noise-dominated (dB/dF = (1 - F^2)^-1.5, 1000 at 0.995). From the foundation build, not tuned [-].",
+    )
+    straight_tolerance_deg: float = Field(
+        4.0,
+        gt=0,
+        le=90,
+        description="Headings within this of the window's latest heading count as one straight leg for the closed "
+        "form (the refinement uses the true headings, so turns inside the window are fitted). From the "
+        "foundation build, not tuned [deg].",
+    )
+    huber_threshold: float = Field(
+        2.0,
+        gt=0,
+        description="Huber threshold of the refinement's reweighting and of its consider covariance. From the "
+        "foundation build, not tuned [sigmas].",
+    )
+    ambiguity_cost_margin: float = Field(
+        9.0,
+        ge=0,
+        description="A mirror candidate is ruled out when its robust cost exceeds the other's by this much, else "
+        "the side of the previous fix is kept: 9 is a 3-sigma difference of the chi-square-like cost. From "
+        "the foundation build, not tuned [-].",
+    )
+    refine_iterations: int = Field(
+        8,
+        ge=1,
+        description="Most Gauss-Newton steps of a refinement: over runs 1-12 of paper.yaml ten gave the same "
+        "errors (weighted mean 31.4 against 31.3 m) for 9 % more CPU (commit a71c47e) [-].",
+    )
 
 
 class EkfSpec(PeerMatchingSpec):
