@@ -754,6 +754,32 @@ def test_manoeuvre_search_needs_a_repeat_above_the_outlier_level():
     assert search.alarm_epoch == 4
 
 
+def _search_with_rows(search, epochs):
+    """Feed epochs of per-UAV NIS ``{uav: nis}`` through :meth:`ManoeuvreSearch.scaled_nis` and ``decide``."""
+    decisions = []
+    for index, rows in enumerate(epochs, start=1):
+        uav = np.array(list(rows))
+        nis = np.array(list(rows.values()), float)
+        largest = search.scaled_nis(uav, nis, np.minimum(nis, 9.0))
+        decision = search.decide(index, float(index), largest, True, -np.inf, _steady)
+        search.add_step(index, float(index), 1.0, decision.current)
+        decisions.append(decision)
+    return decisions
+
+
+def test_manoeuvre_search_tries_at_once_when_several_rows_are_far_off():
+    quiet = [{"U1": 1.0, "U2": 1.0, "U3": 1.0}] * 3
+    # Two UAVs far off at one epoch are no one gross outlier: every UAV sees a manoeuvre, tried at once. (Without
+    # this the first epoch waited for a repeat, which the update at that epoch had taken away: t08 run 1's stop.)
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_with_rows(search, [*quiet, {"U1": 40.0, "U2": 1.0, "U3": 30.0}])
+    assert decisions[3].current == 1 and search.tried_times_s == [4.0]
+    # One UAV far off may be a gross outlier: it waits for the next epoch, as before.
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_with_rows(search, [*quiet, {"U1": 40.0, "U2": 1.0, "U3": 1.0}, quiet[0]])
+    assert not decisions[3].current and not decisions[4].swaps and search.tried_times_s == []
+
+
 def _corner(index: int) -> np.ndarray:
     """States at 10 m/s along x, turning to y in the step into epoch 5 (a 90-degree corner)."""
     if index < 5:

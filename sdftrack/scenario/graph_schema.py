@@ -77,8 +77,9 @@ class GraphSpec(StrictModel):
         25.0,
         gt=0,
         description="Above this scaled NIS the alarm may be one gross outlier: a manoeuvre is then tried only when "
-        "the next epoch alarms too [-]. Chosen on paper.yaml runs 0-9 against 100 (online RMSE/PCRLB 1.456, "
-        "outlier growth +16.2 % against +19.4 %; docs/graph.md, how the online rule was arrived at).",
+        "the next epoch alarms too, or when two bias-free rows or more of the epoch are above it (a gross outlier is "
+        "one row's; docs/graph.md, Session 9) [-]. Chosen on paper.yaml runs 0-9 against 100 (online RMSE/PCRLB "
+        "1.456, outlier growth +16.2 % against +19.4 %; docs/graph.md, how the online rule was arrived at).",
     )
     manoeuvre_probation_s: float = Field(
         3.0,

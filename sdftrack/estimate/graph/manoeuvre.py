@@ -9,7 +9,8 @@ probation and the keep-or-drop decision; the online graph only carries out the s
 * *alarm*: each UAV's normalised innovation squared (NIS) divided by its own recent level
   (:meth:`ManoeuvreSearch.scaled_nis`), the largest over the rows without an NLOS bias, above
   ``manoeuvre_nis_threshold`` (and, above ``manoeuvre_outlier_nis``, again at the next epoch:
-  a gross outlier looks like a manoeuvre seen by one row for one epoch);
+  a gross outlier looks like a manoeuvre seen by one row for one epoch; unless two rows or more are
+  above it at once, which no one gross outlier makes);
 * *try*: the step into the first alarm takes the manoeuvre component. At the first bias-free rows
   after ``manoeuvre_blind_epochs`` without any, a jump inside the blind stretch would have gone
   unseen: its steps (and the one into the last quiet epoch) are tried as a group whatever the NIS,
@@ -110,6 +111,8 @@ class ManoeuvreSearch:
         self._blind_epochs = 0
         self._nis_level: dict[str, float] = {}
         self._group: list[int] = []
+        # Bias-free rows of the last scaled_nis call above manoeuvre_outlier_nis: a gross outlier is one row's.
+        self._rows_above_outlier = 0
         #: The component a step is tried with: the stop-and-go jump (a turn is taken only once the estimate prefers it).
         self.try_component = 1
 
@@ -137,11 +140,15 @@ class ManoeuvreSearch:
             Its NIS, and the NIS clipped as it enters the level [-].
         """
         scaled = 0.0
+        above = 0
         level_weight = self.interval_s / self.spec.nis_level_s
         for name, value, bounded in zip(uav, nis, clipped, strict=True):
             level = self._nis_level.get(name, 1.0)
-            scaled = max(scaled, float(value) / max(level, 1.0))
+            row = float(value) / max(level, 1.0)
+            scaled = max(scaled, row)
+            above += row > self.spec.manoeuvre_outlier_nis
             self._nis_level[name] = (1 - level_weight) * level + level_weight * float(bounded)
+        self._rows_above_outlier = above
         return scaled
 
     def jump_sigma_mps(self, component: int, previous_state: NDArray[np.float64]) -> float:
@@ -251,7 +258,9 @@ class ManoeuvreSearch:
         tries: list[int] = []
         current = False
         # A gross outlier looks like a manoeuvre seen by one row for one epoch: only a repeat counts then.
-        needed = 1 if largest_nis <= spec.manoeuvre_outlier_nis or blind_end else 2
+        # Two rows or more that far off at once are no one gross outlier: all UAVs see a manoeuvre.
+        several = self._rows_above_outlier >= 2
+        needed = 1 if largest_nis <= spec.manoeuvre_outlier_nis or blind_end or several else 2
         if first is not None and not self._alarm_tried and index - first + 1 >= needed:
             self._alarm_tried = True
             # The jump happened after the last epoch whose bias-free rows were quiet: with such rows
