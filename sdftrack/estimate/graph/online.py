@@ -312,18 +312,29 @@ class OnlineGraph:
                 continue  # old (after a gap): its state may have left the window
             predicted, jacobian = record.rows.evaluate_state(self.smoother.calculateEstimateVector(key))
             residual = record.rows.doppler_hz - predicted
-            offset_variance = 0.0
             if record.offset_key is not None:
                 residual = residual - self.smoother.calculateEstimateDouble(record.offset_key)
-                offset_variance = float(self.smoother.marginalCovariance(record.offset_key)[0, 0])
             assignment = self.book.assignment(record)
             biased = assignment.biased
             los = record.scaled & ~biased
             if los.any():
-                covariance = self.smoother.marginalCovariance(key)
-                share = np.einsum("ni,ij,nj->n", jacobian[los], covariance, jacobian[los]) + offset_variance
+                share = self._estimate_share(key, record.offset_key, jacobian[los])
                 model.observe_los(residual[los], share / assignment.sigma_hz[los] ** 2, record.los_sigma_hz[los])
             model.observe_nlos(record.time_s, record.uav, biased, residual)
+
+    def _estimate_share(self, key: int, offset_key: int | None, jacobian: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Each row's variance of the estimate's prediction ``h(x) + offset`` [Hz^2]: ``g P g^T``, ``g = [H, 1]``.
+
+        With an estimated carrier offset, from the joint marginal of the state and the offset: the two trade
+        off (a common offset error is explained by a velocity error), so their covariance is strongly negative
+        along ``g`` and the sum of the two marginals' shares over-states it, by up to a hundred times on t03
+        (docs/graph.md, Session 9).
+        """
+        if offset_key is None:
+            return np.einsum("ni,ij,nj->n", jacobian, self.smoother.marginalCovariance(key), jacobian)
+        joint = self.smoother.getISAM2().jointMarginalCovariance([key, offset_key]).fullMatrix()
+        gradient = np.hstack([jacobian, np.ones((len(jacobian), 1))])
+        return np.einsum("ni,ij,nj->n", gradient, joint, gradient)
 
     def _step_factor(self, index: int, dt_s: float, component: int) -> gtsam.LinearContainerFactor:
         """The linear motion factor of the step into record ``index``: the steady, jump or turn component (the
