@@ -138,6 +138,7 @@ class _Stretch:
     key: int
     block_start_s: float
     last_time_s: float
+    opened_s: float  # when sensing opened the stretch [s]
 
 
 class FactorBook:
@@ -163,6 +164,8 @@ class FactorBook:
         self._stretch_gap_s = self.spec.nlos_stretch_gap_intervals * context.interval_s
         self._revised: list[EpochRecord] = []
         self._new_links: list[tuple[int, int, float]] = []
+        # Bias blocks opened within `nlos_bias_onset_s` of their stretch's start (linked by the bias's std).
+        self._onset_links: set[int] = set()
         #: The DFS error model learned from the residuals (fed by the online smoother).
         self.error_model = DopplerErrorModel(self.spec, context.spec.noise, context.interval_s)
         # Learned LOS scale each recent record's LOS rows carry (index -> scale), while it may be in the online
@@ -389,7 +392,7 @@ class FactorBook:
         spec = self.spec
         stretch = self._stretches.get(uav)
         if stretch is None or time_s - stretch.last_time_s > self._stretch_gap_s:
-            stretch = _Stretch(self._new_bias_key(), time_s, time_s)
+            stretch = _Stretch(self._new_bias_key(), time_s, time_s, time_s)
             new_keys[stretch.key] = "bias"
             bias_factors.append(self.bias_prior(stretch.key))
             self._stretches[uav] = stretch
@@ -398,11 +401,13 @@ class FactorBook:
             # A new block of a slowly varying bias, tied to the previous block by a random walk.
             key = self._new_bias_key()
             span_s = time_s - stretch.block_start_s
-            bias_factors.append(self._walk_factor(stretch.key, key, span_s, self._walk()))
+            if time_s - stretch.opened_s <= spec.nlos_bias_onset_s:
+                self._onset_links.add(key)  # the bias is not settled yet: tied by its own std, not the walk
+            bias_factors.append(self._link_factor(stretch.key, key, span_s))
             self._new_links.append((stretch.key, key, span_s))
             new_keys[key] = "bias"
             bias_previous[key] = stretch.key
-            stretch = _Stretch(key, time_s, time_s)
+            stretch = _Stretch(key, time_s, time_s, stretch.opened_s)
             self._stretches[uav] = stretch
         stretch.last_time_s = time_s
         return stretch
@@ -489,6 +494,16 @@ class FactorBook:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, self.error_model.nlos_bias_sigma_hz)
         return gtsam.PriorFactorDouble(key, 0.0, noise)
 
+    def _link_factor(
+        self, previous: int, key: int, span_s: float, walk: float | None = None
+    ) -> gtsam.BetweenFactorDouble:
+        """The link of bias block ``key`` to the one before: the walk over ``span_s`` [s], or within a stretch's
+        onset the bias's own std (``nlos_bias_onset_s``); ``walk`` [Hz/sqrt(s)] defaults to :meth:`_walk`."""
+        if key in self._onset_links:
+            noise = gtsam.noiseModel.Isotropic.Sigma(1, self.error_model.nlos_bias_sigma_hz)
+            return gtsam.BetweenFactorDouble(previous, key, 0.0, noise)
+        return self._walk_factor(previous, key, span_s, self._walk() if walk is None else walk)
+
     @staticmethod
     def _walk_factor(previous: int, key: int, span_s: float, walk: float) -> gtsam.BetweenFactorDouble:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, walk * np.sqrt(span_s))
@@ -513,7 +528,7 @@ class FactorBook:
         )
         factors = [self.bias_prior(f.keys()[0]) for f in record.bias_factors if len(f.keys()) == 1]
         walk = model.nlos_walk_hz_per_sqrt_s
-        factors += [self._walk_factor(previous, key, span_s, walk) for previous, key, span_s in record.bias_links]
+        factors += [self._link_factor(previous, key, span_s, walk) for previous, key, span_s in record.bias_links]
         return sigma_hz, factors
 
     def pop_revised(self) -> list[EpochRecord]:
