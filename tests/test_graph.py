@@ -517,6 +517,26 @@ def test_random_walk_bias_opens_linked_blocks():
     assert isinstance(records[3].bias_factors[0], gtsam.BetweenFactorDouble)
 
 
+def test_a_new_stretch_s_bias_is_tied_by_its_own_std_until_it_settles():
+    """Within nlos_bias_onset_s of a stretch's opening its block links carry the bias's std, then the walk."""
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0, nlos_bias_onset_s=10.0))
+    records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(16)]
+    links = {r.time_s: r.bias_factors[0] for r in records[1:] if r.bias_factors}
+    assert sorted(links) == [3.5, 6.5, 9.5, 12.5, 15.5]
+    sigma = {t: float(f.noiseModel().sigmas()[0]) for t, f in links.items()}
+    bias_std = book.error_model.nlos_bias_sigma_hz  # the prior's 10 Hz until residuals come in
+    assert bias_std == pytest.approx(10.0)
+    assert [sigma[t] for t in (3.5, 6.5, 9.5)] == pytest.approx([bias_std] * 3)
+    assert [sigma[t] for t in (12.5, 15.5)] == pytest.approx([np.sqrt(3.0)] * 2)  # 1 Hz/sqrt(s) over 3 s
+    # The smoother's factors under the model as learned now keep the onset links as they are.
+    _, factors = book.current_model(records[3])
+    assert float(factors[-1].noiseModel().sigmas()[0]) == pytest.approx(bias_std)
+    # With no onset the walk links every block from the start (the build before).
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0, nlos_bias_onset_s=0.0))
+    records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(4)]
+    assert float(records[3].bias_factors[0].noiseModel().sigmas()[0]) == pytest.approx(np.sqrt(3.0))
+
+
 def test_offset_variables():
     walk = FactorBook(_context())
     spec = EstimationSpec(carrier_offset_sigma_hz=50.0, carrier_offset_walk_hz_per_sqrt_s=0.1)
