@@ -1150,3 +1150,32 @@ def test_functools_partial_error_function_is_module_level():
     factor = doppler_factor(rows, 0, (), doppler_noise_model(1.0, "huber", 1.345))
     assert isinstance(factor, gtsam.CustomFactor)
     assert functools.partial(doppler_error, rows, 0, ())(None, _values(np.zeros(4)), None).shape == (1,)
+
+
+def test_the_los_leverage_with_an_unknown_offset_is_that_of_the_prediction_with_the_offset():
+    """The error model's LOS leverage is the variance of ``h(x) + offset`` over the row's: below 1, as a row's share of
+    its own fit must be. (The sum of the state's and the offset's marginal shares left out their negative covariance,
+    the offset-velocity trade, and over-stated it past 1: t03 run 0's median 2.3, docs/graph.md, Session 9.)"""
+    estimation = {"carrier_offset_sigma_hz": 200.0, "carrier_offset_walk_hz_per_sqrt_s": 0.02,
+                  "graph": {"carrier_drift_sigma_hz_per_s": 0.0}}  # fmt: skip
+    data = los_scenario_dict(n_uav=4, duration_s=100, estimation=estimation)
+    data["emitter"]["carrier_offset"] = {"offset_hz": 85.0}
+    scenario = scenario_from_dict(data)
+    simulation = simulate(scenario, 0)
+    fusion = GraphFusion(context_of(scenario))
+    model = fusion.book.error_model
+    leverages = []
+    observe = model.observe_los
+
+    def recording(residual_hz, leverage, nominal_sigma_hz):
+        leverages.append(np.asarray(leverage, float).copy())
+        observe(residual_hz, leverage, nominal_sigma_hz)
+
+    model.observe_los = recording
+    for epoch in epoch_inputs(simulation):
+        fusion.step(epoch)
+    leverage = np.concatenate(leverages)
+    assert len(leverage) > 100 and np.all(leverage > 0)
+    # Four LOS UAVs share each epoch's fit: most rows well below 1 (here 0.39 / 0.56 / 0.66 at 10 / 50 / 90 %; with the
+    # marginals' sum 0.46 / 0.78 / 1.00, a tenth of the rows at or past 1).
+    assert np.quantile(leverage, 0.9) < 0.9
