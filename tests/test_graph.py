@@ -517,6 +517,26 @@ def test_random_walk_bias_opens_linked_blocks():
     assert isinstance(records[3].bias_factors[0], gtsam.BetweenFactorDouble)
 
 
+def test_a_new_stretch_s_bias_is_tied_by_its_own_std_until_it_settles():
+    """Within nlos_bias_onset_s of a stretch's opening its block links carry the bias's std, then the walk."""
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0, nlos_bias_onset_s=10.0))
+    records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(16)]
+    links = {r.time_s: r.bias_factors[0] for r in records[1:] if r.bias_factors}
+    assert sorted(links) == [3.5, 6.5, 9.5, 12.5, 15.5]
+    sigma = {t: float(f.noiseModel().sigmas()[0]) for t, f in links.items()}
+    bias_std = book.error_model.nlos_bias_sigma_hz  # the prior's 10 Hz until residuals come in
+    assert bias_std == pytest.approx(10.0)
+    assert [sigma[t] for t in (3.5, 6.5, 9.5)] == pytest.approx([bias_std] * 3)
+    assert [sigma[t] for t in (12.5, 15.5)] == pytest.approx([np.sqrt(3.0)] * 2)  # 1 Hz/sqrt(s) over 3 s
+    # The smoother's factors under the model as learned now keep the onset links as they are.
+    _, factors = book.current_model(records[3])
+    assert float(factors[-1].noiseModel().sigmas()[0]) == pytest.approx(bias_std)
+    # With no onset the walk links every block from the start (the build before).
+    book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=1.0, nlos_bias_block_s=3.0, nlos_bias_onset_s=0.0))
+    records = [book.add(_epoch(t + 0.5, [Propagation.NLOS], uavs=("U1",))) for t in range(4)]
+    assert float(records[3].bias_factors[0].noiseModel().sigmas()[0]) == pytest.approx(np.sqrt(3.0))
+
+
 def test_offset_variables():
     walk = FactorBook(_context())
     spec = EstimationSpec(carrier_offset_sigma_hz=50.0, carrier_offset_walk_hz_per_sqrt_s=0.1)
@@ -754,6 +774,32 @@ def test_manoeuvre_search_needs_a_repeat_above_the_outlier_level():
     assert search.alarm_epoch == 4
 
 
+def _search_with_rows(search, epochs):
+    """Feed epochs of per-UAV NIS ``{uav: nis}`` through :meth:`ManoeuvreSearch.scaled_nis` and ``decide``."""
+    decisions = []
+    for index, rows in enumerate(epochs, start=1):
+        uav = np.array(list(rows))
+        nis = np.array(list(rows.values()), float)
+        largest = search.scaled_nis(uav, nis, np.minimum(nis, 9.0))
+        decision = search.decide(index, float(index), largest, True, -np.inf, _steady)
+        search.add_step(index, float(index), 1.0, decision.current)
+        decisions.append(decision)
+    return decisions
+
+
+def test_manoeuvre_search_tries_at_once_when_several_rows_are_far_off():
+    quiet = [{"U1": 1.0, "U2": 1.0, "U3": 1.0}] * 3
+    # Two UAVs far off at one epoch are no one gross outlier: every UAV sees a manoeuvre, tried at once. (Without
+    # this the first epoch waited for a repeat, which the update at that epoch had taken away: t08 run 1's stop.)
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_with_rows(search, [*quiet, {"U1": 40.0, "U2": 1.0, "U3": 30.0}])
+    assert decisions[3].current == 1 and search.tried_times_s == [4.0]
+    # One UAV far off may be a gross outlier: it waits for the next epoch, as before.
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_with_rows(search, [*quiet, {"U1": 40.0, "U2": 1.0, "U3": 1.0}, quiet[0]])
+    assert not decisions[3].current and not decisions[4].swaps and search.tried_times_s == []
+
+
 def _corner(index: int) -> np.ndarray:
     """States at 10 m/s along x, turning to y in the step into epoch 5 (a 90-degree corner)."""
     if index < 5:
@@ -810,7 +856,9 @@ def test_online_graph_converges_near_the_bound(los_run):
 @pytest.mark.accuracy
 def test_reported_covariances_are_calibrated(los_run):
     simulation, _, _, online, smoother = los_run
-    assert 0.85 <= np.nanmean(inside_two_sigma_on_grid(online, simulation.truth)) <= 0.99
+    # 110 of the 111 grid times inside since the corner at 75 s is tried at its first alarm epoch (Session 9: the
+    # error at 70-100 s 1.70 -> 1.43 m, 109 inside before); the ceiling is one more grid time than that.
+    assert 0.85 <= np.nanmean(inside_two_sigma_on_grid(online, simulation.truth)) <= 0.995
     # The smoother may be conservative: the CV model's random accelerations exceed the straight drive's.
     assert np.nanmean(inside_two_sigma_on_grid(smoother, simulation.truth)) >= 0.85
     for track in (online, smoother):
@@ -1102,3 +1150,32 @@ def test_functools_partial_error_function_is_module_level():
     factor = doppler_factor(rows, 0, (), doppler_noise_model(1.0, "huber", 1.345))
     assert isinstance(factor, gtsam.CustomFactor)
     assert functools.partial(doppler_error, rows, 0, ())(None, _values(np.zeros(4)), None).shape == (1,)
+
+
+def test_the_los_leverage_with_an_unknown_offset_is_that_of_the_prediction_with_the_offset():
+    """The error model's LOS leverage is the variance of ``h(x) + offset`` over the row's: below 1, as a row's share of
+    its own fit must be. (The sum of the state's and the offset's marginal shares left out their negative covariance,
+    the offset-velocity trade, and over-stated it past 1: t03 run 0's median 2.3, docs/graph.md, Session 9.)"""
+    estimation = {"carrier_offset_sigma_hz": 200.0, "carrier_offset_walk_hz_per_sqrt_s": 0.02,
+                  "graph": {"carrier_drift_sigma_hz_per_s": 0.0}}  # fmt: skip
+    data = los_scenario_dict(n_uav=4, duration_s=100, estimation=estimation)
+    data["emitter"]["carrier_offset"] = {"offset_hz": 85.0}
+    scenario = scenario_from_dict(data)
+    simulation = simulate(scenario, 0)
+    fusion = GraphFusion(context_of(scenario))
+    model = fusion.book.error_model
+    leverages = []
+    observe = model.observe_los
+
+    def recording(residual_hz, leverage, nominal_sigma_hz):
+        leverages.append(np.asarray(leverage, float).copy())
+        observe(residual_hz, leverage, nominal_sigma_hz)
+
+    model.observe_los = recording
+    for epoch in epoch_inputs(simulation):
+        fusion.step(epoch)
+    leverage = np.concatenate(leverages)
+    assert len(leverage) > 100 and np.all(leverage > 0)
+    # Four LOS UAVs share each epoch's fit: most rows well below 1 (here 0.39 / 0.56 / 0.66 at 10 / 50 / 90 %; with the
+    # marginals' sum 0.46 / 0.78 / 1.00, a tenth of the rows at or past 1).
+    assert np.quantile(leverage, 0.9) < 0.9
