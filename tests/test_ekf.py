@@ -28,6 +28,7 @@ from sdftrack.estimate.ekf import (
     normalized_innovation_squared,
     tangential_velocity_components,
 )
+from sdftrack.estimate.ekf.model import chi_square_one_quantile
 from sdftrack.estimate.ekf.uav_tracker import windowed_position_covariances, windowed_velocity_gain
 from sdftrack.evaluate.runner import tracking_context
 from sdftrack.scenario.load import load_scenario, scenario_from_dict
@@ -236,6 +237,26 @@ def _random_filter_states(rng: np.random.Generator, count: int, dim: int):
     transitions[:, 0, 2] = transitions[:, 1, 3] = rng.uniform(0.2, 3.0, count)
     noises = np.array([np.diag(rng.uniform(0.0, 1.0, dim)) for _ in range(count)])
     return states, covariances, jacobians, transitions, noises
+
+
+def test_the_gate_quantile_is_scipy_stats_chi2_to_the_bit():
+    """The NIS gate without scipy.stats: ``chi_square_one_quantile`` equals ``chi2.ppf(p, 1)`` exactly."""
+    rng = np.random.default_rng(3)
+    probabilities = [*rng.uniform(0.0, 1.0, 500), *(1.0 - 10.0 ** -rng.uniform(0.0, 12.0, 500)), 0.999, 0.99]
+    for p in probabilities:
+        assert chi_square_one_quantile(float(p)) == float(chi2.ppf(p, 1))
+    context = TrackingContext(900e6, 1.5, 1.0, scenario_from_dict(_tiny_scenario()).estimation)
+    assert FilterConfig.from_context(context).gate_nis == float(chi2.ppf(context.spec.ekf.gate_probability, 1))
+
+
+def test_a_fresh_scalar_filter_is_a_fresh_filterpy_filter():
+    """``ScalarDopplerEkf(dim, 1)`` holds the arrays filterpy's ``ExtendedKalmanFilter(dim, 1)`` starts with."""
+    ours, theirs = ScalarDopplerEkf(5, 1), ExtendedKalmanFilter(5, 1)
+    for name in ("x", "P", "F", "R", "Q", "y", "K", "S", "SI", "_I", "x_prior", "P_prior", "x_post", "P_post"):
+        assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
+    assert ours.B == theirs.B and ours.z.shape == theirs.z.shape
+    with pytest.raises(ValueError, match="dim_z = 1"):
+        ScalarDopplerEkf(5, 2)
 
 
 @pytest.mark.parametrize("dim", [4, 5, 6])

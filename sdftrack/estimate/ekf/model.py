@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from sdftrack.doppler import (
     STATE_OFFSET,
@@ -23,6 +23,16 @@ from sdftrack.doppler import (
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.motion import STATE_DIM, constant_velocity_model
 from sdftrack.types import Estimate
+
+
+def chi_square_one_quantile(probability: float) -> float:
+    """The ``probability`` quantile of chi-square with one degree of freedom [-].
+
+    ``scipy.stats.chi2.ppf(probability, 1)`` is ``2 * gammaincinv(1/2, probability)`` times a unit
+    scale plus zero: the same number (tests/test_ekf.py), without importing scipy.stats (about
+    0.6 s of CPU, docs/performance.md "Session 9").
+    """
+    return float(2 * gammaincinv(0.5, probability))
 
 
 @dataclass(frozen=True)
@@ -202,7 +212,7 @@ class FilterConfig:
     emitter_altitude_m : float
         Height of the emitter's plane [m].
     gate_nis : float
-        Chi-square gate on the NIS (``chi2.ppf(gate_probability, 1)``) [-].
+        Chi-square gate on the NIS (:func:`chi_square_one_quantile` of ``gate_probability``) [-].
     outlier_inflation : float
         Variance factor on a gated DFS [-].
     ukf_alpha : float
@@ -238,7 +248,7 @@ class FilterConfig:
             ),
             carrier_hz=context.carrier_hz,
             emitter_altitude_m=context.emitter_altitude_m,
-            gate_nis=float(chi2.ppf(ekf.gate_probability, 1)),
+            gate_nis=chi_square_one_quantile(ekf.gate_probability),
             outlier_inflation=ekf.outlier_inflation,
             ukf_alpha=ekf.ukf_alpha,
             nlos_bias_sigma_hz=ekf.nlos_bias_sigma_hz,
