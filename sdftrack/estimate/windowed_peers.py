@@ -103,7 +103,12 @@ class PeerCovarianceMatching:
         a, b = slots[first], slots[second]
         low, high = np.minimum(a, b), np.maximum(a, b)
         difference = positions_m[first] - positions_m[second]
-        sample = np.stack([difference[:, 0] ** 2, difference[:, 0] * difference[:, 1], difference[:, 1] ** 2], axis=1)
+        # (xx, xy, yy) of e e^T, filled column by column (np.stack's own Python costs more than the products).
+        sample = np.empty((len(first), 3))
+        dx, dy = difference[:, 0], difference[:, 1]
+        np.multiply(dx, dx, out=sample[:, 0])
+        np.multiply(dx, dy, out=sample[:, 1])
+        np.multiply(dy, dy, out=sample[:, 2])
         seen = self._count[low, high] + 1
         self._count[low, high] = seen
         weight = 1.0 / np.minimum(seen, self.window)
@@ -123,7 +128,10 @@ class PeerCovarianceMatching:
         self._nees[low, high] = nees_mean
         # Against the covariances reported now: a filter's covariance shrinks by orders of magnitude
         # as it converges, and a mean of past ones would hide the excess for a whole window.
-        mean = spread - np.stack([total[:, 0, 0], 0.5 * (total[:, 0, 1] + total[:, 1, 0]), total[:, 1, 1]], axis=1)
+        reported = np.empty((len(first), 3))
+        reported[:, 0], reported[:, 2] = total[:, 0, 0], total[:, 1, 1]
+        np.multiply(0.5, total[:, 0, 1] + total[:, 1, 0], out=reported[:, 1])
+        mean = spread - reported
         # A pair whose disagreement its covariances explain (mean NEES of e under P_i + P_j, each epoch
         # under its own, below the chi-square quantile of its epochs) says X_i + X_j = 0: chance, not excess.
         consistent = ~(nees_mean > self._gate)
