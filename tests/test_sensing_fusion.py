@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.base import EpochInput, TrackingContext, doppler_sigma_hz
 from sdftrack.estimate.fusion import MeanFusion, mean_estimate
 from sdftrack.measure.sensing import EmitterReference, PowerSensor, normalised_power_db, normalised_power_std_db
 from sdftrack.motion import constant_velocity_model
-from sdftrack.scenario.schema import EstimationSpec, SensingSpec
+from sdftrack.scenario.schema import EstimationSpec, NoiseSpec, SensingSpec
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation
 
 LOS, NLOS = int(Propagation.LOS), int(Propagation.NLOS)
@@ -478,3 +478,15 @@ def test_mean_estimate_is_numpys_mean_and_the_covariance_sum_over_m():
             fused.covariance[:2, :2], sum(e.covariance[:2, :2] for e in estimates) / len(estimates)
         )
         assert np.isnan(fused.state[2:]).all() and np.isnan(fused.covariance[2:]).all()
+
+
+def test_the_assumed_dfs_std_adds_a_reported_std_in_variance_and_falls_back_to_the_state_s():
+    """Reported stds add to the sensed state's in variance (an independent hypot); unreported rows get the state's."""
+    noise = NoiseSpec()
+    nlos = np.array([False, True, False, True, False])
+    reported = np.array([0.3, np.nan, np.inf, 2.0, np.nan])
+    model = np.array([noise.nlos_sigma_hz if n else noise.los_sigma_hz for n in nlos])
+    expected = [np.sqrt(0.3**2 + model[0] ** 2), model[1], model[2], np.sqrt(4.0 + model[3] ** 2), model[4]]
+    np.testing.assert_allclose(doppler_sigma_hz(reported, nlos, noise), expected, rtol=1e-15)
+    np.testing.assert_array_equal(doppler_sigma_hz(np.full(5, np.nan), nlos, noise), model)
+    assert doppler_sigma_hz(np.zeros(0), np.zeros(0, bool), noise).shape == (0,)

@@ -76,7 +76,11 @@ def doppler_sigma_hz(
     """
     model_hz = np.where(nlos, noise.nlos_sigma_hz, noise.los_sigma_hz)
     reported_hz = np.asarray(reported_hz, float)
-    return np.where(np.isfinite(reported_hz), np.hypot(np.nan_to_num(reported_hz), model_hz), model_hz)
+    finite = np.isfinite(reported_hz)
+    if not finite.any():  # nothing reported (a log without the column): the model's alone
+        return model_hz
+    # The non-finite entries are replaced by the model's below, so they enter hypot as any number (0).
+    return np.where(finite, np.hypot(np.where(finite, reported_hz, 0.0), model_hz), model_hz)
 
 
 @dataclass(frozen=True)
