@@ -6,6 +6,7 @@ naming the file and the field or line, with exit status 2 and no traceback.
 
 from __future__ import annotations
 
+import gc
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -487,4 +488,21 @@ def track(
 
 def main() -> None:
     """Console-script entry point."""
-    app()
+    try:
+        app()
+    finally:
+        _leave_the_heap_to_the_exit()
+
+
+def _leave_the_heap_to_the_exit() -> None:
+    """Collect the garbage there is now, then exempt every object left from the collector.
+
+    The interpreter's shutdown ends with a garbage collection over every object the command
+    made and its imports left (numba's typing registries above all, once a kernel has run):
+    about 0.6 s of CPU, a sixth of ``track --method windowed`` on a one-hour log
+    (docs/performance.md, "Session 9"). Collecting first runs the finalisers of what is garbage
+    already, as that last collection would; what the shutdown itself frees by reference counting
+    is freed as before, and the rest goes with the process.
+    """
+    gc.collect()
+    gc.freeze()
