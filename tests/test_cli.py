@@ -419,3 +419,21 @@ def test_track_in_a_real_process_reports_a_bad_line(tmp_path, simulated):
     assert completed.stderr == expected
     assert completed.stdout == ""
     assert not output.exists()
+
+
+def test_the_console_entry_exits_with_the_command_s_status_and_a_frozen_heap(monkeypatch, capsys):
+    """``main`` runs the command, then exempts the heap from the shutdown's last collection (gc.freeze)."""
+    import gc
+
+    from sdftrack.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["sdftrack", "--help"])
+    gc.unfreeze()
+    try:
+        with pytest.raises(SystemExit) as exit_info:
+            main()
+        assert exit_info.value.code in (0, None)
+        assert "track" in capsys.readouterr().out
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
