@@ -78,6 +78,13 @@ def assert_same_record(read, original) -> None:
     np.testing.assert_array_equal(read.scaled, original.scaled)
 
 
+def _assert_first_at_or_after_is_searchsorted(archive):
+    """The first archived record at or after a time is where ``searchsorted`` puts it among the times."""
+    times = archive.times_s
+    for time_s in [-1.0, *times.tolist(), *(times + 0.25).tolist(), float(times[-1]) + 5.0, np.nan]:
+        assert archive.first_at_or_after(time_s) == int(np.searchsorted(times, time_s, side="left")), time_s
+
+
 @pytest.mark.parametrize("drift_sigma", [0.1, 0.0], ids=["offset-and-drift", "offset-walk"])
 def test_archived_records_read_back_as_made(drift_sigma):
     """Offset (with its drift rate, or a walk alone), NLOS stretches in random-walk blocks, the look-back and
@@ -97,8 +104,10 @@ def test_archived_records_read_back_as_made(drift_sigma):
     before = [book.assignment(r) for r in made]
     book.archive_before(made[-2].time_s + 0.1)
     assert book.records[3] is made[3]  # archived, not yet packed into the columns
+    _assert_first_at_or_after_is_searchsorted(book.records.archive)
     book.records.archive.pack()
     assert book.records[3] is not made[3]
+    _assert_first_at_or_after_is_searchsorted(book.records.archive)
     assert len(book.records.archive) == len(made) - 1 and len(book.records.live) == 1
     assert len(book.records) == len(made)
     for position, original in enumerate(made):

@@ -191,6 +191,18 @@ class RecordArchive:
         """Epoch times of the archived records [s]."""
         return np.concatenate([self._time_s[:], [r.time_s for r in self._pending]])
 
+    def first_at_or_after(self, time_s: float) -> int:
+        """The position of the first archived record at or after ``time_s`` [s] (``len(self)``: none).
+
+        ``searchsorted(times_s, time_s)`` over the records in time order, without joining the packed
+        times and the pending ones into a new array (that copy grew with the log, at every epoch).
+        """
+        packed = self._time_s[:]
+        position = int(np.searchsorted(packed, time_s, side="left"))
+        if position < len(packed):
+            return position
+        return position + sum(1 for r in self._pending if not r.time_s >= time_s)  # as searchsorted orders NaN
+
     def append(self, record) -> None:
         """Archive ``record``, the epoch after the last archived one (packed into the columns in blocks)."""
         if record.index != len(self):
@@ -428,8 +440,7 @@ class EpochRecords(Sequence):
 
     def from_time(self, time_s: float) -> Iterator:
         """The records at or after ``time_s`` [s], in order (only those are built)."""
-        times = self.archive.times_s
-        start = int(np.searchsorted(times, time_s, side="left"))
+        start = self.archive.first_at_or_after(time_s)
         previous = None
         for position in range(start, len(self.archive)):
             previous = self.archive.record(position, previous)
