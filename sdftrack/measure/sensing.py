@@ -397,9 +397,6 @@ class PowerSensor:
         heard = np.flatnonzero(np.isfinite(power_dbm)).tolist()
         keep = max(spec.smoothing, 1)
         history = self._rows
-        # Each UAV's window as last smoothed, (start, stop) -> (median, std, evidence): _settle judges the
-        # same window again, and its rows do not change in between (NaN evidence: not computed yet).
-        windows: dict[int, tuple[int, int, float, float, float | None]] = {}
         for i in heard:
             u = history.row_of(names[i])
             history.append(
@@ -407,7 +404,6 @@ class PowerSensor:
             )
             history.trim(u, time_s, keep, spec.rejudge_window_s)
             smoothed[i], smoothed_std[i] = self._smoothed(u, history.stop[u])
-            windows[u] = (history.start[u], history.stop[u], smoothed[i], smoothed_std[i], None)
         confident = np.isfinite(smoothed) & (smoothed_std <= spec.max_normalised_std_db)
         for i in np.flatnonzero(confident).tolist():
             u = history.index[names[i]]
@@ -426,9 +422,6 @@ class PowerSensor:
                 continue
             u = history.index[name]
             evidence = self._window_evidence(u, history.stop[u])
-            window = windows.get(u)
-            if window is not None and window[:2] == (history.start[u], history.stop[u]):
-                windows[u] = (*window[:4], evidence)
             verdict = self._verdict(self._state.get(name, _LOS), smoothed[i], smoothed_std[i], evidence)
             if verdict is not None and name in self._state:
                 changed, counted = changed + int(verdict != self._state[name]), counted + 1
@@ -441,7 +434,7 @@ class PowerSensor:
         if doppler is not None and self._evidence is not None:
             self._learn_evidence(doppler, smoothed, smoothed_std, changed, counted)
         for name in dict.fromkeys(names):
-            self._settle(name, windows)
+            self._settle(name)
         return states
 
     def _learn_evidence(self, doppler, smoothed, smoothed_std, changed: int, counted: int) -> None:
@@ -463,15 +456,14 @@ class PowerSensor:
         finite = window[np.isfinite(window)]
         return float(finite.sum()) if len(finite) else float("nan")
 
-    def _settle(self, name: str, windows: dict[int, tuple[int, int, float, float, float | None]]) -> None:
+    def _settle(self, name: str) -> None:
         """Judge again, with a centred median, the row ``smoothing // 2`` rows back of UAV ``name``.
 
         A row is first judged on the median of the rows up to it (causal), which lags a change of
         state by ``smoothing // 2`` rows: on tune scenario t06 (a city, where the state changes
         every few seconds) every false alarm was the first row after an NLOS stretch and every miss
         the first row of one. Once the rows after it are in, the median centred on it has no lag;
-        a changed judgement is handed out as a :class:`Rejudgement`. ``windows``: the windows
-        :meth:`_judge` smoothed this epoch, by UAV row, as (start, stop, median, std, evidence).
+        a changed judgement is handed out as a :class:`Rejudgement`.
         """
         delay = self._spec.smoothing // 2
         history = self._rows
@@ -480,12 +472,8 @@ class PowerSensor:
         if delay < 1 or index < history.start[u] or history.state[u, index] == PROPAGATION_UNKNOWN:
             return
         before = int(history.state[u, index - 1]) if index > history.start[u] else PROPAGATION_UNKNOWN
-        window = windows.get(u)
-        if window is not None and window[4] is not None and window[:2] == (history.start[u], history.stop[u]):
-            smoothed, smoothed_std, evidence = window[2:]
-        else:
-            smoothed, smoothed_std = self._smoothed(u, history.stop[u])
-            evidence = self._window_evidence(u, history.stop[u])
+        smoothed, smoothed_std = self._smoothed(u, history.stop[u])
+        evidence = self._window_evidence(u, history.stop[u])
         new = self._verdict(_LOS if before == PROPAGATION_UNKNOWN else before, smoothed, smoothed_std, evidence)
         state = int(history.state[u, index])
         if new is not None and new != state:
