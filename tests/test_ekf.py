@@ -249,14 +249,9 @@ def test_the_gate_quantile_is_scipy_stats_chi2_to_the_bit():
     assert FilterConfig.from_context(context).gate_nis == float(chi2.ppf(context.spec.ekf.gate_probability, 1))
 
 
-def test_a_fresh_scalar_filter_is_a_fresh_filterpy_filter():
-    """``ScalarDopplerEkf(dim, 1)`` holds the arrays filterpy's ``ExtendedKalmanFilter(dim, 1)`` starts with."""
-    ours, theirs = ScalarDopplerEkf(5, 1), ExtendedKalmanFilter(5, 1)
-    for name in ("x", "P", "F", "R", "Q", "y", "K", "S", "SI", "_I", "x_prior", "P_prior", "x_post", "P_post"):
-        assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
-    assert ours.B == theirs.B and ours.z.shape == theirs.z.shape
-    with pytest.raises(ValueError, match="dim_z = 1"):
-        ScalarDopplerEkf(5, 2)
+def test_the_ekf_is_filterpys_extended_kalman_filter():
+    """The EKF is filterpy's ``ExtendedKalmanFilter`` (a subclass with a cheaper scalar update), as specified."""
+    assert isinstance(ScalarDopplerEkf.new(5), ExtendedKalmanFilter)
 
 
 @pytest.mark.parametrize("dim", [4, 5, 6])

@@ -1,13 +1,13 @@
-"""One gated Kalman filter (one hypothesis) on one UAV's DFSs: the EKF (filterpy's algebra) and the UKF (filterpy's)."""
+"""One gated Kalman filter (one hypothesis) on one UAV's DFSs: the EKF and the UKF variant, wrapping filterpy."""
 
 from __future__ import annotations
 
 import copy
 import math
-import sys
 from typing import ClassVar, NamedTuple
 
 import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from sdftrack.estimate.ekf.model import FilterConfig
@@ -46,78 +46,44 @@ class UpdateRecord(NamedTuple):
     log_likelihood: float
 
 
-class ScalarDopplerEkf:
-    """filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` for one scalar DFS, without filterpy.
+class ScalarDopplerEkf(ExtendedKalmanFilter):
+    """filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` with a cheaper path for one scalar DFS.
 
-    The attributes are those filterpy's constructor sets (``x``, ``P``, ``F``, ``Q``, ``R``, ``B``,
-    ``y``, ``z``, ``K``, ``S``, ``SI``, ``_I``, the priors and posteriors), and :meth:`predict` and
-    :meth:`update_scalar` are filterpy's ``predict`` (``B = 0``, no control input) and ``update`` for
-    ``dim_z = 1`` written out on 1-D arrays, the same numbers to the last bit (tests/test_ekf.py
-    checks them against filterpy's own): filterpy's ``linalg.inv`` of the 1x1 ``S`` is ``1 / S``,
-    and its products with a (1, 1) or a rank-one operand are single multiplications, so they are
-    written as such; the gemv/gemm products (``P H^T``, ``H P H^T``, ``(I - K H) P (I - K H)^T``)
-    are the same numpy calls. What it skips is what sdftrack never reads: the ``deepcopy`` of
-    ``z``, and the copies into ``x_post``/``P_post`` (and, in :meth:`predict`,
-    ``x_prior``/``P_prior``), which here refer to the arrays themselves: ``x`` and ``P`` are
-    replaced at every step, never modified in place. ``y``, ``S``, ``SI`` and ``K`` are set as
-    filterpy sets them (``K`` as a 1-D array).
+    :meth:`update_scalar` is filterpy's ``update`` for ``dim_z = 1`` written out on 1-D arrays, the
+    same numbers to the last bit: filterpy's ``linalg.inv`` of the 1x1 ``S`` is ``1 / S``, and its
+    products with a (1, 1) or a rank-one operand are single multiplications, so they are written as
+    such; the gemv/gemm products (``P H^T``, ``H P H^T``, ``(I - K H) P (I - K H)^T``) are the same
+    numpy calls. What it skips is what sdftrack never reads: the ``deepcopy`` of ``z``, and the
+    copies into ``x_post``/``P_post`` (and, in :meth:`predict`, ``x_prior``/``P_prior``), which
+    here refer to the arrays themselves: ``x`` and ``P`` are replaced at every step, never modified
+    in place. ``y``, ``S``, ``SI`` and ``K`` are set as filterpy sets them (``K`` as a 1-D array).
+    The profile on a one-hour five-UAV log: filterpy's ``update`` (``scipy.linalg.inv`` of a 1x1
+    matrix with its input checks, the deepcopy, two isinstance tests per call) was 1.7 s of
+    34k calls; the bank's filters no longer take the callback route.
 
-    Not a subclass of filterpy's class: importing ``filterpy.kalman`` imports every filterpy
-    filter and ``scipy.stats`` (about 1 s of CPU, a fifth of a signal-mode ``evaluate`` run of
-    paper.yaml, docs/performance.md "Session 9"), and nothing of it but the constructor was used.
-    The profile on a one-hour five-UAV log (session 6): filterpy's ``update`` (``scipy.linalg.inv``
-    of a 1x1 matrix with its input checks, the deepcopy, two isinstance tests per call) was 1.7 s
-    of 34k calls; the bank's filters no longer take that route.
-
-    Parameters
-    ----------
-    dim_x : int
-        State dimension [-].
-    dim_z : int
-        Measurement dimension; 1, the only one this filter updates with [-].
+    ``B`` stays 0 (no control input): :meth:`predict` is ``x = F x``, ``P = F P F^T + Q``.
     """
 
     #: One freshly constructed filter per state dimension, copied by :meth:`new`.
     _fresh: ClassVar[dict[int, ScalarDopplerEkf]] = {}
 
-    def __init__(self, dim_x: int, dim_z: int = 1) -> None:
-        if dim_z != 1:
-            raise ValueError(f"ScalarDopplerEkf updates with one scalar measurement (dim_z = 1), got {dim_z}")
-        # As filterpy's ExtendedKalmanFilter(dim_x, 1) sets them.
-        self.dim_x, self.dim_z, self.dim_u = dim_x, dim_z, 0
-        self.x = np.zeros((dim_x, 1))
-        self.P = np.eye(dim_x)
-        self.B = 0
-        self.F = np.eye(dim_x)
-        self.R = np.eye(dim_z)
-        self.Q = np.eye(dim_x)
-        self.z = np.array([[None] * dim_z]).T
-        self.K = np.zeros(self.x.shape)
-        self.y = np.zeros((dim_z, 1))
-        self.S = np.zeros((dim_z, dim_z))
-        self.SI = np.zeros((dim_z, dim_z))
-        self._I = np.eye(dim_x)
-        self._log_likelihood = math.log(sys.float_info.min)
-        self._likelihood = sys.float_info.min
-        self._mahalanobis = None
-        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
-        self.x_post, self.P_post = self.x.copy(), self.P.copy()
-
     @classmethod
     def new(cls, dim_x: int) -> ScalarDopplerEkf:
         """A filter as ``ScalarDopplerEkf(dim_x, 1)`` constructs it, as a shallow copy of a constructed one.
 
-        The constructor builds a dozen arrays (a re-initialisation makes dozens of filters);
+        filterpy's constructor builds a dozen arrays (a re-initialisation makes dozens of filters);
         sharing them is safe because this class, like filterpy's own ``predict``/``update``, replaces
         its arrays at every step and never writes into them.
         """
         fresh = cls._fresh.get(dim_x)
         if fresh is None:
-            fresh = cls._fresh[dim_x] = cls(dim_x, 1)
+            fresh = cls._fresh[dim_x] = cls(dim_x=dim_x, dim_z=1)
         return copy.copy(fresh)
 
-    def predict(self) -> None:
-        """``x = F x``, ``P = F P F^T + Q`` (filterpy's ``predict`` without a control input)."""
+    def predict(self, u=None) -> None:
+        if u is not None:  # a control input: filterpy's own predict (sdftrack never passes one)
+            super().predict(u)
+            return
         self.x = self.F.dot(self.x)
         self.P = self.F.dot(self.P).dot(self.F.T) + self.Q
         self.x_prior, self.P_prior = self.x, self.P
@@ -278,10 +244,10 @@ class GatedFilter:
 
 
 class DopplerEkf(GatedFilter):
-    """One extended Kalman filter (one hypothesis) on one UAV's DFSs: filterpy's EKF algebra.
+    """One extended Kalman filter (one hypothesis) on one UAV's DFSs, wrapping filterpy.
 
-    A :class:`ScalarDopplerEkf` (filterpy's ``ExtendedKalmanFilter`` predict and Joseph-form
-    update, to the bit) does the predict and the update; this class owns it, sets all of it here and per step
+    filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` does the predict and the
+    Joseph-form update; this class owns it, sets all of it here and per step
     (``F``, ``Q`` from the cached :class:`MotionModel`), and gates each DFS first.
 
     Parameters
@@ -414,10 +380,6 @@ class DopplerUkf(GatedFilter):
     needs_jacobian = False
 
     def __init__(self, config: FilterConfig, state: ArrayLike, covariance: ArrayLike, time_s: float) -> None:
-        # Imported here: filterpy.kalman imports every filterpy filter and scipy.stats (about 1 s of CPU),
-        # which the EKF variant does without.
-        from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
-
         super().__init__(config, time_s)
         n = config.layout.dim
         points = MerweScaledSigmaPoints(n, alpha=config.ukf_alpha, beta=2.0, kappa=0.0)
