@@ -1179,3 +1179,16 @@ def test_the_los_leverage_with_an_unknown_offset_is_that_of_the_prediction_with_
     # Four LOS UAVs share each epoch's fit: most rows well below 1 (here 0.39 / 0.56 / 0.66 at 10 / 50 / 90 %; with the
     # marginals' sum 0.46 / 0.78 / 1.00, a tenth of the rows at or past 1).
     assert np.quantile(leverage, 0.9) < 0.9
+
+
+def test_an_alarm_that_outlasts_its_tries_probation_searches_again():
+    """A manoeuvre right after a blind stretch: the group tried at its end does not explain the alarm
+    that follows, so once that group has had its probation the epochs after it are searched again (a U-turn
+    2 s after the only LOS UAVs return, the corners-with-a-spell variant of t03 in docs/graph.md)."""
+    search = ManoeuvreSearch(GraphSpec(), accel_sigma=0.1, interval_s=1.0)
+    decisions = _search_through(search, [(1.0, True)] * 2 + [(0.0, False)] * 3 + [(8.0, True)] * 6)
+    # Epoch 6 ends the blind stretch: steps 2-6 tried as a group; the alarm goes on.
+    assert decisions[5].current == 1 and search.tried_times_s[:5] == [2.0, 3.0, 4.0, 5.0, 6.0]
+    # At epoch 10 the group is past its 3 s probation and the alarm still on: the steps after it are tried.
+    assert search.tried_times_s[5:] == [7.0, 8.0, 9.0, 10.0]
+    assert decisions[9].current == 1

@@ -2,7 +2,8 @@
 
 Usage::
 
-    python docs/scripts/nlos_fast_variants.py [--runs 2] [--variants heavy,heavy-constant,fast-t03,fast-t04]
+    python docs/scripts/nlos_fast_variants.py [--runs 2]
+        [--variants heavy,heavy-constant,fast-t03,fast-t04,corners-spell]
         [--suite scenarios/suite] [--methods graph,smoother] [--json OUT.json] [--sensing '{"smoothing": 5}']
 
 Each variant is built from a tune-half file (docs/suite.md, "The rule": tune half, seeds below
@@ -16,6 +17,10 @@ Each variant is built from a tune-half file (docs/suite.md, "The rule": tune hal
 - ``fast-t03`` (from t03-corners-uturn-3uav): its three UAVs and drifting, unknown carrier, the
   emitter at 25 m/s looping its route. ``fast-t04`` (from t04-fast-8uav-multipath): its 25 m/s
   ring road with three of its eight UAVs (U1, U4, U7) and t03's drifting, unknown carrier.
+- ``corners-spell`` (from t03-corners-uturn-3uav, session 9): five UAVs (t03's three and two of them
+  turned 180°), per-UAV schedules drawn once (mean LOS stretch 70 s, NLOS 30 s, a LOS stretch OLOS
+  with probability 0.25, as t03's Markov chain; seed 11) with every UAV NLOS from 150 to 190 s, the
+  emitter at 12 m/s (its U-turn comes about 2 s after the spell), the carrier offset constant and unknown.
 
 ``--sensing`` overrides fields of ``estimation.sensing`` (JSON). It prints, per variant: NLOS
 share, recall, false alarms, the graph's and smoother's RMSE over the PCRLB, the graph's share of
@@ -56,15 +61,22 @@ def _valid(scenario: Scenario) -> Scenario:
     return Scenario.model_validate(scenario.model_dump())
 
 
-def _schedule(rng: np.random.Generator, duration_s: float, spell_s: tuple[float, float]) -> list[ScheduleEntry]:
-    """A schedule of alternating stretches (mean LOS/OLOS 20 s, NLOS 24 s; a LOS one OLOS with probability
-    0.3, as the tune half's Markov scenarios), NLOS over ``spell_s``."""
+def _schedule(
+    rng: np.random.Generator,
+    duration_s: float,
+    spell_s: tuple[float, float],
+    means_s: tuple[float, float] = (20.0, 24.0),
+    olos_share: float = 0.3,
+    nlos_first: float = 0.6,
+) -> list[ScheduleEntry]:
+    """A schedule of alternating stretches (mean LOS/OLOS and NLOS lengths ``means_s``, default 20 and 24 s;
+    a LOS one OLOS with probability ``olos_share``, as the tune half's Markov scenarios), NLOS over ``spell_s``."""
     seconds = int(duration_s)
     state = np.zeros(seconds, dtype=int)  # 0 LOS, 1 OLOS, 2 NLOS
-    t, nlos = 0, bool(rng.random() < 0.6)
+    t, nlos = 0, bool(rng.random() < nlos_first)
     while t < seconds:
-        length = max(3, int(rng.exponential(24.0 if nlos else 20.0)))
-        state[t : t + length] = 2 if nlos else int(rng.random() < 0.3)
+        length = max(3, int(rng.exponential(means_s[1] if nlos else means_s[0])))
+        state[t : t + length] = 2 if nlos else int(rng.random() < olos_share)
         t, nlos = t + length, not nlos
     state[int(spell_s[0]) : int(spell_s[1])] = 2
     entries, start = [], 0
@@ -110,6 +122,28 @@ def fast_t04(suite: Path) -> Scenario:
     return _valid(_update(base, name=f"{base.name}-3uav-drift", uavs=uavs, emitter=emitter, estimation=estimation))
 
 
+def corners_spell(suite: Path) -> Scenario:
+    base = _tune(suite / "t03-corners-uturn-3uav.yaml")
+    turned = [
+        _update(
+            uav,
+            id=f"U{len(base.uavs) + i + 1}",
+            start_m=(-uav.start_m[0], -uav.start_m[1]),
+            waypoints_m=[(-x, -y) for x, y in uav.waypoints_m],
+        )
+        for i, uav in enumerate(base.uavs[:2])
+    ]
+    rng = np.random.default_rng(11)
+    schedules = [_schedule(rng, base.duration_s, (150.0, 190.0), (70.0, 30.0), 0.25, 0.0) for _ in range(5)]
+    uavs = [_update(u, schedule=schedule) for u, schedule in zip([*base.uavs, *turned], schedules, strict=True)]
+    propagation = base.propagation.model_copy(update={"model": "schedule"})
+    route = _update(base.emitter.route, speed_mps=12.0)
+    offset = _update(base.emitter.carrier_offset, drift_hz_per_s=0.0, random_walk_hz_per_sqrt_s=0.0)
+    emitter = _update(base.emitter, route=route, carrier_offset=offset)
+    name = f"{base.name}-5uav-spell"
+    return _valid(_update(base, name=name, uavs=uavs, propagation=propagation, emitter=emitter))
+
+
 def _share(value: float | None) -> str:
     return "-" if value is None else f"{value:.3g}"
 
@@ -119,6 +153,7 @@ VARIANTS = {
     "heavy-constant": lambda suite: heavy(suite, "constant"),
     "fast-t03": fast_t03,
     "fast-t04": fast_t04,
+    "corners-spell": corners_spell,
 }
 
 

@@ -14,7 +14,8 @@ probation and the keep-or-drop decision; the online graph only carries out the s
 * *try*: the step into the first alarm takes the manoeuvre component. At the first bias-free rows
   after ``manoeuvre_blind_epochs`` without any, a jump inside the blind stretch would have gone
   unseen: its steps (and the one into the last quiet epoch) are tried as a group whatever the NIS,
-  at most ``manoeuvre_search_steps``;
+  at most ``manoeuvre_search_steps``; an alarm that goes on past the probation of what it tried
+  (those steps decided, the data still unexplained) is searched again from the epoch after them;
 * *keep or drop*: once a tried step is ``manoeuvre_probation_s`` old, it keeps the manoeuvre
   component max-mixture prefers at the current estimate (``0.5 |r|^2 + cost`` lowest: the jump, or the
   turn whose velocity change scales with the speed), or returns to the steady one; of a group, only the
@@ -113,6 +114,8 @@ class ManoeuvreSearch:
         self._group: list[int] = []
         # Bias-free rows of the last scaled_nis call above manoeuvre_outlier_nis: a gross outlier is one row's.
         self._rows_above_outlier = 0
+        # The latest step tried (its epoch index) and when the try was made [s].
+        self._last_tried_index, self._last_tried_s = -1, -np.inf
         #: The component a step is tried with: the stop-and-go jump (a turn is taken only once the estimate prefers it).
         self.try_component = 1
 
@@ -252,6 +255,11 @@ class ManoeuvreSearch:
         """Update the alarm; the earlier steps to try as manoeuvres now, and whether the new one is tried."""
         spec, steps = self.spec, self.steps
         alarm = largest_nis > spec.manoeuvre_nis_threshold
+        if alarm and self._alarm_tried and time_s - self._last_tried_s > spec.manoeuvre_probation_s:
+            # The alarm outlasted the probation of what it tried: those steps have been decided and
+            # did not explain the data, so a later manoeuvre is searched from the epoch after them.
+            self._alarm_tried, self._alarm_record = False, None
+            self._quiet_record = max(self._quiet_record, self._last_tried_index)
         blind_end = seen and self._blind_epochs >= spec.manoeuvre_blind_epochs
         self._blind_epochs = 0 if seen else self._blind_epochs + 1
         first = (index if self._alarm_record is None else self._alarm_record) if alarm or blind_end else None
@@ -279,6 +287,7 @@ class ManoeuvreSearch:
                     tries.append(step_index)
                     self.tried_times_s.append(steps[step_index].time_s)
             self._group = onset if len(onset) > 1 else []
+            self._last_tried_index, self._last_tried_s = max(onset), time_s
         # The first epoch of the current run of alarms, and the last quiet one.
         self._alarm_record = first
         self._alarm_tried = self._alarm_tried and first is not None
