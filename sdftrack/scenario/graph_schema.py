@@ -328,6 +328,14 @@ class GraphSpec(StrictModel):
         "estimate at its start as a prior); on a 2-hour paper.yaml log the kept epochs are within 0.24 of the "
         "whole-record solve's std of it (docs/graph.md, 'The batch smoother in blocks'); not tuned.",
     )
+    smoother_blocks_during_run: bool = Field(
+        True,
+        description="Solve each smoother block as soon as the online pass is past it (by the look-back, the "
+        "re-judging window and the lag) and keep only its smoothed rows, so that a day-long log's record is not "
+        "held to the end (issue 16: memory flat with the log's length); a block then uses the error model as "
+        "learned by then, not by the end of the run (docs/graph.md, 'The batch smoother in blocks'). False: every "
+        "block at the end, from the whole record. A record within one block is solved whole at the end either way.",
+    )
     batch_max_iterations: int = Field(
         50, ge=1, description="Most accepted Levenberg-Marquardt steps of the batch smoother, per loss [-]."
     )

@@ -45,10 +45,11 @@ from __future__ import annotations
 import warnings
 
 import gtsam
+import numpy as np
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
 from sdftrack.estimate.graph.archive import EpochRecords, EstimateColumns, RecordArchive
-from sdftrack.estimate.graph.batch import BatchProblem, levenberg_marquardt, smooth
+from sdftrack.estimate.graph.batch import BatchProblem, BlockSmoother, levenberg_marquardt, smooth
 from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.errors import is_indeterminate
@@ -99,6 +100,7 @@ __all__ = [
     "STATE_DIM",
     "BackdatedBias",
     "BatchProblem",
+    "BlockSmoother",
     "DopplerErrorModel",
     "DopplerRows",
     "EpochRecord",
@@ -158,8 +160,17 @@ class GraphFusion:
         self.priors: list[gtsam.NonlinearFactor] = []
         self.init_fit: InitialFit | None = None
         self.init_record: EpochRecord | None = None
-        self._online_estimates = EstimateColumns()  # compact: kept for the whole run (the smoother's start)
+        self._online_estimates = EstimateColumns()  # compact: the smoother's start (of its blocks to come)
         self._whole_record = True
+        # smoother_blocks_during_run: the blocks solved as the run goes (None until the first record is handed over).
+        self._blocks: BlockSmoother | None = None
+        # A record is handed to the smoother once nothing revises it: past the look-back of a new NLOS stretch, the
+        # rows sensing may judge again and the online window (whose re-scaling the smoother does not read).
+        self._settle_s = (
+            max(self.spec.lag_s, self.spec.nlos_lookback_s, context.spec.sensing.rejudge_window_s)
+            + 2 * context.interval_s
+        )
+        self._first_time_s: float | None = None  # of the first record
         #: Times the online smoother was restarted after an ill-posed update [-].
         self.restarts = 0
         # Why the last attempt to initialise did not (for no_estimate_reason).
@@ -191,7 +202,12 @@ class GraphFusion:
 
     def step(self, epoch: EpochInput) -> dict[str, Estimate]:
         """Add one epoch; answer the online estimate ``{"graph": Estimate}`` once initialised."""
+        events = len(self.book.events)
         record = self.book.add(epoch)
+        if self._first_time_s is None:
+            self._first_time_s = record.time_s
+        if self._blocks is not None:
+            self._check_settled(self.book.events[events:])
         keep_s = max(self.spec.lag_s, self.spec.nlos_lookback_s)
         if not self.online.initialised:
             keep_s = max(keep_s, self.spec.init_buffer_s)  # the start buffer may grow past the lag
@@ -218,7 +234,51 @@ class GraphFusion:
                 return self._restart(epoch, record, "the update")
         if self._whole_record:
             self._online_estimates[record.index] = estimate
+            self._hand_over(record.time_s - self._settle_s, record.time_s - keep_s)
         return {"graph": estimate}
+
+    def _hand_over(self, settled_s: float, online_from_s: float) -> None:
+        """Give the smoother the records up to ``settled_s`` [s] (``smoother_blocks_during_run``), and drop those no
+        later block reads and the online side (from ``online_from_s`` [s]) does not need."""
+        if not self.spec.smoother_blocks_during_run or self.init_fit is None:
+            return
+        if self._blocks is None and settled_s < self._first_time_s + self.spec.smoother_block_s:
+            # A record within one block is solved whole at the end (from the last start's fit, as it always was).
+            return
+        if self._blocks is None:
+            self._blocks = BlockSmoother(self.context, self.book, gtsam.Values(), self._block_prior)
+        blocks = self._blocks
+        start_s = blocks.start_s
+        last = blocks.last_index
+        for record in self.book.records.from_index(0 if last is None else last + 1):
+            if record.time_s > settled_s:
+                break
+            blocks.add(record, self.priors, self._start_values)
+        if blocks.start_s > start_s:  # a block was solved: its records before the next one's start are not needed
+            self.book.drop_before(min(blocks.start_s, online_from_s))
+            self._online_estimates.drop_before(self.book.records[0].index)
+
+    def _check_settled(self, events: list) -> None:
+        """Say so if ``events`` (of the epoch just added) give a bias to rows of a record handed to the smoother."""
+        last = self._blocks.last_index
+        late = [e for e in events if last is not None and e.record_index <= last]
+        if late:
+            warnings.warn(
+                f"smoother: {len(late)} DFS(s) of epoch {late[0].record_index} got an NLOS bias after the epoch was "
+                "handed to the smoother's blocks; the block solved keeps their earlier assignment",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+
+    def _start_values(self, record: EpochRecord) -> None:
+        """A record's start values in the smoother: along the start's fit, its online estimate where it has one."""
+        values = self._blocks.values
+        insert_track_values(values, self.init_fit, record, self.init_record.time_s)
+        estimate = self._online_estimates.get(record.index)
+        if estimate is not None:
+            values.update(record.state_key, estimate.state)
+            if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
+                values.update(record.offset_key, estimate.carrier_offset_hz)
 
     def _restart(self, epoch: EpochInput, record: EpochRecord, where: str) -> dict[str, Estimate]:
         """Start the online graph afresh from the buffered epochs after GTSAM found its system indeterminate.
@@ -331,7 +391,13 @@ class GraphFusion:
         return {"smoother": self.smooth()}
 
     def smooth(self) -> Track:
-        """Levenberg-Marquardt over every factor, from the online estimates; marginals at every epoch."""
+        """Levenberg-Marquardt over every factor, from the online estimates; marginals at every epoch.
+
+        With ``smoother_blocks_during_run`` the blocks solved during the run, and the rest now.
+        """
+        if self.spec.smoother_blocks_during_run:
+            self._hand_over(np.inf, np.inf)
+            return self._blocks.finish(self.priors)
         values = gtsam.Values()
         online = iter(self._online_estimates.items())
         upcoming = next(online, None)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterator, Sequence
 from itertools import chain
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
@@ -67,6 +68,13 @@ class _Column:
         """Rows ``start:stop`` within the size (not checked)."""
         return self._data[start:stop]
 
+    def drop_front(self, count: int) -> None:
+        """Drop the first ``count`` rows (into a new array of the rows left, with room for as many again)."""
+        left = self._data[count : self.size]
+        self._data = np.empty((max(256, 2 * len(left)), *self._data.shape[1:]), self._data.dtype)
+        self._data[: len(left)] = left
+        self.size = len(left)
+
     @property
     def nbytes(self) -> int:
         return self._data.nbytes
@@ -106,6 +114,14 @@ class _Table:
                 column.extend(np.fromiter(chain.from_iterable(parts), column.dtype, total))
         self.offsets.extend(self.offsets[self.offsets.size - 1] + np.cumsum(counts))
 
+    def drop_front(self, epochs: int) -> None:
+        """Drop the rows of the first ``epochs`` epochs."""
+        cut = int(self.offsets.at(epochs))
+        for column in self.columns:
+            column.drop_front(cut)
+        self.offsets.drop_front(epochs)
+        self.offsets._data[: self.offsets.size] -= cut
+
     def rows(self, epoch: int) -> list[NDArray]:
         offsets = self.offsets._data
         start, stop = offsets[epoch], offsets[epoch + 1]
@@ -118,6 +134,8 @@ class _Table:
 
 class RecordArchive:
     """Epoch records as columns: appended in order from the run's first epoch, rebuilt on reading.
+
+    Positions count from the oldest record kept (:meth:`drop_oldest` drops the oldest ones).
 
     Parameters
     ----------
@@ -138,6 +156,7 @@ class RecordArchive:
             )
         self._record_type, self._assignment_type = record_type, assignment_type
         self._pending: list = []  # archived, not yet packed into the columns
+        self._first = 0  # epoch index of the oldest record kept
         self._uav_names: list[str] = []
         self._uav_code: dict[str, int] = {}
         self._uav_dtype = np.dtype("<U1")
@@ -193,11 +212,29 @@ class RecordArchive:
 
     def append(self, record) -> None:
         """Archive ``record``, the epoch after the last archived one (packed into the columns in blocks)."""
-        if record.index != len(self):
-            raise ValueError(f"the archive holds epochs 0..{len(self) - 1}: cannot append epoch {record.index}")
+        if record.index != self._first + len(self):
+            raise ValueError(
+                f"the archive holds epochs {self._first}..{self._first + len(self) - 1}: cannot append epoch "
+                f"{record.index}"
+            )
         self._pending.append(record)
         if len(self._pending) >= _BLOCK:
             self.pack()
+
+    def drop_oldest(self, count: int) -> None:
+        """Drop the ``count`` oldest records (the smoother's blocks are past them)."""
+        if count <= 0:
+            return
+        self.pack()
+        count = min(count, len(self))
+        for column in (self._index, self._time_s, self._state_key, self._offset_key, self._has_offset,
+                       self._has_motion, self._offset_link_sigma, self._has_los, self._drift_key,
+                       self._has_drift):  # fmt: skip
+            column.drop_front(count)
+        for table in (self._rows, self._new_keys, self._stamp_keys, self._bias_previous, self._bias_links,
+                      self._bias_factors):  # fmt: skip
+            table.drop_front(count)
+        self._first += count
 
     def _uav_lookup(self) -> NDArray[np.str_]:
         """The UAV names by code, as an array of the records' string type (cached until a new name)."""
@@ -267,11 +304,20 @@ class RecordArchive:
         self._bias_links.extend(bias_links)
         self._bias_factors.extend(bias_factors)
 
-    def record(self, position: int, previous=None):
-        """The archived record at ``position`` (its epoch index), built again; ``previous``: the record before it.
+    def _links_of(self, position: int) -> _LinkEnd:
+        """The keys and time of the packed record at ``position`` (the next one's links to it)."""
+        return _LinkEnd(
+            int(self._state_key.at(position)),
+            float(self._time_s.at(position)),
+            int(self._offset_key.at(position)) if self._has_offset.at(position) else None,
+            int(self._drift_key.at(position)) if self._has_drift.at(position) else None,
+        )
 
-        ``previous`` (the record at ``position - 1``) is only needed for the motion and offset-link factors;
-        it is built too when not given.
+    def record(self, position: int, previous=None):
+        """The archived record at ``position``, built again; ``previous``: the record before it, if at hand.
+
+        The motion and offset-link factors need the record before's keys and time; without ``previous`` they are
+        read from the columns (the oldest record kept has none before it: its links are not built).
         """
         if position < 0 or position >= len(self):
             raise IndexError(f"archived record {position} of {len(self)}")
@@ -284,9 +330,11 @@ class RecordArchive:
         motion = offset_link = None
         has_motion, sigma = bool(self._has_motion.at(position)), float(self._offset_link_sigma.at(position))
         drift_link = drift_key is not None and position > 0
+        if position == 0 and self._first > 0:
+            has_motion, sigma, drift_link = False, np.nan, False  # the record before was dropped
         if has_motion or np.isfinite(sigma) or drift_link:
             if previous is None:
-                previous = self.record(position - 1)
+                previous = self._links_of(position - 1)
             if drift_link:
                 spec = self.context.spec
                 offset_link = carrier_drift_link(
@@ -347,6 +395,15 @@ class RecordArchive:
                 (int(p), int(k), float(s)) for p, k, s in zip(link_previous, link_key, link_span, strict=True)
             ),
         )
+
+
+class _LinkEnd(NamedTuple):
+    """What a record's motion and offset links read of the record before it."""
+
+    state_key: int
+    time_s: float
+    offset_key: int | None
+    drift_key: int | None
 
 
 def _bias_factor_columns(factors) -> tuple[list, list, list, list]:
@@ -436,6 +493,35 @@ class EpochRecords(Sequence):
             yield previous
         yield from (r for r in list(self.live) if r.time_s >= time_s)
 
+    def from_index(self, index: int) -> Iterator:
+        """The records of epoch ``index`` and after, in order (only those are built)."""
+        archive = self.archive
+        archive.pack()
+        start = int(np.searchsorted(archive._index[:], index, side="left"))
+        previous = None
+        for position in range(start, len(archive)):
+            previous = archive.record(position, previous)
+            yield previous
+        yield from (r for r in list(self.live) if r.index >= index)
+
+    def drop_before(self, time_s: float) -> int:
+        """Drop the records older than ``time_s`` [s] but the newest of them (the next one's links read it), archived
+        or live; the number dropped."""
+        archive = self.archive
+        archive.pack()
+        archived = int(np.searchsorted(archive._time_s[:], time_s, side="left"))
+        live = 0
+        if archived == len(archive):
+            while live < len(self.live) - 1 and self.live[live].time_s < time_s:
+                live += 1
+        older = archived + live
+        count = max(older - 1, 0)
+        archive.drop_oldest(min(count, len(archive)))
+        if count > archived:
+            del self.live[: count - archived]
+            archive._first = self.live[0].index  # the archive, empty now, goes on from the oldest live record
+        return count
+
     def archive_before(self, time_s: float) -> None:
         """Move the live records older than ``time_s`` [s] into the archive (the newest always stays live)."""
         count = 0
@@ -513,6 +599,14 @@ class EstimateColumns:
         self._pack()
         for position in range(len(self)):
             yield int(self._index[position]), self._estimate(position)
+
+    def drop_before(self, index: int) -> None:
+        """Drop the estimates of the epochs before ``index``."""
+        self._pack()
+        count = int(np.searchsorted(self._index[:], index, side="left"))
+        if count:
+            for column in (self._index, self._time_s, self._state, self._covariance, self._offset):
+                column.drop_front(count)
 
     def clear(self) -> None:
         self.__init__()

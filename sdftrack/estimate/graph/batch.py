@@ -242,44 +242,137 @@ def smooth(
     linearised system, its elimination and the marginals' Bayes tree, about 9 KB per epoch) is then
     that of one block, whatever the log's length. A later block's first epoch takes ``block_prior(block)``
     (what the data before the block say; without it a block that sees the emitter from far can leave
-    its position undetermined).
+    its position undetermined). The same blocks as :class:`BlockSmoother` fed the records one by one.
     """
-    spec = context.spec.graph
-    records = book.records
-    if not records or records[-1].time_s - records[0].time_s < spec.smoother_block_s:
-        problem, values, epochs = _solve_records(context, book, priors, values, records, visit, first_block=True)
-        return _track_from(problem, values, epochs)
-    block_s, half_overlap_s = spec.smoother_block_s, 0.5 * spec.smoother_block_overlap_s
-    stride_s = block_s - spec.smoother_block_overlap_s
-    parts: list[Track] = []
-    block: list[EpochRecord] = []
-    start_s = records[0].time_s
+    smoother = BlockSmoother(context, book, values, block_prior)
+    for record in book.records:
+        smoother.add(record, priors, visit)
+    return smoother.finish(priors)
 
-    def solve_block(keep_from_s: float, keep_to_s: float) -> None:
-        first_block = not parts
-        block_priors = priors if first_block or block_prior is None else [*priors, *block_prior(block)]
-        problem, solved, epochs = _solve_records(
-            context, book, block_priors, _values_of(values, block_keys(block, book)), block, None,
-            first_block=first_block,
-        )  # fmt: skip
-        # The next block starts from this one's solution over their overlap.
-        for key in solved.keys():  # noqa: SIM118 (Values is not iterable)
-            _copy_value(solved, values, key)
-        track = _track_from(problem, solved, epochs)
-        kept = (track.time_s >= keep_from_s) & (track.time_s < keep_to_s)
-        parts.append(_select(track, kept))
 
-    for record in records:
+class BlockSmoother:
+    """The batch smoother's blocks, each solved as soon as the first record past its end is added.
+
+    :func:`smooth` adds every record at the end of the run; ``smoother_blocks_during_run`` adds each one once
+    nothing can revise it any more, so that a block is solved while the run goes on and only its smoothed rows
+    are kept (no later block reads a record before :attr:`start_s`). The records are read from
+    ``book`` when a block is solved (they are not held here).
+
+    Parameters
+    ----------
+    context : TrackingContext
+    book : FactorBook
+        The records (from the current block's first on) and their assignments in force.
+    values : gtsam.Values
+        Start values; ``visit`` (:meth:`add`) fills those of each record.
+    block_prior : callable, optional
+        A later block's prior from its records (see :func:`smooth`).
+    """
+
+    def __init__(
+        self,
+        context: TrackingContext,
+        book: FactorBook,
+        values: gtsam.Values,
+        block_prior: Callable[[list[EpochRecord]], list[gtsam.NonlinearFactor]] | None = None,
+    ) -> None:
+        self.context, self.book, self.values, self.block_prior = context, book, values, block_prior
+        spec = context.spec.graph
+        self._block_s, self._half_overlap_s = spec.smoother_block_s, 0.5 * spec.smoother_block_overlap_s
+        self._stride_s = spec.smoother_block_s - spec.smoother_block_overlap_s
+        self.parts: list[Track] = []  # the solved blocks' kept epochs
+        self._first_time_s: float | None = None  # of the first record added
+        self._start_s = -np.inf  # the current block's start [s]
+        self._last: EpochRecord | None = None  # the last record added
+        self._blocked = False  # a record has reached past the first block's end (else: one whole solve)
+
+    @property
+    def start_s(self) -> float:
+        """The current block's start [s]: no later block reads a record before it (-inf before the first record)."""
+        return self._start_s
+
+    @property
+    def last_index(self) -> int | None:
+        """Epoch index of the last record added (None: none yet)."""
+        return self._last.index if self._last is not None else None
+
+    def add(
+        self,
+        record: EpochRecord,
+        priors: list[gtsam.NonlinearFactor],
+        visit: Callable[[EpochRecord], None] | None = None,
+    ) -> None:
+        """Add the next record (``visit`` first); solve the blocks it ends, with ``priors``."""
         if visit is not None:
             visit(record)
-        while record.time_s >= start_s + block_s:
-            if block:
-                solve_block(start_s + half_overlap_s if parts else -np.inf, start_s + block_s - half_overlap_s)
-            start_s += stride_s
-            block = [kept for kept in block if kept.time_s >= start_s]
-        block.append(record)
-    solve_block(start_s + half_overlap_s if parts else -np.inf, np.inf)
-    return _concatenate(parts)
+        if self._first_time_s is None:
+            self._first_time_s = self._start_s = record.time_s
+        while record.time_s >= self._start_s + self._block_s:
+            self._blocked = True
+            if self._last is not None and self._last.time_s >= self._start_s:  # the block holds a record
+                self._solve_and_move_on(priors, record)
+            self._start_s += self._stride_s
+        self._last = record
+
+    def finish(self, priors: list[gtsam.NonlinearFactor]) -> Track:
+        """Solve what is left (the last block, or a record within one block whole) and return the track.
+
+        It changes nothing here: called again, it answers the same.
+        """
+        if not self._blocked:
+            problem, values, epochs = _solve_records(
+                self.context, self.book, priors, self.values, self.book.records, None, first_block=True
+            )
+            return _track_from(problem, values, epochs)
+        keep_from_s = self._start_s + self._half_overlap_s if self.parts else -np.inf
+        last, _ = self._solve_block(self._block(), priors, keep_from_s, np.inf)
+        return _concatenate([*self.parts, last])
+
+    def _block(self) -> list[EpochRecord]:
+        """The current block's records: from its start to the last record added."""
+        last, block = self._last.index, []
+        for record in self.book.records.from_time(self._start_s):
+            if record.index > last:
+                break
+            block.append(record)
+        return block
+
+    def _solve_block(
+        self, block: list[EpochRecord], priors: list[gtsam.NonlinearFactor], keep_from_s: float, keep_to_s: float
+    ) -> tuple[Track, gtsam.Values]:
+        """The block's track at its epochs in ``[keep_from_s, keep_to_s)``, and its solution."""
+        first_block = not self.parts
+        if not first_block and self.block_prior is not None:
+            priors = [*priors, *self.block_prior(block)]
+        problem, solved, epochs = _solve_records(
+            self.context, self.book, priors, _values_of(self.values, block_keys(block, self.book)), block, None,
+            first_block=first_block,
+        )  # fmt: skip
+        track = _track_from(problem, solved, epochs)
+        kept = (track.time_s >= keep_from_s) & (track.time_s < keep_to_s)
+        return _select(track, kept), solved
+
+    def _solve_and_move_on(self, priors: list[gtsam.NonlinearFactor], after: EpochRecord) -> None:
+        """Solve the current block (``after``: the record past its end) and keep its part."""
+        block = self._block()
+        keep_from_s = self._start_s + self._half_overlap_s if self.parts else -np.inf
+        keep_to_s = self._start_s + self._block_s - self._half_overlap_s
+        part, solved = self._solve_block(block, priors, keep_from_s, keep_to_s)
+        self.parts.append(part)
+        # The next block starts from this one's solution over their overlap.
+        for key in solved.keys():  # noqa: SIM118 (Values is not iterable)
+            _copy_value(solved, self.values, key)
+        # The values of the epochs no later block reads (their state, offset and drift) are not kept either: not
+        # the variables a later epoch has too (a stationary emitter's one state, the run's one offset).
+        next_start_s = self._start_s + self._stride_s
+        first = next((r for r in block if r.time_s >= next_start_s), after)
+        shared = {first.state_key, first.offset_key, first.drift_key, after.state_key, after.offset_key}
+        for record in block:
+            if record.time_s >= next_start_s:
+                break
+            for key, kind in record.new_keys.items():
+                if kind != "bias" and key not in shared and self.values.exists(key):
+                    self.values.erase(key)
 
 
 def block_keys(block: list[EpochRecord], book: FactorBook) -> set[int]:

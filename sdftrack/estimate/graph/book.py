@@ -367,6 +367,20 @@ class FactorBook:
             return
         oldest = self.records[count].index
         del self.records[:count]
+        self._drop_events_before(oldest)
+
+    def drop_before(self, time_s: float) -> None:
+        """Drop the records older than ``time_s`` [s] (but the newest of them), archived or not, and their events.
+
+        For a run whose smoother has solved every block before ``time_s`` (``smoother_blocks_during_run``).
+        """
+        if not self.records.drop_before(time_s):
+            return
+        oldest = self.records[0].index
+        self._drop_events_before(oldest)
+
+    def _drop_events_before(self, oldest: int) -> None:
+        """Forget the events, assignments and re-scalings of the records before epoch ``oldest``."""
         for index in [i for i in self._events_of if i < oldest]:
             del self._events_of[index]
             self._assignments.pop(index, None)
