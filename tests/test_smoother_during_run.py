@@ -82,6 +82,6 @@ def test_records_no_later_block_reads_are_dropped_during_the_run():
     assert kept_whole[-1] > 1.8 * DURATION_S
     assert max(retained) <= 2 * (BLOCK_S + 40)
     assert retained[-1] < kept_whole[-1] / 2
-    # The book holds epoch records from one before the current block's start on.
-    first = fusion.book.records[0]
-    assert first.time_s < fusion._blocks.start_s <= fusion.book.records[1].time_s
+    # After finish(), the book holds the epoch records from one before the last block's start on.
+    assert len(fusion.book.records) <= BLOCK_S + 1
+    assert fusion.book.records[0].time_s > DURATION_S - BLOCK_S - 1

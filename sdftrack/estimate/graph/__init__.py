@@ -34,8 +34,8 @@
     its manoeuvre search.
 ``batch``
     Levenberg-Marquardt (driven from Python) over every factor of the whole record (a record longer than
-    ``smoother_block_s``: in overlapping blocks), from the online estimates, with the DFSs evaluated and
-    linearised as arrays.
+    ``smoother_block_s``: in overlapping blocks, each solved during the run once the online pass is past it),
+    from the online estimates, with the DFSs evaluated and linearised as arrays.
 
 Both solvers report marginal covariances. Design, measurements and the defaults' reasons: docs/graph.md.
 """
@@ -48,11 +48,12 @@ import gtsam
 import numpy as np
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
-from sdftrack.estimate.graph.archive import EpochRecords, EstimateColumns, RecordArchive
+from sdftrack.estimate.graph.archive import EpochRecords, RecordArchive
 from sdftrack.estimate.graph.batch import BatchProblem, BlockSmoother, levenberg_marquardt, smooth
 from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.errors import is_indeterminate
+from sdftrack.estimate.graph.estimate_columns import EstimateColumns
 from sdftrack.estimate.graph.factors import (
     M_ESTIMATORS,
     NON_CONVEX_LOSSES,
@@ -183,7 +184,7 @@ class GraphFusion:
     @property
     def online_estimates(self) -> dict[int, Estimate]:
         """The online estimate of every epoch answered so far, by epoch index (a copy; empty after
-        :meth:`drop_whole_record`)."""
+        :meth:`drop_whole_record`; with ``smoother_blocks_during_run``, from the smoother's current block on)."""
         return dict(self._online_estimates.items())
 
     def drop_whole_record(self) -> None:
