@@ -1038,15 +1038,20 @@ def test_non_convex_losses_start_from_huber(loss):
     assert np.nanmax(smoothed[simulation.truth.time_s > 30]) < 10.0
 
 
-def test_unknown_carrier_offset_is_estimated():
-    # A constant offset, tracked with the random walk alone: the drift rate (the default) would cost here, 1.30
-    # instead of 0.64 times the bound over t > 20 s (the rate trades off against the velocity on these straight
-    # UAV legs); the drifting case is the next test.
+def _constant_offset_scenario():
+    """Four LOS UAVs over 100 s, a constant 85 Hz carrier offset tracked with the random walk alone."""
     estimation = {"carrier_offset_sigma_hz": 200.0, "carrier_offset_walk_hz_per_sqrt_s": 0.02,
                   "graph": {"carrier_drift_sigma_hz_per_s": 0.0}}  # fmt: skip
     data = los_scenario_dict(n_uav=4, duration_s=100, estimation=estimation)
     data["emitter"]["carrier_offset"] = {"offset_hz": 85.0}
-    scenario = scenario_from_dict(data)
+    return scenario_from_dict(data)
+
+
+def test_unknown_carrier_offset_is_estimated():
+    # A constant offset, tracked with the random walk alone: the drift rate (the default) would cost here, 1.30
+    # instead of 0.64 times the bound over t > 20 s (the rate trades off against the velocity on these straight
+    # UAV legs); the drifting case is the next test.
+    scenario = _constant_offset_scenario()
     simulation = simulate(scenario, 0)
     context = context_of(scenario)
     _, online = run_graph(context, epoch_inputs(simulation))
@@ -1156,11 +1161,7 @@ def test_the_los_leverage_with_an_unknown_offset_is_that_of_the_prediction_with_
     """The error model's LOS leverage is the variance of ``h(x) + offset`` over the row's: below 1, as a row's share of
     its own fit must be. (The sum of the state's and the offset's marginal shares left out their negative covariance,
     the offset-velocity trade, and over-stated it past 1: t03 run 0's median 2.3, docs/graph.md, Session 9.)"""
-    estimation = {"carrier_offset_sigma_hz": 200.0, "carrier_offset_walk_hz_per_sqrt_s": 0.02,
-                  "graph": {"carrier_drift_sigma_hz_per_s": 0.0}}  # fmt: skip
-    data = los_scenario_dict(n_uav=4, duration_s=100, estimation=estimation)
-    data["emitter"]["carrier_offset"] = {"offset_hz": 85.0}
-    scenario = scenario_from_dict(data)
+    scenario = _constant_offset_scenario()
     simulation = simulate(scenario, 0)
     fusion = GraphFusion(context_of(scenario))
     model = fusion.book.error_model

@@ -87,17 +87,22 @@ def _schedule(
     return entries
 
 
-def heavy(suite: Path, bias_kind: str | None = None) -> Scenario:
-    base = _tune(suite / "t02-stopgo-5uav-spell.yaml")
-    turned = [
+def _turned_copies(base: Scenario, count: int) -> list:
+    """The first ``count`` UAVs of ``base`` turned 180° about the origin, as new UAVs numbered after the fleet."""
+    return [
         _update(
             uav,
             id=f"U{len(base.uavs) + i + 1}",
             start_m=(-uav.start_m[0], -uav.start_m[1]),
             waypoints_m=[(-x, -y) for x, y in uav.waypoints_m],
         )
-        for i, uav in enumerate(base.uavs[:3])
+        for i, uav in enumerate(base.uavs[:count])
     ]
+
+
+def heavy(suite: Path, bias_kind: str | None = None) -> Scenario:
+    base = _tune(suite / "t02-stopgo-5uav-spell.yaml")
+    turned = _turned_copies(base, 3)
     rng = np.random.default_rng(7)
     uavs = [_update(u, schedule=_schedule(rng, base.duration_s, SPELL_S)) for u in [*base.uavs, *turned]]
     measurement = base.measurement
@@ -124,15 +129,7 @@ def fast_t04(suite: Path) -> Scenario:
 
 def corners_spell(suite: Path) -> Scenario:
     base = _tune(suite / "t03-corners-uturn-3uav.yaml")
-    turned = [
-        _update(
-            uav,
-            id=f"U{len(base.uavs) + i + 1}",
-            start_m=(-uav.start_m[0], -uav.start_m[1]),
-            waypoints_m=[(-x, -y) for x, y in uav.waypoints_m],
-        )
-        for i, uav in enumerate(base.uavs[:2])
-    ]
+    turned = _turned_copies(base, 2)
     rng = np.random.default_rng(11)
     schedules = [_schedule(rng, base.duration_s, (150.0, 190.0), (70.0, 30.0), 0.25, 0.0) for _ in range(5)]
     uavs = [_update(u, schedule=schedule) for u, schedule in zip([*base.uavs, *turned], schedules, strict=True)]
