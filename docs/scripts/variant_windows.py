@@ -2,11 +2,13 @@
 
 Usage::
 
-    python docs/scripts/variant_windows.py VARIANT_OR_TUNE_FILE RUNS [--true-cue] [--graph JSON] [--nlos JSON] [--quiet]
+    python docs/scripts/variant_windows.py VARIANT_OR_TUNE_FILE RUNS [--seed S] [--true-cue]
+        [--graph JSON] [--nlos JSON] [--quiet]
 
 ``VARIANT_OR_TUNE_FILE`` is a variant of ``docs/scripts/nlos_fast_variants.py`` (``heavy``, ``heavy-constant``,
 ``corners-spell``, ...) or a tune-half scenario file (a check-half file is refused, docs/suite.md "The rule").
-``--true-cue`` gives the receivers the true propagation state as their cue (sensing then has nothing to
+``--seed`` replaces the scenario's seed (below 100, the tune side's); ``--true-cue`` gives the receivers
+the true propagation state as their cue (sensing then has nothing to
 find); ``--graph`` overrides fields of ``estimation.graph`` and ``--nlos`` of ``measurement.nlos`` (JSON).
 Prints per run and 20 s window the RMS of the graph's and the smoother's errors, the bound's RMS and the
 graph's share inside 2σ, then the totals over the runs (graph and smoother RMSE over the bound's RMS on the
@@ -33,7 +35,7 @@ from sdftrack.simulate.run import simulate
 WINDOW_S = 20
 
 
-def _scenario(name: str, graph: dict, nlos: dict):
+def _scenario(name: str, graph: dict, nlos: dict, seed: int | None):
     if name.endswith(".yaml"):
         scenario = variants._tune(Path(name))
     else:
@@ -43,6 +45,10 @@ def _scenario(name: str, graph: dict, nlos: dict):
         estimation = variants._update(estimation, graph=variants._update(estimation.graph, **graph))
     if nlos:
         measurement = variants._update(measurement, nlos=variants._update(measurement.nlos, **nlos))
+    if seed is not None:
+        if not 0 <= seed < 100:
+            raise SystemExit(f"--seed {seed}: variants use seeds below 100 (docs/suite.md, 'The rule')")
+        scenario = variants._update(scenario, seed=seed)
     return variants._valid(variants._update(scenario, estimation=estimation, measurement=measurement))
 
 
@@ -55,12 +61,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scenario")
     parser.add_argument("runs", type=int)
+    parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--true-cue", action="store_true")
     parser.add_argument("--graph", default="{}")
     parser.add_argument("--nlos", default="{}")
     parser.add_argument("--quiet", action="store_true", help="the totals only")
     args = parser.parse_args()
-    scenario = _scenario(args.scenario, json.loads(args.graph), json.loads(args.nlos))
+    scenario = _scenario(args.scenario, json.loads(args.graph), json.loads(args.nlos), args.seed)
     context = tracking_context(scenario)
     graph, smoother, bound, inside = [], [], [], []
     for run in range(args.runs):
