@@ -457,7 +457,7 @@ def reference_bank_step(solvers: dict, epoch: EpochInput, context_: TrackingCont
     out = {}
     for uav, solver in solvers.items():
         if solver.last is not None and epoch.time_s - solver.last_heard_s <= context_.spec.windowed.window:
-            out[f"windowed:{uav}"] = solver.last
+            out[f"windowed:{uav}"] = solver.estimate_at(epoch.time_s)
     return out
 
 

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from sdftrack.estimate.base import TrackingContext
 from sdftrack.estimate.windowed_bank import WindowedSolverBank as WindowedSolverBank  # the bank: all UAVs
+from sdftrack.estimate.windowed_hold import held_fix
 from sdftrack.estimate.windowed_no_fix import no_fix_reason
 from sdftrack.scenario.estimation_schema import WindowedSpec
 from sdftrack.types import Estimate
@@ -252,6 +253,7 @@ class WindowedSolver:
         self._window: Window | None = None
         self._previous: NDArray[np.float64] | None = None
         self.last: Estimate | None = None
+        self._made: Estimate | None = None  # the last new fix, at its solve's time
         self.last_heard_s = -np.inf
         self._solves = 0  # windows with a start point [-]
         self._unsolvable = 0  # fits that refine could not solve (singular or not finite) [-]
@@ -336,12 +338,9 @@ class WindowedSolver:
             self._previous = best.position_m
             self._add_fix(time_s, float(best.position_m[0]), float(best.position_m[1]))
             return best
-        if self.last is not None:
+        if self._made is not None:
             # Hold the last fix: the UAV's current position estimate until the next valid solve.
-            last = self.last
-            self.last = Estimate(
-                time_s, last.state, last.covariance, last.carrier_offset_hz, last.carrier_offset_std_hz
-            )
+            self.last = held_fix(self._made, time_s)
         return None
 
     def publish(self, time_s: float, best: Solution, unmodelled, with_velocity, speed_sigma_mps: float) -> Estimate:
@@ -357,8 +356,12 @@ class WindowedSolver:
         offset_std = best.carrier_offset_std_hz
         if len(unmodelled) > 2:
             offset_std = math.sqrt(offset_std**2 + unmodelled[2, 2])
-        self.last = Estimate(time_s, state, covariance, best.carrier_offset_hz, offset_std)
+        self.last = self._made = Estimate(time_s, state, covariance, best.carrier_offset_hz, offset_std)
         return self.last
+
+    def estimate_at(self, time_s: float) -> Estimate | None:
+        """The UAV's current fix reported at ``time_s`` [s] (a held fix carried by the motion; None before one)."""
+        return None if self._made is None else held_fix(self._made, time_s)
 
     def speed_sigma_mps(self) -> float:
         """Std per axis [m/s] of the emitter velocity the fix's covariance allows for, learned from the fixes.
@@ -427,4 +430,6 @@ class WindowedSolver:
         range_m = math.hypot(x_m - uav_x_m, y_m - uav_y_m)
         covariance = solution.covariance
         std_m = math.sqrt(max(float(covariance[0, 0] + covariance[1, 1]), 0.0))
-        return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m
+        spec = self._spec
+        plausible = std_m < spec.max_position_std_m and range_m < spec.max_range_m
+        return math.isfinite(std_m) and plausible and std_m < spec.max_std_per_range * range_m

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdftrack.estimate.base import EpochInput, TrackingContext
+from sdftrack.estimate.windowed_hold import held_fix
 from sdftrack.estimate.windowed_no_fix import no_fix_reason
 from sdftrack.estimate.windowed_peers import PeerCovarianceMatching
 from sdftrack.types import Estimate, Propagation, Track
@@ -71,6 +72,7 @@ class WindowedSolverBank:
             int(spec.refine_iterations),
             float(spec.max_position_std_m),
             float(spec.max_range_m),
+            float(spec.max_std_per_range),
             float(spec.huber_threshold),
             float(spec.ambiguity_cost_margin),
             0.0 if context.stationary else float(context.spec.ekf.initial_speed_sigma_mps),
@@ -81,7 +83,7 @@ class WindowedSolverBank:
         self._horizon_s = spec.window * context.interval_s
         self._slot: dict[str, int] = {}  # UAV id -> its row in the state arrays
         self._names: list[str] = []  # per slot: the track name
-        self._last: list[Estimate | None] = []  # per slot: the current fix
+        self._last: list[Estimate | None] = []  # per slot: the last new fix, at its solve's time
         self._last_heard_s: list[float] = []  # per slot: time of its latest DFS [s]
         self._slots_of: dict[tuple[str, ...], NDArray[np.int64]] = {}  # an epoch's UAVs -> their slots
         self._ring = np.zeros((0, spec.window, kernel.RING_COLUMNS))
@@ -122,17 +124,12 @@ class WindowedSolverBank:
         # misses a UAV (unsynchronised receivers, a short gap) still carries its estimate.
         horizon_s = self._horizon_s
         current = [
-            (name, fix)
+            (name, held_fix(fix, time_s))
             for name, fix, heard_s in zip(self._names, last, self._last_heard_s, strict=True)
             if fix is not None and time_s - heard_s <= horizon_s
         ]
         if len(current) < 2:
-            return {
-                name: Estimate(time_s, fix.state, fix.covariance, fix.carrier_offset_hz, fix.carrier_offset_std_hz)
-                if fix.time_s != time_s
-                else fix
-                for name, fix in current
-            }
+            return dict(current)
         # What each fix leaves out, learned from the other UAVs' fixes (reported only: the held fixes,
         # their choice and the drift keep the fit's covariance plus the consider part).
         positions = np.array([fix.state[:2] for _, fix in current])
@@ -168,17 +165,10 @@ class WindowedSolverBank:
             self._fixes,
             *self._settings,
         )
-        last = self._last
         slot_list = slots.tolist()
-        chosen_list = chosen.tolist()
-        for slot, new in zip(slot_list, chosen_list, strict=True):
+        for slot in slot_list:
+            # A UAV without a new fix holds its last one (``step`` reports it, carried to the epoch).
             self._last_heard_s[slot] = time_s
-            held = last[slot]
-            if not new and held is not None:
-                # Hold the last fix: the UAV's current position estimate until the next valid solve.
-                last[slot] = Estimate(
-                    time_s, held.state, held.covariance, held.carrier_offset_hz, held.carrier_offset_std_hz
-                )
         if len(sensitivity):
             self._publish(
                 time_s, slot_list, chosen, fix_xy, fix_covariance, offset, offset_std, speed_sigma, sensitivity
