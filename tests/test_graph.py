@@ -40,7 +40,12 @@ from sdftrack.estimate.graph import (
     state_key,
     turn_sigma_mps,
 )
-from sdftrack.estimate.graph.errors import INDETERMINATE_MESSAGE, is_indeterminate
+from sdftrack.estimate.graph.errors import (
+    INDETERMINATE_MESSAGE,
+    ORPHANED_KEY_MESSAGE,
+    is_indeterminate,
+    online_failure,
+)
 from sdftrack.evaluate.metrics import errors_on_grid, inside_two_sigma_on_grid
 from sdftrack.evaluate.pcrlb import measurement_sigma_for_bound, pcrlb_position_m
 from sdftrack.measure.sensing import Rejudgement
@@ -886,7 +891,12 @@ def test_non_convex_first_system_ends_its_warm_start_at_once():
     assert fusion.online.warm_start_epochs == [step + 1]  # a new epoch's factors still enter under Huber
 
 
-def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
+@pytest.mark.parametrize(
+    ("message", "named"),
+    [("Indeterminate linear system detected", "indeterminate"), (ORPHANED_KEY_MESSAGE, "borglab/gtsam#1752")],
+)
+def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch, message, named):
+    """GTSAM's indeterminate system, and its fixed-lag smoother's orphaned key, restart the smoother, said so."""
     scenario = scenario_from_dict(los_scenario_dict(n_uav=4, duration_s=100))
     simulation = simulate(scenario, 2)
     fusion = GraphFusion(context_of(scenario))
@@ -895,11 +905,12 @@ def test_an_ill_posed_update_restarts_the_online_smoother(monkeypatch):
     assert outputs[-1] and fusion.restarts == 0
 
     def ill_posed(self, record, revised=()):
-        raise RuntimeError("Indeterminate linear system detected")
+        raise RuntimeError(message)
 
     monkeypatch.setattr(type(fusion.online), "add", ill_posed)
     broken = fusion.online
-    restarted = fusion.step(inputs[40])
+    with pytest.warns(RuntimeWarning, match=named):
+        restarted = fusion.step(inputs[40])
     monkeypatch.undo()
     assert fusion.restarts == 1 and fusion.online is not broken
     # A new smoother started from the buffered epochs at once, and goes on.
@@ -935,6 +946,15 @@ def test_gtsams_indeterminate_system_is_recognised():
     assert is_indeterminate(raised.value)
     assert not is_indeterminate(RuntimeError("Requested variable 'x0' is not in this VectorValues"))
     assert not is_indeterminate(ValueError(INDETERMINATE_MESSAGE))
+
+
+def test_only_gtsams_known_failures_restart_the_online_smoother():
+    """The orphaned key is recognised by GTSAM's exact message; other errors and types are not."""
+    assert "indeterminate" in online_failure(RuntimeError("\nIndeterminate linear system detected while working"))
+    assert "borglab/gtsam#1752" in online_failure(RuntimeError(ORPHANED_KEY_MESSAGE))
+    assert online_failure(RuntimeError(f"{ORPHANED_KEY_MESSAGE} x12")) is None
+    assert online_failure(ValueError(ORPHANED_KEY_MESSAGE)) is None
+    assert online_failure(RuntimeError("Requested variable 'x0' is not in this VectorValues")) is None
 
 
 def test_smoother_says_so_when_its_covariances_are_nan(los_run, monkeypatch):

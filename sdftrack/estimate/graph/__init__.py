@@ -52,7 +52,7 @@ from sdftrack.estimate.graph.archive import EpochRecords, RecordArchive
 from sdftrack.estimate.graph.batch import BatchProblem, BlockSmoother, levenberg_marquardt, smooth
 from sdftrack.estimate.graph.book import BackdatedBias, EpochRecord, FactorBook, RowAssignment
 from sdftrack.estimate.graph.error_model import DopplerErrorModel
-from sdftrack.estimate.graph.errors import is_indeterminate
+from sdftrack.estimate.graph.errors import online_failure
 from sdftrack.estimate.graph.estimate_columns import EstimateColumns
 from sdftrack.estimate.graph.factors import (
     M_ESTIMATORS,
@@ -222,17 +222,19 @@ class GraphFusion:
             try:
                 estimate = self.online.estimate(record)
             except RuntimeError as error:
-                if not is_indeterminate(error):
+                failure = online_failure(error)
+                if failure is None:
                     raise
-                return self._restart(epoch, record, "its marginal covariance")
+                return self._restart(epoch, record, failure, "its marginal covariance")
         else:
             try:
                 self.online.add(record, self.book.pop_revised())
                 estimate = self.online.estimate(record)
             except RuntimeError as error:
-                if not is_indeterminate(error):
+                failure = online_failure(error)
+                if failure is None:
                     raise
-                return self._restart(epoch, record, "the update")
+                return self._restart(epoch, record, failure, "the update")
         if self._whole_record:
             self._online_estimates[record.index] = estimate
             self._hand_over(record.time_s - self._settle_s, record.time_s - keep_s)
@@ -281,16 +283,18 @@ class GraphFusion:
             if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
                 values.update(record.offset_key, estimate.carrier_offset_hz)
 
-    def _restart(self, epoch: EpochInput, record: EpochRecord, where: str) -> dict[str, Estimate]:
-        """Start the online graph afresh from the buffered epochs after GTSAM found its system indeterminate.
+    def _restart(self, epoch: EpochInput, record: EpochRecord, failure: str, where: str) -> dict[str, Estimate]:
+        """Start the online graph afresh from the buffered epochs after an expected GTSAM failure.
 
-        Seen with the Gaussian loss and gross outliers; the restart is announced (RuntimeWarning) and
-        counted (:attr:`restarts`). If the fresh start is indeterminate too, this epoch has no estimate.
+        ``failure`` says which (:func:`~sdftrack.estimate.graph.errors.online_failure`): an indeterminate
+        system (seen with the Gaussian loss and gross outliers) or the fixed-lag smoother's orphaned key.
+        The restart is announced (RuntimeWarning) and counted (:attr:`restarts`). If the fresh start
+        fails too, this epoch has no estimate.
         """
         self.restarts += 1
         warnings.warn(
-            f"graph: GTSAM found the system indeterminate (IndeterminateLinearSystemException) in {where} at "
-            f"t = {record.time_s:g} s; restarting the online graph from the buffered epochs",
+            f"graph: {failure} in {where} at t = {record.time_s:g} s; restarting the online graph from the "
+            "buffered epochs",
             RuntimeWarning,
             stacklevel=3,
         )
@@ -300,10 +304,11 @@ class GraphFusion:
         try:
             estimate = self.online.estimate(record)
         except RuntimeError as error:
-            if not is_indeterminate(error):
+            failure = online_failure(error)
+            if failure is None:
                 raise
             self.online = OnlineGraph(self.context, self.book)
-            self._not_started = "the restarted graph's marginal covariance was indeterminate (GTSAM)"
+            self._not_started = f"the restarted graph's marginal covariance failed: {failure}"
             return {}
         if self._whole_record:
             self._online_estimates[record.index] = estimate
@@ -367,12 +372,13 @@ class GraphFusion:
             motion = first_motion_factors(self.context, fit, buffered, record.time_s)
             self.online.initialise(buffered, values, self.priors, motion)
         except RuntimeError as error:
-            if not is_indeterminate(error):
+            failure = online_failure(error)
+            if failure is None:
                 raise
-            # An ill-posed first system (GTSAM's IndeterminateLinearSystem): wait for more data.
+            # A first system GTSAM could not solve (ill-posed, or the smoother's orphaned key): wait for more data.
             self.online = OnlineGraph(self.context, self.book)
             self.init_fit, self.init_record, self.priors = previous
-            self._not_started = "the first system was ill-posed (GTSAM IndeterminateLinearSystem)"
+            self._not_started = f"the first system failed: {failure}"
             return False
         self.book.pop_revised()  # the first system already holds the revised rows
         return True
