@@ -328,6 +328,45 @@ def test_an_implausible_fix_is_not_reported():
             assert np.linalg.norm(estimate.position_m - emitter_xy) > 1.0
 
 
+def test_a_fit_whose_two_sigma_reaches_the_uav_is_not_a_fix():
+    """The relative gate: a fit is no fix once its position std exceeds ``max_std_per_range`` of its range."""
+    time_s, position, velocity = flight(TURN_LEGS, 60)
+    emitter_xy = np.array([1500.0, 2500.0])
+    doppler = true_doppler(emitter_xy, position, velocity) + np.random.default_rng(3).normal(0.0, 0.5, len(time_s))
+    # The default (0.5) passes these fits (metres of std at 1-2 km) ...
+    solver, _ = run_solver(time_s, position, velocity, doppler, 0.5)
+    assert solver.last is not None and solver.no_fix_reason() is None
+    # ... a gate below every fit's relative std rejects them all, and says why.
+    strict, _ = run_solver(time_s, position, velocity, doppler, 0.5, WindowedSolver(context(max_std_per_range=1e-9)))
+    assert strict.last is None and strict.estimate_at(time_s[-1]) is None
+    assert "below 1e-09 of its range" in strict.no_fix_reason()
+
+
+def test_a_held_fix_carries_the_emitter_velocity_prior_over_its_age():
+    """A fix held through a gap: same position, covariance F P F^T of the CV model (an independent formula)."""
+    # 30 s: the first ten fixes, whose velocity prior is still ekf.initial_speed_sigma_mps (none learned yet).
+    time_s, position, velocity = flight(TURN_LEGS, 30)
+    emitter_xy = np.array([1500.0, 2500.0])
+    solver, _ = run_solver(time_s, position, velocity, true_doppler(emitter_xy, position, velocity), 0.05)
+    made = solver.estimate_at(time_s[-1])
+    assert made is not None and made.time_s == time_s[-1]
+    age_s = 7.0
+    held = solver.estimate_at(time_s[-1] + age_s)
+    np.testing.assert_array_equal(held.state[:2], made.state[:2])
+    p = made.covariance
+    position_block = p[:2, :2] + age_s * (p[:2, 2:] + p[2:, :2]) + age_s**2 * p[2:, 2:]
+    np.testing.assert_allclose(held.covariance[:2, :2], position_block, rtol=1e-12)
+    np.testing.assert_allclose(held.covariance[:2, 2:], p[:2, 2:] + age_s * p[2:, 2:], rtol=1e-12)
+    np.testing.assert_array_equal(held.covariance[2:, 2:], p[2:, 2:])
+    assert np.trace(held.covariance[:2, :2]) > np.trace(p[:2, :2]) + age_s**2 * p[2, 2]  # it grew
+    # Under the stationary model the velocity prior is zero: the held fix keeps its covariance.
+    still = WindowedSolver(TrackingContext(CARRIER_HZ, EMITTER_ALTITUDE_M, 1.0, EstimationSpec(motion="stationary")))
+    still, _ = run_solver(time_s, position, velocity, true_doppler(emitter_xy, position, velocity), 0.05, still)
+    np.testing.assert_array_equal(
+        still.estimate_at(time_s[-1] + age_s).covariance, still.estimate_at(time_s[-1]).covariance
+    )
+
+
 # --- noisy data ---------------------------------------------------------------------------
 
 
