@@ -166,6 +166,8 @@ class FactorBook:
         self._new_links: list[tuple[int, int, float]] = []
         # Bias blocks opened within `nlos_bias_onset_s` of their stretch's start (linked by the bias's std).
         self._onset_links: set[int] = set()
+        # Per UAV with an open stretch: the bias of its look-back rows (kept alive with the stretch).
+        self._look_back_keys: dict[str, int] = {}
         #: The DFS error model learned from the residuals (fed by the online smoother).
         self.error_model = DopplerErrorModel(self.spec, context.spec.noise, context.interval_s)
         # Learned LOS scale each recent record's LOS rows carry (index -> scale), while it may be in the online
@@ -280,13 +282,18 @@ class FactorBook:
                 sigma_hz[row] = self._white_sigma(sigma_hz[row], los_sigma_hz[row])
             else:
                 self._stretches.pop(uav, None)
+                self._look_back_keys.pop(uav, None)
             additive_keys.append(extra)
         if spec.nlos_bias and epoch.rejudged:
             stamp_keys.extend(self._rejudged_nlos(epoch.rejudged, bias_factors, new_keys))
         # Stretches of silent UAVs close after a gap; open ones stay alive in the smoother.
         for uav in [u for u, s in self._stretches.items() if time_s - s.last_time_s > self._stretch_gap_s]:
             del self._stretches[uav]
+            self._look_back_keys.pop(uav, None)
         stamp_keys.extend(s.key for s in self._stretches.values())
+        # A look-back bias lives as long as its stretch: marginalised apart from it, gtsam 4.3.0's fixed-lag
+        # smoother can leave it orphaned (borglab/gtsam#1752; sdftrack.estimate.graph.errors).
+        stamp_keys.extend(self._look_back_keys.values())
         record = EpochRecord(
             index=index,
             state_key=key,
@@ -410,7 +417,7 @@ class FactorBook:
             new_keys[stretch.key] = "bias"
             bias_factors.append(self.bias_prior(stretch.key))
             self._stretches[uav] = stretch
-            self._look_back(uav, stretch.key, time_s)
+            self._look_back(uav, stretch.key, time_s, bias_factors, new_keys)
         elif self._walk() > 0 and time_s - stretch.block_start_s >= spec.nlos_bias_block_s:
             # A new block of a slowly varying bias, tied to the previous block by a random walk.
             key = self._new_bias_key()
@@ -426,14 +433,19 @@ class FactorBook:
         stretch.last_time_s = time_s
         return stretch
 
-    def _look_back(self, uav: str, key: int, time_s: float) -> None:
-        """Give a new stretch's bias to the UAV's LOS-sensed DFSs of the last ``nlos_lookback_s`` (as events).
+    def _look_back(self, uav: str, key: int, time_s: float, bias_factors, new_keys) -> None:
+        """Give the UAV's LOS-sensed DFSs of the last ``nlos_lookback_s`` a bias of their own (as events).
 
         Sensing reacts late (a median over past epochs, hysteresis, and no LOS reference at
-        start-up), so the DFSs just before a stretch was sensed are likely NLOS already.
+        start-up), so the DFSs just before a stretch was sensed may be NLOS already, or may not. Their
+        bias is a variable linked to the new stretch's ``key`` by the bias's own std (as a stretch's onset
+        blocks are, ``nlos_bias_onset_s``), not the stretch's bias itself: tied to it, rows that were LOS
+        after all (bias zero) pull the stretch's bias to a compromise that the position absorbs (t03 with
+        the true propagation as the cue: 2.3x the bound, 1.1x without the look-back; docs/graph.md).
         """
         noise = self.context.spec.noise
         sigma = self._white_sigma(noise.nlos_sigma_hz, noise.los_sigma_hz)
+        earlier = []
         for record in reversed(self.records):
             if time_s - record.time_s > self.spec.nlos_lookback_s:
                 break
@@ -441,7 +453,17 @@ class FactorBook:
             if self.assignment(record).biased[rows].any():
                 break  # the UAV's previous stretch
             if len(rows):
-                self._backdate(record, rows, key, sigma)
+                earlier.append((record, rows))
+        if not earlier:
+            return
+        own = self._new_bias_key()
+        new_keys[own] = "bias"
+        self._onset_links.add(own)
+        bias_factors.append(self._link_factor(key, own, 0.0))
+        self._new_links.append((key, own, 0.0))
+        self._look_back_keys[uav] = own
+        for record, rows in earlier:
+            self._backdate(record, rows, own, sigma)
 
     def _backdate(self, record: EpochRecord, rows, key: int, sigma_hz: float) -> None:
         """Give ``rows`` of an earlier ``record`` the bias ``key``; its factors get revised."""
