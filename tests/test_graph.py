@@ -474,14 +474,20 @@ def test_a_new_stretch_looks_back_at_late_sensed_rows():
     book = FactorBook(_context(nlos_bias_walk_hz_per_sqrt_s=0.0, nlos_lookback_s=2.0))
     n, los = Propagation.NLOS, Propagation.LOS
     records = [book.add(_epoch(t + 0.5, states)) for t, states in enumerate([(los, los)] * 4 + [(n, los)])]
-    # U1's stretch opens at epoch 4 and also covers its rows of epochs 2 and 3 (2 s back), not 0-1 nor U2.
+    # U1's stretch opens at epoch 4 (bias b0); its rows of epochs 2 and 3 (2 s back), not 0-1 nor U2's, get a
+    # bias of their own (b1), linked to the stretch's by the bias's std: they may have been LOS after all.
     current = [book.assignment(r) for r in records]
-    assert [a.additive_keys[0] for a in current] == [(), (), (bias_key(0),), (bias_key(0),), (bias_key(0),)]
+    assert [a.additive_keys[0] for a in current] == [(), (), (bias_key(1),), (bias_key(1),), (bias_key(0),)]
     assert all(a.additive_keys[1] == () for a in current)
     assert current[2].sigma_hz[0] == pytest.approx(5.0) and current[1].sigma_hz[0] == pytest.approx(0.4)
     assert current[2].biased.tolist() == [True, False]
+    prior, link = records[4].bias_factors
+    assert list(prior.keys()) == [bias_key(0)] and list(link.keys()) == [bias_key(0), bias_key(1)]
+    bias_std = book.error_model.nlos_bias_sigma_hz
+    assert link.noiseModel().sigmas() == pytest.approx([bias_std])
+    assert records[4].new_keys[bias_key(1)] == "bias" and bias_key(1) in records[4].stamp_keys
     # Events, not edits: the earlier records stay as they arrived.
-    assert book.events == [BackdatedBias(3, (0,), bias_key(0), 5.0), BackdatedBias(2, (0,), bias_key(0), 5.0)]
+    assert book.events == [BackdatedBias(3, (0,), bias_key(1), 5.0), BackdatedBias(2, (0,), bias_key(1), 5.0)]
     assert records[2].arrival.additive_keys == ((), ()) and records[2].arrival.sigma_hz[0] == pytest.approx(0.4)
     assert [r.index for r in book.pop_revised()] == [3, 2]
     assert book.pop_revised() == []

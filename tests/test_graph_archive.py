@@ -139,7 +139,8 @@ def test_a_book_with_an_archive_goes_on_as_without():
     for a, b in zip(plain.records, archived.records, strict=True):
         assert_same_record(b, a)
         assert plain.assignment(a).additive_keys == archived.assignment(b).additive_keys
-    assert archived.assignment(archived.records[5]).additive_keys[1] == (plain.records[5].offset_key, bias_key(2))
+    # U2's re-judged row: a new bias (b4) after the two stretches' (b0, b2) and their look-back biases (b1, b3).
+    assert archived.assignment(archived.records[5]).additive_keys[1] == (plain.records[5].offset_key, bias_key(4))
 
 
 def test_the_archive_takes_epochs_in_order_only():

@@ -136,8 +136,9 @@ class OnlineGraph:
                 stamps[key] = self._stamp(record.time_s)
         for factor in priors:
             graph.add(factor)
-        # Keys used here but created before the buffer: an open bias stretch, or the run's offset variable.
-        for key in graph.keyVector():
+        # Keys used here but created before the buffer: an open bias stretch, or the run's offset variable; and
+        # keys kept alive whose factors all lay before it (an open stretch's look-back bias): given their prior.
+        for key in [*graph.keyVector(), *stamps]:
             if values.exists(key):
                 continue
             if gtsam.Symbol(key).chr() == ord("x"):
