@@ -339,7 +339,7 @@ def test_a_fit_whose_two_sigma_reaches_the_uav_is_not_a_fix():
     # ... a gate below every fit's relative std rejects them all, and says why.
     strict, _ = run_solver(time_s, position, velocity, doppler, 0.5, WindowedSolver(context(max_std_per_range=1e-9)))
     assert strict.last is None and strict.estimate_at(time_s[-1]) is None
-    assert "below 1e-09 of its range" in strict.no_fix_reason()
+    assert "below 1e-09 of its slant range" in strict.no_fix_reason()
 
 
 def test_a_held_fix_carries_the_emitter_velocity_prior_over_its_age():

@@ -231,6 +231,7 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
         count = start_count[r]
         latest = (ints[slot, INT_HEAD] - 1) % size
         uav_x, uav_y = ring[slot, latest, RING_POSITION], ring[slot, latest, RING_POSITION + 1]
+        uav_height = ring[slot, latest, RING_POSITION + 2] - emitter_altitude_m
         valid = 0
         for b in range(first, first + count):
             if not solvable[b]:
@@ -239,7 +240,8 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
             range_m = math.hypot(params[b, 0] - uav_x, params[b, 1] - uav_y)
             variance = covariance[b, 0, 0] + covariance[b, 1, 1]
             std_m = math.sqrt(0.0 if variance < 0.0 else variance)  # Python's max(variance, 0.0), NaN kept
-            plausible = std_m < max_position_std_m and range_m < max_range_m and std_m < max_std_per_range * range_m
+            slant_m = math.hypot(range_m, uav_height)
+            plausible = std_m < max_position_std_m and range_m < max_range_m and std_m < max_std_per_range * slant_m
             if not (math.isfinite(std_m) and plausible):
                 continue
             position = valid
