@@ -328,20 +328,6 @@ def test_an_implausible_fix_is_not_reported():
             assert np.linalg.norm(estimate.position_m - emitter_xy) > 1.0
 
 
-def test_a_fit_whose_two_sigma_reaches_the_uav_is_not_a_fix():
-    """The relative gate: a fit is no fix once its position std exceeds ``max_std_per_range`` of its range."""
-    time_s, position, velocity = flight(TURN_LEGS, 60)
-    emitter_xy = np.array([1500.0, 2500.0])
-    doppler = true_doppler(emitter_xy, position, velocity) + np.random.default_rng(3).normal(0.0, 0.5, len(time_s))
-    # The default (0.5) passes these fits (metres of std at 1-2 km) ...
-    solver, _ = run_solver(time_s, position, velocity, doppler, 0.5)
-    assert solver.last is not None and solver.no_fix_reason() is None
-    # ... a gate below every fit's relative std rejects them all, and says why.
-    strict, _ = run_solver(time_s, position, velocity, doppler, 0.5, WindowedSolver(context(max_std_per_range=1e-9)))
-    assert strict.last is None and strict.estimate_at(time_s[-1]) is None
-    assert "below 1e-09 of its slant range" in strict.no_fix_reason()
-
-
 def test_a_held_fix_carries_the_emitter_velocity_prior_over_its_age():
     """A fix held through a gap: same position, covariance F P F^T of the CV model (an independent formula)."""
     # 30 s: the first ten fixes, whose velocity prior is still ekf.initial_speed_sigma_mps (none learned yet).

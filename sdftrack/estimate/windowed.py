@@ -426,11 +426,8 @@ class WindowedSolver:
 
     def _plausible(self, solution: Solution, window: Window) -> bool:
         x_m, y_m = solution.position_m.tolist()
-        uav_x_m, uav_y_m, uav_z_m = window.position_m[-1].tolist()
+        uav_x_m, uav_y_m = window.position_m[-1, :2].tolist()
         range_m = math.hypot(x_m - uav_x_m, y_m - uav_y_m)
-        slant_m = math.hypot(range_m, uav_z_m - self._context.emitter_altitude_m)
         covariance = solution.covariance
         std_m = math.sqrt(max(float(covariance[0, 0] + covariance[1, 1]), 0.0))
-        spec = self._spec
-        plausible = std_m < spec.max_position_std_m and range_m < spec.max_range_m
-        return math.isfinite(std_m) and plausible and std_m < spec.max_std_per_range * slant_m
+        return math.isfinite(std_m) and std_m < self._spec.max_position_std_m and range_m < self._spec.max_range_m

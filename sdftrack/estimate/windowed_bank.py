@@ -72,7 +72,6 @@ class WindowedSolverBank:
             int(spec.refine_iterations),
             float(spec.max_position_std_m),
             float(spec.max_range_m),
-            float(spec.max_std_per_range),
             float(spec.huber_threshold),
             float(spec.ambiguity_cost_margin),
             0.0 if context.stationary else float(context.spec.ekf.initial_speed_sigma_mps),

@@ -105,8 +105,8 @@ def _speed_sigma(ints, floats, slot, prior_mps, min_fixes):
 @njit(cache=True, error_model="numpy")
 def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, nlos, ring, ints, floats, fixes,
                  carrier_hz, emitter_altitude_m, min_pair_separation, max_normalised_doppler, straight_tolerance_rad,
-                 offset_prior_sigma_hz, iterations, max_position_std_m, max_range_m, max_std_per_range, huber_k,
-                 ambiguity_margin, speed_prior_mps, speed_min_fixes):  # fmt: skip
+                 offset_prior_sigma_hz, iterations, max_position_std_m, max_range_m, huber_k, ambiguity_margin,
+                 speed_prior_mps, speed_min_fixes):  # fmt: skip
     """One epoch of :class:`sdftrack.estimate.windowed.WindowedSolverBank`: buffer, propose, refine, choose, consider.
 
     ``slots`` (k,) is each row's UAV slot, the rows' arrays are (k,) and (k, 3); the bank's state arrays
@@ -231,7 +231,6 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
         count = start_count[r]
         latest = (ints[slot, INT_HEAD] - 1) % size
         uav_x, uav_y = ring[slot, latest, RING_POSITION], ring[slot, latest, RING_POSITION + 1]
-        uav_height = ring[slot, latest, RING_POSITION + 2] - emitter_altitude_m
         valid = 0
         for b in range(first, first + count):
             if not solvable[b]:
@@ -240,9 +239,7 @@ def epoch_kernel(slots, time_s, position_m, velocity_mps, doppler_hz, sigma_hz, 
             range_m = math.hypot(params[b, 0] - uav_x, params[b, 1] - uav_y)
             variance = covariance[b, 0, 0] + covariance[b, 1, 1]
             std_m = math.sqrt(0.0 if variance < 0.0 else variance)  # Python's max(variance, 0.0), NaN kept
-            slant_m = math.hypot(range_m, uav_height)
-            plausible = std_m < max_position_std_m and range_m < max_range_m and std_m < max_std_per_range * slant_m
-            if not (math.isfinite(std_m) and plausible):
+            if not (math.isfinite(std_m) and std_m < max_position_std_m and range_m < max_range_m):
                 continue
             position = valid
             while position > 0 and cost[order[position - 1]] > cost[b]:

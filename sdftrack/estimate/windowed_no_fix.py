@@ -19,6 +19,5 @@ def no_fix_reason(spec, has_fix: bool, count: int, solves: int, unsolvable: int)
     )
     return (
         f"none of the {solves} windowed fits was plausible (position std below "
-        f"{spec.max_position_std_m:g} m and below {spec.max_std_per_range:g} of its slant range, range below "
-        f"{spec.max_range_m:g} m){unsolvable_text}"
+        f"{spec.max_position_std_m:g} m, range below {spec.max_range_m:g} m){unsolvable_text}"
     )

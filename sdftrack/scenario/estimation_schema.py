@@ -160,14 +160,6 @@ class WindowedSpec(PeerMatchingSpec):
         1000.0, gt=0, description="A solve whose position std exceeds this is reported as no estimate [m]."
     )
     max_range_m: float = Field(20000.0, gt=0, description="Solutions farther than this from the UAV are rejected [m].")
-    max_std_per_range: float = Field(
-        0.5,
-        gt=0,
-        description="A solve whose position std exceeds this share of its slant range from the UAV (to the fit on "
-        "the emitter's plane) is reported as no estimate: at 0.5 its 2σ reaches the UAV, where the Doppler model is "
-        "singular and a linearised covariance means nothing (a far emitter's spurious fit near the UAV; "
-        "docs/windowed.md) [-].",
-    )
     speed_window: int = Field(
         60,
         ge=3,
