@@ -147,8 +147,9 @@ class GraphSpec(StrictModel):
     nlos_lookback_s: float = Field(
         5.0,
         ge=0,
-        description="A new NLOS stretch's bias also covers the UAV's LOS-sensed DFSs of this long before it "
-        "(sensing reacts late) [s].",
+        description="The UAV's LOS-sensed DFSs of this long before a new NLOS stretch also get a bias, their own, "
+        "linked to the stretch's by the bias std (sensing reacts late, but they may have been LOS; docs/graph.md, "
+        "session 10) [s].",
     )
     nlos_stretch_gap_intervals: float = Field(
         5.0,

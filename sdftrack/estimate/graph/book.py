@@ -1,8 +1,8 @@
 """Bookkeeping of epochs: each epoch's variables and factors, and the NLOS stretches' biases as events.
 
-A record is written once, when its epoch arrives. Sensing reacts late, so a new NLOS stretch's
-bias is also given to the UAV's LOS-sensed DFSs of the last ``nlos_lookback_s``: that is an event
-(:class:`BackdatedBias`) the book keeps, not an edit of the earlier record. The rows' assignment in
+A record is written once, when its epoch arrives. Sensing reacts late, so the UAV's LOS-sensed DFSs of
+the last ``nlos_lookback_s`` before a new NLOS stretch also get a bias (their own, linked to the stretch's):
+that is an event (:class:`BackdatedBias`) the book keeps, not an edit of the earlier record. The rows' assignment in
 force (which offset and bias each DFS carries, and its std) is the record's own with the events
 applied, :meth:`FactorBook.assignment`; both solvers build their Doppler factors from it.
 """
@@ -440,8 +440,8 @@ class FactorBook:
         start-up), so the DFSs just before a stretch was sensed may be NLOS already, or may not. Their
         bias is a variable linked to the new stretch's ``key`` by the bias's own std (as a stretch's onset
         blocks are, ``nlos_bias_onset_s``), not the stretch's bias itself: tied to it, rows that were LOS
-        after all (bias zero) pull the stretch's bias to a compromise that the position absorbs (t03 with
-        the true propagation as the cue: 2.3x the bound, 1.1x without the look-back; docs/graph.md).
+        after all (bias zero) pull the stretch's bias to a compromise that the position absorbs (t03 with the
+        true propagation as the cue and the channel as assumed: NEES 4-8 tied, 1-3 linked; docs/graph.md).
         """
         noise = self.context.spec.noise
         sigma = self._white_sigma(noise.nlos_sigma_hz, noise.los_sigma_hz)
