@@ -165,13 +165,13 @@ def test_paper_online_is_four_times_better_than_the_weighted_mean(paper):
 
 
 def test_paper_online_rmse_within_one_and_a_half_pcrlb(paper):
-    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.232 on runs 0-3 (session 7 bound)
+    assert paper.stats("graph")["rmse_ratio"] <= 1.5  # measured 1.209 on runs 0-3 (session 10; 1.232 in session 7)
 
 
 def test_paper_online_mean_error_within_the_mean_pcrlb(paper):
     # Was a strict xfail at 1.166 (runs 0-3) against the bound for exact UAV states; against the bound
     # with the navigation errors and the NLOS bias states (session 7, docs/graph.md) it is met.
-    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 0.974 on runs 0-3
+    assert paper.stats("graph")["mean_ratio"] <= 1.0  # measured 0.966 on runs 0-3 (session 10; 0.974 in session 7)
 
 
 def test_paper_smoother_within_seven_tenths_of_the_pcrlb(paper):
