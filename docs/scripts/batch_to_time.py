@@ -3,7 +3,7 @@
 Usage::
 
     python docs/scripts/batch_to_time.py TUNE_FILE RUN TIMES [--true-cue] [--graph JSON] [--ideal] [--straight]
-        [--constant-offset] [--known-carrier] [--offset-walk HZ_PER_SQRT_S]
+        [--constant-offset] [--known-carrier] [--offset-walk HZ_PER_SQRT_S] [--all-los]
 
 For each time in ``TIMES`` (comma-separated, [s]) the log is cut after that time and the online graph and the
 batch smoother are run on what is left; their last estimate is compared with the truth: position error,
@@ -15,7 +15,8 @@ Variants (built in memory from the tune file; a check-half file or a seed of 100
 ``--ideal`` the receivers' channel as the trackers assume it: OLOS as accurate as LOS, no NLOS outliers, no
 navigation error, and ``estimation.noise`` the simulated LOS and NLOS stds; ``--straight`` the emitter on one
 straight 3 km leg from its route's start; ``--constant-offset`` the carrier offset without drift or walk;
-``--known-carrier`` no offset at all, and the trackers told so; ``--offset-walk`` the trackers' assumed offset
+``--known-carrier`` no offset at all, and the trackers told so; ``--all-los`` every path LOS throughout;
+``--offset-walk`` the trackers' assumed offset
 walk (``estimation.carrier_offset_walk_hz_per_sqrt_s``). ``--true-cue`` gives the receivers the true
 propagation state as their cue; ``--graph`` overrides fields of ``estimation.graph`` (JSON).
 """
@@ -66,12 +67,18 @@ def _variant(path: Path, args: argparse.Namespace) -> Scenario:
     if args.known_carrier:
         emitter = _update(emitter, carrier_offset=type(emitter.carrier_offset)())
         estimation = _update(estimation, carrier_offset_sigma_hz=0.0)
+    propagation = scenario.propagation
+    if args.all_los:
+        markov = _update(propagation.markov, mean_los_s=1.0e6, mean_nlos_s=1.0, olos_share=0.0, start_state="LOS")
+        propagation = _update(propagation, markov=markov)
     if args.offset_walk is not None:
         estimation = _update(estimation, carrier_offset_walk_hz_per_sqrt_s=args.offset_walk)
     graph = json.loads(args.graph)
     if graph:
         estimation = _update(estimation, graph=_update(estimation.graph, **graph))
-    data = _update(scenario, measurement=measurement, estimation=estimation, emitter=emitter).model_dump()
+    data = _update(
+        scenario, measurement=measurement, estimation=estimation, emitter=emitter, propagation=propagation
+    ).model_dump()
     return Scenario.model_validate(data)
 
 
@@ -96,6 +103,7 @@ def main() -> None:
     parser.add_argument("--constant-offset", action="store_true")
     parser.add_argument("--known-carrier", action="store_true")
     parser.add_argument("--offset-walk", type=float, default=None)
+    parser.add_argument("--all-los", action="store_true")
     args = parser.parse_args()
     scenario = _variant(args.scenario, args)
     context = tracking_context(scenario)
