@@ -81,7 +81,10 @@ def single_uav_errors(result: EvaluationResult, path: Path) -> None:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("RMS position error [m]")
     ax.set_title("Single-UAV errors")
-    ax.legend(fontsize=7, ncol=2)
+    if names:
+        ax.legend(fontsize=7, ncol=2)
+    else:  # e.g. --method graph: say so rather than draw an empty legend
+        ax.text(0.5, 0.5, "no per-UAV method in this evaluation", transform=ax.transAxes, ha="center")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
