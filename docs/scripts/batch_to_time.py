@@ -35,7 +35,6 @@ from sdftrack.evaluate.scoring import tracking_context
 from sdftrack.scenario.load import load_scenario
 from sdftrack.scenario.schema import Scenario
 from sdftrack.simulate.run import simulate
-from sdftrack.types import MeasurementSet
 
 
 def _update(model, **fields):
@@ -82,15 +81,6 @@ def _variant(path: Path, args: argparse.Namespace) -> Scenario:
     return Scenario.model_validate(data)
 
 
-def _until(rows: MeasurementSet, time_s: float) -> MeasurementSet:
-    keep = rows.time_s <= time_s
-    fields = {}
-    for field in dataclasses.fields(rows):
-        value = getattr(rows, field.name)
-        fields[field.name] = value[keep] if isinstance(value, np.ndarray) and len(value) == len(keep) else value
-    return dataclasses.replace(rows, **fields)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scenario", type=Path)
@@ -112,7 +102,7 @@ def main() -> None:
     if args.true_cue:
         rows = dataclasses.replace(rows, propagation_cue=np.asarray(simulation.true_propagation, dtype=np.int64))
     for cut_s in (float(t) for t in args.times.split(",")):
-        result = run_methods(_until(rows, cut_s), context, ["graph", "smoother"])
+        result = run_methods(rows.take(rows.time_s <= cut_s), context, ["graph", "smoother"])
         parts = []
         for name in ("graph", "smoother"):
             track = result.tracks.get(name)

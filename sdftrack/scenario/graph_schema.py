@@ -133,7 +133,7 @@ class GraphSpec(StrictModel):
         ge=0,
         description="A stretch's bias is unsettled for this long after sensing opens it: its block links in that span "
         "carry the bias's own std (the learned one, else `nlos_bias_prior_hz`) instead of the walk [s]. Sensing "
-        "judges late and the look-back mixes LOS rows into the first block, and in signal mode a scattered path "
+        "judges late, and in signal mode a scattered path "
         "takes over over seconds (t08 run 1: -3 to +35 Hz in 8 s); a slow walk there makes the bias's change look "
         "like the emitter's. 10 s = `nlos_lookback_s` + `nlos_bias_block_s` (the first two links); 5 s was worse on "
         "the tune half (docs/graph.md, Session 9). 0: the walk from the start.",

@@ -419,14 +419,10 @@ class FactorBook:
             self._stretches[uav] = stretch
             self._look_back(uav, stretch.key, time_s, bias_factors, new_keys)
         elif self._walk() > 0 and time_s - stretch.block_start_s >= spec.nlos_bias_block_s:
-            # A new block of a slowly varying bias, tied to the previous block by a random walk.
-            key = self._new_bias_key()
-            span_s = time_s - stretch.block_start_s
-            if time_s - stretch.opened_s <= spec.nlos_bias_onset_s:
-                self._onset_links.add(key)  # the bias is not settled yet: tied by its own std, not the walk
-            bias_factors.append(self._link_factor(stretch.key, key, span_s))
-            self._new_links.append((stretch.key, key, span_s))
-            new_keys[key] = "bias"
+            # A new block of a slowly varying bias, tied to the previous block by a random walk; while the
+            # bias is not settled yet, by its own std instead.
+            onset = time_s - stretch.opened_s <= spec.nlos_bias_onset_s
+            key = self._linked_bias(stretch.key, time_s - stretch.block_start_s, onset, bias_factors, new_keys)
             bias_previous[key] = stretch.key
             stretch = _Stretch(key, time_s, time_s, stretch.opened_s)
             self._stretches[uav] = stretch
@@ -456,14 +452,22 @@ class FactorBook:
                 earlier.append((record, rows))
         if not earlier:
             return
-        own = self._new_bias_key()
-        new_keys[own] = "bias"
-        self._onset_links.add(own)
-        bias_factors.append(self._link_factor(key, own, 0.0))
-        self._new_links.append((key, own, 0.0))
+        own = self._linked_bias(key, 0.0, True, bias_factors, new_keys)
         self._look_back_keys[uav] = own
         for record, rows in earlier:
             self._backdate(record, rows, own, sigma)
+
+    def _linked_bias(self, previous: int, span_s: float, onset: bool, bias_factors, new_keys) -> int:
+        """A new bias variable linked to ``previous``: by the walk over ``span_s`` [s], or (``onset``) by the bias's
+        own std (:meth:`_link_factor`; the link is rebuilt from :attr:`EpochRecord.bias_links` when the model is
+        re-learned). Returns its key."""
+        key = self._new_bias_key()
+        if onset:
+            self._onset_links.add(key)
+        bias_factors.append(self._link_factor(previous, key, span_s))
+        self._new_links.append((previous, key, span_s))
+        new_keys[key] = "bias"
+        return key
 
     def _backdate(self, record: EpochRecord, rows, key: int, sigma_hz: float) -> None:
         """Give ``rows`` of an earlier ``record`` the bias ``key``; its factors get revised."""
