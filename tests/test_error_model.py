@@ -116,6 +116,21 @@ def test_a_poor_receivers_los_std_is_learned_from_few_high_leverage_rows():
     assert model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(1.0, rel=0.1)
 
 
+def test_rows_the_estimate_rests_on_wholly_do_not_pull_the_los_std_down():
+    """One UAV LOS among NLOS ones: most settled residuals have leverage 0.95-0.995 (0.5-5 % of the noise left),
+    a row of leverage 0.5-0.85 every third epoch. Clipped at 0.9, the high-leverage rows claimed ten times the
+    residual variance they have and the learned std came out 0.80-0.87 of the truth (seeds 15-17)."""
+    rng = np.random.default_rng(16)
+    model = _model()
+    for epoch in range(900):
+        leverage = rng.uniform(0.95, 0.995, 3)
+        if epoch % 3 == 0:
+            leverage = np.append(leverage, rng.uniform(0.5, 0.85))
+        residual = rng.normal(0.0, 1.0 * np.sqrt(1.0 - leverage))
+        model.observe_los(residual, leverage, np.full(len(leverage), 0.4))
+    assert model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(1.0, rel=0.08)
+
+
 @pytest.mark.accuracy
 def test_the_graph_stays_consistent_with_a_poor_receiver():
     """The LOS scenario of tests/test_graph.py, a 1 Hz DFS noise and the trackers told 0.4 Hz: the std is learned

@@ -220,3 +220,48 @@ def test_the_manoeuvring_start_is_not_tried_for_a_stationary_emitter():
 
     context = far_context()
     assert manoeuvring_start(context, None, [], 0.0, None) is None
+
+
+@pytest.mark.accuracy
+def test_the_smoother_starts_the_epochs_before_a_late_start_where_the_waiting_fits_put_them():
+    """The same emitter: the graph starts after minutes, and the smoother solves the whole record. Its values for
+    the epochs before the start's fitted span come from each waiting attempt's fit at that epoch; extrapolated along
+    the start's track instead (minutes of a 25 m/s emitter turning every half minute), they began km off and
+    Levenberg-Marquardt stayed there (fast-t03 run 0 with sensing: 5.5 times the bound, docs/graph.md Session 11)."""
+    scenario = fast_turning_three_uav_scenario()
+    simulation = simulate(scenario, 0)
+    context = TrackingContext(scenario.carrier_hz, scenario.emitter.altitude_m, 1.0, scenario.estimation)
+    fusion = GraphFusion(context)
+    online = [out["graph"] for out in map(fusion.step, graph_inputs(simulation)) if "graph" in out]
+    assert online, fusion.no_estimate_reason("graph")
+    smoothed = fusion.finish()["smoother"]
+    truth = simulation.truth
+    before = smoothed.time_s < online[0].time_s - fusion.spec.init_buffer_s
+    assert before.sum() >= 30  # the record holds a stretch before anything the start fitted
+    at = np.searchsorted(truth.time_s, smoothed.time_s[before] - 1e-6)
+    error = np.linalg.norm(smoothed.position_m[before] - truth.emitter_position_m[at, :2], axis=1)
+    assert np.sqrt(np.mean(error**2)) < 100.0
+
+
+@pytest.mark.accuracy
+def test_while_the_graph_waits_its_start_fit_is_sensings_reference():
+    """The same emitter with sensing from received power: until the graph starts, the powers are range-normalised
+    with the last start fit of all the UAVs' DFSs, not the mean of the stationary windowed fixes (km off a 25 m/s
+    emitter); with those, 52 % of the LOS rows of the first 100 s were judged NLOS."""
+    from sdftrack.estimate.pipeline import GRAPH_START, Pipeline
+    from sdftrack.types import Propagation
+
+    scenario = fast_turning_three_uav_scenario(duration_s=100.0)
+    simulation = simulate(scenario, 0)
+    context = TrackingContext(scenario.carrier_hz, scenario.emitter.altitude_m, 1.0, scenario.estimation)
+    pipeline = Pipeline(context, ["graph"])
+    sensed, sources = [], set()
+    for time_s, rows in simulation.measurements.epochs():
+        estimates, states = pipeline.step(time_s, rows)
+        sensed.append(states)
+        if "graph" not in estimates and pipeline.reference is not None:
+            sources.add(pipeline.reference.source)
+    assert GRAPH_START in sources
+    sensed = np.concatenate(sensed)
+    los = simulation.true_propagation != Propagation.NLOS
+    assert np.mean(sensed[los] == Propagation.NLOS) < 0.03

@@ -31,6 +31,9 @@ from sdftrack.methods import (
 )
 from sdftrack.types import PROPAGATION_UNKNOWN, Estimate, MeasurementSet, Propagation, Track
 
+#: Sensing's reference while the graph waits to start: its last start fit (:meth:`Pipeline.reference`).
+GRAPH_START = "graph start"
+
 
 def _ekf(context: TrackingContext) -> Estimator:
     from sdftrack.estimate.ekf import EkfBank
@@ -135,6 +138,8 @@ class Pipeline:
         self._sensor = PowerSensor(spec.sensing, evidence)
         # The emitter estimate the next epoch's powers are range-normalised with (see _reference).
         self._reference: EmitterReference | None = None
+        # The graph stage's estimator, whose start fit is the reference while it waits to start (None: no graph).
+        self._graph = next((e for stage, e in self._stages if stage.name == GRAPH), None)
         # The online graph's last estimate: the next epoch's DFSs are predicted from it (None: none yet).
         self._graph_estimate: Estimate | None = None
         self._cue_seen_s: dict[str, float] = {}  # last time each UAV reported its own propagation cue [s]
@@ -168,6 +173,15 @@ class Pipeline:
         for name in estimates.keys() - known.keys():
             known[name] = method_of(name)
         return known
+
+    @property
+    def reference(self) -> EmitterReference | None:
+        """The emitter estimate the next epoch's powers are range-normalised with (None: none yet).
+
+        Its ``source`` says which: ``graph`` (the online graph's estimate), ``graph start`` (while the graph waits to
+        start, its last start fit of every UAV's DFSs) or ``windowed`` (the mean of the per-UAV fixes).
+        """
+        return self._reference
 
     @property
     def rejudged(self) -> tuple[Rejudgement, ...]:
@@ -219,15 +233,22 @@ class Pipeline:
     ) -> EmitterReference | None:
         """The best fused estimate of this epoch, to range-normalise the next epoch's powers.
 
-        The online graph's, with its covariance, when it has one; else the mean of the per-UAV
-        windowed fixes with, as its covariance, their spread about the mean plus their mean
-        covariance (the fixes assume a stationary emitter, so their errors are shared, not
+        The online graph's, with its covariance, when it has one; while the graph waits to start, its last
+        start fit of every UAV's DFSs with that fit's covariance (a straight or manoeuvring track through all the
+        data; the windowed fixes assume a stationary emitter and are km off a fast one: 40 % false alarms on the
+        fast-t03 variant, docs/suite.md Session 11); else the mean of the per-UAV windowed fixes with, as its
+        covariance, their spread about the mean plus their mean covariance (the fixes' errors are shared, not
         averaged out); else None (the previous reference is kept). ``methods`` gives each track's method.
         """
         altitude, accel = self.context.emitter_altitude_m, self.context.spec.accel_sigma
         graph = upstream.get(GRAPH)
         if graph is not None and np.isfinite(graph.position_m).all() and np.isfinite(graph.covariance[:2, :2]).all():
             return EmitterReference(graph.time_s, graph.state, graph.covariance, altitude, accel, GRAPH)
+        # A stage standing in for the graph (stage_inputs' recorder) has no start fit.
+        start = getattr(self._graph, "start_estimate", None)
+        waiting = start() if start is not None else None
+        if waiting is not None:
+            return EmitterReference(waiting.time_s, waiting.state, waiting.covariance, altitude, accel, GRAPH_START)
         fixes = [
             e for name, e in upstream.items() if methods[name] == WINDOWED and all(map(isfinite, e.position_m.tolist()))
         ]

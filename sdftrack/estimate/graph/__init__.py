@@ -180,6 +180,13 @@ class GraphFusion:
         self._solutions = None
         self._attempts = 0
         self._track = None  # the last attempt's manoeuvring fit (warm start of the next)
+        # While the start waits: the last attempt's fit and its epoch's time, sensing's fused reference.
+        self._waiting: tuple[float, InitialFit] | None = None
+        # Each waiting attempt's fitted state and offset at its epoch, by record index: the smoother's start values
+        # for the records older than the accepted start's fitted span (a straight extrapolation over minutes of a
+        # turning track lands km off, and Levenberg-Marquardt stays there).
+        self._waiting_states: dict[int, tuple[np.ndarray, float]] = {}
+        self._fitted_from_s = -np.inf  # first epoch the accepted start fitted [s]
 
     @property
     def online_estimates(self) -> dict[int, Estimate]:
@@ -195,6 +202,7 @@ class GraphFusion:
         """
         self._whole_record = False
         self._online_estimates.clear()
+        self._waiting_states.clear()
 
     @property
     def retained_records(self) -> int:
@@ -277,11 +285,23 @@ class GraphFusion:
         """A record's start values in the smoother: along the start's fit, its online estimate where it has one."""
         values = self._blocks.values
         insert_track_values(values, self.init_fit, record, self.init_record.time_s)
+        self._waiting_values(values, record)
         estimate = self._online_estimates.get(record.index)
         if estimate is not None:
             values.update(record.state_key, estimate.state)
             if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
                 values.update(record.offset_key, estimate.carrier_offset_hz)
+
+    def _waiting_values(self, values: gtsam.Values, record: EpochRecord) -> None:
+        """A record before the accepted start's fitted span starts where the attempt at its epoch fitted it."""
+        waiting = self._waiting_states.get(record.index) if record.time_s < self._fitted_from_s else None
+        if waiting is None:
+            return
+        state, offset = waiting
+        if record.new_keys.get(record.state_key) == "state":
+            values.update(record.state_key, state)
+        if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
+            values.update(record.offset_key, offset)
 
     def _restart(self, epoch: EpochInput, record: EpochRecord, failure: str, where: str) -> dict[str, Estimate]:
         """Start the online graph afresh from the buffered epochs after an expected GTSAM failure.
@@ -340,6 +360,7 @@ class GraphFusion:
         if fit is not None:
             self._solutions = fit.solutions
         refusal = start_refusal(fit, self.spec)
+        track = None
         full = record.time_s - buffered[0].time_s >= self.spec.init_buffer_s - self.context.interval_s - 1e-9
         if (
             refusal is not None
@@ -360,7 +381,9 @@ class GraphFusion:
                 refusal = f"{refusal}; manoeuvring track: {track_refusal}"
         if refusal is not None:
             self._not_started = refusal
+            self._wait_with(record, track if track is not None else fit)
             return False
+        self._waiting = None
         previous = self.init_fit, self.init_record, self.priors
         self.init_fit = fit
         self.init_record = record
@@ -368,6 +391,8 @@ class GraphFusion:
         if fit.track is not None:  # the manoeuvring start's horizon: the first system holds what it fitted
             buffered = [r for r in buffered if record.time_s - r.time_s < self.spec.init_track_horizon_s]
         values = track_values(fit, buffered, record.time_s)
+        fitted_from_s = self._fitted_from_s
+        self._fitted_from_s = buffered[0].time_s
         try:
             motion = first_motion_factors(self.context, fit, buffered, record.time_s)
             self.online.initialise(buffered, values, self.priors, motion)
@@ -378,10 +403,34 @@ class GraphFusion:
             # A first system GTSAM could not solve (ill-posed, or the smoother's orphaned key): wait for more data.
             self.online = OnlineGraph(self.context, self.book)
             self.init_fit, self.init_record, self.priors = previous
+            self._fitted_from_s = fitted_from_s
             self._not_started = f"the first system failed: {failure}"
             return False
         self.book.pop_revised()  # the first system already holds the revised rows
         return True
+
+    def _wait_with(self, record: EpochRecord, fit: InitialFit | None) -> None:
+        """Keep a refused attempt's fit (the manoeuvring one when it was tried): sensing's reference while the start
+        waits, and its state at this epoch as the smoother's start value there."""
+        self._waiting = None if fit is None else (record.time_s, fit)
+        if fit is not None and self._whole_record:
+            self._waiting_states[record.index] = (np.asarray(fit.state, float).copy(), fit.carrier_offset_hz)
+
+    def start_estimate(self) -> Estimate | None:
+        """While the online graph waits to start: the last start attempt's fit of every UAV's DFSs, at that
+        attempt's epoch, with its position covariance (its variance factor applied; velocity block NaN).
+
+        None once started, before any fit, or while the fit is ambiguous (another basin nearly as cheap:
+        its covariance then says nothing of where the emitter is).
+        """
+        if self._waiting is None or self.online.initialised:
+            return None
+        time_s, fit = self._waiting
+        if fit.ambiguity_cost < self.spec.init_ambiguity_cost or not np.isfinite(fit.position_covariance).all():
+            return None
+        covariance = np.full((STATE_DIM, STATE_DIM), np.nan)
+        covariance[:2, :2] = fit.position_covariance
+        return Estimate(time_s, np.asarray(fit.state, float).copy(), covariance)
 
     def no_estimate_reason(self, track: str) -> str | None:
         """Why ``graph`` or ``smoother`` has no estimate: why the online smoother never initialised."""
@@ -413,6 +462,7 @@ class GraphFusion:
             # In the smoother's one pass over the records (the archived ones are built as they are read).
             nonlocal upcoming
             insert_track_values(values, self.init_fit, record, self.init_record.time_s)
+            self._waiting_values(values, record)
             if upcoming is not None and record.index == upcoming[0]:
                 estimate = upcoming[1]
                 values.update(record.state_key, estimate.state)

@@ -33,6 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 _HALF_LOG_TWO_PI = 0.5 * np.log(2.0 * np.pi)
+#: Rows of higher leverage ``H P H^T / sigma^2`` keep under a tenth of their noise in the residual [-].
+MAX_LEVERAGE = 0.9
 
 
 class DopplerErrorModel:
@@ -170,11 +172,16 @@ class DopplerErrorModel:
             The rows' nominal std [Hz].
         """
         residual = np.asarray(residual_hz, float)
+        leverage = np.clip(np.asarray(leverage, float), 0.0, 1.0)
+        # Rows the estimate rests on almost wholly say little about the noise: left out. Clipping their leverage
+        # instead (at 0.9) claimed ten times the residual variance a row of leverage 0.99 has, and where one UAV
+        # alone was LOS the learned scale fell to a third of the truth (t03, docs/graph.md, Session 11).
+        usable = leverage <= MAX_LEVERAGE
+        residual, leverage = residual[usable], leverage[usable]
         if not residual.size:
             return
-        # Rows the estimate rests on almost wholly say little about the noise (cut at 0.9).
-        kept = 1.0 - np.clip(np.asarray(leverage, float), 0.0, 0.9)
-        nominal2 = np.asarray(nominal_sigma_hz, float) ** 2
+        kept = 1.0 - leverage
+        nominal2 = np.asarray(nominal_sigma_hz, float)[usable] ** 2
         decay = self._forget**residual.size
         self._prior_weight *= decay
         keep = self._buffer_rows - residual.size
