@@ -11,10 +11,10 @@ the density of the remembered values (a Gaussian kernel of
 cluster's mode (searched down to ``nlos_search_db``; at most ``margin_db``),
 i.e. where the LOS/OLOS cluster ends and the NLOS one begins in this log.
 
-The range comes from an :class:`EmitterReference`: the best fused estimate of
-the emitter there is (the estimation pipeline passes the online factor graph's
-previous estimate, else the per-UAV windowed fixes with their spread as
-covariance) carried to the row's time by the CV model. The range's std, to
+The range comes from an :class:`EmitterReference`: the best fused estimate of the emitter
+there is (the pipeline passes the online factor graph's previous estimate; while the graph
+waits to start, its last start fit of every UAV's DFSs; else the per-UAV windowed fixes with
+their spread as covariance) carried to the row's time by the CV model. The range's std, to
 first order ``σ_r = sqrt(dᵀ P d) / r`` (``d`` the horizontal offset
 emitter→UAV), is a std of ``q`` of ``20/ln 10 · σ_r / r`` dB:
 
