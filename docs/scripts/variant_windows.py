@@ -6,7 +6,8 @@ Usage::
         [--graph JSON] [--nlos JSON] [--quiet]
 
 ``VARIANT_OR_TUNE_FILE`` is a variant of ``docs/scripts/nlos_fast_variants.py`` (``heavy``, ``heavy-constant``,
-``corners-spell``, ...) or a tune-half scenario file (a check-half file is refused, docs/suite.md "The rule").
+``corners-spell``, ...) or of ``docs/scripts/coverage_variants.py`` (``t05-poor-3uav``, ...) or a tune-half
+scenario file (a check-half file is refused, docs/suite.md "The rule").
 ``--seed`` replaces the scenario's seed (below 100, the tune side's); ``--true-cue`` gives the receivers
 the true propagation state as their cue (sensing then has nothing to
 find); ``--graph`` overrides fields of ``estimation.graph`` and ``--nlos`` of ``measurement.nlos`` (JSON).
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
+import coverage_variants
 import nlos_fast_variants as variants
 
 from sdftrack.estimate.pipeline import run_methods
@@ -38,6 +40,8 @@ WINDOW_S = 20
 def _scenario(name: str, graph: dict, nlos: dict, seed: int | None):
     if name.endswith(".yaml"):
         scenario = variants._tune(Path(name))
+    elif name in coverage_variants.VARIANTS:
+        scenario = coverage_variants.variant(name)
     else:
         scenario = variants.VARIANTS[name](Path("scenarios/suite"))
     estimation, measurement = scenario.estimation, scenario.measurement
