@@ -236,7 +236,7 @@ class Pipeline:
         The online graph's, with its covariance, when it has one; while the graph waits to start, its last
         start fit of every UAV's DFSs with that fit's covariance (a straight or manoeuvring track through all the
         data; the windowed fixes assume a stationary emitter and are km off a fast one: 40 % false alarms on the
-        fast-t03 variant, docs/suite.md Session 11); else the mean of the per-UAV windowed fixes with, as its
+        fast-t03 variant, docs/graph.md Session 11); else the mean of the per-UAV windowed fixes with, as its
         covariance, their spread about the mean plus their mean covariance (the fixes' errors are shared, not
         averaged out); else None (the previous reference is kept). ``methods`` gives each track's method.
         """
