@@ -227,7 +227,8 @@ def test_the_smoother_starts_the_epochs_before_a_late_start_where_the_waiting_fi
     """The same emitter: the graph starts after minutes, and the smoother solves the whole record. Its values for
     the epochs before the start's fitted span come from each waiting attempt's fit at that epoch; extrapolated along
     the start's track instead (minutes of a 25 m/s emitter turning every half minute), they began km off and
-    Levenberg-Marquardt stayed there (fast-t03 with sensing, runs 0-1: 5.5 times its bound; docs/graph.md, 11)."""
+    Levenberg-Marquardt stayed there (fast-t03 with sensing, runs 0-1: 5.5 times its bound; docs/graph.md,
+    "Session 11")."""
     scenario = fast_turning_three_uav_scenario()
     simulation = simulate(scenario, 0)
     context = TrackingContext(scenario.carrier_hz, scenario.emitter.altitude_m, 1.0, scenario.estimation)
