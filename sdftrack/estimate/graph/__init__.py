@@ -282,26 +282,24 @@ class GraphFusion:
             )
 
     def _start_values(self, record: EpochRecord) -> None:
-        """A record's start values in the smoother: along the start's fit, its online estimate where it has one."""
-        values = self._blocks.values
+        """A record's start values in the smoother's blocks (:meth:`_insert_start_values`)."""
+        self._insert_start_values(self._blocks.values, record, self._online_estimates.get(record.index))
+
+    def _insert_start_values(self, values: gtsam.Values, record: EpochRecord, estimate: Estimate | None) -> None:
+        """A record's start values in the smoother: along the start's fit; before that fit's span, where the
+        waiting attempt at its epoch fitted it; its online ``estimate`` where it has one."""
         insert_track_values(values, self.init_fit, record, self.init_record.time_s)
-        self._waiting_values(values, record)
-        estimate = self._online_estimates.get(record.index)
+        waiting = self._waiting_states.get(record.index) if record.time_s < self._fitted_from_s else None
+        if waiting is not None:
+            state, offset = waiting
+            if record.new_keys.get(record.state_key) == "state":
+                values.update(record.state_key, state)
+            if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
+                values.update(record.offset_key, offset)
         if estimate is not None:
             values.update(record.state_key, estimate.state)
             if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
                 values.update(record.offset_key, estimate.carrier_offset_hz)
-
-    def _waiting_values(self, values: gtsam.Values, record: EpochRecord) -> None:
-        """A record before the accepted start's fitted span starts where the attempt at its epoch fitted it."""
-        waiting = self._waiting_states.get(record.index) if record.time_s < self._fitted_from_s else None
-        if waiting is None:
-            return
-        state, offset = waiting
-        if record.new_keys.get(record.state_key) == "state":
-            values.update(record.state_key, state)
-        if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
-            values.update(record.offset_key, offset)
 
     def _restart(self, epoch: EpochInput, record: EpochRecord, failure: str, where: str) -> dict[str, Estimate]:
         """Start the online graph afresh from the buffered epochs after an expected GTSAM failure.
@@ -461,14 +459,11 @@ class GraphFusion:
         def start_from(record: EpochRecord) -> None:
             # In the smoother's one pass over the records (the archived ones are built as they are read).
             nonlocal upcoming
-            insert_track_values(values, self.init_fit, record, self.init_record.time_s)
-            self._waiting_values(values, record)
+            estimate = None
             if upcoming is not None and record.index == upcoming[0]:
                 estimate = upcoming[1]
-                values.update(record.state_key, estimate.state)
-                if record.offset_key is not None and record.new_keys.get(record.offset_key) == "offset":
-                    values.update(record.offset_key, estimate.carrier_offset_hz)
                 upcoming = next(online, None)
+            self._insert_start_values(values, record, estimate)
 
         return smooth(self.context, self.book, self.priors, values, visit=start_from, block_prior=self._block_prior)
 

@@ -172,7 +172,7 @@ class DopplerErrorModel:
             The rows' nominal std [Hz].
         """
         residual = np.asarray(residual_hz, float)
-        leverage = np.clip(np.asarray(leverage, float), 0.0, 1.0)
+        leverage = np.maximum(np.asarray(leverage, float), 0.0)
         # Rows the estimate rests on almost wholly say little about the noise: left out. Clipping their leverage
         # instead (at 0.9) claimed ten times the residual variance a row of leverage 0.99 has, and where one UAV
         # alone was LOS the learned scale fell to a third of the truth (t03, docs/graph.md, Session 11).
