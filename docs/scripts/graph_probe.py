@@ -10,11 +10,12 @@ below 100 (docs/suite.md, "The rule": pass ``--seed`` for a file whose own seed 
 the receivers the true propagation as their cue; ``--known-carrier`` (tune files) removes the carrier offset
 and tells the trackers so (as ``docs/scripts/batch_to_time.py``).
 
-Every ``--every`` seconds it prints, while the graph waits to start: the reference sensing normalises the powers
-with (``Pipeline.reference``: its source and its distance from the truth), the rows of that epoch sensing judges
-wrongly (NLOS against LOS/OLOS), and the last start attempt's fit (error, worst-direction std, variance factor,
-ambiguity) with the reason it was refused; once started: the graph's error, std, NEES and carrier-offset error,
-and the learned error model (LOS scale, inlier share, NLOS white std, bias std and walk).
+Every ``--every`` seconds, and at the graph's first estimate, it prints, while the graph waits to start: the
+reference sensing normalises the powers with (``Pipeline.reference``: its source and its distance from the truth),
+the rows of that epoch sensing judges wrongly (NLOS against LOS/OLOS), and the last start attempt's fit (error,
+worst-direction std, variance factor, ambiguity) with the reason it was refused; once started: the graph's error,
+std (per axis, the root of half the trace), NEES and carrier-offset error, and the learned error model (LOS scale,
+inlier share, NLOS white std, bias std and walk).
 """
 
 from __future__ import annotations
@@ -81,19 +82,22 @@ def main() -> None:
     pipeline = Pipeline(context, [GRAPH])
     graph = next(estimator for stage, estimator in pipeline._stages if stage.name == GRAPH)
     true_states = np.asarray(simulation.true_propagation)
-    start, next_print = 0, -np.inf
+    start, next_print, started = 0, -np.inf, False
     for time_s, epoch_rows in rows.epochs():
         estimates, sensed = pipeline.step(time_s, epoch_rows)
         true = true_states[start : start + len(epoch_rows)]
         start += len(epoch_rows)
-        if time_s < next_print:
+        first = GRAPH in estimates and not started
+        started = started or GRAPH in estimates
+        if time_s < next_print and not first:  # the first estimate is always printed
             continue
         next_print = time_s + args.every
         at = int(np.argmin(np.abs(truth.time_s - time_s)))
         position = truth.emitter_position_m[at, :2]
         estimate = estimates.get(GRAPH)
         if estimate is None:
-            reference = getattr(pipeline, "reference", None)  # (builds before session 11: none)
+            # (builds before session 11 keep it private)
+            reference = getattr(pipeline, "reference", getattr(pipeline, "_reference", None))
             where = (
                 "-"
                 if reference is None
