@@ -490,3 +490,29 @@ def test_the_assumed_dfs_std_adds_a_reported_std_in_variance_and_falls_back_to_t
     np.testing.assert_allclose(doppler_sigma_hz(reported, nlos, noise), expected, rtol=1e-15)
     np.testing.assert_array_equal(doppler_sigma_hz(np.full(5, np.nan), nlos, noise), model)
     assert doppler_sigma_hz(np.zeros(0), np.zeros(0, bool), noise).shape == (0,)
+
+
+def test_a_stand_in_reference_far_off_does_not_hold_the_los_level_once_the_fused_estimate_comes():
+    """A start fit km off with a small std feeds values many dB high into the level ring; once the fused estimate
+    has normalised `reference_rank` values, the LOS level is theirs (the t05-poor-3uav variant, docs/graph.md)."""
+    rng = np.random.default_rng(8)
+    sensor = PowerSensor(SensingSpec())
+    altitude = 1.5
+    # 8 km off with a 500 m std: about 0.5 dB of normalised-power std, so its values count as confident.
+    far = np.diag([500.0**2, 500.0**2, np.nan, np.nan])
+    for epoch in range(40):
+        positions = np.column_stack([uav_ranges(epoch), np.zeros(4), np.full(4, 300.0)])
+        true = np.linalg.norm(positions - [0, 0, altitude], axis=1)
+        stand_in = EmitterReference(float(epoch), np.array([-8000.0, 0, np.nan, np.nan]), far, altitude, fused=False)
+        sensor.observe(float(epoch), UAVS, power_at(true, EXCESS_DB, rng.normal(0, 2, 4)), positions, stand_in)
+    assert sensor.los_level_db > LEVEL_DB + 6.0  # the stand-in's level: A's and B's ranges over-estimated
+    judged = []
+    for epoch in range(40, 60):
+        positions = np.column_stack([uav_ranges(epoch), np.zeros(4), np.full(4, 300.0)])
+        true = np.linalg.norm(positions - [0, 0, altitude], axis=1)
+        good = EmitterReference(float(epoch), np.zeros(4), np.diag([25.0, 25.0, 0.01, 0.01]), altitude)
+        judged.append(
+            sensor.observe(float(epoch), UAVS, power_at(true, EXCESS_DB, rng.normal(0, 2, 4)), positions, good)
+        )
+    assert abs(sensor.los_level_db - LEVEL_DB) < 3.0
+    np.testing.assert_array_equal(np.array(judged[2:]), np.tile(EXPECTED, (18, 1)))

@@ -248,7 +248,9 @@ class Pipeline:
         start = getattr(self._graph, "start_estimate", None)
         waiting = start() if start is not None else None
         if waiting is not None:
-            return EmitterReference(waiting.time_s, waiting.state, waiting.covariance, altitude, accel, GRAPH_START)
+            return EmitterReference(
+                waiting.time_s, waiting.state, waiting.covariance, altitude, accel, GRAPH_START, fused=False
+            )
         fixes = [
             e for name, e in upstream.items() if methods[name] == WINDOWED and all(map(isfinite, e.position_m.tolist()))
         ]
@@ -266,7 +268,7 @@ class Pipeline:
             spread *= 1.0 / count
         covariance[:2, :2] = spread + np.add.reduce(np.array([e.covariance[:2, :2] for e in fixes]), axis=0) / count
         state = np.array([*centre.tolist(), np.nan, np.nan])
-        return EmitterReference(float(time_s), state, covariance, altitude, accel, WINDOWED)
+        return EmitterReference(float(time_s), state, covariance, altitude, accel, WINDOWED, fused=False)
 
     def no_estimate(self, produced: Iterable[str], methods: Sequence[str] | None = None) -> dict[str, str]:
         """The tracks of ``methods`` (default: the requested ones) not in ``produced``, with the reason.

@@ -35,7 +35,9 @@ The LOS level is the median of the upper cluster (the values within
 ``min_margin_db`` of the k-th largest) of the last ``level_memory`` smoothed
 confident values: a fixed-size ring, so memory stays flat however long the log,
 and values normalised with an uncertain (for a moving emitter, typically
-over-estimated) range never enter it, so it cannot drift up with them. While the
+over-estimated) range never enter it, so it cannot drift up with them. A stand-in
+reference's std (a start fit whose model does not hold) can be far too small, so once
+the ring holds values normalised with the fused estimate, the level is theirs. While the
 values in the ring spread over no more than ``min_margin_db`` (all LOS, or all
 NLOS in a long spell), the level found last is kept; until one has been found,
 every confidently judged UAV is LOS/OLOS: the LOS-weighted mean is then the
@@ -96,7 +98,12 @@ class EmitterReference:
     accel_sigma : float
         White-acceleration intensity with which the covariance grows away from ``time_s`` [m/s^1.5].
     source : str
-        Which estimate it is (``graph``, ``windowed``), for the record.
+        Which estimate it is (``graph``, ``graph start``, ``windowed``), for the record.
+    fused : bool
+        Whether it is the running fused estimate (the online graph's posterior). False for a stand-in while there
+        is none (the graph's start fit, the mean of the windowed fixes), whose covariance can be far too small
+        where its model does not hold; once the level ring holds values normalised with fused references, the LOS
+        level is theirs (:class:`~sdftrack.measure.sensing_level.LevelRing`).
     """
 
     time_s: float
@@ -105,6 +112,7 @@ class EmitterReference:
     altitude_m: float
     accel_sigma: float = 0.0
     source: str = ""
+    fused: bool = True
 
     def __post_init__(self) -> None:
         # The velocity the position is carried along (NaN: unknown, taken as zero), once.
@@ -212,6 +220,8 @@ class PowerSensor:
         self._drop_db = spec.margin_db  # the NLOS threshold's drop below the LOS level [dB]
         self._state: dict[str, int] = {}
         self._rejudged: list[Rejudgement] = []
+        # Whether the ranges being normalised with are the fused estimate's (EmitterReference.fused).
+        self._fused_reference = True
 
     @property
     def los_level_db(self) -> float | None:
@@ -279,6 +289,7 @@ class PowerSensor:
         if reference is None:
             ranges, stds = np.full(len(uav), 1.0), np.full(len(uav), np.inf)
         else:
+            self._fused_reference = reference.fused
             # One call of the reference for the rows to judge again and this epoch's rows.
             picked = self._rejudge_candidates(time_s)
             ranges, stds = reference.ranges(
@@ -437,7 +448,7 @@ class PowerSensor:
         """Add confident smoothed levels to the ring and update the LOS level and threshold from it."""
         if not len(values):  # an unchanged ring shows the level and threshold it showed
             return
-        self._ring.add(values)
+        self._ring.add(values, fused=self._fused_reference)
         found = self._ring.level_and_drop()
         if found is not None:
             self._los_level, self._drop_db = found

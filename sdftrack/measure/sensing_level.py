@@ -3,6 +3,13 @@
 A fixed-size ring of the last ``level_memory`` smoothed confident values: memory stays flat however long the log.
 The LOS level is the median of its upper cluster; the threshold is the emptiest point of its density between the
 LOS/OLOS and the NLOS cluster.
+
+Each value remembers whether it was normalised with the fused estimate's range or with a stand-in's (a start fit,
+the windowed fixes' mean). A stand-in whose model does not hold can be kilometres off with a std of a few hundred
+metres: its values, confident by that std, sit many dB high, and the k-th largest (``reference_rank``) would hold
+the LOS level there for as long as they stay in the ring (``level_memory``), every LOS row after judged NLOS (the
+t05-poor-3uav variant, docs/graph.md "Session 12"). So once ``reference_rank`` fused values are in, the level is
+the upper cluster of those alone; the threshold's valley is still searched over every value below it.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ class LevelRing:
     def __init__(self, spec: SensingSpec) -> None:
         self._spec = spec
         self._values = np.full(spec.level_memory, np.nan)
+        self._fused = np.zeros(spec.level_memory, dtype=bool)  # normalised with the fused estimate's range
         self._next = 0
         self._count = 0
         deepest = max(spec.nlos_search_db, spec.margin_db)
@@ -42,14 +50,16 @@ class LevelRing:
     def __len__(self) -> int:
         return len(self._values)
 
-    def add(self, values: NDArray[np.float64]) -> None:
-        """Write ``values`` over the oldest ones, in order (of more than the ring holds, the last ones stay)."""
+    def add(self, values: NDArray[np.float64], fused: bool = True) -> None:
+        """Write ``values`` over the oldest ones, in order (of more than the ring holds, the last ones stay);
+        ``fused``: whether they were normalised with the fused estimate's range (else a stand-in's)."""
         size, count = len(self._values), len(values)
         if not count:
             return
         if count > size:
             values, self._next, count = values[count - size :], (self._next + count - size) % size, size
         self._values[(self._next + np.arange(count)) % size] = values
+        self._fused[(self._next + np.arange(count)) % size] = fused
         self._next = (self._next + count) % size
         self._count = min(self._count + count, size)
 
@@ -59,13 +69,16 @@ class LevelRing:
         if not self._count:
             return None
         history = self._values[: self._count] if self._count < len(self._values) else self._values
+        fused = history[self._fused[: len(history)]]
+        # The fused estimate's values alone, once there are enough of them (module docstring).
+        upper = fused if len(fused) >= spec.reference_rank else history
         # The k-th largest value: the LOS cluster is found as soon as k LOS powers were shared,
         # however many NLOS ones came before, and a single lucky fade-free value does not set it.
-        rank = min(spec.reference_rank, len(history))
-        top = float(np.partition(history, len(history) - rank)[len(history) - rank])
+        rank = min(spec.reference_rank, len(upper))
+        top = float(np.partition(upper, len(upper) - rank)[len(upper) - rank])
         # The median of the upper cluster (within the least margin of it, so that an NLOS cluster only
         # that margin down does not drag it), robust to the tail of lucky values.
-        level = _array_median(history[history >= top - spec.min_margin_db])
+        level = _array_median(upper[upper >= top - spec.min_margin_db])
         # Only a ring that spans more than the least margin can hold a cluster below the LOS one; otherwise
         # (all LOS, or all NLOS in a long spell) the level found last stands.
         if level - float(history.min()) <= spec.min_margin_db:
