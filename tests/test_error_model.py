@@ -151,24 +151,3 @@ def test_the_graph_stays_consistent_with_a_poor_receiver():
     assert fusion.book.error_model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(1.0, rel=0.15)
     inside = np.nanmean(inside_two_sigma_on_grid(online, simulation.truth))
     assert 0.85 <= inside <= 0.98
-
-
-def test_the_start_buffer_teaches_the_error_model_at_the_graphs_first_estimate():
-    """A poor receiver (1 Hz, the trackers told 0.4 Hz): the start buffer's epochs, smoothed by the first system,
-    give the error model their residuals at once. Before, it learned only from the epochs after the start, once
-    `error_model_settle_s` old, and the first estimates trusted 1 Hz rows at 0.4 Hz (the scale exactly 1); now
-    0.57 Hz at the first estimate (when written; the prior's pseudo-rows still weigh)."""
-    from dataclasses import replace
-
-    from test_graph import context_of, epoch_inputs, los_scenario_dict
-
-    from sdftrack.estimate.graph import GraphFusion
-    from sdftrack.scenario.load import scenario_from_dict
-    from sdftrack.simulate.run import simulate
-
-    scenario = scenario_from_dict(los_scenario_dict(duration_s=120, seed=41, sigma_hz=1.0))
-    inputs = [replace(e, sigma_hz=np.full(len(e.sigma_hz), 0.4)) for e in epoch_inputs(simulate(scenario, 0))]
-    fusion = GraphFusion(context_of(scenario))
-    first = next(epoch for epoch in inputs if "graph" in fusion.step(epoch))
-    assert first.time_s - inputs[0].time_s >= GraphSpec().error_model_settle_s  # settled epochs were buffered
-    assert fusion.book.error_model.los_sigma_hz(np.array([0.4]))[0] > 0.5

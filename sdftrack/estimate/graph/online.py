@@ -153,14 +153,13 @@ class OnlineGraph:
         # iSAM2 takes one Gauss-Newton step per update: iterate the first system to convergence.
         key = records[-1].state_key
         self._converge(key)
-        now_s = records[-1].time_s
-        live_after_s = now_s - self.spec.lag_s + self.context.interval_s
         if self.warm_start:
             # The first system is solved to convergence anyway: finish its graduated schedule here (the
             # chosen loss from the Huber solution) rather than switch its factors warm_start_s later.
             graph = gtsam.NonlinearFactorGraph()
             entries, remove = [], []
             self._pending_switch.clear()
+            live_after_s = records[-1].time_s - self.spec.lag_s + self.context.interval_s
             for record in records:
                 # Records of a start buffer longer than the lag were marginalised in the first update.
                 if record.time_s > live_after_s:
@@ -170,12 +169,6 @@ class OnlineGraph:
         self.initialised = True
         self.last_record = records[-1]
         self._refresh(records[-1])
-        if self.book.error_model.adaptive:
-            # The buffered epochs still in the window are smoothed by the first system: those settled already
-            # teach the error model now (a poor receiver's LOS std is then learned at the start, not from the
-            # epochs after it, while its rows are trusted at the nominal std), the others as they settle.
-            self._to_learn.extend(r for r in records if r.time_s > live_after_s and r.scaled is not None)
-            self._learn(now_s, max_age_s=now_s - live_after_s)
 
     def _converge(self, key: int) -> None:
         """Update until the position of state ``key`` moves less than ``init_step_tolerance_m``."""
@@ -308,20 +301,15 @@ class OnlineGraph:
             self._to_learn.append(record)
             self._learn(record.time_s)
 
-    def _learn(self, now_s: float, max_age_s: float | None = None) -> None:
+    def _learn(self, now_s: float) -> None:
         """Give the learned error model the residuals of the records ``error_model_settle_s`` old, at their smoothed
-        estimates: the LOS rows' with their leverage ``H P H^T / sigma^2``, the biased rows' for the bias variogram.
-
-        A record older than ``max_age_s`` [s] (default: the settling age plus one marginalised block) is passed
-        over: its state may have left the window.
-        """
+        estimates: the LOS rows' with their leverage ``H P H^T / sigma^2``, the biased rows' for the bias variogram."""
         model = self.book.error_model
         settle_s = self.spec.error_model_settle_s
-        max_age_s = settle_s + self.spec.marginalise_every_s if max_age_s is None else max_age_s
         while self._to_learn and now_s - self._to_learn[0].time_s >= settle_s:
             record = self._to_learn.popleft()
             key = record.state_key  # a stationary emitter has one state for every record
-            if not len(record.rows) or now_s - record.time_s > max_age_s:
+            if not len(record.rows) or now_s - record.time_s > settle_s + self.spec.marginalise_every_s:
                 continue  # old (after a gap): its state may have left the window
             predicted, jacobian = record.rows.evaluate_state(self.smoother.calculateEstimateVector(key))
             residual = record.rows.doppler_hz - predicted
