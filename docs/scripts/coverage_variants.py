@@ -2,12 +2,13 @@
 
 Usage::
 
-    python docs/scripts/coverage_variants.py [--runs 2] [--variants t04,t05-poor,...] [--seed-offset 0]
+    python docs/scripts/coverage_variants.py [--runs 2] [--variants t04,t05-poor,...] [--seed S]
 
 Each variant is a tune-half file (scenarios/suite/t*.yaml) changed as its entry in ``VARIANTS`` says;
 the ones named ``*-poor*`` are the regime of a poor receiver (LOS std 1 Hz, OLOS 1.5 Hz) with receivers
 dropping out and joining late, 2-4 UAVs and a 15 m/s emitter. Seeds stay below 100 (the tune rule,
-docs/suite.md): a check-half file is refused. Prints per variant the graph's RMSE / bound, its share of
+docs/suite.md): a check-half file is refused, and so is ``--seed`` (every variant's seed replaced) of 100 or
+above. Prints per variant the graph's RMSE / bound, its share of
 epochs inside the 2σ ellipse, and the learned LOS std over the nominal one.
 """
 
@@ -82,13 +83,16 @@ VARIANTS = {
 }
 
 
-def variant(name: str) -> Scenario:
-    """The scenario of variant ``name`` (a tune file changed); refuses anything but the tune half."""
+def variant(name: str, seed: int | None = None) -> Scenario:
+    """The scenario of variant ``name`` (a tune file changed), with ``seed`` if given; refuses anything but the tune
+    half and its seeds."""
     stem, build = VARIANTS[name]
     base = load_scenario(SUITE / f"{stem}.yaml")
     if base.suite is None or base.suite.split != "tune":
         raise SystemExit(f"{stem}: only tune-half files are varied (docs/suite.md, the rule)")
     scenario = build(base).model_copy(update={"name": f"{base.name}[{name}]"})
+    if seed is not None:
+        scenario = scenario.model_copy(update={"seed": seed})
     if scenario.seed >= 100:
         raise SystemExit(f"{name}: seed {scenario.seed} is a check seed (tune on seeds below 100)")
     return scenario
@@ -98,10 +102,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--seed", type=int, default=None, help="every variant's seed (below 100)")
     args = parser.parse_args()
     print(f"{'variant':<22s}{'graph/bound':>12s}{'RMSE [m]':>10s}{'in 2σ':>8s}{'smoother/bound':>16s}")
     for name in args.variants.split(","):
-        summary = evaluate(variant(name), ["graph", "smoother"], runs=args.runs).summary()
+        summary = evaluate(variant(name, args.seed), ["graph", "smoother"], runs=args.runs).summary()
         nan = float("nan")
         graph = {k: nan if v is None else v for k, v in summary["methods"].get("graph", {}).items()}
         smoother = {k: nan if v is None else v for k, v in summary["methods"].get("smoother", {}).items()}

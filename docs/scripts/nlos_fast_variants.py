@@ -4,7 +4,7 @@ Usage::
 
     python docs/scripts/nlos_fast_variants.py [--runs 2]
         [--variants heavy,heavy-constant,fast-t03,fast-t04,corners-spell]
-        [--suite scenarios/suite] [--methods graph,smoother] [--json OUT.json] [--sensing '{"smoothing": 5}']
+        [--suite scenarios/suite] [--methods graph,smoother] [--json OUT.json] [--sensing '{"smoothing": 5}'] [--seed S]
 
 Each variant is built from a tune-half file (docs/suite.md, "The rule": tune half, seeds below
 100; a check-half file is refused):
@@ -162,10 +162,15 @@ def main() -> None:
     parser.add_argument("--methods", default="graph,smoother")
     parser.add_argument("--json", default=None, help="write each variant's summary here")
     parser.add_argument("--sensing", default="{}", help="fields of estimation.sensing to override (JSON)")
+    parser.add_argument("--seed", type=int, default=None, help="every variant's seed (below 100: the tune rule)")
     args = parser.parse_args()
+    if args.seed is not None and args.seed >= 100:
+        raise SystemExit(f"--seed {args.seed}: tune on seeds below 100 (docs/suite.md, 'The rule')")
     out = {}
     for name in args.variants.split(","):
         scenario = VARIANTS[name](Path(args.suite))
+        if args.seed is not None:
+            scenario = _update(scenario, seed=args.seed)
         overrides = json.loads(args.sensing)
         if overrides:
             sensing = _update(scenario.estimation.sensing, **overrides)
