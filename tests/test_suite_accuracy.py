@@ -52,10 +52,10 @@ COVERAGE_RANGE = (0.85 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
 # scenario: "graph in 2σ" and "NLOS recall / false alarms" of suite.json.
 COVERAGE_MISSES: dict[str, str] = {
     "c01-stationary-2uav-unknown-carrier": "100.0% in 2σ",
-    "c02-stopgo-8uav-nlos-heavy": "69.6% in 2σ",
+    "c02-stopgo-8uav-nlos-heavy": "67.1% in 2σ",
     "c03-corners-uturn-5uav-spell": "64.0% in 2σ",
     "c04-fast-3uav-drift": "74.3% in 2σ",
-    "c05-dropouts-4uav": "40.1% in 2σ",
+    "c05-dropouts-4uav": "38.6% in 2σ",
     "c07-farfield-5uav": "100.0% in 2σ",
     "c08-signal-5uav-stopgo": "99.8% in 2σ",
 }
@@ -66,12 +66,12 @@ UAV_COVERAGE_MISSES: dict[tuple[str, str], str] = {
     ("c01-stationary-2uav-unknown-carrier", WINDOWED): "windowed in 2σ 66% (one UAV with a fix)",
     ("c03-corners-uturn-5uav-spell", WINDOWED): "windowed in 2σ 73-96% over the UAVs",
     ("c04-fast-3uav-drift", WINDOWED): "windowed in 2σ 29-78% over the UAVs",
-    ("c05-dropouts-4uav", WINDOWED): "windowed in 2σ 48-92% over the UAVs",
+    ("c05-dropouts-4uav", WINDOWED): "windowed in 2σ 46-92% over the UAVs",
     ("c07-farfield-5uav", WINDOWED): "windowed in 2σ 0-56% over the UAVs",
-    ("c02-stopgo-8uav-nlos-heavy", EKF): "EKF in 2σ 69-95% over the UAVs",
+    ("c02-stopgo-8uav-nlos-heavy", EKF): "EKF in 2σ 68-95% over the UAVs",
     ("c03-corners-uturn-5uav-spell", EKF): "EKF in 2σ 66-84% over the UAVs",
     ("c04-fast-3uav-drift", EKF): "EKF in 2σ 43-78% over the UAVs",
-    ("c05-dropouts-4uav", EKF): "EKF in 2σ 47-79% over the UAVs",
+    ("c05-dropouts-4uav", EKF): "EKF in 2σ 47-78% over the UAVs",
     ("c07-farfield-5uav", EKF): "EKF in 2σ 11-68% over the UAVs",
     ("c08-signal-5uav-stopgo", EKF): "EKF in 2σ 69-95% over the UAVs",
 }
@@ -121,7 +121,7 @@ def test_every_check_scenario_evaluates(check_rows):
     assert not failed
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 2.27"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 2.28"))
 def test_graph_median_ratio_to_the_bound(check_rows):
     median = statistics.median(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values())
     assert median <= 1.2 * RATIO_MARGIN
