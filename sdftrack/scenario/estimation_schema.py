@@ -54,7 +54,10 @@ class SensingSpec(StrictModel):
     hysteresis_db: float = Field(3.0, ge=0, description="Hysteresis around the threshold [dB].")
     smoothing: int = Field(3, ge=1, description="Median over this many past epochs of the normalised power [-].")
     reference_rank: int = Field(
-        5, ge=1, description="The k-th largest normalised power in the level ring sets the LOS level [-]."
+        5,
+        ge=1,
+        description="The k-th largest normalised power in the level ring sets the LOS level; once the ring holds "
+        "this many normalised with the fused estimate's range, the k-th largest of those [-].",
     )
     max_normalised_std_db: float = Field(
         1.0,
