@@ -90,11 +90,15 @@ def variant(name: str, seed: int | None = None) -> Scenario:
     base = load_scenario(SUITE / f"{stem}.yaml")
     if base.suite is None or base.suite.split != "tune":
         raise SystemExit(f"{stem}: only tune-half files are varied (docs/suite.md, the rule)")
-    scenario = build(base).model_copy(update={"name": f"{base.name}[{name}]"})
+    return with_tune_seed(build(base).model_copy(update={"name": f"{base.name}[{name}]"}), seed, name)
+
+
+def with_tune_seed(scenario: Scenario, seed: int | None, name: str) -> Scenario:
+    """``scenario`` with ``seed`` if given; refuses a seed of 100 or above (the check seeds, docs/suite.md)."""
     if seed is not None:
         scenario = scenario.model_copy(update={"seed": seed})
     if scenario.seed >= 100:
-        raise SystemExit(f"{name}: seed {scenario.seed} is a check seed (tune on seeds below 100)")
+        raise SystemExit(f"{name}: seed {scenario.seed} is 100 or above; tune on seeds below 100 (pass --seed)")
     return scenario
 
 

@@ -57,11 +57,7 @@ def _scenario(name: str, seed: int | None, known_carrier: bool):
             offset_walk=None, graph="{}",
         )  # fmt: skip
         scenario = batch_to_time._variant(Path(name), options)
-    if seed is not None:
-        scenario = scenario.model_copy(update={"seed": seed})
-    if scenario.seed >= 100:
-        raise SystemExit(f"{name}: seed {scenario.seed} is 100 or above; pass --seed below 100")
-    return scenario
+    return coverage_variants.with_tune_seed(scenario, seed, name)
 
 
 def main() -> None:
