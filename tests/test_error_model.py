@@ -151,3 +151,76 @@ def test_the_graph_stays_consistent_with_a_poor_receiver():
     assert fusion.book.error_model.los_sigma_hz(np.array([0.4]))[0] == pytest.approx(1.0, rel=0.15)
     inside = np.nanmean(inside_two_sigma_on_grid(online, simulation.truth))
     assert 0.85 <= inside <= 0.98
+
+
+def _circling_nlos(
+    model, rng, lost_share, speed_mps, velocity_error_mps, white_hz=4.0, seconds=600, covariance_given=True
+):
+    """Feed NLOS residuals of two UAVs circling (30 m/s at 2 km) an emitter that drives at ``speed_mps`` round
+    right-angle corners every 60 s and stops for 50 s of every 100 s.
+
+    The residual against the direct-path model is ``b + (1 - s) m + w`` with ``m = (u . v) / lambda``, plus ``s``
+    times the estimate's velocity error ``e`` along ``u`` (``r = z - h(x_hat)``, ``m`` at ``v_hat = v + e``): what a
+    settled estimate hands the model. NLOS stretches of 35 s with a constant bias each, then a LOS row.
+    """
+    wavelength = 0.333
+    s = 1.0 - lost_share
+    biases = {}
+    covariance = velocity_error_mps**2 * np.eye(2) if covariance_given else None
+    for t in range(seconds):
+        moving = (t // 50) % 2 == 0
+        heading = 0.5 * np.pi * (t // 60)
+        velocity = speed_mps * moving * np.array([np.cos(heading), np.sin(heading)])
+        error = rng.normal(0.0, velocity_error_mps, 2)
+        uavs, biased, residuals, directions = [], [], [], []
+        for k, uav in enumerate(("U1", "U2")):
+            angle = 0.015 * t + np.pi * k
+            direction = -np.array([np.cos(angle), np.sin(angle)]) / wavelength
+            stretch = (uav, (t + 17 * k) // 36)
+            bias = biases.setdefault(stretch, rng.normal(0.0, 10.0))
+            motion = direction @ velocity
+            residuals.append(bias + (1.0 - s) * motion + s * (direction @ error) + rng.normal(0.0, white_hz))
+            uavs.append(uav)
+            biased.append((t + 17 * k) % 36 != 35)
+            directions.append(direction)
+        model.observe_nlos(
+            float(t), np.array(uavs), np.array(biased), np.array(residuals), np.array(directions), velocity + error,
+            covariance,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("lost_share", [0.0, 0.95])
+def test_the_nlos_velocity_share_is_learned(lost_share):
+    """A scattered path that keeps all of the emitter's motion (the measurement-mode biases) and one that keeps
+    5 % of it (scatterers all round the emitter, the signal-mode simulator's): the share is recovered."""
+    rng = np.random.default_rng(11)
+    model = _model()
+    _circling_nlos(model, rng, lost_share, speed_mps=12.0, velocity_error_mps=0.3)
+    assert model.nlos_velocity_share == pytest.approx(1.0 - lost_share, abs=0.1)
+
+
+def test_a_velocity_the_estimate_barely_knows_weighs_less_in_the_velocity_share():
+    """A velocity estimate 3 m/s off per axis (a quarter of the speed): its error is in ``m`` and in the residual
+    alike, which a regression of the one on the other takes for a lost share (errors in variables). Each row's noise
+    holding that error's variance under the estimate's velocity covariance halves the pull (this is a reduction, not
+    a cure: docs/graph.md, Session 13)."""
+    shares = []
+    for covariance_given in (False, True):
+        rng = np.random.default_rng(12)
+        model = _model()
+        _circling_nlos(model, rng, 0.0, speed_mps=12.0, velocity_error_mps=3.0, covariance_given=covariance_given)
+        shares.append(model.nlos_velocity_share)
+    without, with_covariance = shares
+    assert without < 0.4
+    assert with_covariance > without + 0.1
+
+
+def test_the_velocity_share_is_the_schemas_when_fixed_or_without_motion():
+    rng = np.random.default_rng(13)
+    for share in (1.0, 0.3):
+        model = _model(error_model="fixed", nlos_velocity_share=share)
+        _circling_nlos(model, rng, 0.95, speed_mps=12.0, velocity_error_mps=0.3)
+        assert model.nlos_velocity_share == pytest.approx(share, abs=1e-12)
+    still = _model()
+    _stretches(still, rng, lambda start, n: np.full(n, start), white_hz=0.5)  # no directions or velocity given
+    assert still.nlos_velocity_share == 1.0

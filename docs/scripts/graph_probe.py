@@ -3,25 +3,28 @@
 Usage::
 
     python docs/scripts/graph_probe.py SCENARIO RUN [--seed S] [--every 5] [--true-cue] [--known-carrier]
+        [--graph JSON]
 
 ``SCENARIO`` is a tune-half file, another scenario file that is not in the check half (``scenarios/city.yaml``) or
 a variant of ``docs/scripts/nlos_fast_variants.py`` / ``docs/scripts/coverage_variants.py``; the seed used must be
 below 100 (docs/suite.md, "The rule": pass ``--seed`` for a file whose own seed is higher). ``--true-cue`` gives
 the receivers the true propagation as their cue; ``--known-carrier`` (tune files) removes the carrier offset
-and tells the trackers so (as ``docs/scripts/batch_to_time.py``).
+and tells the trackers so (as ``docs/scripts/batch_to_time.py``); ``--graph`` overrides fields of
+``estimation.graph`` (JSON).
 
 Every ``--every`` seconds, and at the graph's first estimate, it prints, while the graph waits to start: the
 reference sensing normalises the powers with (``Pipeline.reference``: its source and its distance from the truth),
 the rows of that epoch sensing judges wrongly (NLOS against LOS/OLOS), and the last start attempt's fit (error,
 worst-direction std, variance factor, ambiguity) with the reason it was refused; once started: the graph's error,
 std (per axis, the root of half the trace), NEES and carrier-offset error, and the learned error model (LOS scale,
-inlier share, NLOS white std, bias std and walk).
+inlier share, NLOS white std, bias std and walk, velocity share).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -36,6 +39,7 @@ from sdftrack.estimate.pipeline import Pipeline
 from sdftrack.evaluate.scoring import tracking_context
 from sdftrack.methods import GRAPH
 from sdftrack.scenario.load import load_scenario
+from sdftrack.scenario.schema import Scenario
 from sdftrack.simulate.run import simulate
 from sdftrack.types import Propagation
 
@@ -68,8 +72,16 @@ def main() -> None:
     parser.add_argument("--every", type=float, default=5.0)
     parser.add_argument("--true-cue", action="store_true")
     parser.add_argument("--known-carrier", action="store_true")
+    parser.add_argument("--graph", default="{}", help="fields of estimation.graph to override (JSON)")
     args = parser.parse_args()
     scenario = _scenario(args.scenario, args.seed, args.known_carrier)
+    overrides = json.loads(args.graph)
+    if overrides:
+        estimation = scenario.estimation
+        graph_spec = estimation.graph.model_copy(update=overrides)
+        scenario = Scenario.model_validate(
+            scenario.model_copy(update={"estimation": estimation.model_copy(update={"graph": graph_spec})}).model_dump()
+        )
     context = tracking_context(scenario)
     simulation = simulate(scenario, args.run)
     rows, truth = simulation.measurements, simulation.truth
@@ -120,7 +132,7 @@ def main() -> None:
             f"{time_s:7.1f} tracking error {np.linalg.norm(error):7.1f} m std {std:6.1f} m NEES {nees:6.1f} "
             f"offset error {offset:+6.2f} Hz | LOS scale {model.los_scale:.2f} inlier share {model.inlier_share:.3f} "
             f"NLOS white {model.nlos_white_sigma_hz:.2f} Hz bias {model.nlos_bias_sigma_hz:.2f} Hz "
-            f"walk {model.nlos_walk_hz_per_sqrt_s:.3f} Hz/sqrt(s)"
+            f"walk {model.nlos_walk_hz_per_sqrt_s:.3f} Hz/sqrt(s) velocity share {model.nlos_velocity_share:.2f}"
         )
 
 

@@ -138,6 +138,17 @@ class GraphSpec(StrictModel):
         "like the emitter's. 10 s = `nlos_lookback_s` + `nlos_bias_block_s` (the first two links); 5 s was worse on "
         "the tune half (docs/graph.md, Session 9). 0: the walk from the start.",
     )
+    nlos_velocity_share: float = Field(
+        1.0,
+        ge=0,
+        le=1,
+        description="Share of the emitter's own velocity an NLOS DFS carries: `(f0/c) (v_uav - s v_emitter) . u` "
+        "[-]; the starting value of the learned share (`error_model: adaptive`), else the share used. 1: as the "
+        "direct path, a bias that does not follow the emitter's motion (the model before session 13; the "
+        "measurement-mode simulator's biases). 0: scatterers all round the emitter, whose Doppler spread has a zero "
+        "mean (Clarke's model; the signal-mode simulator's scatterers at uniform angles about the emitter; "
+        "docs/graph.md, Session 13).",
+    )
     nlos_white_sigma_hz: float | None = Field(
         None,
         gt=0,
@@ -246,6 +257,25 @@ class GraphSpec(StrictModel):
         gt=0,
         description="Longest lag of the NLOS residuals' variogram [s]: long enough to see a walk grow above the "
         "white noise, short against a stretch (the suite's mean NLOS stretches are 15-30 s); not tuned.",
+    )
+    error_model_velocity_share_sigma: float = Field(
+        0.5,
+        gt=0,
+        description="Prior std of the learned NLOS velocity share about `nlos_velocity_share` [-]: the share lies in "
+        "0-1, and 0.5 leaves both ends within 2 sigma; not tuned.",
+    )
+    error_model_velocity_share_huber: float = Field(
+        2.0,
+        gt=0,
+        description="An NLOS row whose innovation in the velocity share's filter exceeds this many stds weighs less "
+        "(Huber) [sigmas]: rows across a turn the estimate has not followed yet; 2, not tuned.",
+    )
+    error_model_velocity_share_step: float = Field(
+        0.05,
+        gt=0,
+        description="When the learned NLOS velocity share differs from the one the NLOS rows of the online window "
+        "carry by more than this, their factors are re-added with it [-]; not tuned (each re-add relinearises the "
+        "window).",
     )
     error_model_min_walk_hz_per_sqrt_s: float = Field(
         0.02,

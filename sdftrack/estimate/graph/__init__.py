@@ -66,6 +66,7 @@ from sdftrack.estimate.graph.factors import (
     epoch_doppler_error,
     epoch_doppler_factor,
     robust_loss_and_weight,
+    scattered_doppler_and_jacobian,
 )
 from sdftrack.estimate.graph.initialise import (
     InitialFit,
@@ -139,6 +140,7 @@ __all__ = [
     "offset_key",
     "relinearize_thresholds",
     "robust_loss_and_weight",
+    "scattered_doppler_and_jacobian",
     "state_key",
     "turn_sigma_mps",
 ]

@@ -26,6 +26,7 @@ from sdftrack.estimate.graph.factors import (
     NON_CONVEX_LOSSES,
     DopplerRows,
     robust_loss_and_weight,
+    scattered_doppler_and_jacobian,
 )
 from sdftrack.estimate.graph.keys import STATE_DIM, key_dimension, unit_noise
 from sdftrack.estimate.graph.motion_factors import MixtureMotion, manoeuvre_components, turn_sigma_mps
@@ -60,13 +61,26 @@ class BatchProblem:
         Its threshold [sigmas].
     motion : MixtureMotion, optional
         Stop-and-go motion factors kept as arrays (then not in ``base``).
+    velocity_share : ndarray (n,), optional
+        Share of the emitter's velocity each row's DFS carries [-]
+        (:func:`~sdftrack.estimate.graph.factors.scattered_doppler_and_jacobian`); default 1 for every row.
     """
 
     def __init__(
-        self, base, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float, motion=None
+        self,
+        base,
+        rows: DopplerRows,
+        sigma_hz,
+        additive_keys,
+        loss: str,
+        threshold: float,
+        motion=None,
+        velocity_share=None,
     ) -> None:
         self.base, self.rows, self.loss, self.threshold = base, rows, loss, threshold
         self.motion = motion
+        share = None if velocity_share is None else np.asarray(velocity_share, float)
+        self.velocity_share = share if share is not None and np.any(share != 1.0) else None
         self.sigma_hz = np.asarray(sigma_hz, float)
         n = len(rows)
         counts = np.fromiter(map(len, additive_keys), np.int64, n)
@@ -127,9 +141,16 @@ class BatchProblem:
         """Whitened residuals (n,) and the model's Jacobian (n, 4) at ``values``."""
         rows = self.rows
         extra = np.array([values.atDouble(k) for k in self.extra_keys] + [0.0])
-        predicted, jacobian = planar_doppler_and_jacobian(
-            self._states(values), rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz, rows.emitter_altitude_m
-        )
+        if self.velocity_share is None:
+            predicted, jacobian = planar_doppler_and_jacobian(
+                self._states(values), rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz,
+                rows.emitter_altitude_m,
+            )  # fmt: skip
+        else:
+            predicted, jacobian = scattered_doppler_and_jacobian(
+                self._states(values), rows.uav_position_m, rows.uav_velocity_mps, rows.carrier_hz,
+                rows.emitter_altitude_m, self.velocity_share,
+            )  # fmt: skip
         # Summed in the order of doppler_error: model minus measurement, then offset, then bias.
         error = predicted - rows.doppler_hz + extra[self.slots[:, 0]] + extra[self.slots[:, 1]]
         return error / self.sigma_hz, jacobian
@@ -454,6 +475,7 @@ def _solve_records(
     stop_and_go = spec.manoeuvre_rate_per_s > 0 and not context.stationary
     steps: tuple[list, list, list] = ([], [], [])
     row_sigma: list = []
+    row_share: list = []
     # One pass over the records (the archived ones are built as they are read, and not kept).
     parts: list[DopplerRows] = []
     additive: list[tuple[int, ...]] = []
@@ -478,6 +500,7 @@ def _solve_records(
         # The error model as learned by the end of the run (the fixed one: as recorded).
         sigma_hz, bias_factors = book.current_model(record)
         row_sigma.append(sigma_hz)
+        row_share.append(book.velocity_share(record))
         for factor in (motion, offset_link, *bias_factors):
             if factor is not None:
                 base.add(factor)
@@ -493,8 +516,9 @@ def _solve_records(
     rows = DopplerRows.concatenate(parts)
     del parts
     sigma = np.concatenate(row_sigma)
+    share = np.concatenate(row_share) if row_share else None
     for loss, threshold in schedule:
-        problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture)
+        problem = BatchProblem(base, rows, sigma, additive, loss, threshold, mixture, share)
         values = _solve(problem, values, spec)
     if stop_and_go and spec.manoeuvre_turn_rate_per_s > 0:
         # The turn component, whose std scales with the speed, joins once the stop-and-go solution is in, and only
@@ -503,7 +527,7 @@ def _solve_records(
         turning = _mixture(context, steps, values)
         if np.any(turning.chosen(values)[0] == 2):
             loss, threshold = schedule[-1]
-            problem = BatchProblem(base, rows, sigma, additive, loss, threshold, turning)
+            problem = BatchProblem(base, rows, sigma, additive, loss, threshold, turning, share)
             values = _solve(problem, values, spec)
     return problem, values, epochs
 

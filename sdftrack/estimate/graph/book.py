@@ -9,7 +9,7 @@ applied, :meth:`FactorBook.assignment`; both solvers build their Doppler factors
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -21,116 +21,13 @@ from sdftrack.estimate.graph.error_model import DopplerErrorModel
 from sdftrack.estimate.graph.factors import DopplerRows, doppler_factors, epoch_doppler_factor
 from sdftrack.estimate.graph.keys import bias_key, drift_key, offset_key, state_key
 from sdftrack.estimate.graph.motion_factors import carrier_drift_link, motion_factor
+from sdftrack.estimate.graph.record import BackdatedBias, EpochRecord, RowAssignment
 from sdftrack.types import Propagation
+
+__all__ = ["BackdatedBias", "EpochRecord", "FactorBook", "RowAssignment"]
 
 #: Propagation.NLOS as a plain int (an enum attribute lookup per DFS row costs more than the comparison).
 _NLOS = int(Propagation.NLOS)
-
-
-@dataclass(frozen=True)
-class RowAssignment:
-    """What each DFS row of an epoch carries besides the model: its std and its additive variables.
-
-    Attributes
-    ----------
-    sigma_hz : ndarray (n,)
-        Assumed DFS std per row [Hz].
-    additive_keys : tuple of tuple of int
-        Offset and bias keys added to each row's DFS.
-    biased : ndarray (n,) of bool
-        Rows that carry an NLOS bias variable.
-    """
-
-    sigma_hz: NDArray[np.float64]
-    additive_keys: tuple[tuple[int, ...], ...]
-    biased: NDArray[np.bool_]
-
-
-@dataclass(frozen=True)
-class BackdatedBias:
-    """Event: a new NLOS stretch's bias given to a UAV's rows of an earlier epoch (sensing reacts late).
-
-    Attributes
-    ----------
-    record_index : int
-        Epoch whose rows are re-assigned.
-    rows : tuple of int
-        The rows (the UAV's LOS-sensed DFSs of that epoch).
-    bias_key : int
-        The stretch's bias variable.
-    sigma_hz : float
-        Least DFS std of those rows from now on [Hz].
-    """
-
-    record_index: int
-    rows: tuple[int, ...]
-    bias_key: int
-    sigma_hz: float
-
-
-@dataclass(frozen=True)
-class EpochRecord:
-    """One epoch's variables and factors as created when it arrived, kept for both solvers.
-
-    Attributes
-    ----------
-    index : int
-        Epoch number.
-    state_key : int
-        The emitter state variable the epoch's DFSs observe: ``x<index>``, or ``x0`` for the whole run when
-        the emitter is stationary (one position, no motion factors).
-    time_s : float
-        Epoch time [s].
-    rows : DopplerRows
-        The epoch's usable DFS rows.
-    arrival : RowAssignment
-        The rows' std and additive keys when the epoch arrived (later events: :meth:`FactorBook.assignment`).
-    uav : ndarray (n,) of str
-        UAV of each row.
-    offset_key : int or None
-        Carrier-offset key in use at this epoch.
-    motion : gtsam factor or None
-        Motion factor from the previous epoch (None at the first epoch).
-    offset_link : gtsam factor or None
-        Offset random-walk factor from the previous epoch (with a drift state: the offset's and the drift
-        rate's step, one factor).
-    bias_factors : list
-        Priors of the NLOS stretches opened here and random-walk factors of new bias blocks.
-    new_keys : dict int -> str
-        Variables created here and their kind (``state``, ``offset``, ``bias``).
-    stamp_keys : list of int
-        Keys to (re)stamp with this epoch's time in the fixed-lag smoother.
-    bias_previous : dict int -> int
-        New bias block -> the block before it in the same stretch.
-    los_sigma_hz : ndarray (n,) or None
-        Each row's nominal LOS std [Hz] (:func:`~sdftrack.estimate.base.doppler_sigma_hz`: the receiver's
-        ``doppler_sigma_hz`` where reported, in variance with ``noise.los_sigma_hz``, else that alone), which the
-        learned error model scales.
-    scaled : ndarray (n,) of bool or None
-        Rows sensed LOS (their std is the learned LOS std).
-    bias_links : tuple of (int, int, float)
-        The random-walk links opened here: (previous block, new block, the previous block's length [s]).
-    drift_key : int or None
-        Carrier drift-rate key at this epoch (``carrier_drift_sigma_hz_per_s > 0`` and an unknown carrier).
-    """
-
-    index: int
-    state_key: int
-    time_s: float
-    rows: DopplerRows
-    arrival: RowAssignment
-    uav: NDArray[np.str_]
-    offset_key: int | None
-    motion: gtsam.NonlinearFactor | None
-    offset_link: gtsam.NonlinearFactor | None
-    bias_factors: list[gtsam.NonlinearFactor] = field(default_factory=list)
-    new_keys: dict[int, str] = field(default_factory=dict)
-    stamp_keys: list[int] = field(default_factory=list)
-    bias_previous: dict[int, int] = field(default_factory=dict)
-    los_sigma_hz: NDArray[np.float64] | None = None
-    scaled: NDArray[np.bool_] | None = None
-    bias_links: tuple[tuple[int, int, float], ...] = ()
-    drift_key: int | None = None
 
 
 @dataclass
@@ -166,6 +63,8 @@ class FactorBook:
         self._new_links: list[tuple[int, int, float]] = []
         # Bias blocks opened within `nlos_bias_onset_s` of their stretch's start (linked by the bias's std).
         self._onset_links: set[int] = set()
+        # The first block of each stretch (its bias has the prior, no link): with the onset blocks, still unsettled.
+        self._first_blocks: set[int] = set()
         # Per UAV with an open stretch: the bias of its look-back rows (kept alive with the stretch).
         self._look_back_keys: dict[str, int] = {}
         #: The DFS error model learned from the residuals (fed by the online smoother).
@@ -175,6 +74,8 @@ class FactorBook:
         self._los_scale_of: dict[int, float] = {}
         # Records whose LOS rows were re-scaled: index -> the scale they carry since (kept with the record).
         self._rescaled_scale: dict[int, float] = {}
+        # The NLOS velocity share the factors of each recent record with biased rows were built with (index -> share).
+        self._share_of: dict[int, float] = {}
 
     def assignment(self, record: EpochRecord) -> RowAssignment:
         """The rows' std and additive keys in force: the record's own with its events applied in order.
@@ -208,14 +109,33 @@ class FactorBook:
         """The Doppler factors of ``record``'s rows (their assignment in force) with the given robust loss.
 
         One factor for the epoch (``doppler_factor_grouping: epoch``, per-row robust weights inside it),
-        else one per row.
+        else one per row. The rows with a bias variable carry the error model's NLOS velocity share as it is now
+        (:meth:`velocity_share`; :meth:`_reshare_window` re-adds them when it moves).
         """
         assignment = self.assignment(record)
+        share = self.velocity_share(record)
+        if assignment.biased.any():
+            self._share_of[record.index] = self.error_model.nlos_velocity_share
+        arguments = (assignment.sigma_hz, assignment.additive_keys, loss, threshold, share)
         if self.spec.doppler_factor_grouping == "row":
-            return doppler_factors(record.rows, assignment.sigma_hz, assignment.additive_keys, loss, threshold)
+            return doppler_factors(record.rows, *arguments)
         if not len(record.rows):
             return []
-        return [epoch_doppler_factor(record.rows, assignment.sigma_hz, assignment.additive_keys, loss, threshold)]
+        return [epoch_doppler_factor(record.rows, *arguments)]
+
+    def settled_bias(self, record: EpochRecord) -> NDArray[np.bool_]:
+        """The record's rows whose bias is past its stretch's onset [-]: a block linked to the one before by the walk
+        (not a stretch's first block, an onset block of ``nlos_bias_onset_s`` or a look-back bias, each linked
+        loosely if at all). Over such rows a bias changes slowly, which the velocity share's regression assumes."""
+        assignment = self.assignment(record)
+        unsettled = self._onset_links | self._first_blocks
+        rows = zip(assignment.biased, assignment.additive_keys, strict=True)
+        return np.array([biased and keys[-1] not in unsettled for biased, keys in rows], bool)
+
+    def velocity_share(self, record: EpochRecord) -> NDArray[np.float64]:
+        """Share of the emitter's velocity each of the record's rows carries [-]: the error model's NLOS share on
+        the rows with a bias variable (its assignment in force), 1 on the others."""
+        return np.where(self.assignment(record).biased, self.error_model.nlos_velocity_share, 1.0)
 
     def add(self, epoch: EpochInput) -> EpochRecord:
         """Create the record of a new epoch (keys, link factors, bias stretches)."""
@@ -273,6 +193,7 @@ class FactorBook:
         if self.error_model.adaptive:
             sigma_hz[scaled] = self.error_model.los_sigma_hz(los_sigma_hz[scaled])
             self._rescale_window(time_s)
+            self._reshare_window(time_s)
         for row, (uav, state) in enumerate(zip(uav_ids, sensed, strict=True)):
             extra = () if the_offset_key is None else (the_offset_key,)
             uav = str(uav)
@@ -342,11 +263,7 @@ class FactorBook:
         """
         scale = self.error_model.los_scale
         ratio = self.spec.error_model_rescale_ratio
-        live_after_s = time_s - self.spec.lag_s
-        oldest = next(iter(self.records.from_time(live_after_s)), None)
-        if oldest is not None:
-            for index in [i for i in self._los_scale_of if i < oldest.index]:
-                del self._los_scale_of[index]
+        live_after_s = self._window_start(time_s, self._los_scale_of)
         stale = [
             index for index, carried in self._los_scale_of.items() if max(scale / carried, carried / scale) > ratio
         ]
@@ -356,6 +273,28 @@ class FactorBook:
             if record.index in self._los_scale_of and record.scaled is not None and record.scaled.any():
                 self._los_scale_of[record.index] = scale
                 self._rescaled_scale[record.index] = scale
+                self._revised.append(record)
+
+    def _window_start(self, time_s: float, carried: dict[int, float]) -> float:
+        """Start of the online window at ``time_s`` [s]; what ``carried`` holds for older records is forgotten."""
+        live_after_s = time_s - self.spec.lag_s
+        oldest = next(iter(self.records.from_time(live_after_s)), None)
+        if oldest is not None:
+            for index in [i for i in carried if i < oldest.index]:
+                del carried[index]
+        return live_after_s
+
+    def _reshare_window(self, time_s: float) -> None:
+        """Re-add the factors of the last ``lag_s``'s records with biased rows when the learned NLOS velocity share
+        has moved by more than ``error_model_velocity_share_step`` from the one they were built with (as revised
+        records: the online smoother re-adds their factors, with the share then)."""
+        share = self.error_model.nlos_velocity_share
+        live_after_s = self._window_start(time_s, self._share_of)
+        step = self.spec.error_model_velocity_share_step
+        if not any(abs(share - carried) > step for carried in self._share_of.values()):
+            return
+        for record in self.records.from_time(live_after_s):
+            if record.index in self._share_of:
                 self._revised.append(record)
 
     @property
@@ -397,6 +336,8 @@ class FactorBook:
         for index in [i for i in self._rescaled_scale if i < oldest]:
             del self._rescaled_scale[index]
             self._assignments.pop(index, None)
+        for index in [i for i in self._share_of if i < oldest]:
+            del self._share_of[index]
         if self.events and self.events[0].record_index < oldest:
             self.events = [event for event in self.events if event.record_index >= oldest]
 
@@ -414,6 +355,7 @@ class FactorBook:
         stretch = self._stretches.get(uav)
         if stretch is None or time_s - stretch.last_time_s > self._stretch_gap_s:
             stretch = _Stretch(self._new_bias_key(), time_s, time_s, time_s)
+            self._first_blocks.add(stretch.key)
             new_keys[stretch.key] = "bias"
             bias_factors.append(self.bias_prior(stretch.key))
             self._stretches[uav] = stretch

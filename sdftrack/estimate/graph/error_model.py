@@ -23,6 +23,10 @@ Two parts, each a running estimate with exponential forgetting, started from the
   random-walk bias of intensity ``q`` with white noise ``w``, and ``w^2`` for a bias constant over the
   stretch; a weighted straight-line fit over lags up to ``error_model_variogram_lag_s`` gives both.
   A Gauss-Markov bias looks like a walk at lags short against its correlation time.
+* **The NLOS velocity share** ``s`` (:class:`~sdftrack.estimate.graph.velocity_share.VelocityShareFilter`): a path
+  scattered near the emitter keeps only the share ``s`` of the emitter's own motion along the line of sight, so an
+  NLOS residual against the direct-path model is ``r = b + (1 - s) m + w``, ``m = (u . v_emitter) / lambda``. The
+  variogram and the bias level see ``r - (1 - s) m``.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
+
+from sdftrack.estimate.graph.velocity_share import VelocityShareFilter
 
 _HALF_LOG_TWO_PI = 0.5 * np.log(2.0 * np.pi)
 #: Rows of higher leverage ``H P H^T / sigma^2`` keep under a tenth of their noise in the residual [-].
@@ -100,6 +106,9 @@ class DopplerErrorModel:
         self._prior_bias = float(spec.nlos_bias_prior_hz)
         self._square_rows = prior_rows
         self._square_sum = prior_rows * (self._prior_bias**2 + self._prior_white**2)
+        # The share of the emitter's velocity an NLOS DFS loses, 1 - s: the schema's, or the filter's.
+        self._fixed_lost = 1.0 - float(spec.nlos_velocity_share)
+        self._share_filter = VelocityShareFilter(spec, interval_s)
 
     # -- what the factors use ---------------------------------------------------------------------
     @property
@@ -141,6 +150,16 @@ class DopplerErrorModel:
             return self._prior_bias
         level = self._square_sum / self._square_rows - self._white_sigma_hz**2
         return float(np.sqrt(max(level, self._white_sigma_hz**2)))
+
+    @property
+    def _lost(self) -> float:
+        """``1 - s`` in force [-]."""
+        return self._share_filter.lost_share if self.adaptive else self._fixed_lost
+
+    @property
+    def nlos_velocity_share(self) -> float:
+        """Learned share of the emitter's velocity an NLOS DFS carries [-] (the schema's when not adaptive)."""
+        return 1.0 - self._lost
 
     @property
     def nlos_bias_kind(self) -> str:
@@ -231,33 +250,75 @@ class DopplerErrorModel:
                 break
         return responsibility
 
-    def observe_nlos(self, time_s: float, uav: NDArray[np.str_], biased: NDArray[np.bool_], residual_hz) -> None:
-        """Add an epoch's NLOS residuals ``z - h(x) - offset`` [Hz] to each UAV's stretch variogram.
+    def observe_nlos(
+        self,
+        time_s: float,
+        uav: NDArray[np.str_],
+        biased: NDArray[np.bool_],
+        residual_hz,
+        direction_per_m=None,
+        velocity_mps=None,
+        velocity_covariance=None,
+        settled=None,
+    ) -> None:
+        """Add an epoch's NLOS residuals ``z - h(x) - offset`` [Hz] to each UAV's stretch variogram, and its settled
+        ones to the velocity share's filter.
 
-        A UAV's row that carries no bias ends its stretch; a UAV silent for longer than the
-        variogram's longest lag starts a new one.
+        Parameters
+        ----------
+        time_s : float
+            The epoch [s].
+        uav, biased, residual_hz : ndarray (n,)
+            Each row's UAV, whether it carries a bias variable, and its residual at the settled estimate [Hz].
+        direction_per_m : ndarray (n, 2), optional
+            Each row's horizontal line of sight over the wavelength, ``u_h / lambda`` [1/m]: with the estimate's
+            velocity ``velocity_mps`` (2,) [m/s] (and its covariance ``velocity_covariance`` (2, 2)),
+            ``m = (u . v) / lambda``, the direct path's DFS due to the emitter's motion, of which an NLOS DFS loses
+            ``1 - s``. Without them the share is not learned.
+        settled : ndarray (n,) of bool, optional
+            Rows whose bias is past its stretch's onset: only they enter the share's filter (default all).
+
+        A UAV's row that carries no bias ends its stretch; a UAV silent for longer than the variogram's longest lag
+        starts a new one.
         """
         residual = np.asarray(residual_hz, float)
+        learn = direction_per_m is not None and velocity_mps is not None
+        direction = np.zeros((len(residual), 2)) if not learn else np.asarray(direction_per_m, float).reshape(-1, 2)
+        velocity = np.zeros(2) if not learn else np.asarray(velocity_mps, float)
+        motion = direction @ velocity
+        lost = self._lost
         changed = False
         # The lag bins as Python floats while pairs are added (the same arithmetic as on numpy scalars, cheaper).
         pairs, gamma_sum = self._pairs, self._gamma_sum
         forget, interval_s, bins = self._forget, self._interval_s, len(pairs)
-        for name, is_biased, value in zip(map(str, uav), biased, residual, strict=True):
-            if not is_biased or not np.isfinite(value):
+        for name, is_biased, value, moved in zip(map(str, uav), biased, residual, motion, strict=True):
+            if not is_biased or not np.isfinite(value) or not np.isfinite(moved):
                 self._history.pop(name, None)
                 continue
+            value, moved = float(value), float(moved)
             history = self._history.setdefault(name, deque())
             while history and time_s - history[0][0] > self._max_lag_s:
                 history.popleft()
-            for then_s, then_value in history:
+            for then_s, then_value, then_moved in history:
                 lag = round((time_s - then_s) / interval_s) - 1
                 if 0 <= lag < bins:
+                    # The bias's change alone: the share's part taken out at the share learned now.
+                    change = (value - then_value) - lost * (moved - then_moved)
                     pairs[lag] = forget * pairs[lag] + 1.0
-                    gamma_sum[lag] = forget * gamma_sum[lag] + float(0.5 * (value - then_value) ** 2)
+                    gamma_sum[lag] = forget * gamma_sum[lag] + 0.5 * change**2
                     changed = True
-            history.append((time_s, float(value)))
+            history.append((time_s, value, moved))
             self._square_rows = self._forget * self._square_rows + 1.0
-            self._square_sum = self._forget * self._square_sum + float(value) ** 2
+            self._square_sum = self._forget * self._square_sum + (value - lost * moved) ** 2
+        if learn and self.adaptive:
+            steady = np.asarray(biased, bool) & np.isfinite(residual)
+            if settled is not None:
+                steady &= np.asarray(settled, bool)
+            if steady.any():
+                self._share_filter.observe(
+                    time_s, np.asarray(uav)[steady], residual[steady], direction[steady], velocity,
+                    velocity_covariance, self._white_sigma_hz, self._walk, self.nlos_bias_sigma_hz,
+                )  # fmt: skip
         if changed and np.sum(pairs) >= self._min_pairs and np.count_nonzero(pairs) >= 2:
             self._fit_variogram()
 

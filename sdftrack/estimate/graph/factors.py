@@ -161,6 +161,59 @@ class DopplerRows:
         return predicted, jacobian
 
 
+def scattered_doppler_and_jacobian(
+    states: NDArray[np.float64],
+    uav_position_m: NDArray[np.float64],
+    uav_velocity_mps: NDArray[np.float64],
+    carrier_hz: float,
+    emitter_altitude_m: float,
+    velocity_share: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The project's Doppler model with the emitter's velocity scaled by ``velocity_share`` [-], per row.
+
+    ``(f0/c) (v_uav - s v_emitter) . u``: the DFS of a path scattered near the emitter keeps only the share ``s``
+    of the emitter's own motion along ``u`` (``s = 1``: the direct path; ``s = 0``: scatterers all round the emitter,
+    whose Doppler spread has a zero mean, Clarke's model). :func:`~sdftrack.doppler.planar_doppler_and_jacobian`
+    at the scaled state, the velocity columns of its Jacobian times ``s`` (the chain rule).
+
+    Parameters
+    ----------
+    states : ndarray (n, 4)
+        Emitter state per row [m, m, m/s, m/s].
+    uav_position_m, uav_velocity_mps : ndarray (n, 3)
+        Receiver positions [m] and velocities [m/s].
+    carrier_hz, emitter_altitude_m : float
+        Nominal carrier [Hz]; height of the emitter's plane [m].
+    velocity_share : ndarray (n,)
+        Share of the emitter's velocity each row's DFS carries [-].
+
+    Returns
+    -------
+    doppler_hz : ndarray (n,)
+        The DFS [Hz].
+    jacobian : ndarray (n, 4)
+        By the state [Hz/m, Hz/(m/s)].
+    """
+    share = np.asarray(velocity_share, float)
+    states = np.asarray(states, float).reshape(-1, 4)
+    scaled = states.copy()
+    scaled[:, 2:4] *= share[:, None]
+    predicted, jacobian = planar_doppler_and_jacobian(
+        scaled, uav_position_m, uav_velocity_mps, carrier_hz, emitter_altitude_m
+    )
+    jacobian[:, 2:4] *= share[:, None]
+    return predicted, jacobian
+
+
+def scattered_rows(velocity_share) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+    """The rows whose velocity share is not 1 and their shares, or None when every row carries the whole velocity."""
+    if velocity_share is None:
+        return None
+    share = np.asarray(velocity_share, float)
+    index = np.flatnonzero(share != 1.0)
+    return (index, share[index]) if len(index) else None
+
+
 def doppler_error(
     rows: DopplerRows,
     row: int,
@@ -168,6 +221,7 @@ def doppler_error(
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H: list[NDArray[np.float64]] | None,
+    velocity_share: float = 1.0,
 ) -> NDArray[np.float64]:
     """Error of one DFS: ``h(state, uav) + offset + bias - measured`` [Hz], shape (1,).
 
@@ -182,23 +236,39 @@ def doppler_error(
         factor's key order after the state.
     this, values, H
         As GTSAM calls a custom factor's error function; ``H`` is None unless Jacobians are wanted.
+    velocity_share : float
+        Share of the emitter's velocity the DFS carries [-] (:func:`scattered_doppler_and_jacobian`; 1: the
+        direct path).
     """
-    predicted, jacobian = rows.evaluate(values, row)
-    error = predicted[row] - rows.doppler_hz[row]
+    if velocity_share == 1.0:
+        predicted, jacobian = rows.evaluate(values, row)
+        value, partial = predicted[row], jacobian[row : row + 1]
+    else:
+        state = values.atVector(rows.state_keys[rows.row_state[row]])
+        value, partial = scattered_doppler_and_jacobian(
+            state[None], rows.uav_position_m[row : row + 1], rows.uav_velocity_mps[row : row + 1], rows.carrier_hz,
+            rows.emitter_altitude_m, np.array([velocity_share]),
+        )  # fmt: skip
+        value = value[0]
+    error = value - rows.doppler_hz[row]
     for key in additive_keys:
         error += values.atDouble(key)
     if H is not None:
-        H[0] = jacobian[row : row + 1]
+        H[0] = partial
         for i in range(1, len(additive_keys) + 1):
             H[i] = _ONE_BY_ONE
     return np.array([error])
 
 
 def doppler_factor(
-    rows: DopplerRows, row: int, additive_keys: tuple[int, ...], noise: gtsam.noiseModel.Base
+    rows: DopplerRows,
+    row: int,
+    additive_keys: tuple[int, ...],
+    noise: gtsam.noiseModel.Base,
+    velocity_share: float = 1.0,
 ) -> gtsam.CustomFactor:
     """The Doppler factor of one DFS on ``[state, *additive_keys]``."""
-    error_fn = functools.partial(doppler_error, rows, row, additive_keys)
+    error_fn = functools.partial(doppler_error, rows, row, additive_keys, velocity_share=velocity_share)
     return gtsam.CustomFactor(noise, [rows.state_keys[rows.row_state[row]], *additive_keys], error_fn)
 
 
@@ -217,13 +287,26 @@ class EpochRowsPlan:
         Robust loss by name (``none`` or a key of :data:`M_ESTIMATORS`), applied per row.
     threshold : float
         Its threshold [sigmas] (DCS: squared sigmas).
+    velocity_share : ndarray (n,), optional
+        Share of the emitter's velocity each row's DFS carries [-] (:func:`scattered_doppler_and_jacobian`);
+        default 1 for every row.
     """
 
     __slots__ = ("additive", "columns", "inv_sigma", "inv_sigma_column", "keys", "loss", "rows", "scalar_keys",
-                 "threshold")  # fmt: skip
+                 "scattered", "threshold")  # fmt: skip
 
-    def __init__(self, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> None:
+    def __init__(
+        self,
+        rows: DopplerRows,
+        sigma_hz,
+        additive_keys,
+        loss: str,
+        threshold: float,
+        velocity_share=None,
+    ) -> None:
         self.rows = rows
+        #: The rows of a share other than 1 and their shares (None: none).
+        self.scattered = scattered_rows(velocity_share)
         self.loss = loss
         self.threshold = float(threshold)
         # GTSAM's Isotropic model whitens by multiplying with 1 / sigma: the same product here.
@@ -269,7 +352,16 @@ def epoch_doppler_error(
     Gauss-Newton iSAM2 (as used online) never reads it.
     """
     rows = plan.rows
-    predicted, jacobian = rows.evaluate_state(values.atVector(plan.keys[0]))
+    state = values.atVector(plan.keys[0])
+    predicted, jacobian = rows.evaluate_state(state)
+    if plan.scattered is not None:
+        # Copies: the shared evaluation's cache holds the direct path's values.
+        index, share = plan.scattered
+        predicted, jacobian = predicted.copy(), jacobian.copy()
+        predicted[index], jacobian[index] = scattered_doppler_and_jacobian(
+            np.broadcast_to(state, (len(index), 4)), rows.uav_position_m[index], rows.uav_velocity_mps[index],
+            rows.carrier_hz, rows.emitter_altitude_m, share,
+        )  # fmt: skip
     error = predicted - rows.doppler_hz
     if plan.additive is not None:
         scalars = np.array([*map(values.atDouble, plan.scalar_keys), 0.0])
@@ -280,14 +372,15 @@ def epoch_doppler_error(
     if scale is not None:
         whitened *= scale
     if H is not None:
+        columns = plan.columns
         if scale is None:
             H[0] = jacobian * plan.inv_sigma_column
-            for i, column in enumerate(plan.columns, start=1):
+            for i, column in enumerate(columns, start=1):
                 H[i] = column * plan.inv_sigma_column
         else:
             row_scale = scale[:, None]
             H[0] = jacobian * plan.inv_sigma_column * row_scale
-            for i, column in enumerate(plan.columns, start=1):
+            for i, column in enumerate(columns, start=1):
                 H[i] = column * plan.inv_sigma_column * row_scale
     return whitened
 
@@ -302,9 +395,16 @@ def _sqrt_weight(plan: EpochRowsPlan, whitened: NDArray[np.float64]) -> NDArray[
     return np.sqrt(robust_loss_and_weight(np.abs(whitened), plan.loss, plan.threshold)[1])
 
 
-def epoch_doppler_factor(rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> gtsam.CustomFactor:
+def epoch_doppler_factor(
+    rows: DopplerRows,
+    sigma_hz,
+    additive_keys,
+    loss: str,
+    threshold: float,
+    velocity_share=None,
+) -> gtsam.CustomFactor:
     """All DFSs of one epoch in one factor (one Python call per linearisation instead of one per row)."""
-    plan = EpochRowsPlan(rows, sigma_hz, additive_keys, loss, threshold)
+    plan = EpochRowsPlan(rows, sigma_hz, additive_keys, loss, threshold, velocity_share)
     error_fn = functools.partial(epoch_doppler_error, plan)
     return gtsam.CustomFactor(unit_noise(len(rows)), plan.keys, error_fn)
 
@@ -318,11 +418,19 @@ def doppler_noise_model(sigma_hz: float, loss: str, threshold: float) -> gtsam.n
     return gtsam.noiseModel.Robust.Create(M_ESTIMATORS[loss].Create(threshold), base)
 
 
-def doppler_factors(rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float) -> list:
-    """One Doppler factor per row of ``rows`` with the given robust loss."""
+def doppler_factors(
+    rows: DopplerRows,
+    sigma_hz,
+    additive_keys,
+    loss: str,
+    threshold: float,
+    velocity_share=None,
+) -> list:
+    """One Doppler factor per row of ``rows`` with the given robust loss (and velocity share per row, default 1)."""
+    share = np.ones(len(rows)) if velocity_share is None else np.asarray(velocity_share, float)
     return [
-        doppler_factor(rows, row, extra, doppler_noise_model(float(sigma), loss, threshold))
-        for row, (sigma, extra) in enumerate(zip(sigma_hz, additive_keys, strict=True))
+        doppler_factor(rows, row, extra, doppler_noise_model(float(sigma), loss, threshold), float(kept))
+        for row, (sigma, extra, kept) in enumerate(zip(sigma_hz, additive_keys, share, strict=True))
     ]
 
 

@@ -321,7 +321,16 @@ class OnlineGraph:
             if los.any():
                 share = self._estimate_share(key, record.offset_key, jacobian[los])
                 model.observe_los(residual[los], share / assignment.sigma_hz[los] ** 2, record.los_sigma_hz[los])
-            model.observe_nlos(record.time_s, record.uav, biased, residual)
+            if biased.any():
+                # The horizontal line of sight over the wavelength, u_h / lambda: minus the velocity columns.
+                velocity = self.smoother.calculateEstimateVector(key)[2:4]
+                velocity_covariance = self.smoother.marginalCovariance(key)[2:4, 2:4]
+                model.observe_nlos(
+                    record.time_s, record.uav, biased, residual, -jacobian[:, 2:4], velocity, velocity_covariance,
+                    self.book.settled_bias(record),
+                )  # fmt: skip
+            else:
+                model.observe_nlos(record.time_s, record.uav, biased, residual)
 
     def _estimate_share(self, key: int, offset_key: int | None, jacobian: NDArray[np.float64]) -> NDArray[np.float64]:
         """Each row's variance of the estimate's prediction ``h(x) + offset`` [Hz^2]: ``g P g^T``, ``g = [H, 1]``.
