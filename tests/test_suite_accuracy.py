@@ -52,12 +52,12 @@ COVERAGE_RANGE = (0.85 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
 # scenario: "graph in 2σ" and "NLOS recall / false alarms" of suite.json.
 COVERAGE_MISSES: dict[str, str] = {
     "c01-stationary-2uav-unknown-carrier": "100.0% in 2σ",
-    "c02-stopgo-8uav-nlos-heavy": "67.1% in 2σ",
-    "c03-corners-uturn-5uav-spell": "64.0% in 2σ",
+    "c02-stopgo-8uav-nlos-heavy": "65.5% in 2σ",
+    "c03-corners-uturn-5uav-spell": "62.0% in 2σ",
     "c04-fast-3uav-drift": "74.3% in 2σ",
-    "c05-dropouts-4uav": "38.6% in 2σ",
+    "c05-dropouts-4uav": "39.0% in 2σ",
     "c07-farfield-5uav": "100.0% in 2σ",
-    "c08-signal-5uav-stopgo": "99.8% in 2σ",
+    "c08-signal-5uav-stopgo": "100.0% in 2σ",
 }
 #: #14 F: every windowed and EKF track's 2σ coverage 80-98 %, asserted with the margin.
 UAV_COVERAGE_RANGE = (0.80 - SHARE_MARGIN, 0.98 + SHARE_MARGIN / 2)
@@ -68,10 +68,10 @@ UAV_COVERAGE_MISSES: dict[tuple[str, str], str] = {
     ("c04-fast-3uav-drift", WINDOWED): "windowed in 2σ 29-78% over the UAVs",
     ("c05-dropouts-4uav", WINDOWED): "windowed in 2σ 46-92% over the UAVs",
     ("c07-farfield-5uav", WINDOWED): "windowed in 2σ 0-56% over the UAVs",
-    ("c02-stopgo-8uav-nlos-heavy", EKF): "EKF in 2σ 68-95% over the UAVs",
+    ("c02-stopgo-8uav-nlos-heavy", EKF): "EKF in 2σ 69-95% over the UAVs",
     ("c03-corners-uturn-5uav-spell", EKF): "EKF in 2σ 66-84% over the UAVs",
     ("c04-fast-3uav-drift", EKF): "EKF in 2σ 43-78% over the UAVs",
-    ("c05-dropouts-4uav", EKF): "EKF in 2σ 47-78% over the UAVs",
+    ("c05-dropouts-4uav", EKF): "EKF in 2σ 46-79% over the UAVs",
     ("c07-farfield-5uav", EKF): "EKF in 2σ 11-68% over the UAVs",
     ("c08-signal-5uav-stopgo", EKF): "EKF in 2σ 69-95% over the UAVs",
 }
@@ -121,13 +121,13 @@ def test_every_check_scenario_evaluates(check_rows):
     assert not failed
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 2.28"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound median 2.25"))
 def test_graph_median_ratio_to_the_bound(check_rows):
     median = statistics.median(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values())
     assert median <= 1.2 * RATIO_MARGIN
 
 
-@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 4.51 (c03)"))
+@pytest.mark.xfail(strict=True, reason=_runs_note("graph RMSE/bound worst 5.20 (c03)"))
 def test_graph_worst_ratio_to_the_bound(check_rows):
     assert max(_ratio(row, "graph_rmse_over_bound") for row in check_rows.values()) <= 2.0 * RATIO_MARGIN
 

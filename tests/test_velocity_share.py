@@ -12,11 +12,11 @@ import functools
 import gtsam
 import numpy as np
 import pytest
+from test_graph import random_rows
 
 from sdftrack.doppler import doppler_shift_hz, planar_doppler_and_jacobian
 from sdftrack.estimate.graph import (
     BatchProblem,
-    DopplerRows,
     EpochRowsPlan,
     bias_key,
     doppler_factor,
@@ -28,16 +28,12 @@ from sdftrack.estimate.graph import (
     state_key,
 )
 
-CARRIER_HZ = 900e6
+CARRIER_HZ = 900e6  # as random_rows's
 ALTITUDE_M = 1.5
 
 
 def _rows(rng, n=6, state_keys=None):
-    state_keys = (state_key(0),) if state_keys is None else state_keys
-    position = np.column_stack([rng.uniform(-3000, 3000, (n, 2)), np.full(n, 300.0)])
-    velocity = np.column_stack([rng.uniform(-25, 25, (n, 2)), np.zeros(n)])
-    row_state = rng.integers(0, len(state_keys), n)
-    return DopplerRows(state_keys, row_state, position, velocity, rng.normal(0, 30, n), CARRIER_HZ, ALTITUDE_M)
+    return random_rows(rng, n=n, state_keys=state_keys)
 
 
 def test_the_scattered_model_is_the_doppler_shift_with_the_emitters_velocity_scaled():

@@ -296,13 +296,7 @@ class EpochRowsPlan:
                  "scattered", "threshold")  # fmt: skip
 
     def __init__(
-        self,
-        rows: DopplerRows,
-        sigma_hz,
-        additive_keys,
-        loss: str,
-        threshold: float,
-        velocity_share=None,
+        self, rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float, velocity_share=None
     ) -> None:
         self.rows = rows
         #: The rows of a share other than 1 and their shares (None: none).
@@ -396,12 +390,7 @@ def _sqrt_weight(plan: EpochRowsPlan, whitened: NDArray[np.float64]) -> NDArray[
 
 
 def epoch_doppler_factor(
-    rows: DopplerRows,
-    sigma_hz,
-    additive_keys,
-    loss: str,
-    threshold: float,
-    velocity_share=None,
+    rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float, velocity_share=None
 ) -> gtsam.CustomFactor:
     """All DFSs of one epoch in one factor (one Python call per linearisation instead of one per row)."""
     plan = EpochRowsPlan(rows, sigma_hz, additive_keys, loss, threshold, velocity_share)
@@ -419,12 +408,7 @@ def doppler_noise_model(sigma_hz: float, loss: str, threshold: float) -> gtsam.n
 
 
 def doppler_factors(
-    rows: DopplerRows,
-    sigma_hz,
-    additive_keys,
-    loss: str,
-    threshold: float,
-    velocity_share=None,
+    rows: DopplerRows, sigma_hz, additive_keys, loss: str, threshold: float, velocity_share=None
 ) -> list:
     """One Doppler factor per row of ``rows`` with the given robust loss (and velocity share per row, default 1)."""
     share = np.ones(len(rows)) if velocity_share is None else np.asarray(velocity_share, float)
