@@ -311,40 +311,46 @@ class OnlineGraph:
             key = record.state_key  # a stationary emitter has one state for every record
             if not len(record.rows) or now_s - record.time_s > settle_s + self.spec.marginalise_every_s:
                 continue  # old (after a gap): its state may have left the window
-            predicted, jacobian = record.rows.evaluate_state(self.smoother.calculateEstimateVector(key))
+            state = self.smoother.calculateEstimateVector(key)
+            predicted, jacobian = record.rows.evaluate_state(state)
             residual = record.rows.doppler_hz - predicted
             if record.offset_key is not None:
                 residual = residual - self.smoother.calculateEstimateDouble(record.offset_key)
             assignment = self.book.assignment(record)
             biased = assignment.biased
             los = record.scaled & ~biased
+            covariance = self._settled_covariance(key, record.offset_key) if los.any() or biased.any() else None
             if los.any():
-                share = self._estimate_share(key, record.offset_key, jacobian[los])
+                share = self._estimate_share(covariance, jacobian[los])
                 model.observe_los(residual[los], share / assignment.sigma_hz[los] ** 2, record.los_sigma_hz[los])
             if biased.any():
                 # The horizontal line of sight over the wavelength, u_h / lambda: minus the velocity columns.
-                velocity = self.smoother.calculateEstimateVector(key)[2:4]
-                velocity_covariance = self.smoother.marginalCovariance(key)[2:4, 2:4]
                 model.observe_nlos(
-                    record.time_s, record.uav, biased, residual, -jacobian[:, 2:4], velocity, velocity_covariance,
+                    record.time_s, record.uav, biased, residual, -jacobian[:, 2:4], state[2:4], covariance[2:4, 2:4],
                     self.book.settled_bias(record),
                 )  # fmt: skip
             else:
                 model.observe_nlos(record.time_s, record.uav, biased, residual)
 
-    def _estimate_share(self, key: int, offset_key: int | None, jacobian: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _settled_covariance(self, key: int, offset_key: int | None) -> NDArray[np.float64]:
+        """The marginal covariance of state ``key`` (4, 4), or its joint one with the carrier offset (5, 5)."""
+        if offset_key is None:
+            return self.smoother.marginalCovariance(key)
+        return self.smoother.getISAM2().jointMarginalCovariance([key, offset_key]).fullMatrix()
+
+    @staticmethod
+    def _estimate_share(covariance: NDArray[np.float64], jacobian: NDArray[np.float64]) -> NDArray[np.float64]:
         """Each row's variance of the estimate's prediction ``h(x) + offset`` [Hz^2]: ``g P g^T``, ``g = [H, 1]``.
 
-        With an estimated carrier offset, from the joint marginal of the state and the offset: the two trade
-        off (a common offset error is explained by a velocity error), so their covariance is strongly negative
-        along ``g`` and the sum of the two marginals' shares over-states it, by up to a hundred times on t03
-        (docs/graph.md, Session 9).
+        With an estimated carrier offset, from the joint marginal of the state and the offset (``covariance``
+        (5, 5)): the two trade off (a common offset error is explained by a velocity error), so their covariance is
+        strongly negative along ``g`` and the sum of the two marginals' shares over-states it, by up to a hundred
+        times on t03 (docs/graph.md, Session 9).
         """
-        if offset_key is None:
-            return np.einsum("ni,ij,nj->n", jacobian, self.smoother.marginalCovariance(key), jacobian)
-        joint = self.smoother.getISAM2().jointMarginalCovariance([key, offset_key]).fullMatrix()
+        if len(covariance) == 4:
+            return np.einsum("ni,ij,nj->n", jacobian, covariance, jacobian)
         gradient = np.hstack([jacobian, np.ones((len(jacobian), 1))])
-        return np.einsum("ni,ij,nj->n", gradient, joint, gradient)
+        return np.einsum("ni,ij,nj->n", gradient, covariance, gradient)
 
     def _step_factor(self, index: int, dt_s: float, component: int) -> gtsam.LinearContainerFactor:
         """The linear motion factor of the step into record ``index``: the steady, jump or turn component (the

@@ -57,7 +57,7 @@ class VelocityShareFilter:
     @property
     def lost_share(self) -> float:
         """The estimate of ``1 - s``, clipped to 0-1 [-]."""
-        return float(np.clip(self._mean[0], 0.0, 1.0))
+        return min(max(float(self._mean[0]), 0.0), 1.0)
 
     def observe(
         self,
