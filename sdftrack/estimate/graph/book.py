@@ -126,11 +126,11 @@ class FactorBook:
     def settled_bias(self, record: EpochRecord) -> NDArray[np.bool_]:
         """The record's rows whose bias is past its stretch's onset [-]: a block linked to the one before by the walk
         (not a stretch's first block, an onset block of ``nlos_bias_onset_s`` or a look-back bias, each linked
-        loosely if at all). Over such rows a bias changes slowly, which the velocity share's regression assumes."""
+        loosely if at all). Over such rows a bias changes slowly, which the velocity share's filter assumes."""
         assignment = self.assignment(record)
-        unsettled = self._onset_links | self._first_blocks
+        onset, first = self._onset_links, self._first_blocks
         rows = zip(assignment.biased, assignment.additive_keys, strict=True)
-        return np.array([biased and keys[-1] not in unsettled for biased, keys in rows], bool)
+        return np.array([biased and keys[-1] not in onset and keys[-1] not in first for biased, keys in rows], bool)
 
     def velocity_share(self, record: EpochRecord) -> NDArray[np.float64]:
         """Share of the emitter's velocity each of the record's rows carries [-]: the error model's NLOS share on

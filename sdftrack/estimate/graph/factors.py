@@ -261,11 +261,7 @@ def doppler_error(
 
 
 def doppler_factor(
-    rows: DopplerRows,
-    row: int,
-    additive_keys: tuple[int, ...],
-    noise: gtsam.noiseModel.Base,
-    velocity_share: float = 1.0,
+    rows: DopplerRows, row: int, additive_keys: tuple[int, ...], noise: gtsam.noiseModel.Base, velocity_share=1.0
 ) -> gtsam.CustomFactor:
     """The Doppler factor of one DFS on ``[state, *additive_keys]``."""
     error_fn = functools.partial(doppler_error, rows, row, additive_keys, velocity_share=velocity_share)
@@ -366,15 +362,14 @@ def epoch_doppler_error(
     if scale is not None:
         whitened *= scale
     if H is not None:
-        columns = plan.columns
         if scale is None:
             H[0] = jacobian * plan.inv_sigma_column
-            for i, column in enumerate(columns, start=1):
+            for i, column in enumerate(plan.columns, start=1):
                 H[i] = column * plan.inv_sigma_column
         else:
             row_scale = scale[:, None]
             H[0] = jacobian * plan.inv_sigma_column * row_scale
-            for i, column in enumerate(columns, start=1):
+            for i, column in enumerate(plan.columns, start=1):
                 H[i] = column * plan.inv_sigma_column * row_scale
     return whitened
 
