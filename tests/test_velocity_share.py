@@ -100,6 +100,16 @@ def _epoch_case(rng):
     return rows, additive, share, sigma, values
 
 
+def _random_step(rng, state_keys) -> gtsam.VectorValues:
+    """A step of every state (10 m, 1 m/s) and of the offset and both biases (2 Hz) to compare linear systems at."""
+    step = gtsam.VectorValues()
+    for key in state_keys:
+        step.insert(key, rng.normal(0.0, [10.0, 10.0, 1.0, 1.0]))
+    for key in (offset_key(0), bias_key(0), bias_key(1)):
+        step.insert(key, rng.normal(0.0, 2.0, 1))
+    return step
+
+
 def _linear(factors, values):
     graph = gtsam.NonlinearFactorGraph()
     for factor in factors:
@@ -116,10 +126,7 @@ def test_the_epoch_factor_with_shares_is_the_per_row_factors(loss):
     epoch = epoch_doppler_factor(rows, sigma, additive, loss, 1.345, share)
     ours, theirs = _linear([epoch], values), _linear(per_row, values)
     for _ in range(3):
-        delta = gtsam.VectorValues()
-        delta.insert(state_key(0), rng.normal(0.0, [10.0, 10.0, 1.0, 1.0]))
-        for key in (offset_key(0), bias_key(0), bias_key(1)):
-            delta.insert(key, rng.normal(0.0, 2.0, 1))
+        delta = _random_step(rng, [state_key(0)])
         assert ours.error(delta) == pytest.approx(theirs.error(delta), rel=1e-12)
     # And the shares matter: at share 1 the same rows give another system.
     direct = _linear([epoch_doppler_factor(rows, sigma, additive, loss, 1.345)], values)
@@ -169,9 +176,5 @@ def test_the_batch_problem_with_shares_is_the_graph_of_row_factors():
     problem = BatchProblem(base, rows, sigma, extra, "huber", 1.345, velocity_share=share)
     assert problem.error(values) == pytest.approx(graph.error(values), rel=1e-12)
     ours, theirs = problem.linearize(values), graph.linearize(values)
-    delta = gtsam.VectorValues()
-    for key in keys:
-        delta.insert(key, rng.normal(0.0, 10.0, 4))
-    for key in (offset_key(0), bias_key(0), bias_key(1)):
-        delta.insert(key, rng.normal(0.0, 2.0, 1))
+    delta = _random_step(rng, keys)
     assert ours.error(delta) == pytest.approx(theirs.error(delta), rel=1e-10)
