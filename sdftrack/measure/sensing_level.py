@@ -58,8 +58,9 @@ class LevelRing:
             return
         if count > size:
             values, self._next, count = values[count - size :], (self._next + count - size) % size, size
-        self._values[(self._next + np.arange(count)) % size] = values
-        self._fused[(self._next + np.arange(count)) % size] = fused
+        slots = (self._next + np.arange(count)) % size
+        self._values[slots] = values
+        self._fused[slots] = fused
         self._next = (self._next + count) % size
         self._count = min(self._count + count, size)
 

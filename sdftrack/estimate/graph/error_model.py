@@ -315,9 +315,12 @@ class DopplerErrorModel:
             if settled is not None:
                 steady &= np.asarray(settled, bool)
             if steady.any():
+                covariance = np.zeros((2, 2)) if velocity_covariance is None else np.asarray(velocity_covariance)
+                lines = direction[steady]
                 self._share_filter.observe(
-                    time_s, np.asarray(uav)[steady], residual[steady], direction[steady], velocity,
-                    velocity_covariance, self._white_sigma_hz, self._walk, self.nlos_bias_sigma_hz,
+                    time_s, np.asarray(uav)[steady], residual[steady], motion[steady],
+                    np.einsum("ni,ij,nj->n", lines, covariance, lines), self._white_sigma_hz, self._walk,
+                    self.nlos_bias_sigma_hz,
                 )  # fmt: skip
         if changed and np.sum(pairs) >= self._min_pairs and np.count_nonzero(pairs) >= 2:
             self._fit_variogram()

@@ -35,24 +35,17 @@ class VelocityShareFilter:
         ``error_model_velocity_share_huber`` and ``error_model_memory_rows`` (the forgetting).
     interval_s : float
         Nominal DFS interval [s]: a UAV's stretch ends when it skips more than one.
-
-    Attributes
-    ----------
-    rows : int
-        NLOS rows the filter has taken [-].
     """
 
     def __init__(self, spec, interval_s: float) -> None:
-        self._prior = 1.0 - float(spec.nlos_velocity_share)
-        self._prior_variance = float(spec.error_model_velocity_share_sigma) ** 2
         self._huber = float(spec.error_model_velocity_share_huber)
         self._forget = 1.0 - 1.0 / float(spec.error_model_memory_rows)
         self._gap_s = 1.5 * float(interval_s)
-        self._mean = np.array([self._prior])
-        self._covariance = np.array([[self._prior_variance]])
+        # [1 - s, the UAVs' stretch biases...]: the prior of 1 - s first, a bias slot per UAV as it is first seen.
+        self._mean = np.array([1.0 - float(spec.nlos_velocity_share)])
+        self._covariance = np.array([[float(spec.error_model_velocity_share_sigma) ** 2]])
         self._slot: dict[str, int] = {}
         self._last_s: dict[str, float] = {}
-        self.rows = 0
 
     @property
     def lost_share(self) -> float:
@@ -64,9 +57,8 @@ class VelocityShareFilter:
         time_s: float,
         uav: NDArray[np.str_],
         residual_hz: NDArray[np.float64],
-        direction_per_m: NDArray[np.float64],
-        velocity_mps: NDArray[np.float64],
-        velocity_covariance: NDArray[np.float64] | None,
+        motion_hz: NDArray[np.float64],
+        motion_variance_hz2: NDArray[np.float64],
         white_sigma_hz: float,
         walk_hz_per_sqrt_s: float,
         bias_sigma_hz: float,
@@ -79,26 +71,21 @@ class VelocityShareFilter:
             The epoch [s].
         uav, residual_hz : ndarray (k,)
             Each row's UAV and residual ``z - h(x) - offset`` against the direct-path model [Hz].
-        direction_per_m : ndarray (k, 2)
-            Each row's horizontal line of sight over the wavelength, ``u_h / lambda`` [1/m].
-        velocity_mps : ndarray (2,)
-            The estimate's velocity [m/s]; ``velocity_covariance`` (2, 2) its covariance [m^2/s^2] (None: zero).
+        motion_hz, motion_variance_hz2 : ndarray (k,)
+            Each row's ``m = (u . v) / lambda`` at the estimate [Hz] and its variance under the estimate's velocity
+            covariance [Hz^2].
         white_sigma_hz, walk_hz_per_sqrt_s, bias_sigma_hz : float
             The error model's NLOS white std [Hz], bias walk [Hz/sqrt(s)] and bias std [Hz] as learned now.
         """
-        velocity = np.asarray(velocity_mps, float)
-        covariance = np.zeros((2, 2)) if velocity_covariance is None else np.asarray(velocity_covariance, float)
         white2 = max(white_sigma_hz, 1e-6) ** 2
-        for name, residual, direction in zip(map(str, uav), residual_hz, np.asarray(direction_per_m), strict=True):
+        rows = zip(map(str, uav), residual_hz.tolist(), motion_hz.tolist(), motion_variance_hz2.tolist(), strict=True)
+        for name, residual, motion, motion_variance in rows:
             if not np.isfinite(residual):
                 continue
             slot = self._slot_for(name, time_s, walk_hz_per_sqrt_s, bias_sigma_hz)
-            motion = float(direction @ velocity)
             # The estimate's error in m is in the residual too (up to its whole size): the row's noise holds it.
-            motion_variance = float(direction @ covariance @ direction)
-            self._update(slot, motion, float(residual), white2 + motion_variance)
+            self._update(slot, motion, residual, white2 + motion_variance)
             self._last_s[name] = time_s
-            self.rows += 1
 
     def _slot_for(self, name: str, time_s: float, walk: float, bias_sigma_hz: float) -> int:
         """The state index of the UAV's stretch bias, predicted to ``time_s``: a new stretch after a break."""
